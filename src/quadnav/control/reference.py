@@ -108,7 +108,8 @@ def reference_at(
     while i < K - 1 and knot_t[i + 1] <= t:
         i += 1
     if i >= K - 1:
-        out[:] = knot_p[K - 1]
+        for j in range(3):  # a loop, not out[:] = ...: no broadcasting check to compile
+            out[j] = knot_p[K - 1, j]
         return K - 1
     t0 = knot_t[i]
     t1 = knot_t[i + 1]

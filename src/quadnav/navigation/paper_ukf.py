@@ -352,8 +352,13 @@ def repair_covariance(P: np.ndarray) -> None:
     for i in range(n):
         if w[i] < floor:
             w[i] = floor
-    P[:, :] = (V * w) @ V.T
-    symmetrize(P)
+    for i in range(n):  # P = V diag(w) V^T, as loops: no temporaries, no broadcasting checks
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(n):
+                acc += V[i, k] * w[k] * V[j, k]
+            P[i, j] = acc
+            P[j, i] = acc
 
 
 @jit

@@ -131,8 +131,8 @@ def _make_kernel(FUSED: bool):
             t = k * rc.dt
             if k & 4095 == 0:
                 progress[0] = k
-            w = inp.wind[min(k, n_wind - 1)]
-            air = with_wind(air0, w[0], w[1], w[2])
+            iw = min(k, n_wind - 1)  # scalars, not a row view: a view costs a reference count
+            air = with_wind(air0, inp.wind[iw, 0], inp.wind[iw, 1], inp.wind[iw, 2])
             # 1. sense
             if rc.imu_enabled and due(ctl, C_IMU, k, rc.imu_div):
                 sense_imu(k, rc, vp, air, inp.imu_err, veh, sen)
@@ -155,13 +155,15 @@ def _make_kernel(FUSED: bool):
                     estimate_fused(t, rc, fc, fws, veh, sen, nav, ev)
             elif rc.ukf_enabled:
                 if due(ctl, C_EST, k, rc.est_div):
+                    # Sliced: a record's array fields are typed with their shape, and the
+                    # 12- and 15-state filters would otherwise compile the whole UKF twice.
                     if begin_paper_ukf_step(uc, nav):
                         paper_ukf_step(
-                            nav.xa, nav.Pa, t, rc, vp, air_model, uc, ws, sen, nav, ev, True
+                            nav.xa[:], nav.Pa[:], t, rc, vp, air_model, uc, ws, sen, nav, ev, True
                         )
                     else:
                         paper_ukf_step(
-                            nav.x, nav.P, t, rc, vp, air_model, uc, ws, sen, nav, ev, False
+                            nav.x[:], nav.P[:], t, rc, vp, air_model, uc, ws, sen, nav, ev, False
                         )
                     end_paper_ukf_step(t, veh, sen, nav, ev)
             else:

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 from ..control.pid import ControlConsts, controller_update
 from ..control.reference import reference_at
 from ..frames import N_STATE, rotation_body_to_world
@@ -403,6 +403,15 @@ def due(ctl, part: int, k: int, div: int) -> bool:
 
 
 @jit
+def copy_into(dst: np.ndarray, src: np.ndarray) -> None:
+    """``dst[:] = src`` for 1-D arrays of one length, as a loop: a slice assignment compiles a
+    broadcasting check with its error message (string formatting, seconds of compile) for
+    every pair of array types it meets."""
+    for j in range(dst.shape[0]):
+        dst[j] = src[j]
+
+
+@jit
 def _all_finite(x: np.ndarray) -> bool:
     for j in range(x.shape[0]):
         if not np.isfinite(x[j]):
@@ -414,7 +423,7 @@ def _all_finite(x: np.ndarray) -> bool:
 # 1. sense
 
 
-@jit
+@jit_inline
 def sense_imu(
     k: int, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, imu_err: np.ndarray, veh, sen
 ) -> None:
@@ -429,7 +438,7 @@ def sense_imu(
         for j in range(3):
             sen.f_imu[j] = R[2, j] * vp.gravity_mps2
     else:
-        sen.f_imu[:] = specific_force_body(x, veh.u_del[0], vp, air)
+        copy_into(sen.f_imu, specific_force_body(x, veh.u_del[0], vp, air))
     for j in range(3):
         sen.f_imu[j] += imu_err[i, j]
         sen.w_imu[j] = x[9 + j] + imu_err[i, 3 + j]
@@ -523,8 +532,8 @@ def select_mode_paper(t: float, rc: RunConsts, sen, nav, ev: EventLog):
     mode = nav.mode
     new = select_mode(mode, sen.sats, rc.min_satellites, rc.hysteresis, rc.has_fallback)
     if new == MODE_GPS and sen.gps_fix and not rc.ukf_enabled:
-        nav.dr_pos[:] = sen.gps_pos
-        nav.dr_vel[:] = sen.gps_vel
+        copy_into(nav.dr_pos, sen.gps_pos)
+        copy_into(nav.dr_vel, sen.gps_vel)
     if new != mode:
         if new == MODE_ACCEL and rc.ukf_enabled:
             for j in range(3):
@@ -624,7 +633,7 @@ def paper_ukf_step(
         use_pos = sen.gps_fresh
         if rc.gps_cov_from_epoch:
             st, nis = nav_ukf_update(
-                x, P, sen.gps_pos, use_pos, sen.gps_cov, sen.gyro_att, use_att, uc.r_att, uc, ws
+                x, P, sen.gps_pos, use_pos, sen.gps_cov[:], sen.gyro_att, use_att, uc.r_att, uc, ws
             )
         else:
             st, nis = nav_ukf_update(
@@ -676,7 +685,7 @@ def end_paper_ukf_step(t: float, veh, sen, nav, ev: EventLog) -> None:
     sen.n_sum = 0
     if not _all_finite(nav.x) and ev.count[2] == 0:
         end_run(ev, EV_ESTIMATOR_DIVERGED, t, 0.0)
-    nav.nav[:] = nav.x
+    copy_into(nav.nav, nav.x)
     x_true = veh.x
     nav.nees[0] = nees3(nav.x, nav.P, 0, x_true, 0, False)
     nav.nees[1] = nees3(nav.x, nav.P, 6, x_true, 6, False)
@@ -735,7 +744,7 @@ def estimate_fused(
         new = MODE_ACCEL
     if new != nav.mode:
         if new == MODE_FAILSAFE:
-            nav.hold[:] = nav.nav[0:3]
+            copy_into(nav.hold, nav.nav[0:3])
             nav.t_failsafe = t
         nav.mode = new
         record(ev, EV_MODE_SWITCH, t, float(new))
@@ -796,8 +805,8 @@ def actuate(rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, veh) -> None:
         motor_lag_step(veh.omega, veh.omega_cmd, rc.motor_alpha, mc, veh.omega)
         forces_to_inputs(veh.omega, vp, veh.u_del)
     else:
-        veh.omega[:] = veh.omega_cmd
-        veh.u_del[:] = veh.u_mix
+        copy_into(veh.omega, veh.omega_cmd)
+        copy_into(veh.u_del, veh.u_mix)
     veh.rotor = rotor_sum(veh.omega)
 
 
@@ -805,7 +814,7 @@ def actuate(rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, veh) -> None:
 # 6. integrate and 7. log
 
 
-@jit
+@jit_inline
 def integrate(
     rc: RunConsts, vp: VehicleConsts, air: AeroConsts, obstacles: np.ndarray, x0: np.ndarray,
     veh, nav,
@@ -816,7 +825,7 @@ def integrate(
     """
     x = veh.x
     rk4_step(x, veh.u_del, veh.rotor, vp, air, rc.dt, veh.nxt, veh.scratch)
-    x[:] = veh.nxt
+    copy_into(x, veh.nxt)
     for j in range(4):
         nav.u_sum[j] += veh.u_mix[j]
     nav.rotor_sum += veh.rotor
@@ -866,8 +875,8 @@ def log_row(
 ) -> None:  # fmt: skip
     """Row ``i`` of the log: the state at ``t`` and the decisions taken at ``t``."""
     buf.time[i] = t
-    buf.state[i] = veh.x
-    buf.nav[i] = nav.nav
+    copy_into(buf.state[i], veh.x)
+    copy_into(buf.nav[i], nav.nav)
     for j in range(N_STATE):
         buf.cov_diag[i, j] = np.nan
     if rc.strategy != STRATEGY_PAPER:  # fused 15-state: position, velocity, attitude map across
@@ -879,13 +888,13 @@ def log_row(
     elif rc.ukf_enabled:  # the paper's 12-state UKF: same state order
         for j in range(N_STATE):
             buf.cov_diag[i, j] = nav.P[j, j]
-    buf.ref[i] = ctl.ref
-    buf.att_des[i] = ctl.att_des
+    copy_into(buf.ref[i], ctl.ref)
+    copy_into(buf.att_des[i], ctl.att_des)
     buf.mode[i] = nav.mode
     buf.sats[i] = sen.sats
     buf.hdop[i] = sen.hdop
-    buf.omega[i] = veh.omega
-    buf.u[i] = veh.u_del
+    copy_into(buf.omega[i], veh.omega)
+    copy_into(buf.u[i], veh.u_del)
     buf.nis[i] = nav.nis
     buf.nis_dof[i] = nav.nis_dof
     for j in range(3):
