@@ -21,6 +21,7 @@ from typing import Any
 
 from .. import __version__
 from ..validation import ScenarioError
+from .report import write_reproduce_index, write_run_report
 
 #: The paper's experiments, in the order ``reproduce`` runs them.
 PAPER_EXPERIMENTS = (
@@ -151,10 +152,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         res = simulate(sc, seed=args.seed, progress=True)
         res.save(tmp, plots=not args.no_plots)
         _write_json(tmp / "metrics.json", res.summary())
+        report = None if args.no_report else write_run_report(res, tmp / "report.html")
     _print_metrics(sc.name, res.metrics())
     print(
         f"wrote {args.out}/metrics.json, timeseries.csv, scenario.toml"
         + ("" if args.no_plots else ", flight.png")
+        + ("" if report is None else ", report.html")
     )
     return 0
 
@@ -176,6 +179,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             results[name] = res
             res.save(tmp / name, plots=False)
             _write_json(tmp / name / "metrics.json", res.summary())
+            if not args.no_report:
+                write_run_report(res, tmp / name / "report.html")
             _print_metrics(name, res.metrics())
         figs = {
             "fig7.png": plot_run(results["fig7-gps"], "Fig. 7 - GPS mode"),
@@ -197,7 +202,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             fig.savefig(tmp / fname, dpi=110)
         summary = {name: r.metrics() for name, r in results.items()}
         _write_json(tmp / "summary.json", summary)
-    print(f"wrote {out}/summary.json, fig7.png ... fig10.png and one folder per experiment")
+        descriptions = {n: r.scenario.description for n, r in results.items()}
+        index = None if args.no_report else write_reproduce_index(tmp, descriptions, list(figs))
+    print(
+        f"wrote {out}/summary.json, fig7.png ... fig10.png"
+        + ("" if index is None else ", index.html")
+        + " and one folder per experiment"
+    )
     return 0
 
 
@@ -339,10 +350,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: the scenario's)")
     s.add_argument("--no-plots", action="store_true", help="skip flight.png")
+    s.add_argument("--no-report", action="store_true", help="skip report.html")
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("reproduce", help="run the paper's five experiments, write fig7-fig10")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: each scenario's)")
+    s.add_argument("--no-report", action="store_true", help="skip report.html and index.html")
     s.set_defaults(func=cmd_reproduce)
     s = sub.add_parser("compare", help="fly a scenario with each estimation strategy, same seeds")
     s.add_argument("scenario", help="built-in scenario name or path to a .toml file")
