@@ -1,7 +1,11 @@
 """Figures. Every function returns a :class:`matplotlib.figure.Figure` and never shows it.
 
-The figures follow the paper's Figures 7-10: the 3-D path, its top (x-y) and side (x-z) views,
-and the errors over time with the outage window and the navigation mode shaded.
+The figures follow the paper's Figures 7-10 and share one layout: a top row with the 3-D path
+(equal aspect), its top (x-y) and side (x-z) views, the world's buildings and bridge decks drawn
+in all three; a bottom row of panels over time. GPS outages are a light red span over a time
+panel's height, accelerometer mode and failsafe a ribbon along its top (colours in
+:mod:`quadnav.analysis.style`, used by no data line); one legend under the figure names the
+three bands.
 """
 
 from __future__ import annotations
@@ -10,35 +14,92 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch, Rectangle
+from matplotlib.ticker import MaxNLocator
 
 from ..navigation.modes import MODE_ACCEL
 from .metrics import distance_to_polyline, outage_windows
+from .style import (
+    BANDS,
+    ERROR_COLORS,
+    OBSTACLE_COLORS,
+    OUTAGE_ALPHA,
+    RIBBON_ALPHA,
+    RIBBON_HEIGHT,
+    band_intervals,
+    band_label,
+    obstacles,
+    satellite_bins,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..sim.results import SimulationResult
 
 TRUE_STYLE = {"color": "tab:blue", "lw": 1.2}
 REF_STYLE = {"color": "k", "lw": 1.0, "ls": "--"}
+#: Colour of the satellite count (a band colour for none of the others).
+SATELLITE_COLOR = "#17becf"
+#: ``gid`` of the path lines drawn in accelerometer mode (in the band's colour, on purpose).
+ACCEL_PATH_GID = "accelerometer-mode-path"
+#: Default size [in] of the four-panel flight figures (fig7-fig10, flight.png).
+FIGSIZE = (13.0, 8.5)
 
 
 def _shade(ax, res: SimulationResult) -> None:
-    """Outages in red, accelerometer mode hatched in orange."""
-    t = res.time
-    for start, end in outage_windows(t, res.satellites, res.scenario.modes.min_satellites):
-        ax.axvspan(start, end, color="tab:red", alpha=0.15, lw=0)
-    accel = res.mode == MODE_ACCEL
-    if accel.any():
-        ax.fill_between(
-            t,
-            0,
-            1,
-            where=accel,
-            transform=ax.get_xaxis_transform(),
-            color="tab:orange",
-            alpha=0.12,
-            lw=0,
-            step="mid",
+    """Outages as a light red span over the panel's height, accelerometer mode and failsafe as
+    a ribbon along its top (labelled ``_nolegend_``: :func:`_figure_legend` names them once)."""
+    for key, spans in band_intervals(res).items():
+        color = BANDS[key][1]
+        for start, end in spans:
+            if key == "outage":
+                ax.axvspan(start, end, color=color, alpha=OUTAGE_ALPHA, lw=0, label="_nolegend_")
+            else:
+                ax.axvspan(
+                    start,
+                    end,
+                    ymin=1.0 - RIBBON_HEIGHT,
+                    ymax=1.0,
+                    color=color,
+                    alpha=RIBBON_ALPHA,
+                    lw=0,
+                    label="_nolegend_",
+                )
+
+
+def band_handles(*runs: SimulationResult) -> list[Patch]:
+    """Legend handles of the three bands over ``runs`` (label says "none" when absent)."""
+    spans: dict[str, list] = {k: [] for k in BANDS}
+    for r in runs:
+        for key, v in band_intervals(r).items():
+            spans[key] += v
+    return [
+        Patch(
+            facecolor=BANDS[key][1],
+            alpha=OUTAGE_ALPHA * 2.5 if key == "outage" else RIBBON_ALPHA,
+            label=band_label(key, v) + (" (ribbon at the top)" if key != "outage" and v else ""),
         )
+        for key, v in spans.items()
+    ]
+
+
+def _figure_legend(fig: Figure, path_axes, *runs: SimulationResult) -> None:
+    """One legend under the figure: the path row's lines and obstacles (from ``path_axes``,
+    the 3-D and top views) and the outage, accelerometer-mode and failsafe bands."""
+    handles, labels = [], []
+    for ax in path_axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    bands = band_handles(*runs)
+    fig.legend(
+        handles=handles + bands,
+        labels=labels + [b.get_label() for b in bands],
+        loc="outside lower center",
+        ncols=4,
+        fontsize=8,
+        frameon=False,
+    )
 
 
 #: Style of the free-inertial drift envelope, per multiple of sigma.
@@ -105,7 +166,7 @@ def _drift_envelope(ax, res: SimulationResult) -> bool:
 
 
 def accel_mode_label(res: SimulationResult) -> str:
-    """"accelerometer mode", saying so when it runs on the paper's oracle accelerometer."""
+    """ "accelerometer mode", saying so when it runs on the paper's oracle accelerometer."""
     from ..sim.tuning import accelerometer_mode_source
 
     if not res.scenario.fused and accelerometer_mode_source(res.scenario) == "oracle":
@@ -117,56 +178,170 @@ def _label(res: SimulationResult) -> str:
     return res.scenario.name + ("" if res.completed else f" ({res.end_reason})")
 
 
-def plot_run(res: SimulationResult, title: str | None = None) -> Figure:
-    """Overview of one flight: 3-D path, top and side views, errors and satellites over time."""
-    fig = Figure(figsize=(13, 8), layout="constrained")
-    gs = fig.add_gridspec(2, 3)
-    pos, ref = res.state[:, :3], res.reference[:, :3]
-    ax3 = fig.add_subplot(gs[0, 0], projection="3d")
-    ax3.plot(*ref.T, **REF_STYLE, label="desired")
-    ax3.plot(*pos.T, **TRUE_STYLE, label="actual")
-    ax3.set_xlabel("x [m]")
-    ax3.set_ylabel("y [m]")
-    ax3.set_zlabel("z [m]", labelpad=-2)
-    ax3.legend(loc="upper left", fontsize=8)
-    top = fig.add_subplot(gs[0, 1])
-    top.plot(ref[:, 0], ref[:, 1], **REF_STYLE, label="desired")
-    top.plot(pos[:, 0], pos[:, 1], **TRUE_STYLE, label="actual")
-    accel = res.mode == MODE_ACCEL
-    if accel.any():
-        top.plot(
-            np.where(accel, pos[:, 0], np.nan),
-            np.where(accel, pos[:, 1], np.nan),
-            color="tab:orange",
-            lw=2,
-            label=accel_mode_label(res),
+def _equal_3d(ax, points: np.ndarray, zoom: float = 0.9) -> None:
+    """Equal scale on the three axes of a 3-D ``ax`` around ``points`` (M, 3) [m] (NaN ignored).
+
+    Each axis spans its data (at least 1 m) and the box's sides are in proportion, so one metre
+    is as long along z as along x; ``zoom`` < 1 leaves room for the axis labels.
+    """
+    p = points[np.all(np.isfinite(points), axis=1)]
+    if p.size == 0:
+        return
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    span = np.maximum(hi - lo, max(1.0, 0.02 * float(np.max(hi - lo))))
+    mid = 0.5 * (lo + hi)
+    ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
+    ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
+    ax.set_zlim(mid[2] - span[2] / 2, mid[2] + span[2] / 2)
+    ax.set_box_aspect(tuple(span), zoom=zoom)
+
+
+def _box_faces(x0, x1, y0, y1, z0, z1) -> list[np.ndarray]:
+    """The six faces (4, 3) of an axis-aligned box [m]."""
+    c = np.array([[x, y, z] for z in (z0, z1) for y in (y0, y1) for x in (x0, x1)])
+    idx = ((0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5))
+    return [c[list(f)] for f in idx]
+
+
+def _draw_obstacles(ax3, top, side, res: SimulationResult) -> list[np.ndarray]:
+    """Buildings and bridge decks of ``scenario.world`` in the 3-D, top and side views.
+
+    Labels ``buildings`` / ``bridges`` on the first of each (for the legend). Returns the boxes'
+    corners, so the 3-D limits can include them.
+    """
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    corners = []
+    seen = set()
+    for kind, (x0, x1, y0, y1, z0, z1) in obstacles(res):
+        color = OBSTACLE_COLORS[kind]
+        label = f"{kind}s" if kind not in seen else "_nolegend_"
+        seen.add(kind)
+        faces = _box_faces(x0, x1, y0, y1, z0, z1)
+        ax3.add_collection3d(
+            Poly3DCollection(faces, facecolor=color, edgecolor="0.35", lw=0.3, alpha=0.18)
         )
-    top.set_xlabel("x [m]")
-    top.set_ylabel("y [m]")
-    top.set_title("top view")
+        top.add_patch(
+            Rectangle((x0, y0), x1 - x0, y1 - y0, fc=color, ec="0.3", lw=0.5, alpha=0.35,
+                      label=label, zorder=0)
+        )  # fmt: skip
+        side.add_patch(
+            Rectangle((x0, z0), x1 - x0, z1 - z0, fc=color, ec="0.3", lw=0.5, alpha=0.35,
+                      label="_nolegend_", zorder=0)
+        )  # fmt: skip
+        corners.append(np.array(faces).reshape(-1, 3))
+    return corners
+
+
+def _path_row(fig: Figure, gs_row, runs, res_world: SimulationResult, desired: np.ndarray,
+              titles=("3-D path", "top view (x-y)", "side view (x-z)")):  # fmt: skip
+    """The top row: 3-D path, top and side views of ``runs`` = ``[(points (N, 3), style), ...]``
+    (each style a dict of line properties with a ``label``), the desired path ``desired``
+    (N, 3) [m] and the obstacles of ``res_world``. No legend here: :func:`_figure_legend`
+    collects the labels of the 3-D and top views. Returns the three axes."""
+    ax3 = fig.add_subplot(gs_row[0], projection="3d")
+    top = fig.add_subplot(gs_row[1])
+    side = fig.add_subplot(gs_row[2])
+    ax3.plot(*desired.T, **REF_STYLE, label="desired")
+    top.plot(desired[:, 0], desired[:, 1], **REF_STYLE)
+    side.plot(desired[:, 0], desired[:, 2], **REF_STYLE)
+    for p, style in runs:
+        ax3.plot(*p.T, **style)
+        kw = {k: v for k, v in style.items() if k != "label"}
+        top.plot(p[:, 0], p[:, 1], **kw)
+        side.plot(p[:, 0], p[:, 2], **kw)
+    corners = _draw_obstacles(ax3, top, side, res_world)
+    everything = np.vstack([desired, *(p for p, _ in runs), *corners])
+    _equal_3d(ax3, everything)
+    # Seen from the south-west: the z axis and its label on the left, away from the top view.
+    ax3.view_init(elev=35, azim=-120)
+    spans = np.array([np.ptp(lim) for lim in (ax3.get_xlim(), ax3.get_ylim(), ax3.get_zlim())])
+    for axis, span in zip((ax3.xaxis, ax3.yaxis, ax3.zaxis), spans, strict=True):
+        # Fewer ticks on a short side of the box, so that its labels do not run together.
+        axis.set_major_locator(MaxNLocator(max(1, round(4 * span / spans.max()))))
+    # x along the back edge: on the front edge its label fell on its own tick labels.
+    ax3.xaxis.set_ticks_position("upper")
+    ax3.xaxis.set_label_position("upper")
+    ax3.set_xlabel("x east [m]", labelpad=10)
+    ax3.set_ylabel("y north [m]", labelpad=10)
+    ax3.zaxis.set_rotate_label(False)  # upright, read from the left
+    ax3.set_zlabel("z up [m]", rotation=90, labelpad=10)
+    ax3.tick_params(labelsize=7)
+    top.set_xlabel("x east [m]")
+    top.set_ylabel("y north [m]")
     top.set_aspect("equal", adjustable="datalim")
-    top.legend(fontsize=8)
-    side = fig.add_subplot(gs[0, 2])
-    side.plot(ref[:, 0], ref[:, 2], **REF_STYLE)
-    side.plot(pos[:, 0], pos[:, 2], **TRUE_STYLE)
-    side.set_xlabel("x [m]")
-    side.set_ylabel("z [m]")
-    side.set_title("side view")
-    err = fig.add_subplot(gs[1, 0:2])
+    side.set_xlabel("x east [m]")
+    side.set_ylabel("z up [m]")
+    for ax, t in zip((ax3, top, side), titles, strict=True):
+        ax.set_title(t, fontsize=10)
+    return ax3, top, side
+
+
+def _accel_overlay(res: SimulationResult) -> np.ndarray:
+    """True position (N, 3) [m] where the run is in accelerometer mode, NaN elsewhere."""
+    return np.where((res.mode == MODE_ACCEL)[:, None], res.state[:, :3], np.nan)
+
+
+def _flight_path_row(fig: Figure, gs_row, res: SimulationResult):
+    """Path row of one flight: desired, actual, and accelerometer mode highlighted."""
+    runs = [(res.state[:, :3], {**TRUE_STYLE, "label": "actual (truth)"})]
+    if (res.mode == MODE_ACCEL).any():
+        style = {
+            "color": BANDS["accel"][1],
+            "lw": 2.5,
+            "label": accel_mode_label(res),
+            "gid": ACCEL_PATH_GID,
+        }
+        runs.append((_accel_overlay(res), style))
+    return _path_row(fig, gs_row, runs, res, res.reference[:, :3])
+
+
+def _satellite_panel(ax, res: SimulationResult) -> None:
+    """Satellites as a step line of the fewest in each bin, their range as a band.
+
+    Bins of 1 s, or 1/80 of the flight rounded to whole seconds when longer (3 s for 220 s):
+    the simple GPS model's count changes at random every epoch."""
+    bin_s = max(1.0, round(float(res.time[-1] - res.time[0]) / 80.0))
+    edges, lo, hi = satellite_bins(res.time, res.satellites, bin_s)
+    x = edges
+    ax.stairs(hi, x, baseline=lo, fill=True, color=SATELLITE_COLOR, alpha=0.25, lw=0,
+              label=f"range in each {bin_s:g} s")  # fmt: skip
+    ax.stairs(
+        lo, x, baseline=None, color=SATELLITE_COLOR, lw=1.3, label=f"fewest in each {bin_s:g} s"
+    )
+    n_min = res.scenario.modes.min_satellites
+    ax.axhline(n_min, color="k", ls=":", lw=1, label=f"minimum for a fix ({n_min})")
+    _shade(ax, res)
+    ax.set_ylim(bottom=0, top=max(float(np.nanmax(hi)) * 1.25, n_min + 2))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("satellites in view [count]")
+    ax.set_title("satellites", fontsize=10)
+    ax.legend(fontsize=7, loc="lower left")
+
+
+def _error_panel(err, res: SimulationResult) -> None:
+    """Tracking, path and estimation errors [m] with the filter's 3 sigma and the bands."""
     t = res.time
+    pos, ref = res.state[:, :3], res.reference[:, :3]
     err.plot(
-        t, np.linalg.norm(pos[:, :2] - ref[:, :2], axis=1), lw=1, label="horizontal tracking error"
+        t,
+        np.linalg.norm(pos[:, :2] - ref[:, :2], axis=1),
+        color=ERROR_COLORS["tracking"],
+        lw=1,
+        label="horizontal tracking error",
     )
     err.plot(
         t,
         distance_to_polyline(pos, res.scenario.trajectory.knots()[1]),
+        color=ERROR_COLORS["path"],
         lw=1,
-        label="distance from path",
+        label="distance from the path",
     )
     err.plot(
         t,
         np.linalg.norm(pos - res.estimate[:, :3], axis=1),
-        lw=1,
+        color=ERROR_COLORS["estimation"],
+        lw=0.8,
         label="position estimation error",
     )
     # What the filter claims about that error: 3 sigma of the 3-D error, sqrt(trace P_pos).
@@ -176,72 +351,64 @@ def plot_run(res: SimulationResult, title: str | None = None) -> Figure:
             t,
             0.0,
             three_sigma,
-            color="0.55",
+            color=ERROR_COLORS["sigma"],
             alpha=0.3,
             lw=0,
             label="filter's 3\N{GREEK SMALL LETTER SIGMA} of that error (\N{SQUARE ROOT}trace P)",
         )
     _shade(err, res)
     err.set_xlabel("time [s]")
-    err.set_ylabel("error, distance [m]")
+    err.set_ylabel("position error, distance [m]")
     if max(line.get_ydata().max() for line in err.get_lines()) > 10.0:
         # A vehicle that flies away: keep the metre-level part readable next to the large one.
         err.set_yscale("symlog", linthresh=1.0)
+    err.set_title("errors", fontsize=10)
     if _drift_envelope(err, res):
         # Six entries: below the panel, where they cannot hide a line.
-        err.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2)
+        err.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncols=2)
     else:
-        err.legend(fontsize=8, loc="upper left")
-    err.set_title("errors (red: GPS outage, orange: accelerometer mode)")
-    sat = fig.add_subplot(gs[1, 2])
-    sat.step(t, res.satellites, where="post", color="tab:green")
-    sat.axhline(res.scenario.modes.min_satellites, color="tab:red", ls=":", lw=1)
-    _shade(sat, res)
-    sat.set_xlabel("time [s]")
-    sat.set_ylabel("satellites")
+        err.legend(fontsize=7, loc="upper left")
+
+
+def plot_run(res: SimulationResult, title: str | None = None) -> Figure:
+    """Overview of one flight: 3-D path, top and side views; errors and satellites over time."""
+    fig = Figure(figsize=FIGSIZE, layout="constrained")
+    gs = fig.add_gridspec(2, 3, height_ratios=(1.1, 1.0))
+    ax3, top, _ = _flight_path_row(fig, [gs[0, 0], gs[0, 1], gs[0, 2]], res)
+    _error_panel(fig.add_subplot(gs[1, 0:2]), res)
+    _satellite_panel(fig.add_subplot(gs[1, 2]), res)
+    _figure_legend(fig, (ax3, top), res)
     fig.suptitle(title or _label(res))
     return fig
 
 
 def plot_side_top(res: SimulationResult, title: str) -> Figure:
-    """Side (a) and top (b) views, as in the paper's Figure 9."""
-    fig = Figure(figsize=(12, 5), layout="constrained")
+    """The paper's Figure 9 in the layout of the others: the path row (3-D, top and side
+    views), then (a) positions over time, (b) the distance from the path and the satellites."""
+    fig = Figure(figsize=FIGSIZE, layout="constrained")
+    gs = fig.add_gridspec(2, 3, height_ratios=(1.1, 1.0))
+    ax3, top, _ = _flight_path_row(fig, [gs[0, 0], gs[0, 1], gs[0, 2]], res)
     pos, ref = res.state[:, :3], res.reference[:, :3]
     t = res.time
-    a = fig.add_subplot(1, 3, 1)
-    a.plot(t, ref[:, 0], **REF_STYLE)
-    a.plot(t, pos[:, 0], label="x", color="tab:blue")
-    a.plot(t, ref[:, 1], **REF_STYLE)
-    a.plot(t, pos[:, 1], label="y", color="tab:green")
-    a.plot(t, ref[:, 2], **REF_STYLE)
-    a.plot(t, pos[:, 2], label="z", color="tab:purple")
+    a = fig.add_subplot(gs[1, 0])
+    for j, (name, color) in enumerate((("x", "tab:blue"), ("y", "tab:green"), ("z", "tab:purple"))):
+        a.plot(t, ref[:, j], **{**REF_STYLE, "lw": 0.8})
+        a.plot(t, pos[:, j], color=color, lw=1.1, label=name)
     _shade(a, res)
     a.set_xlabel("time [s]")
     a.set_ylabel("position [m]")
-    a.set_title("(a) positions over time (dashed: desired)")
-    a.legend(fontsize=8)
-    b = fig.add_subplot(1, 3, 2)
-    b.plot(ref[:, 0], ref[:, 1], **REF_STYLE, label="desired")
-    b.plot(pos[:, 0], pos[:, 1], **TRUE_STYLE, label="actual")
-    accel = res.mode == MODE_ACCEL
-    b.plot(
-        np.where(accel, pos[:, 0], np.nan),
-        np.where(accel, pos[:, 1], np.nan),
-        color="tab:orange",
-        lw=2.5,
-        label=accel_mode_label(res),
-    )
-    b.set_aspect("equal", adjustable="datalim")
-    b.set_xlabel("x [m]")
-    b.set_ylabel("y [m]")
-    b.set_title("(b) top view")
-    b.legend(fontsize=8)
-    c = fig.add_subplot(1, 3, 3)
-    c.plot(t, distance_to_polyline(pos, res.scenario.trajectory.knots()[1]), color="tab:red")
+    a.set_title("(a) positions over time (dashed: desired)", fontsize=10)
+    a.legend(fontsize=7, loc="center right")
+    c = fig.add_subplot(gs[1, 1])
+    c.plot(t, distance_to_polyline(pos, res.scenario.trajectory.knots()[1]),
+           color=ERROR_COLORS["path"], lw=1, label="distance from the path")  # fmt: skip
     _shade(c, res)
+    c.set_ylim(bottom=0.0)
     c.set_xlabel("time [s]")
-    c.set_ylabel("distance from path [m]")
-    c.set_title("(c) deviation")
+    c.set_ylabel("distance from the path [m]")
+    c.set_title("(b) deviation from the path", fontsize=10)
+    _satellite_panel(fig.add_subplot(gs[1, 2]), res)
+    _figure_legend(fig, (ax3, top), res)
     fig.suptitle(title)
     return fig
 
@@ -260,8 +427,8 @@ def plot_ukf_comparison(
 ) -> Figure:
     """The paper's Figure 10: the same flight in accelerometer mode with and without the UKF.
 
-    (a)-(c) the path in accelerometer mode; (d) the drift, the horizontal distance from the
-    desired path around the accelerometer-mode window, with each run's
+    (a)-(c) the path in accelerometer mode (3-D, top, side); (d) the drift, the horizontal
+    distance from the desired path around the accelerometer-mode window, with each run's
     ``rms_path_distance_accel_m``; (e) the fluctuation, the distance from the 2 s moving average
     inside accelerometer mode, with each run's ``fluctuation_m`` (the samples that metric
     averages). The paper claims the UKF "reduces fluctuation and keeps the response close to
@@ -269,36 +436,24 @@ def plot_ukf_comparison(
     """
     from .metrics import FLUCTUATION_WINDOW_S, fluctuation_series
 
-    fig = Figure(figsize=(13, 8.5), layout="constrained")
-    gs = fig.add_gridspec(2, 6, height_ratios=(1.15, 1.0))
+    fig = Figure(figsize=FIGSIZE, layout="constrained")
+    gs = fig.add_gridspec(2, 6, height_ratios=(1.1, 1.0))
     runs = ((without_ukf, "without UKF", "tab:blue"), (with_ukf, "with UKF", "tab:green"))
     accel_any = [r.mode == MODE_ACCEL for r, _, _ in runs]
-    ref = with_ukf.reference[:, :3]
-    ax3 = fig.add_subplot(gs[0, 0:2], projection="3d")
-    top = fig.add_subplot(gs[0, 2:4])
-    side = fig.add_subplot(gs[0, 4:6])
-    for (r, label, color), acc in zip(runs, accel_any, strict=True):
-        p = np.where(acc[:, None], r.state[:, :3], np.nan)
-        ax3.plot(*p.T, color=color, lw=1, label=label)
-        top.plot(p[:, 0], p[:, 1], color=color, lw=1, label=label)
-        side.plot(p[:, 0], p[:, 2], color=color, lw=1, label=label)
     mask = accel_any[0] | accel_any[1]
-    rr = np.where(mask[:, None], ref, np.nan)
-    ax3.plot(*rr.T, **REF_STYLE)
-    top.plot(rr[:, 0], rr[:, 1], **REF_STYLE, label="desired")
-    side.plot(rr[:, 0], rr[:, 2], **REF_STYLE)
-    ax3.set_title("(a) 3-D, accelerometer mode only")
-    ax3.set_xlabel("x [m]")
-    ax3.set_ylabel("y [m]")
-    ax3.set_zlabel("z [m]")
-    ax3.set_box_aspect(None, zoom=0.85)  # room for the z label, clear of the top view
-    top.set_title("(b) top view")
-    side.set_title("(c) side view")
-    top.set_aspect("equal", adjustable="datalim")
-    for ax, (xl, yl) in ((top, ("x [m]", "y [m]")), (side, ("x [m]", "z [m]"))):
-        ax.set_xlabel(xl)
-        ax.set_ylabel(yl)
-    top.legend(fontsize=8)
+    rr = np.where(mask[:, None], with_ukf.reference[:, :3], np.nan)
+    paths = [
+        (np.where(acc[:, None], r.state[:, :3], np.nan), {"color": c, "lw": 1.2, "label": lab})
+        for (r, lab, c), acc in zip(runs, accel_any, strict=True)
+    ]
+    ax3, top, _ = _path_row(
+        fig,
+        [gs[0, 0:2], gs[0, 2:4], gs[0, 4:6]],
+        paths,
+        with_ukf,
+        rr,
+        ("(a) 3-D, accelerometer mode only", "(b) top view (x-y)", "(c) side view (x-z)"),
+    )
 
     window = _accel_window(with_ukf, without_ukf)
     drift = fig.add_subplot(gs[1, 0:3])
@@ -331,17 +486,18 @@ def plot_ukf_comparison(
             # Around the accelerometer-mode window, where the two runs differ.
             pad = 0.25 * (window[1] - window[0]) + 2.0
             ax.set_xlim(window[0] - pad, window[1] + pad)
-    drift.set_ylim(bottom=0.0)
+    drift.set_ylim(bottom=0.0, top=1.3 * drift.get_ylim()[1])  # room for the legend
     # Log: the entry transient (centimetres) and the steady jitter (millimetres) both readable.
     # Below 0.5 mm the curve only dips where the distance passes through zero: left out.
     fluct.set_yscale("log")
-    fluct.set_ylim(bottom=0.05)
+    fluct.set_ylim(bottom=0.05, top=fluct.get_ylim()[1] * 4)
     drift.set_ylabel("horizontal distance from path [m]")
-    drift.set_title("(d) drift: distance from the desired path (shaded: no GPS)")
-    drift.legend(fontsize=8, loc="upper left")
+    drift.set_title("(d) drift: distance from the desired path", fontsize=10)
+    drift.legend(fontsize=7, loc="upper left")
     fluct.set_ylabel("distance from 2 s moving average [cm]")
-    fluct.set_title("(e) fluctuation about the smoothed path, accelerometer mode")
-    fluct.legend(fontsize=8, loc="upper right")
+    fluct.set_title("(e) fluctuation about the smoothed path, accelerometer mode", fontsize=10)
+    fluct.legend(fontsize=7, loc="upper right")
+    _figure_legend(fig, (ax3, top), with_ukf, without_ukf)
     oracle = accel_mode_label(with_ukf) != "accelerometer mode"
     fig.suptitle(title + ("\n" + accel_mode_label(with_ukf) if oracle else ""))
     return fig

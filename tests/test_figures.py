@@ -1,0 +1,115 @@
+"""The matplotlib figures, checked as a reader would: nothing overlaps at the default size, every
+axis says what it shows and in what unit, each band has a legend entry and a colour no data line
+uses, the 3-D view is to scale, and the world's obstacles are drawn."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from figure_checks import legend_labels, overlapping_texts, unlabelled_axes
+from matplotlib.collections import PolyCollection
+from matplotlib.colors import to_hex
+from matplotlib.patches import Rectangle
+
+import quadnav
+from quadnav.analysis.plots import ACCEL_PATH_GID, plot_run, plot_side_top, plot_ukf_comparison
+from quadnav.analysis.style import BANDS
+
+#: Tolerance [pixels] of the overlap test (anti-aliased edges, 3-D label placement).
+PAD_PX = 3.0
+
+
+@pytest.fixture(scope="module")
+def urban():
+    return quadnav.simulate(quadnav.load_scenario("urban-delivery", {"physics.duration_s": 75.0}))
+
+
+@pytest.fixture(scope="module")
+def figures(paper_results, urban):
+    r = paper_results
+    return {
+        "fig7": plot_run(r["fig7-gps"], "Fig. 7 - GPS mode"),
+        "fig8": plot_run(r["fig8-denied-no-fallback"], "Fig. 8 - GPS denied, no fallback"),
+        "fig9": plot_side_top(r["fig9-multimode"], "Fig. 9 - multimode"),
+        "fig10": plot_ukf_comparison(r["fig10-ukf"], r["fig10-no-ukf"], "Fig. 10 - UKF"),
+        "urban": plot_run(urban),
+    }
+
+
+NAMES = ("fig7", "fig8", "fig9", "fig10", "urban")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_no_text_overlaps_at_the_default_size(figures, name):
+    assert overlapping_texts(figures[name], pad_px=PAD_PX) == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_axis_names_quantity_and_unit(figures, name):
+    assert unlabelled_axes(figures[name]) == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_same_layout_path_row_on_top(figures, name):
+    fig = figures[name]
+    three_d = [ax for ax in fig.axes if ax.name == "3d"]
+    assert len(three_d) == 1
+    titles = [ax.get_title() for ax in fig.axes]
+    assert any("top view" in t for t in titles) and any("side view" in t for t in titles)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_band_has_a_legend_entry(figures, name):
+    labels = legend_labels(figures[name])
+    for label, _ in BANDS.values():
+        assert any(lab.startswith(label) for lab in labels), label
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_band_colours_are_used_by_no_data_line(figures, name):
+    band_colors = {to_hex(c) for _, c in BANDS.values()}
+    for ax in figures[name].axes:
+        for line in ax.get_lines():
+            if line.get_gid() == ACCEL_PATH_GID:
+                continue  # the path drawn in accelerometer mode: the band's own meaning
+            assert to_hex(line.get_color()) not in band_colors, (ax.get_title(), line.get_label())
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_3d_is_equal_aspect(figures, name):
+    ax = next(a for a in figures[name].axes if a.name == "3d")
+    spans = np.array([np.ptp(lim) for lim in (ax.get_xlim(), ax.get_ylim(), ax.get_zlim())])
+    box = np.asarray(ax.get_box_aspect())
+    np.testing.assert_allclose(box / box.max(), spans / spans.max(), rtol=1e-6)
+
+
+def test_bands_follow_the_run(figures):
+    # fig9: 5 s of denial in accelerometer mode; fig7: none of the three.
+    assert any(lab.startswith(BANDS["accel"][0]) and "none" not in lab
+               for lab in legend_labels(figures["fig9"]))  # fmt: skip
+    assert all("none" in lab for lab in legend_labels(figures["fig7"])
+               if any(lab.startswith(b) for b, _ in BANDS.values()))  # fmt: skip
+
+
+def test_urban_obstacles_in_all_three_views(figures, urban):
+    fig = figures["urban"]
+    n = len(urban.scenario.world.buildings) + len(urban.scenario.world.bridges)
+    by_title = {ax.get_title(): ax for ax in fig.axes}
+    for title in ("top view (x-y)", "side view (x-z)"):
+        rects = [p for p in by_title[title].patches if isinstance(p, Rectangle)]
+        assert len(rects) == n, title
+    ax3 = next(a for a in fig.axes if a.name == "3d")
+    assert sum(isinstance(c, PolyCollection) for c in ax3.collections) == n
+    assert {"buildings", "bridges"} <= set(legend_labels(fig))
+
+
+def test_satellites_of_the_simple_model_are_a_step_line(figures, paper_results):
+    res = paper_results["fig7-gps"]
+    assert len(np.unique(res.satellites)) > 2  # the count changes at random every epoch
+    ax = next(a for a in figures["fig7"].axes if a.get_title() == "satellites")
+    steps = [p for p in ax.patches if p.get_label().startswith("fewest in each")]
+    assert len(steps) == 1
+    levels = steps[0].get_path().vertices[:, 1]
+    changes = np.count_nonzero(np.diff(levels))
+    epochs = res.time[-1] * res.scenario.gps.rate_hz
+    assert changes < 0.05 * epochs
