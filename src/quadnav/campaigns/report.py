@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import textwrap
 import tomllib
 import warnings
 from collections import Counter
@@ -260,24 +261,28 @@ def plot_escape_time(res: CampaignResults, threshold_m: float = ESCAPE_THRESHOLD
     axes = np.atleast_1d(axes)
     ax = axes[0]
     colors = _colors(len(c.points))
+    never = []
     for point, color in zip(c.points, colors, strict=False):
         t = res.columns[col][res.point_rows(point.index)].astype(float)
         if t.size == 0:
             continue
         esc = np.sort(t[np.isfinite(t)])
         frac = esc.size / t.size
-        label = f"{_point_label(c, point)} ({frac:.0%} escape)"
-        if esc.size:
-            ys = np.arange(1, esc.size + 1) / t.size
-            ax.step(
-                np.concatenate([[0.0], esc]),
-                np.concatenate([[0.0], ys]),
-                where="post",
-                color=color,
-                label=label,
-            )
-        else:
-            ax.plot([], [], color=color, label=label)
+        if not esc.size:
+            # A curve on y = 0 hides under the others: named once below instead.
+            never.append(_point_label(c, point))
+            continue
+        ys = np.arange(1, esc.size + 1) / t.size
+        ax.step(
+            np.concatenate([[0.0], esc]),
+            np.concatenate([[0.0], ys]),
+            where="post",
+            color=color,
+            label=f"{_point_label(c, point)} ({frac:.0%} escape)",
+        )
+    if never:
+        text = f"no run beyond {threshold_m:g} m: " + "; ".join(never)
+        ax.plot([], [], ls="none", label=textwrap.fill(text, 48))
     ax.set_xlabel("time after the outage starts [s]")
     ax.set_ylabel(f"fraction of runs beyond {threshold_m:g} m")
     ax.set_ylim(-0.02, 1.02)
@@ -326,11 +331,49 @@ def _colors(n: int):
     return [cmap(i % cmap.N) for i in range(max(n, 1))]
 
 
+#: Axis labels in words for the usual metrics and sweep parameters (unit in brackets).
+AXIS_LABELS = {
+    "gps.denial.duration_s": "GPS outage duration [s]",
+    "gps.denial.start_s": "GPS outage start [s]",
+    "max_deviation_denial_m": "largest deviation from the path, outage + 10 s [m]",
+    "max_path_deviation_m": "largest deviation from the path [m]",
+    "position_error_end_of_outage_m": "position error at the end of the outage [m]",
+    "rms_horizontal_tracking_error_m": "RMS horizontal tracking error [m]",
+    "max_horizontal_tracking_error_m": "largest horizontal tracking error [m]",
+    "rms_estimation_error_m": "RMS position estimation error [m]",
+    "max_estimation_error_m": "largest position estimation error [m]",
+    "time_in_accelerometer_mode_s": "time in accelerometer mode [s]",
+    "escape_time_s": "escape time (deviation > 5 m) [s]",
+    "fluctuation_m": "fluctuation about the smoothed path [m]",
+    "rms_path_distance_accel_m": "RMS distance from the path in accelerometer mode [m]",
+    "motor_saturation_fraction": "share of control steps with a motor on a limit",
+    "flight_time_s": "flight time [s]",
+    "wind.mean_world_mps": "mean wind [m/s]",
+    "wind.wind_speed_20ft_mps": "wind speed at 20 ft [m/s]",
+}
+_UNITS = (
+    ("_mps", "m/s"),
+    ("_hz", "Hz"),
+    ("_deg", "deg"),
+    ("_rad", "rad"),
+    ("_s", "s"),
+    ("_m", "m"),
+)
+
+
 def _axis_label(name: str) -> str:
-    for suffix, unit in (("_s", "s"), ("_m", "m"), ("_mps", "m/s"), ("_hz", "Hz")):
-        if name.endswith(suffix):
-            return f"{name} [{unit}]"
-    return name
+    """Words and a unit for a metric or a dotted scenario field: ``gps.denial.duration_s`` ->
+    ``GPS outage duration [s]``; otherwise the last part with spaces for underscores and the
+    unit suffix turned into ``[unit]`` (``max_speed_radps`` stays as it is, no unit doubled)."""
+    if name in AXIS_LABELS:
+        return AXIS_LABELS[name]
+    if name.startswith("escape_time_") and name.endswith("m_s"):
+        return f"escape time (deviation > {name[len('escape_time_') : -3]} m) [s]"
+    leaf = name.rsplit(".", 1)[-1]
+    for suffix, unit in _UNITS:
+        if leaf.endswith(suffix):
+            return f"{leaf[: -len(suffix)].replace('_', ' ')} [{unit}]"
+    return leaf.replace("_", " ")
 
 
 # --------------------------------------------------------------------------------------------
@@ -344,9 +387,13 @@ def _fmt(v: Any) -> str:
 
 
 def _band(row: dict[str, Any], m: str) -> str:
-    if row.get(f"{m}_n", 0) == 0:
+    """``median [p5, p95] (n=N)``; a single value with ``(n=1)``; ``-`` without values."""
+    n = row.get(f"{m}_n", 0)
+    if n == 0:
         return "-"
-    return f"{_fmt(row[m + '_median'])} [{_fmt(row[m + '_p5'])}, {_fmt(row[m + '_p95'])}]"
+    if n == 1:
+        return f"{_fmt(row[m + '_median'])} (n=1)"
+    return f"{_fmt(row[m + '_median'])} [{_fmt(row[m + '_p5'])}, {_fmt(row[m + '_p95'])}] (n={n})"
 
 
 def _markdown(res: CampaignResults, rows: list[dict[str, Any]], threshold_m: float) -> str:
@@ -357,7 +404,9 @@ def _markdown(res: CampaignResults, rows: list[dict[str, Any]], threshold_m: flo
     lines = [f"# Campaign {c.name}", ""] + ([c.description, ""] if c.description else [])
     lines += [
         f"{res.n_rows} runs ({state}); {c.n_points} grid points x {c.seeds_per_point} seeds; "
-        f"campaign seed {c.seed}. Cells: median [5th, 95th percentile] over a point's runs.",
+        f"campaign seed {c.seed}. Cells: median [5th, 95th percentile] over a point's runs "
+        "(n = the runs with a value: an escape time only for runs that escaped; with n = 1 the "
+        "value alone).",
         "",
     ]
     head = ["point", *params, "runs", "completed", "crashed"]
