@@ -213,6 +213,7 @@ def path_figure(res: SimulationResult):
             )
     fig.update_scenes(
         aspectmode="data",
+        camera_eye={"x": -1.5, "y": -1.5, "z": 1.0},  # from the south-west, as the PNGs
         xaxis_title="x east [m]",
         yaxis_title="y north [m]",
         zaxis_title="z up [m]",
@@ -391,7 +392,7 @@ def timeline_figure(res: SimulationResult):
             x=[t[0], t[-1]],
             y=[res.scenario.modes.min_satellites] * 2,
             mode="lines",
-            line={"color": BANDS["outage"][1], "dash": "dot", "width": 1},
+            line={"color": "black", "dash": "dot", "width": 1},
             name=f"minimum for a fix ({res.scenario.modes.min_satellites})",
         ),
         row=2,
