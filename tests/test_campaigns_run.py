@@ -268,7 +268,12 @@ def test_report_tables_and_figures(reference, tmp_path, capsys):
     dest = tmp_path / "rep"
     assert main(["campaign-report", str(reference), "--out", str(dest)]) == 0
     names = sorted(p.name for p in dest.iterdir())
-    assert names == ["deviation_vs_outage.png", "escape_time.png", "summary.csv", "summary.md"]
+    from quadnav.analysis.report import report_available
+
+    html = ["report.html"] if report_available() else []
+    assert names == sorted(
+        ["deviation_vs_outage.png", "escape_time.png", "summary.csv", "summary.md", *html]
+    )
     for png in ("deviation_vs_outage.png", "escape_time.png"):
         assert (dest / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     import csv

@@ -188,3 +188,43 @@ def test_report_renders_in_headless_chromium(urban, tmp_path):
     assert img.shape == (2400, 1400)
     assert img.std() > 10.0  # not blank
     assert (img < 128).mean() > 0.005  # some ink: lines, text
+
+
+@pytest.mark.skipif(chromium() is None, reason="no Chromium on the PATH (apt-get install chromium)")
+def test_campaign_page_renders_in_headless_chromium(tmp_path):
+    from quadnav.campaigns.html import write_campaign_html
+    from quadnav.campaigns.report import CampaignResults, _markdown, summarize
+    from quadnav.campaigns.spec import campaign_from_dict
+
+    campaign = campaign_from_dict(
+        {
+            "name": "fake",
+            "scenario": "fig9-multimode",
+            "seeds_per_point": 2,
+            "metrics": ["max_deviation_denial_m", "escape_time_s"],
+            "escape_thresholds_m": [5.0],
+            "grid": {"gps": {"denial": {"duration_s": [5.0, 10.0, 20.0]}}},
+        }
+    )
+    n = campaign.n_runs
+    res = CampaignResults(
+        campaign,
+        {
+            "index": np.arange(n),
+            "point": np.arange(n) // 2,
+            "end_reason": np.array(["completed"] * n, dtype=object),
+            "max_deviation_denial_m": np.linspace(1.0, 30.0, n),
+            "escape_time_5m_s": np.array([np.nan, np.nan, np.nan, 4.0, 2.0, 3.0]),
+        },
+        complete=True,
+    )
+    md = _markdown(res, summarize(res), 5.0)
+    page = write_campaign_html(res, md, tmp_path / "report.html", "max_deviation_denial_m")
+    proc = run_chromium(page.resolve().as_uri(), tmp_path / "profile", "--dump-dom")
+    assert proc.returncode == 0 and js_errors(proc.stderr) == [], proc.stderr[-2000:]
+    dom = proc.stdout
+    assert re.search(r'<div id="qn-errors"></div>', dom)
+    assert re.search(r'<div id="qn-campaign" class="[^"]*js-plotly-plot', dom)
+    legend = set(re.findall(r'class="legendtext"[^>]*data-unformatted="([^"]*)"', dom))
+    assert "all (median)" in legend, legend
+    assert "GPS outage duration [s]" in dom

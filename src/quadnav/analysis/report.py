@@ -615,7 +615,8 @@ def _events_html(res: SimulationResult, limit: int = 500) -> str:
     return f"<table><tr><th>t [s]</th><th>kind</th><th>what</th></tr>{rows}</table>{note}"
 
 
-def _page(title: str, body: str) -> str:
+def page(title: str, body: str) -> str:
+    """A whole HTML document around ``body``: the style sheet and the JavaScript error trap."""
     return (
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
         f"<title>{html.escape(title)}</title><style>{_CSS}</style>{_ERROR_TRAP}</head>"
@@ -662,7 +663,7 @@ Click a legend entry to hide or show it (greyed entries start hidden). One logge
 <details><summary>scenario.toml (resolved; loading it gives the same scenario)</summary>
 <pre>{html.escape(sc.to_toml())}</pre></details>
 """
-    return _page(title, body)
+    return page(title, body)
 
 
 def write_report(res: SimulationResult, path: str | Path, title: str | None = None) -> Path:
@@ -684,5 +685,5 @@ def write_index(
     )
     body = f"<h1>{html.escape(title)}</h1><ul>{items}</ul>{extra_html}"
     path = Path(path)
-    path.write_text(_page(title, body), encoding="utf-8")
+    path.write_text(page(title, body), encoding="utf-8")
     return path

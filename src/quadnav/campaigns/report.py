@@ -437,7 +437,8 @@ def _markdown(res: CampaignResults, rows: list[dict[str, Any]], threshold_m: flo
 def write_report(
     out: str | Path, report_dir: str | Path | None = None, threshold_m: float = ESCAPE_THRESHOLD_M
 ) -> list[Path]:
-    """Write ``summary.csv``, ``summary.md``, ``deviation_vs_outage.png``, ``escape_time.png``.
+    """Write ``summary.csv``, ``summary.md``, ``deviation_vs_outage.png``, ``escape_time.png``
+    and, with Plotly installed, the interactive ``report.html``.
 
     Into ``report_dir`` (default ``out/report``); a partial campaign is reported as such.
     Returns the paths written.
@@ -461,7 +462,8 @@ def write_report(
             w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
     written.append(p)
     p = dest / "summary.md"
-    p.write_text(_markdown(res, rows, threshold_m), encoding="utf-8")
+    md = _markdown(res, rows, threshold_m)
+    p.write_text(md, encoding="utf-8")
     written.append(p)
     for name, fig in (
         ("deviation_vs_outage.png", plot_metric_vs_parameter(res)),
@@ -473,4 +475,12 @@ def write_report(
         fig.savefig(p, dpi=110)
         plt.close(fig)
         written.append(p)
+    from ..analysis.report import report_available
+
+    if report_available():  # the interactive page, when Plotly is installed
+        from .html import write_campaign_html
+
+        written.append(
+            write_campaign_html(res, md, dest / "report.html", DEVIATION_METRIC, threshold_m)
+        )
     return written

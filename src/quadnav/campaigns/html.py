@@ -1,0 +1,173 @@
+"""The campaign report as one interactive HTML page (``report/report.html``), with Plotly.
+
+The same content as the PNGs and ``summary.md`` of :mod:`quadnav.campaigns.report`: the
+deviation against the swept parameter (median and 5-95 % band per curve, the 5 m threshold),
+the probability of escaping, and the summary table. Hover a point for its values; the page
+embeds plotly.js and opens offline.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.metrics import ESCAPE_THRESHOLD_M
+from ..analysis.report import page
+
+
+def _curves(res, metric: str, x_path: str):
+    """``[(label, xs, median, p5, p95), ...]`` per curve of ``res.series()``, sorted by x."""
+    from .report import _stats
+
+    c = res.campaign
+    out = []
+    for label, points in res.series()[1].items():
+        rows = []
+        for p in points:
+            st = _stats(res.columns[metric][res.point_rows(p)])
+            rows.append((c.point_values(c.points[p])[x_path], st["median"], st["p5"], st["p95"]))
+        rows.sort(key=lambda r: r[0])
+        xs, med, lo, hi = (np.asarray(v, dtype=float) for v in zip(*rows, strict=True))
+        out.append((label, xs, med, lo, hi))
+    return out
+
+
+def campaign_figure(res, metric: str, threshold_m: float = ESCAPE_THRESHOLD_M):
+    """Two panels sharing the x axis: ``metric`` against the swept parameter, and the share of
+    runs that escaped beyond ``threshold_m``. None without a numeric sweep."""
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+
+    from .report import _axis_label, _colors
+
+    x_path, groups = res.series()
+    if x_path is None or metric not in res.columns:
+        return None
+    col = res.escape_column(threshold_m)
+    fig = make_subplots(
+        rows=1,
+        cols=2,
+        subplot_titles=(f"{_axis_label(metric)}: median and 5-95 %", "probability of escaping"),
+        horizontal_spacing=0.1,
+    )
+    colors = _colors(len(groups))
+    for (label, xs, med, lo, hi), rgba in zip(_curves(res, metric, x_path), colors, strict=False):
+        color = "rgb({:.0f},{:.0f},{:.0f})".format(*(255 * np.asarray(rgba[:3])))
+        band = color.replace("rgb", "rgba").replace(")", ",0.2)")
+        fig.add_trace(
+            go.Scatter(
+                x=xs,
+                y=hi,
+                mode="lines",
+                line={"width": 0},
+                legendgroup=label,
+                showlegend=False,
+                hoverinfo="skip",
+            ),
+            row=1,
+            col=1,
+        )
+        fig.add_trace(
+            go.Scatter(
+                x=xs,
+                y=lo,
+                mode="lines",
+                line={"width": 0},
+                fill="tonexty",
+                fillcolor=band,
+                legendgroup=label,
+                name=f"{label} (5-95 %)",
+            ),
+            row=1,
+            col=1,
+        )
+        fig.add_trace(
+            go.Scatter(
+                x=xs,
+                y=med,
+                mode="lines+markers",
+                line={"color": color},
+                legendgroup=label,
+                name=f"{label} (median)",
+            ),
+            row=1,
+            col=1,
+        )
+        ps = []
+        c = res.campaign
+        for p in groups[label]:
+            t = res.columns[col][res.point_rows(p)].astype(float)
+            ps.append(
+                (c.point_values(c.points[p])[x_path], np.isfinite(t).mean() if t.size else math.nan)
+            )
+        ps.sort(key=lambda r: r[0])
+        fig.add_trace(
+            go.Scatter(
+                x=[a for a, _ in ps],
+                y=[b for _, b in ps],
+                mode="lines+markers",
+                line={"color": color, "dash": "dot"},
+                legendgroup=label,
+                name=f"{label}: P(escape)",
+                showlegend=False,
+            ),
+            row=1,
+            col=2,
+        )
+    fig.add_hline(
+        y=threshold_m,
+        line={"color": "#666", "dash": "dash"},
+        row=1,
+        col=1,
+        annotation_text=f"{threshold_m:g} m escape threshold",
+    )
+    fig.update_xaxes(title_text=_axis_label(x_path))
+    fig.update_yaxes(title_text=_axis_label(metric), row=1, col=1)
+    fig.update_yaxes(
+        title_text=f"P(deviation > {threshold_m:g} m)", range=[-0.02, 1.02], row=1, col=2
+    )
+    fig.update_layout(height=520, margin={"l": 10, "r": 10, "t": 40, "b": 10})
+    return fig
+
+
+def _markdown_table_html(md: str) -> str:
+    """The first Markdown table of ``md`` as an HTML table (cells escaped)."""
+    rows = [ln for ln in md.splitlines() if ln.startswith("|")]
+    if len(rows) < 2:
+        return ""
+    cells = [[html.escape(c.strip()) for c in r.strip("|").split("|")] for r in rows]
+    head = "".join(f"<th>{c}</th>" for c in cells[0])
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in cells[2:])
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def write_campaign_html(res, summary_md: str, path: str | Path, metric: str,
+                        threshold_m: float = ESCAPE_THRESHOLD_M) -> Path:  # fmt: skip
+    """Write the campaign's interactive page to ``path``; needs Plotly."""
+    fig = campaign_figure(res, metric, threshold_m)
+    c = res.campaign
+    state = "complete" if res.complete else f"PARTIAL: {res.n_rows} of {c.n_runs} runs"
+    plot = (
+        fig.to_html(
+            full_html=False,
+            include_plotlyjs=True,
+            div_id="qn-campaign",
+            config={"displaylogo": False},
+        )
+        if fig is not None
+        else "<p>No numeric parameter varies: no curve to draw.</p>"
+    )
+    main_table = summary_md.split("\n## ")[0]
+    body = (
+        f"<h1>Campaign {html.escape(c.name)}</h1><p class='meta'>{html.escape(c.description)}</p>"
+        f"<p class='meta'>{res.n_rows} runs ({html.escape(state)}); {c.n_points} grid points x "
+        f"{c.seeds_per_point} seeds; campaign seed {c.seed}.</p>{plot}"
+        f"<h2>Summary</h2><p class='meta'>median [5th, 95th percentile] (n = runs with a value)"
+        f"</p>{_markdown_table_html(main_table)}"
+    )
+    path = Path(path)
+    path.write_text(page(f"Campaign {c.name}", body), encoding="utf-8")
+    return path
