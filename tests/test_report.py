@@ -228,3 +228,29 @@ def test_campaign_page_renders_in_headless_chromium(tmp_path):
     legend = set(re.findall(r'class="legendtext"[^>]*data-unformatted="([^"]*)"', dom))
     assert "all (median)" in legend, legend
     assert "GPS outage duration [s]" in dom
+
+
+def test_compare_writes_a_page_with_every_run(tmp_path, capsys):
+    from quadnav.cli.main import main
+
+    f = tmp_path / "short.toml"
+    f.write_text(
+        'name = "short"\n[physics]\nduration_s = 30.0\n[gps.denial]\nstart_s = 22.0\n'
+        "duration_s = 3.0\n"
+    )
+    out = tmp_path / "cmp"
+    argv = ["compare", str(f), "--seeds", "2", "--strategies", "paper-switching", "--out", str(out)]
+    assert main(argv) == 0
+    assert "compare.html" in capsys.readouterr().out
+    page = out / "compare.html"
+    text = page.read_text(encoding="utf-8")
+    assert "paper-switching, seed 0" in text and "paper-switching, seed 1" in text
+    if chromium() is None:
+        pytest.skip("no Chromium on the PATH (apt-get install chromium): page not opened")
+    proc = run_chromium(page.resolve().as_uri(), tmp_path / "profile", "--dump-dom")
+    assert proc.returncode == 0 and js_errors(proc.stderr) == [], proc.stderr[-2000:]
+    dom = proc.stdout
+    assert re.search(r'<div id="qn-errors"></div>', dom)
+    legend = set(re.findall(r'class="legendtext"[^>]*data-unformatted="([^"]*)"', dom))
+    assert {"paper-switching, seed 0", "paper-switching, seed 1"} <= legend, legend
+    assert any(t.startswith("GPS outage") for t in legend), legend

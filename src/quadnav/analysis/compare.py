@@ -144,8 +144,13 @@ def compare(
     strategies: tuple[str, ...] = STRATEGIES,
     seeds: tuple[int, ...] = (0, 1, 2),
     progress=None,
+    on_run=None,
 ) -> list[dict[str, Any]]:
     """One row per strategy: means over the seeds of each run's metrics (see ``COLUMNS``).
+
+    ``on_run(strategy, seed, result)``, if given, sees each flight's
+    :class:`~quadnav.sim.results.SimulationResult` before it is dropped (the HTML comparison
+    keeps what it draws from it).
 
     ``max_path_deviation_m`` is the largest over all seeds (the worst case); the others are
     means. A strategy needs its inputs: the fused ones an ``[imu]`` part, which is set to the
@@ -170,6 +175,8 @@ def compare(
             ms.append(m)
             rejections.append(sum(e.kind == "gnss_rejected" for e in res.events))
             failsafe.append(float(np.count_nonzero(res.mode == 2)) / sc.log.rate_hz)
+            if on_run:
+                on_run(strategy, seed, res)
             if progress:
                 progress(strategy, seed)
         rows.append(

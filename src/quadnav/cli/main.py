@@ -21,7 +21,7 @@ from typing import Any
 
 from .. import __version__
 from ..validation import ScenarioError
-from .report import write_reproduce_index, write_run_report
+from .report import keep_trace, write_compare_report, write_reproduce_index, write_run_report
 
 #: The paper's experiments, in the order ``reproduce`` runs them.
 PAPER_EXPERIMENTS = (
@@ -227,8 +227,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
         done[0] += 1
         print(f"[{done[0]}/{total}] {strategy} seed {seed}", file=sys.stderr)
 
+    traces = None if args.no_report else []
     with _Staged(Path(args.out)) as tmp:
-        rows = compare(sc, tuple(args.strategies), seeds, progress=tick)
+        rows = compare(sc, tuple(args.strategies), seeds, progress=tick, on_run=keep_trace(traces))
         table = markdown_table(rows)
         (tmp / "compare.md").write_text(
             f"# {sc.name}: strategies on seeds {seeds[0]}..{seeds[-1]}\n\n" + table,
@@ -240,11 +241,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
             for r in rows:
                 w.writerow([r[c] for c in COLUMNS])
         _write_json(tmp / "compare.json", {"scenario": sc.name, "seeds": list(seeds), "rows": rows})
+        page = write_compare_report(sc.name, traces, rows, COLUMNS, tmp / "compare.html")
     print(table, end="")
     for r in rows:
         if r["note"]:
             print(f"note: {r['strategy']}: {r['note']}")
-    print(f"wrote {args.out}/compare.md, compare.csv, compare.json")
+    print(
+        f"wrote {args.out}/compare.md, compare.csv, compare.json"
+        + (", compare.html" if page else "")
+    )
     return 0
 
 
@@ -374,6 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="number of seeds, from the scenario's seed on (default 3)",
     )
     s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--no-report", action="store_true", help="skip compare.html")
     s.set_defaults(func=cmd_compare)
     s = sub.add_parser(
         "consistency", help="Monte Carlo NEES/NIS of the filter against chi-square bounds"

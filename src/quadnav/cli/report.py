@@ -47,3 +47,30 @@ def write_reproduce_index(
         for f in figures
     )
     return write_index(entries, out / "index.html", "quadnav: the paper's experiments", figs)
+
+
+def keep_trace(traces: list | None):
+    """An ``on_run`` callback for :func:`quadnav.analysis.compare.compare` that appends each
+    run's :class:`~quadnav.analysis.compare_report.RunTrace` to ``traces`` (None: no callback,
+    also without Plotly)."""
+    from ..analysis.report import report_available
+
+    if traces is None or not report_available():
+        return None
+    from ..analysis.compare_report import RunTrace
+
+    return lambda strategy, seed, res: traces.append(RunTrace.of(strategy, seed, res))
+
+
+def write_compare_report(name: str, traces, rows, columns, path: Path) -> Path | None:
+    """Write ``compare.html``; None with ``traces`` None (``--no-report``) or without Plotly."""
+    from ..analysis.report import report_available
+
+    if traces is None:
+        return None
+    if not report_available():
+        print(MISSING.replace("report.html", "compare.html"), file=sys.stderr)
+        return None
+    from ..analysis.compare_report import write_compare_html
+
+    return write_compare_html(name, traces, rows, columns, path)
