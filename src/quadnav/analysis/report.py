@@ -88,7 +88,7 @@ def report_available() -> bool:
 # ------------------------------------------------------------------------------ data helpers
 def _stride(n: int, max_points: int = MAX_POINTS) -> int:
     """Step between drawn samples so that at most ``max_points`` of ``n`` are drawn."""
-    return max(1, math.ceil(n / max_points))
+    return max(1, math.ceil((n - 1) / max_points))  # 12,001 samples of 120 s: every 3rd
 
 
 def box_faces(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float):
@@ -213,7 +213,10 @@ def path_figure(res: SimulationResult):
             )
     fig.update_scenes(
         aspectmode="data",
-        camera_eye={"x": -1.5, "y": -1.5, "z": 1.0},  # from the south-west, as the PNGs
+        # From the south-west, as the PNGs; the centre moved so the z title on the left of the
+        # box stays inside the scene (it was clipped at the scene's edge).
+        camera_eye={"x": -2.0, "y": -2.0, "z": 1.3},
+        camera_center={"x": -0.15, "y": 0.15, "z": -0.05},
         xaxis_title="x east [m]",
         yaxis_title="y north [m]",
         zaxis_title="z up [m]",
