@@ -22,6 +22,7 @@ from quadnav.campaigns.report import (
     summarize,
 )
 from quadnav.campaigns.spec import campaign_from_dict
+from quadnav.navigation.modes import MODE_ACCEL
 
 #: Tolerance [pixels] of the overlap test (anti-aliased edges, 3-D label placement).
 PAD_PX = 3.0
@@ -176,3 +177,29 @@ def test_summary_shows_n_and_no_percentiles_for_one_value():
     assert "(n=2)" in text
     row = next(line for line in text.splitlines() if line.startswith("| 1 |"))
     assert row.rstrip(" |").endswith("4 (n=1)")  # one escaped run: its value, and n
+
+
+def test_accel_formulations_figure_reads_and_shows_the_covariance_claims(paper_results):
+    """reproduce's fig9-formulations.png: labelled, nothing overlapping, the bands named, and
+    the two formulations' 3-sigma curves diverge in the outage (inertial grows, paper shrinks)."""
+    from quadnav.analysis.plots import plot_accel_formulations
+
+    sc = paper_results["fig9-multimode"].scenario
+    paper = quadnav.simulate(
+        sc.with_overrides({"estimator.accelerometer_update": "paper"}), seed=sc.seed
+    )
+    fig = plot_accel_formulations(paper_results["fig9-multimode"], paper, "formulations")
+    assert overlapping_texts(fig, pad_px=PAD_PX) == []
+    assert unlabelled_axes(fig) == []
+    labels = legend_labels(fig)
+    assert all(any(BANDS[k][0] in lab for lab in labels) for k in BANDS)
+    inertial_res = paper_results["fig9-multimode"]
+    t_acc = inertial_res.time[inertial_res.mode == MODE_ACCEL]
+    growth = {}
+    for line in fig.axes[0].get_lines():
+        if "3σ" in line.get_label():
+            t, y = line.get_xdata(), line.get_ydata()
+            start, end = np.searchsorted(t, [t_acc[0], t_acc[-1]])
+            growth["inertial" if "inertial" in line.get_label() else "paper"] = y[end] / y[start]
+    assert growth["inertial"] > 2.0  # the covariance grows with the inertial error
+    assert growth["paper"] < 1.0  # re-fusing its own estimate: it shrinks while the error grows

@@ -501,3 +501,56 @@ def plot_ukf_comparison(
     oracle = accel_mode_label(with_ukf) != "accelerometer mode"
     fig.suptitle(title + ("\n" + accel_mode_label(with_ukf) if oracle else ""))
     return fig
+
+
+#: Line colours of the two accelerometer-mode formulations (no band colour among them).
+FORMULATION_COLORS = {"inertial": "#1f77b4", "paper": "#9467bd"}
+
+
+def plot_accel_formulations(
+    inertial: SimulationResult, paper: SimulationResult, title: str, margin_s: float = 3.0
+) -> Figure:
+    """One flight, the paper UKF's two accelerometer-mode formulations side by side.
+
+    ``inertial`` (the shipped default): the accelerometer drives the translational prediction
+    and the covariance grows with the inertial error. ``paper`` (eq. 33 as written): the
+    dead-reckoned position, the filter's own estimate carried forward, is fused as an
+    independent fix every step, so the covariance shrinks while the error grows. (a) the
+    position estimation error |truth - estimate| [m] and the filter's 3-sigma sqrt(trace P_pos)
+    [m] of each; (b) the position NEES (3 dof) with the single-run 95 % chi-square bounds,
+    around the accelerometer-mode window +- ``margin_s`` [s].
+    """
+    from ..navigation.consistency import chi2_bounds
+
+    fig = Figure(figsize=(12.0, 6.5), layout="constrained")
+    ax_err, ax_nees = fig.subplots(2, 1, sharex=True)
+    window = _accel_window(inertial, paper)
+    lo, hi = (window[0] - margin_s, window[1] + margin_s) if window else (0.0, inertial.time[-1])
+    for key, res in (("inertial", inertial), ("paper", paper)):
+        m = (res.time >= lo) & (res.time <= hi)
+        t, color = res.time[m], FORMULATION_COLORS[key]
+        name = f'"{key}"' + (" (default)" if key == "inertial" else " (literal eq. 33)")
+        err = np.linalg.norm(res.estimate[m, 0:3] - res.state[m, 0:3], axis=1)
+        sigma3 = 3.0 * np.sqrt(res.covariance_diag[m, 0:3].sum(axis=1))
+        ax_err.plot(t, err, color=color, lw=1.2, label=f"{name}: estimation error")
+        ax_err.plot(t, sigma3, color=color, lw=1.0, ls="--", label=f"{name}: filter's 3σ")
+        ax_nees.plot(t, res.nees[m, 0], color=color, lw=1.0, label=name)
+    for ax in (ax_err, ax_nees):
+        _shade(ax, inertial)
+    b_lo, b_hi = chi2_bounds(3, 1)
+    ax_nees.axhline(b_lo, color="k", ls=":", lw=0.9, label="95 % χ² bounds, 3 dof, one run")
+    ax_nees.axhline(b_hi, color="k", ls=":", lw=0.9, label="_nolegend_")
+    ax_nees.set_yscale("log")
+    ax_err.set_ylabel("position error, distance [m]")
+    ax_nees.set_ylabel("position NEES (3 dof)")
+    for ax in (ax_err, ax_nees):
+        ax.set_xlabel("time [s]")
+        ax.tick_params(labelbottom=True)
+    ax_err.set_title("(a) error and what the filter claims about it", loc="left")
+    ax_nees.set_title("(b) normalised estimation error squared", loc="left")
+    outside = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 8}
+    ax_err.legend(**outside)
+    ax_nees.legend(handles=ax_nees.get_legend_handles_labels()[0] + band_handles(inertial),
+                   **outside)  # fmt: skip
+    fig.suptitle(f"{title}\n{accel_mode_label(inertial)}", fontsize=11)
+    return fig

@@ -33,6 +33,10 @@ PAPER_EXPERIMENTS = (
 )
 
 
+#: ``reproduce``'s extra run: Fig. 9 with ``estimator.accelerometer_update = "paper"``.
+FIG9_PAPER_UPDATE = "fig9-multimode-paper-update"
+
+
 class UsageError(Exception):
     """A command-line mistake; printed as one line, exit status 2."""
 
@@ -166,11 +170,21 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    from ..analysis.plots import plot_run, plot_side_top, plot_ukf_comparison
+    from ..analysis.plots import (
+        plot_accel_formulations,
+        plot_run,
+        plot_side_top,
+        plot_ukf_comparison,
+    )
     from ..sim.loop import simulate
     from ..sim.scenarios import load_scenario
 
     scenarios = {n: load_scenario(n) for n in PAPER_EXPERIMENTS}
+    # Fig. 9 once more with the paper's literal accelerometer-mode update (eq. 33: the
+    # dead-reckoned position fused as a fix), beside the shipped "inertial" formulation.
+    scenarios[FIG9_PAPER_UPDATE] = scenarios["fig9-multimode"].with_overrides(
+        {"name": FIG9_PAPER_UPDATE, "estimator.accelerometer_update": "paper"}
+    )
     out = Path(args.out)
     results = {}
     with _Staged(out) as tmp:
@@ -197,6 +211,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                 results["fig10-no-ukf"],
                 "Fig. 10 - 30 s in accelerometer mode, with and without the UKF",
             ),
+            "fig9-formulations.png": plot_accel_formulations(
+                results["fig9-multimode"],
+                results[FIG9_PAPER_UPDATE],
+                "Fig. 9, accelerometer mode: the shipped formulation and the paper's literal one",
+            ),
         }
         for fname, fig in figs.items():
             fig.savefig(tmp / fname, dpi=110)
@@ -205,7 +224,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         descriptions = {n: r.scenario.description for n, r in results.items()}
         index = None if args.no_report else write_reproduce_index(tmp, descriptions, list(figs))
     print(
-        f"wrote {out}/summary.json, fig7.png ... fig10.png"
+        f"wrote {out}/summary.json, fig7.png ... fig10.png, fig9-formulations.png"
         + ("" if index is None else ", index.html")
         + " and one folder per experiment"
     )
