@@ -1,13 +1,19 @@
-"""Attitude consistency of the fused EKF at hover: a replay with a known truth.
+"""Attitude consistency of the fused filters at hover: a replay with a known truth.
 
 At hover a body-x accelerometer bias b_x and a pitch error are indistinguishable (the nonlinear
 set of states consistent with the data is the curve ``b(eta) = f - R(eta)^T g``), so no filter
-should learn the tilt beyond its prior combination with the bias. The EKF, linearised at its
-own estimate, does: the coupling of the horizontal bias into the very precisely observed
-vertical channel, ``dv_z/db_x = sin(theta_hat)``, turns with every correction of the tilt
-estimate, and the filter gains information along a direction that is unobservable (the EKF
-observability mismatch of Huang, Mourikis and Roumeliotis, IJRR 2010; Hesch et al., IJRR 2014).
-The same filter with its Jacobian evaluated at the truth is consistent on this data.
+should learn the tilt beyond its prior combination with the bias. An EKF on Euler angles and
+body-frame biases, linearised at its own estimate, does: the coupling of the horizontal bias
+into the very precisely observed vertical channel, ``dv_z/db_x = sin(theta_hat)``, turns with
+every correction of the tilt estimate, and the filter gains information along a direction that
+is unobservable (the EKF observability mismatch of Huang, Mourikis and Roumeliotis, IJRR 2010;
+Hesch et al., IEEE T-RO 2014). Linearised at the truth, the same filter was consistent on this
+data (NEES 3.76 / 3.77 / 3.83 in the three windows below; docs/consistency.md).
+
+The filters now keep their error on the group (right-invariant attitude and velocity errors,
+biases' errors in the world frame, carried over at every correction): the tilt/bias direction
+is then ``zeta_a = [g]x xi``, the same at every estimate, and no information leaks into it.
+These tests fly both kinds through the same 20 seeded hovers of 200 s.
 """
 
 import numpy as np
@@ -65,25 +71,30 @@ def hover_nees(seed: int, kind: str = "fused-ekf"):
     return r.time_s, np.einsum("ni,nij,nj->n", e, np.linalg.inv(r.P[:, 6:9, 6:9]), e)
 
 
-@pytest.fixture(scope="module")
-def mc_nees():
-    runs = [hover_nees(s) for s in range(SEEDS)]
+KINDS = ("fused-ekf", "fused-ukf")
+
+
+@pytest.fixture(scope="module", params=KINDS)
+def mc_nees(request):
+    runs = [hover_nees(s, request.param) for s in range(SEEDS)]
     return runs[0][0], np.mean([r[1] for r in runs], axis=0)
 
 
+def _window(mc_nees, t0, t1):
+    t, nees = mc_nees
+    return nees[(t > t0) & (t < t1)].mean()
+
+
 def test_hover_attitude_nees_consistent_early(mc_nees):
-    """The harness: over the first 20 s the EKF is consistent (NEES in the chi^2 bounds)."""
-    t, nees = mc_nees
+    """Over 5-20 s the MC-average attitude NEES lies in the chi^2 bounds for 20 runs."""
     lo, hi = chi2_bounds(3, SEEDS)
-    assert lo <= nees[(t > 5.0) & (t < 20.0)].mean() <= hi
+    assert lo <= _window(mc_nees, 5.0, 20.0) <= hi
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="EKF linearised at its estimate gains spurious tilt/accel-bias information at hover "
-    "(observability mismatch); needs an observability-consistent linearisation",
-)
 def test_hover_attitude_nees_consistent_late(mc_nees):
-    t, nees = mc_nees
+    """Over 70-200 s as well: no spurious tilt information accumulates (the Euler EKF reached
+    19.4 here, its UKF 55.8)."""
     lo, hi = chi2_bounds(3, SEEDS)
-    assert lo <= nees[(t > 70.0) & (t < DURATION_S)].mean() <= hi
+    assert lo <= _window(mc_nees, 20.0, 70.0) <= hi
+    assert lo <= _window(mc_nees, 70.0, DURATION_S) <= hi
+

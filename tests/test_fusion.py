@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
+from scipy.spatial.transform import Rotation
 
 from quadnav.frames import rotation_body_to_world
 from quadnav.navigation.fused import (
@@ -94,6 +96,19 @@ def _attitude(t):
     return euler, fn, fw
 
 
+def _body_rate_matrix(euler):
+    """``W(eta)`` (..., 3, 3) of the ZYX kinematics: the body angular rate is ``W eta'``."""
+    phi, theta = euler[..., 0], euler[..., 1]
+    W = np.zeros(euler.shape[:-1] + (3, 3))
+    W[..., 0, 0] = 1.0
+    W[..., 0, 2] = -np.sin(theta)
+    W[..., 1, 1] = np.cos(phi)
+    W[..., 1, 2] = np.sin(phi) * np.cos(theta)
+    W[..., 2, 1] = -np.sin(phi)
+    W[..., 2, 2] = np.cos(phi) * np.cos(theta)
+    return W
+
+
 def _flight(seed, duration_s=60.0, bias_a0=None, bias_g0=None, params=None, sub=8):
     """Truth, IMU means and GNSS fixes of one seeded flight (dict of arrays).
 
@@ -113,7 +128,9 @@ def _flight(seed, duration_s=60.0, bias_a0=None, bias_g0=None, params=None, sub=
     ts = (np.arange(n)[:, None] + (np.arange(sub) + 0.5) / sub) * DT
     _, fn_sub, _ = _attitude(ts)
     h = 1e-5
-    rate_sub = (_attitude(ts + h)[0] - _attitude(ts - h)[0]) / (2 * h)  # ideal gyro: eta'
+    eta_sub = _attitude(ts)[0]
+    eta_dot = (_attitude(ts + h)[0] - _attitude(ts - h)[0]) / (2 * h)
+    rate_sub = np.einsum("...ij,...j->...i", _body_rate_matrix(eta_sub), eta_dot)  # ideal gyro
     f_mean = np.zeros((n, 3))
     f_mean[:, 2] = fn_sub.mean(axis=1)
     w_mean = rate_sub.mean(axis=1)
@@ -375,18 +392,23 @@ def test_reset_after_long_rejection(kind):
 
 
 def test_ekf_and_ukf_agree():
-    """Same inputs: after the first second the estimates differ by < 0.1 sigma in every
-    state (they differ at all because the UKF keeps the second-order effect of the attitude
-    uncertainty on the acceleration), and the standard deviations by < 1 %."""
+    """Same inputs, same error on the group: once converged (after 20 s) the estimates differ
+    by < 0.1 sigma in every state and the standard deviations by < 1 %. They differ at all
+    because the UKF keeps the second-order effects of the attitude uncertainty; while that
+    is still the 0.05 rad prior (the sigma points spread +-0.19 rad of invariant error, and the
+    retraction turns the velocity, up to 4 m/s here, with them) the difference reaches
+    0.2 sigma and 2 %."""
     params = FusionParams()
     d = _flight(21, params=params)
     ukf = _run(params, "fused-ukf", d, x0=_start(d))
     ekf = _run(params, "fused-ekf", d, x0=_start(d))
     sd = _sd(ukf)
-    diff = (ukf.x - ekf.x)[100:]
+    diff = ukf.x - ekf.x
     diff[:, 8] = (diff[:, 8] + np.pi) % (2 * np.pi) - np.pi
-    assert np.max(np.abs(diff) / sd[100:]) < 0.1
-    np.testing.assert_allclose(_sd(ekf)[100:], sd[100:], rtol=0.01)
+    ratio = np.abs(diff) / sd
+    sd_rel = np.abs(_sd(ekf) / sd - 1.0)
+    assert ratio[100:].max() < 0.2 and sd_rel[100:].max() < 0.02
+    assert ratio[2000:].max() < 0.1 and sd_rel[2000:].max() < 0.01
 
 
 @pytest.mark.parametrize("kind", KINDS, ids=IDS)
@@ -489,9 +511,16 @@ def test_jacobian_matches_finite_differences(dt):
         np.testing.assert_allclose(F, Fn, rtol=0, atol=1e-8)
 
 
+def _euler_of(R):
+    """ZYX angles of a rotation matrix, independently of the package (scipy)."""
+    yaw, pitch, roll = Rotation.from_matrix(R).as_euler("ZYX")
+    return np.array([roll, pitch, yaw])
+
+
 def test_process_model_uses_the_package_rotation_and_gravity():
-    """a = R(eta_mid) (f - b_a) + g_vec with frames.rotation_body_to_world; hover holds still,
-    free fall (f = 0) falls at g."""
+    """Against an independent integration: R' = R [w]x integrated by the matrix exponential
+    (scipy.linalg.expm), a = R(t + dt/2) (f - b_a) + g_vec with frames.rotation_body_to_world;
+    hover holds still, free fall (f = 0) falls at g."""
     x = initial_fused_state(np.array([1.0, 2.0, 3.0]), np.array([0.5, -0.2, 0.1]), [0.1, -0.2, 0.3])
     x[9:12] = [0.02, -0.01, 0.03]
     x[12:15] = [0.001, 0.002, -0.003]
@@ -499,11 +528,14 @@ def test_process_model_uses_the_package_rotation_and_gravity():
     out = np.empty(N_FUSED)
     fused_process(x, f, w, dt, G, out)
     rate = w - x[12:15]
-    R = rotation_body_to_world(*(x[6:9] + 0.5 * dt * rate))
+    wx = np.array([[0, -rate[2], rate[1]], [rate[2], 0, -rate[0]], [-rate[1], rate[0], 0]])
+    R0 = rotation_body_to_world(*x[6:9])
+    R = R0 @ expm(0.5 * dt * wx)
     a = R @ (f - x[9:12]) + [0.0, 0.0, -G]
     np.testing.assert_allclose(out[3:6], x[3:6] + a * dt, atol=1e-14)
     np.testing.assert_allclose(out[:3], x[:3] + x[3:6] * dt + 0.5 * a * dt**2, atol=1e-14)
-    np.testing.assert_allclose(out[6:9], x[6:9] + rate * dt, atol=1e-15)
+    np.testing.assert_allclose(out[6:9], _euler_of(R0 @ expm(dt * wx)), atol=1e-14)
+    np.testing.assert_allclose(rotation_body_to_world(*out[6:9]), R0 @ expm(dt * wx), atol=1e-14)
     hover = np.zeros(N_FUSED)
     fused_process(hover, np.array([0.0, 0.0, G]), np.zeros(3), dt, G, out)
     np.testing.assert_array_equal(out, hover)
@@ -511,13 +543,38 @@ def test_process_model_uses_the_package_rotation_and_gravity():
     np.testing.assert_allclose(out[5], -G * dt)
 
 
+def test_attitude_follows_body_rates_not_euler_rates():
+    """A body rate about z at 20 deg of pitch and 30 deg of yaw: the Euler angles move by
+    W(eta)^-1 w (yaw by w / cos(theta), and roll by tan(theta) w), as an RK4 integration of
+    the ZYX kinematics eta' = W(eta)^-1 w over 50 sub-steps shows."""
+    x = initial_fused_state(np.zeros(3), np.zeros(3), [0.0, 0.35, 0.52])
+    w, dt = np.array([0.0, 0.0, 0.5]), 0.05
+    out = np.empty(N_FUSED)
+    fused_process(x, np.array([0.0, 0.0, G]), w, dt, G, out)
+
+    def deta(e):
+        return np.linalg.solve(_body_rate_matrix(e), w)
+
+    e, h = x[6:9].copy(), dt / 50
+    for _ in range(50):
+        k1 = deta(e)
+        k2 = deta(e + 0.5 * h * k1)
+        k3 = deta(e + 0.5 * h * k2)
+        k4 = deta(e + h * k3)
+        e = e + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+    np.testing.assert_allclose(out[6:9], e, atol=1e-10)
+    assert abs(out[6] - x[6]) > 5e-3  # the identification eta' = w would leave roll alone
+
+
 def test_nav_state_mapping():
-    """15-state [p, v, eta, b_a, b_g] -> 12-state [p, eta, v, omega - b_g] (frames order)."""
+    """15-state [p, v, eta, b_a, b_g] -> 12-state [p, eta, v, W(eta)^-1 (omega - b_g)]."""
     x = np.arange(N_FUSED, dtype=float)
     omega = np.array([20.0, 30.0, 40.0])
     nav = np.empty(12)
     fused_nav_state(x, omega, nav)
-    np.testing.assert_array_equal(nav, [0, 1, 2, 6, 7, 8, 3, 4, 5, 8, 17, 26])
+    np.testing.assert_array_equal(nav[:9], [0, 1, 2, 6, 7, 8, 3, 4, 5])
+    # The Euler rates: W(eta) eta' is the bias-corrected body rate.
+    np.testing.assert_allclose(_body_rate_matrix(x[6:9]) @ nav[9:], [8, 17, 26], rtol=1e-12)
     p = FusionParams()
     P = np.diag(np.arange(1.0, 16.0))
     var = np.empty(12)

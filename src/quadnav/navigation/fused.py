@@ -15,31 +15,61 @@ The 15-element fused state is ordered::
     3..5    velocity v              [m/s]     world
     6..8    Euler angles eta        [rad]     (roll, pitch, yaw)
     9..11   accelerometer bias b_a  [m/s^2]   body
-    12..14  gyro bias b_g           [rad/s]   body (= Euler-rate axes, see below)
+    12..14  gyro bias b_g           [rad/s]   body
 
 IMU inputs over one filter period ``dt`` are the *mean* specific force ``f_body`` [m/s^2] (what
-an accelerometer reads, ``R^T (a - g_vec)``: +g upward at hover) and the *mean* gyro rate
-``omega_body`` [rad/s] (PX4's delta velocity and delta angle divided by ``dt``).
-
-**Small-angle identification.** The truth model (:mod:`quadnav.vehicle`) identifies body rates
-with Euler-angle rates, as the paper does, so an ideal gyro reads ``(phi', theta', psi')``. The
-filters use the same identification, ``eta' = omega - b_g``, so filter and truth agree; a real
-airframe would need the Euler kinematic matrix here.
+an accelerometer reads, ``R^T (a - g_vec)``: +g upward at hover) and the *mean* body angular
+rate ``omega_body`` [rad/s] (PX4's delta velocity and delta angle divided by ``dt``). The gyro
+measures the body rate, not Euler-angle rates (on the simulated vehicle an ideal gyro reads
+``W(eta) eta'``, :func:`quadnav.sim.stages.sense_imu`), and the attitude moves on SO(3).
 
 Process model over ``dt`` (written once in :func:`fused_process`)::
 
-    w     = omega - b_g
-    eta_m = eta + w dt / 2                  (mid-period attitude, second order in dt)
-    a     = R(eta_m) (f - b_a) + g_vec
+    w     = omega - b_g,    fc = f - b_a
+    R_m   = R(eta) Exp(w dt / 2)          (mid-period attitude)
+    a     = R_m fc + g_vec
     p    += v dt + a dt^2 / 2
     v    += a dt
-    eta  += w dt
+    R+    = R(eta) Exp(w dt),   eta+ = the ZYX angles of R+
     b_a, b_g: random walks
 
 Process noise from the IMU noise densities ``N_a`` [m/s^2/sqrt(Hz)] and ``N_g``
 [rad/s/sqrt(Hz)]: the mean of white noise over ``dt`` has variance ``N^2 / dt``, so per axis
-``Q_vv = N_a^2 dt``, ``Q_pv = N_a^2 dt^2 / 2``, ``Q_pp = N_a^2 dt^3 / 4`` and
-``Q_eta = N_g^2 dt``; the biases get ``N_b^2 dt`` from their random-walk densities.
+``Q_vv = N_a^2 dt``, ``Q_pv = N_a^2 dt^2 / 2``, ``Q_pp = N_a^2 dt^3 / 4``; the attitude turns by
+a world-frame vector of covariance ``N_g^2 dt I``, i.e. ``N_g^2 dt E^-1 E^-T`` on the angles
+(``E`` below); the biases get ``N_b^2 dt`` from their random-walk densities.
+
+**The error lives on the group.** ``x`` and ``P`` keep the external order above (Euler angles,
+body-frame biases: what the loop, the logs and the NEES read), but the error the filters
+correct is the right-invariant one of the invariant EKF (Barrau and Bonnabel, "The invariant
+extended Kalman filter as a stable observer", IEEE TAC 2017; with biases as in Hartley et al.,
+"Contact-aided invariant extended Kalman filtering for robot state estimation", IJRR 2020),
+with the biases' errors taken in the world frame. With ``e = x_hat - x`` in external
+coordinates and ``E(eta)`` the matrix that turns a change of the angles into a world-frame
+rotation vector (``dR R^T = [E d_eta]x``)::
+
+    xi_R   = E(eta) e_eta        (R_hat R^T = Exp(xi_R))
+    xi_v   = e_v + v_hat x xi_R  (= v_hat - R_hat R^T v to first order)
+    e_p                          (plain)
+    zeta_a = R_hat e_ba,   zeta_g = R_hat e_bg
+
+In these coordinates ``xi_R' = -zeta_g``, ``xi_v' = [g_vec]x xi_R - zeta_a - [v]x zeta_g`` and
+``zeta' = [R_hat w]x zeta``: the estimate enters only through the measured rates. In
+particular the direction that a hover cannot observe, a tilt ``xi_R`` with the horizontal bias
+``zeta_a = [g_vec]x xi_R``, is the same at every estimate; on Euler angles and body-frame biases
+it turns with the estimated tilt, and an EKF linearised there gains information along it
+(Huang, Mourikis and Roumeliotis, IJRR 2010; docs/consistency.md).
+
+Between corrections the coordinates do not matter (the EKF uses the exact Jacobian of the
+discrete model, :func:`fused_process_jacobian`). At a correction they do: the Kalman step ``d``
+is applied by the retraction ``x (+) d`` (:func:`_retract`: ``R+ = Exp(E d_eta) R``,
+``v+ = Exp(c) (v + d_v + v x c)``, position and biases additive), which leaves the invariant
+error's distribution in place, so ``P`` is carried to the new estimate by
+``M = T(x+)^-1 T(x)`` (:func:`_transport`; ``T`` maps ``e`` to the invariant error). The UKF
+draws its sigma points in the same error, ``x (+) sqrt(n + lam) L_i``, propagates them and
+takes their errors from the propagated estimate with the inverse retraction (:func:`_lift`):
+the UKF on Lie groups of Brossard, Barrau and Bonnabel ("Unscented Kalman filtering on Lie
+groups", IROS 2017; "A code for unscented Kalman filtering on manifolds (UKF-M)", ICRA 2020).
 
 Measurements: GNSS position (3) and optionally velocity (3) in the world frame, with the
 variances passed per fix (a receiver's sigma scales with DOP). Each group is tested as a whole
@@ -459,6 +489,8 @@ class FusionWorkspace(NamedTuple):
     HP: np.ndarray  # (6, 15) H P
     Et: np.ndarray  # (6, 15) Joseph-form temporary, transposed
     y: np.ndarray  # (6,) triangular-solve temporary
+    rot: np.ndarray  # (31, 9) rotation matrix of each sigma point (row-major)
+    d: np.ndarray  # (15,) Kalman step in the error coordinates
 
 
 def make_fusion_workspace() -> FusionWorkspace:
@@ -492,6 +524,8 @@ def make_fusion_workspace() -> FusionWorkspace:
         np.zeros((m, n)),
         np.zeros((m, n)),
         np.zeros(m),
+        np.zeros((npts, 9)),
+        np.zeros(n),
     )
 
 
@@ -515,8 +549,245 @@ def make_monitor() -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
+# Rotations as row-major 9-tuples (no allocation in compiled code)
+# --------------------------------------------------------------------------------------------
+
+
+@jit
+def _rot_euler(phi: float, theta: float, psi: float) -> tuple:
+    """``R = Rz(psi) Ry(theta) Rx(phi)`` (body to world, ZYX) as a row-major 9-tuple."""
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    return (
+        cps * cth,
+        cps * sth * sph - sps * cph,
+        cps * sth * cph + sps * sph,
+        sps * cth,
+        sps * sth * sph + cps * cph,
+        sps * sth * cph - cps * sph,
+        -sth,
+        cth * sph,
+        cth * cph,
+    )
+
+
+@jit
+def _rot_angles(R: tuple) -> tuple:
+    """ZYX Euler angles ``(roll, pitch, yaw)`` [rad] of a rotation; yaw wrapped to [-pi, pi).
+
+    ``roll = atan2(R21, R22)``, ``pitch = -asin(R20)``, ``yaw = atan2(R10, R00)``.
+    """
+    s = -R[6]
+    s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
+    return math.atan2(R[7], R[8]), math.asin(s), wrap_angle(math.atan2(R[3], R[0]))
+
+
+@jit
+def _rot_exp(wx: float, wy: float, wz: float) -> tuple:
+    """``Exp(w) = I + a [w]x + b [w]x^2`` (Rodrigues), ``a = sin t / t``, ``b = (1 - cos t) / t^2``,
+    ``t = |w|`` [rad]; series below ``t = 1e-4``. ``[w]x^2 = w w^T - t^2 I``."""
+    t2 = wx * wx + wy * wy + wz * wz
+    if t2 < 1e-8:
+        a = 1.0 - t2 / 6.0
+        b = 0.5 - t2 / 24.0
+    else:
+        t = math.sqrt(t2)
+        a = math.sin(t) / t
+        b = (1.0 - math.cos(t)) / t2
+    return (
+        1.0 + b * (wx * wx - t2),
+        -a * wz + b * wx * wy,
+        a * wy + b * wx * wz,
+        a * wz + b * wx * wy,
+        1.0 + b * (wy * wy - t2),
+        -a * wx + b * wy * wz,
+        -a * wy + b * wx * wz,
+        a * wx + b * wy * wz,
+        1.0 + b * (wz * wz - t2),
+    )
+
+
+@jit
+def _rot_log(R: tuple) -> tuple:
+    """Rotation vector ``w`` with ``Exp(w) = R`` [rad] (angle below pi):
+    ``t = acos((tr R - 1) / 2)``, ``w = t / (2 sin t) vee(R - R^T)``."""
+    c = 0.5 * (R[0] + R[4] + R[8] - 1.0)
+    c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
+    t = math.acos(c)
+    k = 0.5 + t * t / 12.0 if t < 1e-4 else 0.5 * t / math.sin(t)
+    return k * (R[7] - R[5]), k * (R[2] - R[6]), k * (R[3] - R[1])
+
+
+@jit
+def _so3_jac(wx: float, wy: float, wz: float, sgn: float) -> tuple:
+    """SO(3) Jacobian ``I + sgn a [w]x + b [w]x^2``, ``a = (1 - cos t) / t^2``,
+    ``b = (t - sin t) / t^3``: the left Jacobian for ``sgn = 1``, the right one for ``-1``.
+    ``Exp(w + e) = Exp(J_l(w) e) Exp(w) = Exp(w) Exp(J_r(w) e)`` to first order in ``e``."""
+    t2 = wx * wx + wy * wy + wz * wz
+    if t2 < 1e-8:
+        a = 0.5 - t2 / 24.0
+        b = 1.0 / 6.0 - t2 / 120.0
+    else:
+        t = math.sqrt(t2)
+        a = (1.0 - math.cos(t)) / t2
+        b = (t - math.sin(t)) / (t2 * t)
+    a *= sgn
+    return (
+        1.0 + b * (wx * wx - t2),
+        -a * wz + b * wx * wy,
+        a * wy + b * wx * wz,
+        a * wz + b * wx * wy,
+        1.0 + b * (wy * wy - t2),
+        -a * wx + b * wy * wz,
+        -a * wy + b * wx * wz,
+        a * wx + b * wy * wz,
+        1.0 + b * (wz * wz - t2),
+    )
+
+
+@jit
+def _mul(A: tuple, B: tuple) -> tuple:
+    """``A B`` of two 3x3 row-major 9-tuples."""
+    return (
+        A[0] * B[0] + A[1] * B[3] + A[2] * B[6],
+        A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
+        A[0] * B[2] + A[1] * B[5] + A[2] * B[8],
+        A[3] * B[0] + A[4] * B[3] + A[5] * B[6],
+        A[3] * B[1] + A[4] * B[4] + A[5] * B[7],
+        A[3] * B[2] + A[4] * B[5] + A[5] * B[8],
+        A[6] * B[0] + A[7] * B[3] + A[8] * B[6],
+        A[6] * B[1] + A[7] * B[4] + A[8] * B[7],
+        A[6] * B[2] + A[7] * B[5] + A[8] * B[8],
+    )
+
+
+@jit
+def _mul_tn(A: tuple, B: tuple) -> tuple:
+    """``A^T B`` of two 3x3 row-major 9-tuples."""
+    return (
+        A[0] * B[0] + A[3] * B[3] + A[6] * B[6],
+        A[0] * B[1] + A[3] * B[4] + A[6] * B[7],
+        A[0] * B[2] + A[3] * B[5] + A[6] * B[8],
+        A[1] * B[0] + A[4] * B[3] + A[7] * B[6],
+        A[1] * B[1] + A[4] * B[4] + A[7] * B[7],
+        A[1] * B[2] + A[4] * B[5] + A[7] * B[8],
+        A[2] * B[0] + A[5] * B[3] + A[8] * B[6],
+        A[2] * B[1] + A[5] * B[4] + A[8] * B[7],
+        A[2] * B[2] + A[5] * B[5] + A[8] * B[8],
+    )
+
+
+@jit
+def _mul_nt(A: tuple, B: tuple) -> tuple:
+    """``A B^T`` of two 3x3 row-major 9-tuples."""
+    return (
+        A[0] * B[0] + A[1] * B[1] + A[2] * B[2],
+        A[0] * B[3] + A[1] * B[4] + A[2] * B[5],
+        A[0] * B[6] + A[1] * B[7] + A[2] * B[8],
+        A[3] * B[0] + A[4] * B[1] + A[5] * B[2],
+        A[3] * B[3] + A[4] * B[4] + A[5] * B[5],
+        A[3] * B[6] + A[4] * B[7] + A[5] * B[8],
+        A[6] * B[0] + A[7] * B[1] + A[8] * B[2],
+        A[6] * B[3] + A[7] * B[4] + A[8] * B[5],
+        A[6] * B[6] + A[7] * B[7] + A[8] * B[8],
+    )
+
+
+@jit
+def _app(A: tuple, x: float, y: float, z: float) -> tuple:
+    """``A (x, y, z)`` for a 3x3 row-major 9-tuple."""
+    return (
+        A[0] * x + A[1] * y + A[2] * z,
+        A[3] * x + A[4] * y + A[5] * z,
+        A[6] * x + A[7] * y + A[8] * z,
+    )
+
+
+@jit
+def _app_t(A: tuple, x: float, y: float, z: float) -> tuple:
+    """``A^T (x, y, z)`` for a 3x3 row-major 9-tuple."""
+    return (
+        A[0] * x + A[3] * y + A[6] * z,
+        A[1] * x + A[4] * y + A[7] * z,
+        A[2] * x + A[5] * y + A[8] * z,
+    )
+
+
+@jit
+def _skew_mul(ax: float, ay: float, az: float, B: tuple) -> tuple:
+    """``[a]x B`` for a vector ``a`` and a 3x3 row-major 9-tuple ``B``."""
+    return (
+        -az * B[3] + ay * B[6],
+        -az * B[4] + ay * B[7],
+        -az * B[5] + ay * B[8],
+        az * B[0] - ax * B[6],
+        az * B[1] - ax * B[7],
+        az * B[2] - ax * B[8],
+        -ay * B[0] + ax * B[3],
+        -ay * B[1] + ax * B[4],
+        -ay * B[2] + ax * B[5],
+    )
+
+
+@jit
+def _euler_jac(theta: float, psi: float) -> tuple:
+    """``E(eta)``: the world-frame rotation vector of a small change of the ZYX angles,
+    ``xi = E d_eta``, columns ``Rz Ry e_x``, ``Rz e_y``, ``e_z`` (``dR R^T = [E d_eta]x``)."""
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    return (cps * cth, -sps, 0.0, sps * cth, cps, 0.0, -sth, 0.0, 1.0)
+
+
+@jit
+def _euler_jac_inv(theta: float, psi: float) -> tuple:
+    """``E(eta)^-1`` (:func:`_euler_jac`); singular at ``cos(theta) = 0`` (pitch +-90 deg)."""
+    cth, sth = math.cos(theta), math.sin(theta)
+    cps, sps = math.cos(psi), math.sin(psi)
+    return (cps / cth, sps / cth, 0.0, -sps, cps, 0.0, cps * sth / cth, sps * sth / cth, 1.0)
+
+
+@jit
+def _row(a: np.ndarray) -> tuple:
+    """A 9-tuple from the first nine entries of a 1-D array."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8])
+
+
+# --------------------------------------------------------------------------------------------
 # Process model
 # --------------------------------------------------------------------------------------------
+
+
+@jit
+def _process_rot(
+    R0: tuple,
+    x: np.ndarray,
+    f_body: np.ndarray,
+    omega_body: np.ndarray,
+    dt: float,
+    gravity: float,
+    out: np.ndarray,
+) -> tuple:
+    """The process model on a rotation matrix: ``R0`` (9-tuple, body to world) is the attitude
+    of ``x``, whose Euler entries are not read. Writes position, velocity and biases of the
+    new state into ``out`` (its Euler entries are left alone) and returns the new rotation."""
+    h = 0.5 * dt
+    D = _rot_exp(
+        h * (omega_body[0] - x[12]), h * (omega_body[1] - x[13]), h * (omega_body[2] - x[14])
+    )
+    Rm = _mul(R0, D)
+    ax, ay, az = _app(Rm, f_body[0] - x[9], f_body[1] - x[10], f_body[2] - x[11])
+    az -= gravity
+    hdt2 = 0.5 * dt * dt
+    out[0] = x[0] + x[3] * dt + ax * hdt2
+    out[1] = x[1] + x[4] * dt + ay * hdt2
+    out[2] = x[2] + x[5] * dt + az * hdt2
+    out[3] = x[3] + ax * dt
+    out[4] = x[4] + ay * dt
+    out[5] = x[5] + az * dt
+    for j in range(9, 15):
+        out[j] = x[j]
+    return _mul(Rm, D)
 
 
 @jit
@@ -530,38 +801,13 @@ def fused_process(
 ) -> None:
     """Propagate one 15-state vector over ``dt`` with the mean IMU readings (noise-free model).
 
-    ``f_body`` is the mean specific force [m/s^2, body], ``omega_body`` the mean gyro rate
-    [rad/s], both as measured (biases included). Writes the new state into ``out`` (which may
-    not alias ``x``). See the module docstring for the equations.
+    ``f_body`` is the mean specific force [m/s^2, body], ``omega_body`` the mean body angular
+    rate [rad/s, body], both as measured (biases included). Writes the new state into ``out``
+    (which may not alias ``x``). The attitude moves on SO(3), ``R+ = R Exp(w dt)``, and the
+    Euler angles are read back from ``R+``; see the module docstring for the equations.
     """
-    wx = omega_body[0] - x[12]
-    wy = omega_body[1] - x[13]
-    wz = omega_body[2] - x[14]
-    h = 0.5 * dt
-    phi = x[6] + h * wx
-    theta = x[7] + h * wy
-    psi = x[8] + h * wz
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
-    fx = f_body[0] - x[9]
-    fy = f_body[1] - x[10]
-    fz = f_body[2] - x[11]
-    ax = cps * cth * fx + (cps * sth * sph - sps * cph) * fy + (cps * sth * cph + sps * sph) * fz
-    ay = sps * cth * fx + (sps * sth * sph + cps * cph) * fy + (sps * sth * cph - cps * sph) * fz
-    az = -sth * fx + cth * sph * fy + cth * cph * fz - gravity
-    hdt2 = 0.5 * dt * dt
-    out[0] = x[0] + x[3] * dt + ax * hdt2
-    out[1] = x[1] + x[4] * dt + ay * hdt2
-    out[2] = x[2] + x[5] * dt + az * hdt2
-    out[3] = x[3] + ax * dt
-    out[4] = x[4] + ay * dt
-    out[5] = x[5] + az * dt
-    out[6] = x[6] + wx * dt
-    out[7] = x[7] + wy * dt
-    out[8] = wrap_angle(x[8] + wz * dt)
-    for j in range(9, 15):
-        out[j] = x[j]
+    R1 = _process_rot(_rot_euler(x[6], x[7], x[8]), x, f_body, omega_body, dt, gravity, out)
+    out[6], out[7], out[8] = _rot_angles(R1)
 
 
 @jit
@@ -574,46 +820,35 @@ def fused_process_jacobian(
     out: np.ndarray,
     F: np.ndarray,
 ) -> None:
-    """:func:`fused_process` and its Jacobian ``F = d out / d x`` (15, 15), analytically.
+    """:func:`fused_process` and its exact Jacobian ``F = d out / d x`` (15, 15), analytically.
 
-    With ``A = [dR/dphi fc, dR/dtheta fc, dR/dpsi fc]`` at the mid-period attitude and
-    ``fc = f - b_a``: ``da/deta = A``, ``da/db_a = -R``, ``da/db_g = -A dt / 2``.
+    With ``w = omega - b_g``, ``fc = f - b_a``, ``R_m = R Exp(w dt / 2)``, the world specific
+    force ``a_f = R_m fc`` and ``E(eta)`` of :func:`_euler_jac` (a change ``d_eta`` of the
+    angles turns the attitude by the world-frame vector ``E d_eta``)::
+
+        da/deta  = -[a_f]x E(eta)             da/db_a = -R_m
+        da/db_g  = (dt/2) R_m [fc]x J_r(w dt/2)
+        deta+/deta = E(eta+)^-1 E(eta)         deta+/db_g = -dt E(eta+)^-1 R J_l(w dt)
+
+    and ``dv+ = dt da``, ``dp+ = dt dv + dt^2/2 da``; biases are constant (unit rows).
     """
     fused_process(x, f_body, omega_body, dt, gravity, out)
     wx = omega_body[0] - x[12]
     wy = omega_body[1] - x[13]
     wz = omega_body[2] - x[14]
     h = 0.5 * dt
-    phi = x[6] + h * wx
-    theta = x[7] + h * wy
-    psi = x[8] + h * wz
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
+    R0 = _rot_euler(x[6], x[7], x[8])
+    Rm = _mul(R0, _rot_exp(h * wx, h * wy, h * wz))
     fx = f_body[0] - x[9]
     fy = f_body[1] - x[10]
     fz = f_body[2] - x[11]
-    # R (rows) and A = d(R fc)/d(phi, theta, psi) (columns).
-    r00 = cps * cth
-    r01 = cps * sth * sph - sps * cph
-    r02 = cps * sth * cph + sps * sph
-    r10 = sps * cth
-    r11 = sps * sth * sph + cps * cph
-    r12 = sps * sth * cph - cps * sph
-    r20 = -sth
-    r21 = cth * sph
-    r22 = cth * cph
-    a00 = (cps * sth * cph + sps * sph) * fy + (-cps * sth * sph + sps * cph) * fz
-    a10 = (sps * sth * cph - cps * sph) * fy + (-sps * sth * sph - cps * cph) * fz
-    a20 = cth * cph * fy - cth * sph * fz
-    a01 = -cps * sth * fx + cps * cth * sph * fy + cps * cth * cph * fz
-    a11 = -sps * sth * fx + sps * cth * sph * fy + sps * cth * cph * fz
-    a21 = -cth * fx - sth * sph * fy - sth * cph * fz
-    a02 = -(r10 * fx + r11 * fy + r12 * fz)
-    a12 = r00 * fx + r01 * fy + r02 * fz
-    a22 = 0.0
-    R = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
-    A = ((a00, a01, a02), (a10, a11, a12), (a20, a21, a22))
+    afx, afy, afz = _app(Rm, fx, fy, fz)
+    E0 = _euler_jac(x[7], x[8])
+    E1i = _euler_jac_inv(out[7], out[8])
+    Ga = _skew_mul(-afx, -afy, -afz, E0)  # da/deta
+    Gg = _mul(Rm, _skew_mul(fx, fy, fz, _so3_jac(h * wx, h * wy, h * wz, -1.0)))  # / (dt/2)
+    Aee = _mul(E1i, E0)
+    Aeg = _mul(E1i, _mul(R0, _so3_jac(dt * wx, dt * wy, dt * wz, 1.0)))  # / (-dt)
     for i in range(15):
         for j in range(15):
             F[i, j] = 0.0
@@ -621,29 +856,171 @@ def fused_process_jacobian(
     hdt2 = 0.5 * dt * dt
     for i in range(3):
         F[i, 3 + i] = dt
-        F[6 + i, 12 + i] = -dt
         for j in range(3):
-            aij = A[i][j]
-            rij = R[i][j]
-            F[i, 6 + j] = hdt2 * aij  # dp/deta
-            F[i, 9 + j] = -hdt2 * rij  # dp/db_a
-            F[i, 12 + j] = -hdt2 * h * aij  # dp/db_g
-            F[3 + i, 6 + j] = dt * aij  # dv/deta
-            F[3 + i, 9 + j] = -dt * rij  # dv/db_a
-            F[3 + i, 12 + j] = -dt * h * aij  # dv/db_g
+            k = 3 * i + j
+            F[i, 6 + j] = hdt2 * Ga[k]  # dp/deta
+            F[i, 9 + j] = -hdt2 * Rm[k]  # dp/db_a
+            F[i, 12 + j] = hdt2 * h * Gg[k]  # dp/db_g
+            F[3 + i, 6 + j] = dt * Ga[k]  # dv/deta
+            F[3 + i, 9 + j] = -dt * Rm[k]  # dv/db_a
+            F[3 + i, 12 + j] = dt * h * Gg[k]  # dv/db_g
+            F[6 + i, 6 + j] = Aee[k]  # deta/deta
+            F[6 + i, 12 + j] = -dt * Aeg[k]  # deta/db_g
 
 
 @jit
-def _process_noise(dt: float, fc: FusionConsts, qdiag: np.ndarray) -> float:
-    """Diagonal of Q into ``qdiag``; returns the position-velocity cross term per axis."""
+def _add_process_noise(P: np.ndarray, x: np.ndarray, dt: float, fc: FusionConsts) -> None:
+    """``P += Q`` for one period ending at the state ``x``.
+
+    Per axis ``Q_pp = N_a^2 dt^3 / 4``, ``Q_pv = N_a^2 dt^2 / 2``, ``Q_vv = N_a^2 dt`` (white
+    specific-force noise; isotropic, so the same in the body and world frames) and the bias
+    random walks ``N_b^2 dt``. The gyro's white noise turns the attitude by a world-frame vector
+    of covariance ``N_g^2 dt I``, which is ``N_g^2 dt E^-1 E^-T`` on the Euler angles.
+    """
     qa = fc.accel_psd
+    qg = fc.gyro_psd * dt
+    Ei = _euler_jac_inv(x[7], x[8])
     for i in range(3):
-        qdiag[i] = 0.25 * qa * dt * dt * dt
-        qdiag[3 + i] = qa * dt
-        qdiag[6 + i] = fc.gyro_psd * dt
-        qdiag[9 + i] = fc.accel_bias_psd * dt
-        qdiag[12 + i] = fc.gyro_bias_psd * dt
-    return 0.5 * qa * dt * dt
+        P[i, i] += 0.25 * qa * dt * dt * dt
+        P[3 + i, 3 + i] += qa * dt
+        P[i, 3 + i] += 0.5 * qa * dt * dt
+        P[3 + i, i] += 0.5 * qa * dt * dt
+        P[9 + i, 9 + i] += fc.accel_bias_psd * dt
+        P[12 + i, 12 + i] += fc.gyro_bias_psd * dt
+        for j in range(3):
+            a, b = 3 * i, 3 * j
+            e = Ei[a] * Ei[b] + Ei[a + 1] * Ei[b + 1] + Ei[a + 2] * Ei[b + 2]
+            P[6 + i, 6 + j] += qg * e
+
+
+# --------------------------------------------------------------------------------------------
+# The error on the group: retraction, its inverse, and the covariance transport
+# --------------------------------------------------------------------------------------------
+
+
+@jit
+def _retract(x: np.ndarray, R0: tuple, E0: tuple, d: np.ndarray, out: np.ndarray) -> tuple:
+    """``out = x (+) d``: the state reached from ``x`` by the error-coordinate step ``d`` (15,).
+
+    ``d`` is given in the external order; its right-invariant components are
+    ``c = E(eta) d_eta`` (world-frame rotation) and ``c_v = d_v + v x c``, and::
+
+        R+ = Exp(c) R        v+ = Exp(c) (v + c_v)        p+ = p + d_p        b+ = b + d_b
+
+    To first order ``out = x + d``. ``R0`` and ``E0`` are ``R(eta)`` and ``E(eta)`` of ``x``.
+    Writes all but the Euler entries of ``out`` (``out`` must not alias ``x`` or ``d``) and
+    returns ``R+``.
+    """
+    cx, cy, cz = _app(E0, d[6], d[7], d[8])
+    D = _rot_exp(cx, cy, cz)
+    ux = x[3] + d[3] + (x[4] * cz - x[5] * cy)
+    uy = x[4] + d[4] + (x[5] * cx - x[3] * cz)
+    uz = x[5] + d[5] + (x[3] * cy - x[4] * cx)
+    out[3], out[4], out[5] = _app(D, ux, uy, uz)
+    for j in range(3):
+        out[j] = x[j] + d[j]
+    for j in range(9, 15):
+        out[j] = x[j] + d[j]
+    return _mul(D, R0)
+
+
+@jit
+def _lift(
+    xc: np.ndarray, Rc: tuple, Eci: tuple, Ri: tuple, xi: np.ndarray, out: np.ndarray
+) -> None:
+    """Inverse of :func:`_retract`: the step ``out`` (15,) with ``xc (+) out = xi``.
+
+    ``c = Log(R_i R_c^T)``, ``d_eta = E(eta_c)^-1 c``, ``d_v = Exp(c)^T v_i - v_c - v_c x c``,
+    ``d_p``, ``d_b`` differences. ``Rc``, ``Eci``: ``R`` and ``E^-1`` of ``xc``; ``Ri``: the
+    rotation of ``xi`` (its Euler entries are not read).
+    """
+    D = _mul_nt(Ri, Rc)
+    cx, cy, cz = _rot_log(D)
+    ux, uy, uz = _app_t(D, xi[3], xi[4], xi[5])
+    out[3] = ux - xc[3] - (xc[4] * cz - xc[5] * cy)
+    out[4] = uy - xc[4] - (xc[5] * cx - xc[3] * cz)
+    out[5] = uz - xc[5] - (xc[3] * cy - xc[4] * cx)
+    out[6], out[7], out[8] = _app(Eci, cx, cy, cz)
+    for j in range(3):
+        out[j] = xi[j] - xc[j]
+    for j in range(9, 15):
+        out[j] = xi[j] - xc[j]
+
+
+@jit
+def _transport(
+    P: np.ndarray, xa: np.ndarray, xb: np.ndarray, Ra: tuple, Rb: tuple, Ea: tuple
+) -> None:
+    """Carry the covariance of the error at ``xa`` over to ``xb``: ``P = M P M^T``.
+
+    The invariant error ``T(x) e`` (module docstring) is what the correction leaves in place,
+    so ``M = T(xb)^-1 T(xa)``: ``e_eta <- E(eta_b)^-1 E(eta_a) e_eta``,
+    ``e_v <- e_v + [v_a - v_b]x E(eta_a) e_eta``, ``e_p`` unchanged (the position retraction is
+    additive), and both biases ``<- R_b^T R_a e_b`` (their world-frame errors stay). ``Ra``,
+    ``Rb``: rotations of ``xa``, ``xb``; ``Ea``: ``E(eta_a)``.
+    """
+    A = _mul(_euler_jac_inv(xb[7], xb[8]), Ea)
+    Bv = _skew_mul(xa[3] - xb[3], xa[4] - xb[4], xa[5] - xb[5], Ea)
+    C = _mul_tn(Rb, Ra)
+    n = N_FUSED
+    for j in range(n):  # P <- M P (rows)
+        a0, a1, a2 = P[6, j], P[7, j], P[8, j]
+        for i in range(3):
+            k = 3 * i
+            P[3 + i, j] += Bv[k] * a0 + Bv[k + 1] * a1 + Bv[k + 2] * a2
+            P[6 + i, j] = A[k] * a0 + A[k + 1] * a1 + A[k + 2] * a2
+        for o in range(9, 15, 3):
+            b0, b1, b2 = P[o, j], P[o + 1, j], P[o + 2, j]
+            for i in range(3):
+                P[o + i, j] = C[3 * i] * b0 + C[3 * i + 1] * b1 + C[3 * i + 2] * b2
+    for j in range(n):  # P <- P M^T (columns)
+        a0, a1, a2 = P[j, 6], P[j, 7], P[j, 8]
+        for i in range(3):
+            k = 3 * i
+            P[j, 3 + i] += Bv[k] * a0 + Bv[k + 1] * a1 + Bv[k + 2] * a2
+            P[j, 6 + i] = A[k] * a0 + A[k + 1] * a1 + A[k + 2] * a2
+        for o in range(9, 15, 3):
+            b0, b1, b2 = P[j, o], P[j, o + 1], P[j, o + 2]
+            for i in range(3):
+                P[j, o + i] = C[3 * i] * b0 + C[3 * i + 1] * b1 + C[3 * i + 2] * b2
+    symmetrize(P)
+
+
+@jit
+def _correct_on_group(x: np.ndarray, P: np.ndarray, d: np.ndarray, ws: FusionWorkspace) -> None:
+    """Apply the Kalman step ``d`` (15, error coordinates at ``x``) by the retraction,
+    ``x <- x (+) d``, and carry ``P`` (the posterior of the error at the prior ``x``) over to the
+    new estimate with :func:`_transport`."""
+    R0 = _rot_euler(x[6], x[7], x[8])
+    E0 = _euler_jac(x[7], x[8])
+    R1 = _retract(x, R0, E0, d, ws.row)
+    ws.row[6], ws.row[7], ws.row[8] = _rot_angles(R1)
+    _transport(P, x, ws.row, R0, R1, E0)
+    for j in range(N_FUSED):
+        x[j] = ws.row[j]
+
+
+@jit
+def _group_sigma_points(x: np.ndarray, ws: FusionWorkspace) -> None:
+    """Put the sigma points ``ws.chi`` (drawn as ``x +- sqrt(n + lam) L_i``) on the group.
+
+    Their steps from ``x`` go to ``ws.dev``, the points become ``x (+) dev_i``
+    (:func:`_retract`; the Euler entries of ``ws.chi`` keep the step, only position, velocity
+    and biases are used) and their rotations go to ``ws.rot``. Point 0 is ``x`` itself.
+    """
+    R0 = _rot_euler(x[6], x[7], x[8])
+    E0 = _euler_jac(x[7], x[8])
+    npts = ws.chi.shape[0]
+    for j in range(N_FUSED):
+        ws.dev[0, j] = 0.0
+    for j in range(9):
+        ws.rot[0, j] = R0[j]
+    for i in range(1, npts):
+        for j in range(N_FUSED):
+            ws.dev[i, j] = ws.chi[i, j] - x[j]
+        Ri = _retract(x, R0, E0, ws.dev[i], ws.chi[i])
+        for j in range(9):
+            ws.rot[i, j] = Ri[j]
 
 
 @jit
@@ -662,16 +1039,6 @@ def _finite3(v: np.ndarray) -> bool:
 
 
 @jit
-def _inflate_only(P: np.ndarray, dt: float, fc: FusionConsts, ws: FusionWorkspace) -> None:
-    qpv = _process_noise(dt, fc, ws.qdiag)
-    for i in range(N_FUSED):
-        P[i, i] += ws.qdiag[i]
-    for i in range(3):
-        P[i, 3 + i] += qpv
-        P[3 + i, i] += qpv
-
-
-@jit
 def fused_ukf_predict(
     x: np.ndarray,
     P: np.ndarray,
@@ -682,7 +1049,12 @@ def fused_ukf_predict(
     fc: FusionConsts,
     ws: FusionWorkspace,
 ) -> int:
-    """Unscented prediction over ``dt`` [s] with the mean IMU readings of that period.
+    """Unscented prediction on the group over ``dt`` [s] with the mean IMU readings of that period.
+
+    Sigma points ``x (+) (+-sqrt(n + lam) L_i)`` (:func:`_group_sigma_points`), each propagated
+    by the process model; the estimate is the propagated ``x`` and the covariance is that of
+    the points' errors about it, ``P = sum_i wc_i d_i d_i^T + Q`` with ``d_i`` from
+    :func:`_lift` (the UKF on Lie groups of Brossard, Barrau and Bonnabel, 2017/2020).
 
     Parameters
     ----------
@@ -691,7 +1063,7 @@ def fused_ukf_predict(
     f_body : ndarray (3,)
         Mean measured specific force over the period [m/s^2, body frame].
     omega_body : ndarray (3,)
-        Mean measured gyro rate over the period [rad/s], identified with Euler-angle rates.
+        Mean measured body angular rate over the period [rad/s, body frame].
     dt : float
         Length of the period [s].
 
@@ -703,23 +1075,41 @@ def fused_ukf_predict(
     """
     status = _advance_clock(mon, dt, fc)
     if not (_finite3(f_body) and _finite3(omega_body)):
-        _inflate_only(P, dt, fc, ws)
+        _add_process_noise(P, x, dt, fc)
         return status | BAD_INPUT
     st = sigma_points(x, P, fc.lam, ws.L, ws.chi)
     if st & REPAIRED:
         mon[MON_N_REPAIRS] += 1.0
     status |= st
+    _group_sigma_points(x, ws)
     npts = ws.chi.shape[0]
-    n = x.shape[0]
-    for i in range(npts):
-        fused_process(ws.chi[i], f_body, omega_body, dt, fc.gravity_mps2, ws.row)
+    n = N_FUSED
+    g = fc.gravity_mps2
+    for i in range(1, npts):
+        Ri = _process_rot(_row(ws.rot[i]), ws.chi[i], f_body, omega_body, dt, g, ws.row)
+        for j in range(9):
+            ws.rot[i, j] = Ri[j]
         for j in range(n):
             ws.chi[i, j] = ws.row[j]
-    qpv = _process_noise(dt, fc, ws.qdiag)
-    unscented_moments(ws.chi, fc.wm, fc.wc, fc.angle_mask, ws.qdiag, x, P, ws.dev)
-    for i in range(3):
-        P[i, 3 + i] += qpv
-        P[3 + i, i] += qpv
+    Rc = _process_rot(_row(ws.rot[0]), x, f_body, omega_body, dt, g, ws.row)
+    ws.row[6], ws.row[7], ws.row[8] = _rot_angles(Rc)
+    for j in range(n):
+        x[j] = ws.row[j]
+        for k in range(n):
+            P[j, k] = 0.0
+    Eci = _euler_jac_inv(x[7], x[8])
+    for i in range(1, npts):
+        d = ws.dev[i]
+        _lift(x, Rc, Eci, _row(ws.rot[i]), ws.chi[i], d)
+        w = fc.wc[i]
+        for a in range(n):
+            wa = w * d[a]
+            for b in range(a, n):
+                P[a, b] += wa * d[b]
+    for a in range(n):
+        for b in range(a):
+            P[a, b] = P[b, a]
+    _add_process_noise(P, x, dt, fc)
     return status
 
 
@@ -757,7 +1147,7 @@ def fused_ekf_predict(
     """
     status = _advance_clock(mon, dt, fc)
     if not (_finite3(f_body) and _finite3(omega_body)):
-        _inflate_only(P, dt, fc, ws)
+        _add_process_noise(P, x, dt, fc)
         return status | BAD_INPUT
     if not cholesky_lower(P, ws.L):
         repair_covariance(P)
@@ -767,7 +1157,7 @@ def fused_ekf_predict(
     n = N_FUSED
     F, T = ws.F, ws.FP
     # F P F^T = F (F P)^T, two products by F done as row operations: F = I except in rows 0..8,
-    # and those rows have at most 11 non-zeros, so each product touches 69 rows of 15.
+    # and those rows have at most 12 non-zeros, so each product touches 69 rows of 15.
     _rows_times(F, P, T)  # T = F P
     for i in range(n):
         for j in range(i + 1, n):
@@ -775,14 +1165,10 @@ def fused_ekf_predict(
             T[i, j] = T[j, i]
             T[j, i] = v
     _rows_times(F, T, P)  # P = F (F P)^T
-    qpv = _process_noise(dt, fc, ws.qdiag)
     for i in range(n):
-        P[i, i] += ws.qdiag[i]
         for j in range(i):
             P[i, j] = P[j, i]
-    for i in range(3):
-        P[i, 3 + i] += qpv
-        P[3 + i, i] += qpv
+    _add_process_noise(P, ws.row, dt, fc)
     for j in range(n):
         x[j] = ws.row[j]
     return status
@@ -829,7 +1215,8 @@ def _linear_correct(
     m: int,
     ws: FusionWorkspace,
 ) -> tuple:
-    """EKF correction with the accepted rows (``ws.idx_acc``, ``ws.innov_acc``, ``ws.S_acc``).
+    """EKF correction with the accepted rows (``ws.idx_acc``, ``ws.innov_acc``, ``ws.S_acc``):
+    ``x += K nu`` (the filters pass a zero vector and get the Kalman step ``K nu``).
 
     ``H`` selects states, so ``P H^T`` is columns of P. Gain from Cholesky solves of ``S``;
     covariance in Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` with the full ``R``
@@ -930,6 +1317,79 @@ def _worse_ratio(ratio: float, nu: float, bound: float) -> float:
 
 
 @jit
+def _predict_measurement(
+    kind: int, x: np.ndarray, P: np.ndarray, mon: np.ndarray, m: int, fc: FusionConsts,
+    ws: FusionWorkspace,
+) -> int:  # fmt: skip
+    """Predicted measurement ``ws.zpred`` and innovation covariance ``ws.S`` (``R`` included) of
+    the ``m`` rows in ``ws.idx``. The UKF draws sigma points on the group
+    (:func:`_group_sigma_points`) and keeps their measurement deviations in ``ws.zdev``; the EKF
+    reads the selected states (``H`` selects them). Returns the sigma points' status bits."""
+    status = OK
+    if kind == FUSED_UKF:
+        st = sigma_points(x, P, fc.lam, ws.L, ws.chi)
+        if st & REPAIRED:
+            mon[MON_N_REPAIRS] += 1.0
+        status |= st
+        _group_sigma_points(x, ws)
+        npts = ws.chi.shape[0]
+        zchi = ws.zchi[:, :m]
+        for b in range(m):
+            for i in range(npts):
+                zchi[i, b] = ws.chi[i, ws.idx[b]]
+        ws.innov[:m] = 0.0  # as the moments' diagonal noise: the full R is added below
+        unscented_moments(
+            zchi,
+            fc.wm,
+            fc.wc,
+            ws.zmask[:m],
+            ws.innov[:m],
+            ws.zpred[:m],
+            ws.S[:m, :m],
+            ws.zdev[:, :m],
+        )
+        for b in range(m):
+            for c in range(m):
+                ws.S[b, c] += ws.R[b, c]
+    else:
+        for b in range(m):
+            ws.zpred[b] = x[ws.idx[b]]
+            for c in range(m):
+                ws.S[b, c] = P[ws.idx[b], ws.idx[c]] + ws.R[b, c]
+    return status
+
+
+@jit
+def _correct(
+    kind: int, x: np.ndarray, P: np.ndarray, ma: int, fc: FusionConsts, ws: FusionWorkspace
+) -> tuple:
+    """Kalman step with the ``ma`` accepted rows, in the error coordinates at ``x``, applied on
+    the group (:func:`_correct_on_group`). The UKF's state deviations are the sigma points'
+    steps ``ws.dev`` (:func:`_group_sigma_points`), its measurement deviations ``ws.zdev_acc``.
+    Returns ``(status, nis)``; nothing changes unless the status is ``OK``."""
+    for j in range(N_FUSED):
+        ws.d[j] = 0.0
+    if kind == FUSED_UKF:
+        st, nis = ukf_correct(
+            ws.d,
+            P,
+            ws.dev,
+            ws.zpred[:ma],
+            ws.S_acc[:ma, :ma],
+            ws.zdev_acc[:, :ma],
+            fc.wc,
+            ws.innov_acc[:ma],
+            ws.Ls[:ma, :ma],
+        )
+        symmetrize(P)
+    else:
+        st, nis = _linear_correct(ws.d, P, ma, ws)
+    if st == OK:
+        _correct_on_group(x, P, ws.d, ws)
+    return st, nis
+
+
+@jit
 def _fused_update(
     kind: int,
     x: np.ndarray,
@@ -974,37 +1434,7 @@ def _fused_update(
         if mon[MON_POS_VALID] == 0.0:
             status |= POSITION_INVALID
         return status
-    n = N_FUSED
-    # Predicted measurement and innovation covariance.
-    if kind == FUSED_UKF:
-        st = sigma_points(x, P, fc.lam, ws.L, ws.chi)
-        if st & REPAIRED:
-            mon[MON_N_REPAIRS] += 1.0
-        status |= st
-        npts = ws.chi.shape[0]
-        zchi = ws.zchi[:, :m]
-        for b in range(m):
-            for i in range(npts):
-                zchi[i, b] = ws.chi[i, ws.idx[b]]
-        ws.innov[:m] = 0.0  # as the moments' diagonal noise: the full R is added below
-        unscented_moments(
-            zchi,
-            fc.wm,
-            fc.wc,
-            ws.zmask[:m],
-            ws.innov[:m],
-            ws.zpred[:m],
-            ws.S[:m, :m],
-            ws.zdev[:, :m],
-        )
-        for b in range(m):
-            for c in range(m):
-                ws.S[b, c] += ws.R[b, c]
-    else:
-        for b in range(m):
-            ws.zpred[b] = x[ws.idx[b]]
-            for c in range(m):
-                ws.S[b, c] = P[ws.idx[b], ws.idx[c]] + ws.R[b, c]
+    status |= _predict_measurement(kind, x, P, mon, m, fc, ws)
     for b in range(m):
         ws.innov[b] = ws.z[b] - ws.zpred[b]
     # PX4-style per-axis innovation test of each group.
@@ -1069,29 +1499,7 @@ def _fused_update(
             for i in range(ws.zdev.shape[0]):
                 ws.zdev_acc[i, ka] = ws.zdev[i, b]
         ka += 1
-    if kind == FUSED_UKF:
-        npts = ws.chi.shape[0]
-        for i in range(npts):  # state deviations of the re-drawn points from their mean x
-            for j in range(n):
-                d = ws.chi[i, j] - x[j]
-                if fc.angle_mask[j]:
-                    d = wrap_angle(d)
-                ws.dev[i, j] = d
-        st, nis = ukf_correct(
-            x,
-            P,
-            ws.dev,
-            ws.zpred[:ma],
-            ws.S_acc[:ma, :ma],
-            ws.zdev_acc[:, :ma],
-            fc.wc,
-            ws.innov_acc[:ma],
-            ws.Ls[:ma, :ma],
-        )
-        symmetrize(P)
-    else:
-        st, nis = _linear_correct(x, P, ma, ws)
-    x[I_YAW] = wrap_angle(x[I_YAW])
+    st, nis = _correct(kind, x, P, ma, fc, ws)
     if st != OK:
         status |= st
         if mon[MON_POS_VALID] == 0.0:
@@ -1201,14 +1609,27 @@ def fused_update(
 def fused_nav_state(x: np.ndarray, omega_body: np.ndarray, nav: np.ndarray) -> None:
     """The 12-state navigation vector the controller uses, into ``nav`` (12,).
 
-    ``[position, Euler angles, velocity, Euler rates]`` in the order of :mod:`quadnav.frames`,
-    the rates being the bias-corrected gyro ``omega_body - b_g`` (small-angle identification).
+    ``[position, Euler angles, velocity, Euler rates]`` in the order of :mod:`quadnav.frames`.
+    The Euler rates come from the bias-corrected body rate ``w = omega_body - b_g`` [rad/s]
+    through the ZYX kinematics ``eta' = W(eta)^-1 w``::
+
+        phi'   = w_x + tan(theta) (sin(phi) w_y + cos(phi) w_z)
+        theta' = cos(phi) w_y - sin(phi) w_z
+        psi'   = (sin(phi) w_y + cos(phi) w_z) / cos(theta)
     """
     for j in range(3):
         nav[j] = x[I_POS + j]
         nav[3 + j] = x[I_ATT + j]
         nav[6 + j] = x[I_VEL + j]
-        nav[9 + j] = omega_body[j] - x[I_BG + j]
+    wx = omega_body[0] - x[I_BG]
+    wy = omega_body[1] - x[I_BG + 1]
+    wz = omega_body[2] - x[I_BG + 2]
+    cph, sph = math.cos(x[I_ATT]), math.sin(x[I_ATT])
+    cth = math.cos(x[I_ATT + 1])
+    yz = (sph * wy + cph * wz) / cth
+    nav[9] = wx + math.sin(x[I_ATT + 1]) * yz
+    nav[10] = cph * wy - sph * wz
+    nav[11] = yz
 
 
 @jit

@@ -430,9 +430,15 @@ def sense_imu(
             sen.f_imu[j] = R[2, j] * vp.gravity_mps2
     else:
         sen.f_imu[:] = specific_force_body(x, veh.u_del[0], vp, air)
+    # The gyro senses the body angular rate of the Euler-angle motion, w = W(eta) eta'.
+    cph, sph = math.cos(x[3]), math.sin(x[3])
+    cth, sth = math.cos(x[4]), math.sin(x[4])
+    sen.w_imu[0] = x[9] - sth * x[11]
+    sen.w_imu[1] = cph * x[10] + sph * cth * x[11]
+    sen.w_imu[2] = -sph * x[10] + cph * cth * x[11]
     for j in range(3):
         sen.f_imu[j] += imu_err[i, j]
-        sen.w_imu[j] = x[9 + j] + imu_err[i, 3 + j]
+        sen.w_imu[j] += imu_err[i, 3 + j]
         sen.dr_f[j] += sen.f_imu[j]
     sen.n_dr += 1
     if rc.strategy != STRATEGY_PAPER or rc.accel_source == ACCEL_FROM_IMU:
