@@ -81,3 +81,41 @@ def test_paper_literal_accelerometer_update_is_overconfident_as_documented():
     )
     assert outage[0] > 20 * HI and end[0] > 100 * HI
     assert outage[1] > 5 * HI
+
+
+_FUSED_CACHE: dict = {}
+
+
+def _fused_nees(kind: str):
+    """GPS-flight and outage averages of one fused filter with an ICM-42688-P (cached: the
+    two tests below share the 20 runs)."""
+    if kind not in _FUSED_CACHE:
+        _FUSED_CACHE[kind] = _mc_nees({"estimator.strategy": kind, "imu.preset": "icm42688p"})
+    return _FUSED_CACHE[kind]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["fused-ekf", "fused-ukf"])
+def test_fused_attitude_is_no_longer_overconfident(kind):
+    # Before the error moved onto the group the attitude NEES was 7.5 (EKF) and 20.9 (UKF) in
+    # GPS flight and 6.4 / 14.6 in the outage (docs/consistency.md). Position and velocity in
+    # GPS flight and position through the outage are inside the bounds; the attitude is not
+    # above the upper bound anywhere.
+    gps, outage, _ = _fused_nees(kind)
+    for j, g in enumerate(GROUPS[:2]):
+        assert LO <= gps[j] <= HI, f"GPS flight, {g}: average NEES {gps[j]:.2f}"
+    assert LO <= outage[0] <= HI, f"outage, position: average NEES {outage[0]:.2f}"
+    assert gps[2] <= HI, f"GPS flight, attitude: average NEES {gps[2]:.2f}"
+    assert outage[2] <= HI, f"outage, attitude: average NEES {outage[2]:.2f}"
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="attitude conservative (the filter starts at the true attitude with a 0.05 rad "
+    "prior that flight never fully resolves) and vertical velocity overconfident in the "
+    "outage; docs/consistency.md",
+)
+def test_fused_attitude_and_outage_velocity_inside_the_bounds():
+    gps, outage, _ = _fused_nees("fused-ekf")
+    assert LO <= gps[2] <= HI and LO <= outage[2] <= HI and LO <= outage[1] <= HI
