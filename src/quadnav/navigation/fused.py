@@ -1637,7 +1637,9 @@ def fused_nav_variance(P: np.ndarray, dt: float, fc: FusionConsts, out: np.ndarr
     """Variances (12,) of the :func:`fused_nav_state` vector, for logging next to the 12-state UKF.
 
     Position, attitude and velocity variances are diagonal entries of ``P``; the rate's is the
-    gyro-bias variance plus the noise of a mean over ``dt``, ``N_g^2 / dt``.
+    gyro-bias variance plus the noise of a mean over ``dt``, ``N_g^2 / dt``, in body axes: the
+    Euler rates' would go through ``W(eta)^-1``, which is the identity at level attitude and is
+    left out here (the function has no access to the state).
     """
     for j in range(3):
         out[j] = P[I_POS + j, I_POS + j]
