@@ -262,18 +262,23 @@ def _get_dotted(data: dict[str, Any], path: str) -> Any:
     return node
 
 
-def _flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+def _flatten(table: dict[str, Any], prefix: str = "", where: str = "") -> dict[str, Any]:
     """``{"gps": {"denial": {"duration_s": v}}}`` -> ``{"gps.denial.duration_s": v}``.
 
-    Quoted keys with dots (``"gps.denial.duration_s" = v``) give the same paths.
+    Quoted keys with dots (``"gps.denial.duration_s" = v``) give the same paths; two keys that
+    name the same field (a dotted one and a quoted one) are refused, naming ``where``.
     """
     out: dict[str, Any] = {}
     for key, value in table.items():
         path = f"{prefix}.{key}" if prefix else key
-        if isinstance(value, dict):
-            out.update(_flatten(value, path))
-        else:
-            out[path] = value
+        items = _flatten(value, path, where) if isinstance(value, dict) else {path: value}
+        for p, v in items.items():
+            if p in out:
+                at = f"{where}.{p}" if where else p
+                raise CampaignError(
+                    at, "is given twice (a dotted and a quoted key name the same field); keep one"
+                )
+            out[p] = v
     return out
 
 
@@ -350,7 +355,7 @@ def campaign_from_dict(data: dict[str, Any], origin: str | Path | None = None) -
     base = _resolve_base(data["scenario"], origin)
 
     # fixed overrides -> the base scenario
-    fixed = _flatten(_table(data, "overrides"))
+    fixed = _flatten(_table(data, "overrides"), where="overrides")
     base_dict = base.to_dict()
     for path in fixed:
         _check_path(base_dict, path, "overrides")
@@ -362,7 +367,7 @@ def campaign_from_dict(data: dict[str, Any], origin: str | Path | None = None) -
     base_dict = base.to_dict()
 
     grid = []
-    for path, values in _flatten(_table(data, "grid")).items():
+    for path, values in _flatten(_table(data, "grid"), where="grid").items():
         _check_path(base_dict, path, "grid")
         if not isinstance(values, list) or not values:
             raise CampaignError(
@@ -450,7 +455,7 @@ def _cases(value: Any, base_dict: dict[str, Any], grid_paths: set[str]) -> list[
         if label in labels:
             raise CampaignError(f"cases[{i}].label", f"{label!r} is used by an earlier case")
         labels.add(label)
-        overrides = _flatten(entry)
+        overrides = _flatten(entry, where=f"cases[{i}]")
         for path in overrides:
             _check_path(base_dict, path, f"cases[{i}]")
             if path in grid_paths:
@@ -487,12 +492,16 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     CampaignError
         With a one-line message naming the key, for any invalid input.
     """
+    from ..fileio import parse_toml, read_text
+
+    if not isinstance(name_or_path, (str, Path)) or not str(name_or_path):
+        raise CampaignError(
+            "campaign", f"must be a shipped campaign's name or a .toml path, got {name_or_path!r}"
+        )
     p = Path(name_or_path)
     origin: Path | None = p
     if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
-            raise CampaignError("", f"campaign file {str(p)!r} does not exist")
-        text = p.read_text(encoding="utf-8")
+        text = read_text(p, "campaign file", CampaignError)
     else:
         entry = _campaign_dir() / f"{name_or_path}.toml"
         if not entry.is_file():
@@ -502,8 +511,5 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
             )
         text = entry.read_text(encoding="utf-8")
         origin = None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise CampaignError("", f"{name_or_path}: TOML syntax error: {err}") from None
+    data = parse_toml(text, str(name_or_path), CampaignError)
     return campaign_from_dict(data, origin)

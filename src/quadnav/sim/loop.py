@@ -406,6 +406,9 @@ def simulate(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ScenarioError("seed", f"must be a non-negative integer, got {seed!r}")
     seed = int(seed)
+    from .budget import check_memory  # before any allocation: refuse what cannot fit
+
+    check_memory(scenario)
     pr = prepare(scenario, seed)
     buf = make_buffers(pr.n_log)
     label = progress if isinstance(progress, str) else scenario.name

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -245,17 +244,29 @@ class SimulationResult:
 
         return {f.field: f.to_json() for f in noise_figures(self.scenario)}
 
+    def resolved_scenario(self) -> Scenario:
+        """The scenario with the seed this run actually used: loading and flying it again
+        reproduces this result."""
+        import dataclasses
+
+        if self.scenario.seed == self.seed:
+            return self.scenario
+        return dataclasses.replace(self.scenario, seed=self.seed)
+
     def save(self, out_dir: str | Path, plots: bool = True) -> list[Path]:
-        """Write ``metrics.json``, ``timeseries.csv``, ``scenario.toml`` (resolved) and plots."""
+        """Write ``metrics.json`` (strict JSON), ``timeseries.csv``, ``scenario.toml`` (resolved,
+        with the seed of this run) and plots."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         written = []
+        from ..fileio import dumps_json
+
         p = out / "metrics.json"
-        p.write_text(json.dumps(self.summary(), indent=2) + "\n", encoding="utf-8")
+        p.write_text(dumps_json(self.summary()), encoding="utf-8")  # strict JSON: NaN -> null
         written.append(p)
         written.append(self.to_csv(out / "timeseries.csv"))
         p = out / "scenario.toml"
-        p.write_text(self.scenario.to_toml(), encoding="utf-8")
+        p.write_text(self.resolved_scenario().to_toml(), encoding="utf-8")
         written.append(p)
         if plots:
             from ..analysis.plots import plot_run

@@ -19,6 +19,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..control.pid import ControlParams
 from ..control.reference import TrajectoryParams
 from ..navigation.fused import FusionParams
@@ -37,6 +39,10 @@ def _no_drag() -> DragParams:
     """The paper's model has no aerodynamic drag."""
     return DragParams((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
+
+#: Largest magnitude of any number in a scenario (the products and squares of numbers this
+#: size stay finite).
+MAX_MAGNITUDE = 1e100
 
 #: Sections with a ``rate_hz`` that must divide ``physics.rate_hz``.
 RATED_SECTIONS = ("control", "gps", "gyro", "accelerometer", "imu", "estimator", "fusion", "log")
@@ -159,6 +165,7 @@ class Scenario:
                 f"outage {d.start_s:g}-{d.end_s:g} s ends after the run "
                 f"(physics.duration_s = {self.physics.duration_s:g})",
             )
+        _check_combinations(self)
         twr = self.motors.thrust_to_weight(
             self.vehicle.mass_kg, self.vehicle.gravity_mps2, self.vehicle.thrust_coeff_N_s2
         )
@@ -194,18 +201,49 @@ class Scenario:
     def with_overrides(self, overrides: dict[str, Any] | None = None, **kwargs: Any) -> Scenario:
         """A copy with fields replaced by dotted path, e.g. ``{"gps.denial.duration_s": 10}``.
 
-        Keyword arguments may use ``__`` for the dots (``gps__rate_hz=5``). The result is
-        validated like a loaded file.
+        Keyword arguments may use ``__`` for the dots (``gps__rate_hz=5``). A table value
+        (``{"gps.denial": {"start_s": 80}}``) sets the fields it names and keeps the others. Two
+        keys naming the same field are refused. The result is validated like a loaded file.
         """
-        items = dict(overrides or {})
-        items.update({k.replace("__", "."): v for k, v in kwargs.items()})
+        if overrides is not None and not isinstance(overrides, dict):
+            raise ScenarioError(
+                "overrides", f"must be a dict of dotted field paths, got {type(overrides).__name__}"
+            )
+        items: dict[str, Any] = {}
+        sources = [("", dict(overrides or {}))]
+        sources.append(("", {k.replace("__", "."): v for k, v in kwargs.items()}))
+        for _, table in sources:
+            for path, value in _leaves(table).items():
+                if path in items:
+                    raise ScenarioError(path, "is given twice; set each field once")
+                items[path] = value
         data = self.to_dict()
         for path, value in items.items():
             set_dotted(data, path, value)
         return scenario_from_dict(data)
 
 
+def _leaves(table: dict[Any, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"gps.denial": {"start_s": 80}}`` -> ``{"gps.denial.start_s": 80}``, refusing two keys
+    that name the same field."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if not isinstance(key, str) or not key:
+            raise ScenarioError(prefix or "overrides", f"keys must be field names, got {key!r}")
+        path = f"{prefix}.{key}" if prefix else key
+        sub = _leaves(value, path) if isinstance(value, dict) and value else {path: value}
+        for p, v in sub.items():
+            if p in out:
+                raise ScenarioError(p, "is given twice; set each field once")
+            out[p] = v
+    return out
+
+
 def _to_plain(obj: Any) -> Any:
+    if isinstance(obj, np.generic):  # np.int64(3) -> 3, np.float32(0.5) -> 0.5
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return _to_plain(obj.tolist())
     if isinstance(obj, dict):
         return {k: _to_plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -226,9 +264,23 @@ def set_dotted(data: dict[str, Any], path: str, value: Any) -> None:
         if depth == len(keys) - 1:
             if isinstance(node[key], dict) and not isinstance(value, dict):
                 raise ScenarioError(where, "is a table; set one of its fields instead")
+            if isinstance(node[key], dict):  # a table merges into the one there
+                for sub, v in value.items():
+                    set_dotted(node[key], str(sub), v)
+                return
             node[key] = _to_plain(value)
         else:
             node = node[key]
+
+
+def _check_combinations(s: Scenario) -> None:
+    """Combinations of fields that each pass their own range check but cannot be flown."""
+    if not s.vehicle.gravity_mps2 > 0.0:
+        raise ScenarioError(
+            "vehicle.gravity_mps2",
+            f"must be > 0 (the controller and the hover thrust divide by it), "
+            f"got {s.vehicle.gravity_mps2!r}",
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -248,6 +300,8 @@ def _type_name(tp: Any) -> str:
 
 
 def _convert(path: str, value: Any, tp: Any) -> Any:
+    if isinstance(value, np.generic):
+        value = value.item()
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ScenarioError(path, f"must be a table of {tp.__name__} fields, got {value!r}")
@@ -277,10 +331,15 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
             raise ScenarioError(path, f"must be a number, got {value!r}")
         if not math.isfinite(value):
             raise ScenarioError(path, f"must be a finite number, got {value!r}")
+        if abs(value) > MAX_MAGNITUDE:
+            # no field needs more, and squaring a larger one overflows before any range check
+            raise ScenarioError(path, f"must be at most {MAX_MAGNITUDE:g} in size, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
             raise ScenarioError(path, f"must be a string, got {value!r}")
+        if any(0xD800 <= ord(c) <= 0xDFFF for c in value):
+            raise ScenarioError(path, "must be valid Unicode text (it holds a lone surrogate)")
         return value
     if isinstance(tp, types.UnionType):
         # "float | None": None (left out of a file) means "from the sensor model"
@@ -292,6 +351,8 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
 
 
 def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    if not isinstance(data, dict):
+        raise ScenarioError(prefix, f"must be a table of fields, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     for key in data:
@@ -333,11 +394,20 @@ def builtin_scenarios() -> dict[str, str]:
 
 def read_scenario_text(name_or_path: str | Path) -> tuple[str, str]:
     """TOML text of a built-in scenario name or a file path, and where it came from."""
+    from ..fileio import read_text
+
+    if not isinstance(name_or_path, (str, Path)):
+        hint = " (build one from a dict with scenario_from_dict)"
+        raise ScenarioError(
+            "scenario",
+            "must be a Scenario, a built-in scenario name or a path to a .toml file, "
+            f"got {type(name_or_path).__name__}" + (hint if isinstance(name_or_path, dict) else ""),
+        )
+    if not str(name_or_path):
+        raise ScenarioError("scenario", "is empty; give a built-in name or a .toml path")
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
-            raise ScenarioError("", f"scenario file {str(p)!r} does not exist")
-        return p.read_text(encoding="utf-8"), str(p)
+    if p.suffix == ".toml" or p.exists() or isinstance(name_or_path, Path):
+        return read_text(p, "scenario file"), str(p)
     entry = _scenario_dir() / f"{name_or_path}.toml"
     if not entry.is_file():
         names = ", ".join(builtin_scenarios())
@@ -353,18 +423,18 @@ def load_scenario(
     """Load a built-in scenario by name (``"fig9-multimode"``) or a TOML file by path.
 
     ``overrides`` (dotted paths) and keyword arguments (``__`` for dots) replace fields after
-    loading; see :meth:`Scenario.with_overrides`.
+    loading; see :meth:`Scenario.with_overrides`. A file may start with a UTF-8 byte-order mark.
 
     Raises
     ------
     ScenarioError
-        With a one-line message naming the field, for any invalid input.
+        With a one-line message naming the field, for any invalid input (including a file that
+        cannot be read, is not UTF-8 or is not TOML).
     """
+    from ..fileio import parse_toml
+
     text, origin = read_scenario_text(name_or_path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError("", f"{origin}: TOML syntax error: {err}") from None
+    data = parse_toml(text, origin)
     scenario = scenario_from_dict(data)
     if overrides or kwargs:
         scenario = scenario.with_overrides(overrides, **kwargs)
@@ -375,35 +445,11 @@ def load_scenario(
 # a small TOML writer for resolved scenarios (the standard library reads TOML but cannot write)
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf")
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+def dumps_toml(data: dict[str, Any]) -> str:
+    """Serialise nested dicts of scalars and lists to TOML text (see :mod:`quadnav.fileio`)."""
+    from ..fileio import dumps_toml as _dumps
 
-
-def dumps_toml(data: dict[str, Any], _prefix: str = "") -> str:
-    """Serialise nested dicts of scalars and lists to TOML text."""
-    lines = []
-    tables = []
-    for k, v in data.items():
-        if isinstance(v, dict):
-            tables.append((k, v))
-        elif v is not None:  # None is "not set" (from the sensor model): TOML leaves it out
-            lines.append(f"{k} = {_toml_value(v)}")
-    out = "\n".join(lines)
-    for k, v in tables:
-        name = f"{_prefix}.{k}" if _prefix else k
-        body = dumps_toml(v, name)
-        out += ("\n\n" if out else "") + f"[{name}]\n" + body
-    return out.strip() + "\n" if not _prefix else out
+    return _dumps(data)
 
 
 # Re-exported for users building scenarios in Python.
