@@ -14,10 +14,12 @@ before the next is sent, so an interrupted campaign loses only the batches being
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import re
+import signal
 import time
 import uuid
 from collections.abc import Iterator
@@ -101,26 +103,54 @@ def _batches(campaign: Campaign, todo: list[int], size: int) -> Iterator[Batch]:
 
 def _connect(scheduler: str | None, workers: int | None):
     """A Dask client, and the LocalCluster it owns (None for an existing cluster)."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            # No dashboard, but the scheduler still serves /health: on loopback, any free port
-            # (by default it would try 8787 and warn when another cluster holds it).
-            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-            silence_logs=logging.ERROR,
-        )
+        with _sigint_ignored():  # worker processes inherit it: Ctrl-C reaches only the client
+            cluster = _local_cluster(n)
         try:
             return Client(cluster, set_as_default=False), cluster
         except BaseException:
             cluster.close()
             raise
+    return _connect_remote(scheduler)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while worker processes start (an ignored signal stays ignored in a child,
+    and Python keeps it so), then the caller's handler back."""
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _local_cluster(n: int):
+    from distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        # No dashboard, but the scheduler still serves /health: on loopback, any free port
+        # (by default it would try 8787 and warn when another cluster holds it).
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        silence_logs=logging.ERROR,
+    )
+
+
+def _connect_remote(scheduler: str):
+    from distributed import Client
+
     address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
     if not _ADDRESS.match(address):
         raise CampaignError(
@@ -216,6 +246,8 @@ def run_campaign(
         raise CampaignError("--workers", f"must be from 1 to 1024, got {workers}")
     if batch_size is not None and not 1 <= batch_size <= 100_000:
         raise CampaignError("--batch-size", f"must be from 1 to 100000, got {batch_size}")
+    if scheduler is None:  # local workers each hold one run at a time
+        _check_memory(campaign, workers or os.cpu_count() or 1)
     out = Path(out)
     t_start = time.perf_counter()
     with CampaignStore(out, campaign) as store:
@@ -244,7 +276,8 @@ def run_campaign(
             t_run0 = time.perf_counter()
             bar.start()
             try:
-                computed, stopped = _execute(
+                computed, stopped = _execute_or_mark(
+                    store,
                     client,
                     campaign,
                     store,
@@ -281,6 +314,29 @@ def run_campaign(
             store.write_manifest("running", timing)
         timing["total_s"] = round(time.perf_counter() - t_start, 3)
         return CampaignRun(out, campaign.n_runs, resumed, computed, complete, size, timing)
+
+
+def _check_memory(campaign: Campaign, copies: int) -> None:
+    """Refuse a campaign whose local workers would together need more memory than is free."""
+    from ..sim.budget import check_memory, run_memory_bytes
+
+    biggest = max(campaign.points, key=lambda p: run_memory_bytes(p.scenario, result_copy=False))
+    try:
+        check_memory(biggest.scenario, copies, result_copy=False)
+    except CampaignError:
+        raise
+    except ValueError as err:  # ScenarioError from the estimate
+        field = f"point {biggest.index} ({biggest.describe()})"
+        raise CampaignError(field, f"{err}; or pass fewer --workers") from None
+
+
+def _execute_or_mark(store, *args) -> tuple[int, bool]:
+    """:func:`_execute`, leaving the manifest saying ``interrupted`` on Ctrl-C."""
+    try:
+        return _execute(*args)
+    except KeyboardInterrupt:
+        store.write_manifest("interrupted")
+        raise
 
 
 def _execute(client, campaign, store, batches, n_threads, bar, max_batches) -> tuple[int, bool]:

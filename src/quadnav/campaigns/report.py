@@ -386,19 +386,23 @@ def _markdown(res: CampaignResults, rows: list[dict[str, Any]], threshold_m: flo
 
 
 def write_report(
-    out: str | Path, report_dir: str | Path | None = None, threshold_m: float = ESCAPE_THRESHOLD_M
+    out: str | Path,
+    report_dir: str | Path | None = None,
+    threshold_m: float = ESCAPE_THRESHOLD_M,
+    results: CampaignResults | None = None,
 ) -> list[Path]:
     """Write ``summary.csv``, ``summary.md``, ``deviation_vs_outage.png``, ``escape_time.png``.
 
     Into ``report_dir`` (default ``out/report``); a partial campaign is reported as such.
-    Returns the paths written.
+    ``results`` is ``load_results(out)`` when the caller has read it already. Returns the paths
+    written.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    res = load_results(out)
+    res = results if results is not None else load_results(out)
     res.escape_column(threshold_m)  # refuse an unrecorded threshold before writing anything
     dest = Path(report_dir) if report_dir is not None else Path(out) / "report"
     dest.mkdir(parents=True, exist_ok=True)

@@ -129,6 +129,7 @@ class CampaignStore:
         self.schema = row_schema(campaign)
         self.done: set[int] = set()
         self.created = False
+        self.existed = False
         self._lock = None
 
     # -------------------------------------------------------------------- open / close
@@ -144,7 +145,13 @@ class CampaignStore:
             raise CampaignError(
                 "--out", f"{str(out)!r} is not empty and holds no campaign; choose a new folder"
             )
-        (out / PARTS_DIR).mkdir(parents=True, exist_ok=True)
+        self.existed = out.is_dir()
+        try:
+            (out / PARTS_DIR).mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise CampaignError(
+                "--out", f"{str(out)!r} cannot be created ({err.strerror})"
+            ) from None
         self._take_lock()
         self.created = not existing.is_file()
         if self.created:
@@ -164,7 +171,8 @@ class CampaignStore:
             self.__exit__()
             for name in (CAMPAIGN_FILE, MANIFEST_FILE, _LOCK_FILE):
                 (self.out / name).unlink(missing_ok=True)
-            for d in (self.out / PARTS_DIR, self.out):
+            # the folder itself only if this store made it (a user's empty folder stays)
+            for d in (self.out / PARTS_DIR,) + (() if self.existed else (self.out,)):
                 try:
                     d.rmdir()
                 except OSError:

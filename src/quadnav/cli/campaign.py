@@ -55,8 +55,12 @@ def configure_campaign(p: argparse.ArgumentParser) -> None:
 
 def cmd_campaign(args: argparse.Namespace) -> int:
     from ..campaigns.spec import load_campaign
+    from .output import check_out_path
 
     campaign = load_campaign(args.file)
+    if not args.dry_run:
+        # the path checks of every command; the folder itself is resumed in place
+        check_out_path(args.out)
     plan = (
         f"{campaign.name}: {campaign.n_points} grid points x {campaign.seeds_per_point} seeds "
         f"= {campaign.n_runs} runs"
@@ -85,6 +89,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             "quadnav: finished batches are kept; run the command again to resume", file=sys.stderr
         )
         return 1
+    except KeyboardInterrupt:
+        print(
+            f"quadnav: interrupted; finished batches are kept in {args.out}: the same command "
+            "resumes",
+            file=sys.stderr,
+        )
+        return 130
     print(run.summary())
     return 0
 
@@ -92,6 +103,11 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 def configure_report(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", help="campaign output folder")
     p.add_argument("--out", default=None, help="where to write the report (default: DIR/report)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing report folder even if quadnav did not write it",
+    )
     p.add_argument(
         "--threshold",
         type=_positive_float,
@@ -101,10 +117,17 @@ def configure_report(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from ..campaigns.report import write_report
+    from pathlib import Path
 
-    paths = write_report(args.dir, args.out, threshold_m=args.threshold)
-    print("wrote " + ", ".join(str(p) for p in paths))
+    from ..campaigns.report import load_results, write_report
+    from .output import OutputFolder
+
+    res = load_results(args.dir)  # refuse a folder that is not a campaign before writing
+    res.escape_column(args.threshold)
+    dest = args.out if args.out is not None else str(Path(args.dir) / "report")
+    with OutputFolder(dest, "campaign-report", force=args.force) as tmp:
+        paths = write_report(args.dir, tmp, threshold_m=args.threshold, results=res)
+    print("wrote " + ", ".join(str(Path(dest) / p.name) for p in paths))
     return 0
 
 

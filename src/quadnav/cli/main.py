@@ -10,17 +10,14 @@ field and what is allowed, exits with status 2, writes nothing and shows no trac
 from __future__ import annotations
 
 import argparse
-import json
-import math
-import shutil
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from .. import __version__
 from ..validation import ScenarioError
+from .output import OutputError, OutputFolder
 
 #: The paper's experiments, in the order ``reproduce`` runs them.
 PAPER_EXPERIMENTS = (
@@ -41,16 +38,6 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message} (see --help)")
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    return obj
-
-
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -61,30 +48,16 @@ def _seed(text: str) -> int:
     return value
 
 
-class _Staged:
-    """Write into a temporary folder beside ``out`` and move the files in only on success."""
-
-    def __init__(self, out: Path):
-        self.out = out
-
-    def __enter__(self) -> Path:
-        if self.out.exists() and not self.out.is_dir():
-            raise UsageError(f"--out {str(self.out)!r} exists and is not a directory")
-        parent = self.out.resolve().parent
-        parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=".quadnav-", dir=parent))
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.out.mkdir(parents=True, exist_ok=True)
-            for f in sorted(self.tmp.iterdir()):
-                shutil.move(str(f), str(self.out / f.name))
-        shutil.rmtree(self.tmp, ignore_errors=True)
+def _staged(args: argparse.Namespace, command: str) -> OutputFolder:
+    """The output folder of a command (see :mod:`quadnav.cli.output`): written into a staging
+    folder and put in place of ``--out`` whole, only on success."""
+    return OutputFolder(args.out, command, force=getattr(args, "force", False))
 
 
 def _write_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(_jsonable(data), indent=2) + "\n", encoding="utf-8")
+    from ..fileio import dumps_json
+
+    path.write_text(dumps_json(data), encoding="utf-8")
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -98,10 +71,12 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from ..sim.budget import check_memory
     from ..sim.scenarios import load_scenario
     from ..sim.tuning import accelerometer_mode_source, noise_figures
 
     sc = load_scenario(args.file)
+    check_memory(sc)  # a file that could not run on this machine is not ok
     if sc.fused:
         nav = f"estimator {sc.estimator.strategy} on the {sc.imu.preset} IMU"
     elif sc.estimator.enabled:
@@ -147,7 +122,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..sim.scenarios import load_scenario
 
     sc = load_scenario(args.scenario)
-    with _Staged(Path(args.out)) as tmp:
+    with _staged(args, "run") as tmp:
         res = simulate(sc, seed=args.seed, progress=True)
         res.save(tmp, plots=not args.no_plots)
         _write_json(tmp / "metrics.json", res.summary())
@@ -168,9 +143,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..sim.scenarios import load_scenario
 
     scenarios = {n: load_scenario(n) for n in PAPER_EXPERIMENTS}
-    out = Path(args.out)
+    out = args.out
     results = {}
-    with _Staged(out) as tmp:
+    with _staged(args, "reproduce") as tmp:
         for i, (name, sc) in enumerate(scenarios.items(), 1):
             res = simulate(sc, seed=args.seed, progress=f"[{i}/{len(scenarios)}] {name}")
             results[name] = res
@@ -216,7 +191,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         done[0] += 1
         print(f"[{done[0]}/{total}] {strategy} seed {seed}", file=sys.stderr)
 
-    with _Staged(Path(args.out)) as tmp:
+    with _staged(args, "compare") as tmp:
         rows = compare(sc, tuple(args.strategies), seeds, progress=tick)
         table = markdown_table(rows)
         (tmp / "compare.md").write_text(
@@ -299,7 +274,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         done[0] += 1
         print(f"[{done[0]}/{total}] {strategy} seed {seed}", file=sys.stderr)
 
-    with _Staged(Path(args.out)) as tmp:
+    with _staged(args, "consistency") as tmp:
         study = consistency_study(sc, args.seeds, strategies, args.confidence, progress=tick)
         paths = write_consistency(study, tmp)
     print(f"{sc.name}: {args.seeds} seeds (0..{args.seeds - 1}), "
@@ -322,6 +297,8 @@ def _confidence(text: str) -> float:
     return value
 
 
+FORCE_HELP = "replace an existing --out folder even if quadnav did not write it"
+
 #: Extra subcommands registered by other modules: ``name -> (configure(parser), run(args))``.
 EXTRA_COMMANDS: dict[str, tuple[str, Callable, Callable]] = {}
 
@@ -339,10 +316,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: the scenario's)")
     s.add_argument("--no-plots", action="store_true", help="skip flight.png")
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("reproduce", help="run the paper's five experiments, write fig7-fig10")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: each scenario's)")
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_reproduce)
     s = sub.add_parser("compare", help="fly a scenario with each estimation strategy, same seeds")
     s.add_argument("scenario", help="built-in scenario name or path to a .toml file")
@@ -361,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="number of seeds, from the scenario's seed on (default 3)",
     )
     s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_compare)
     s = sub.add_parser(
         "consistency", help="Monte Carlo NEES/NIS of the filter against chi-square bounds"
@@ -391,6 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.95,
         help="two-sided confidence of the bounds (default 0.95)",
     )
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_consistency)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)
@@ -408,12 +389,27 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
-    except (ScenarioError, UsageError) as err:
-        print(f"quadnav: error: {err}", file=sys.stderr)
+    except (ScenarioError, UsageError, OutputError) as err:
+        print(f"quadnav: error: {_one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("quadnav: interrupted", file=sys.stderr)
+        print("quadnav: interrupted; nothing was written to --out", file=sys.stderr)
         return 130
+    except MemoryError:
+        print(
+            "quadnav: error: out of memory; shorten physics.duration_s or lower log.rate_hz",
+            file=sys.stderr,
+        )
+        return 2
+    except OSError as err:  # a disk that fills up, a file that vanishes while being read
+        where = f" ({err.filename})" if getattr(err, "filename", None) else ""
+        print(f"quadnav: error: {err.strerror or err}{where}", file=sys.stderr)
+        return 1
+
+
+def _one_line(err: Exception) -> str:
+    """An error's message on one line (a message quoting a file may hold line breaks)."""
+    return " ".join(str(err).split("\n"))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,483 @@
+"""Issue 11: no traceback, no hang, no silent loss on any input, path or fault.
+
+One test (or one parametrised family) per class of failure; each failed before its fix.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import stat
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import quadnav
+from quadnav import ScenarioError
+from quadnav.campaigns.spec import CampaignError, campaign_from_dict
+from quadnav.cli.main import main
+from quadnav.cli.output import MARKER, OutputError, OutputFolder
+from quadnav.fileio import dumps_json, dumps_toml
+from quadnav.sim.scenarios import load_scenario, scenario_from_dict
+
+SHORT = (
+    'name = "short"\n[physics]\nduration_s = 12.0\n[gps.denial]\nstart_s = 6.0\nduration_s = 2.0\n'
+)
+
+
+@pytest.fixture
+def short_file(tmp_path):
+    p = tmp_path / "short.toml"
+    p.write_text(SHORT)
+    return p
+
+
+def _strict_json(text: str):
+    def refuse(token):
+        raise ValueError(f"non-strict JSON token {token}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def _one_line_error(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith("quadnav: error:") and "Traceback" not in err[0]
+    return err[0]
+
+
+# ============================================================================================
+# 1. wrong results and stranded data
+
+
+def test_rerun_into_an_output_folder_replaces_it_whole(short_file, tmp_path):
+    """A run without plots after one with plots left the old flight.png beside new metrics."""
+    out = tmp_path / "out"
+    assert main(["run", str(short_file), "--out", str(out), "--seed", "1"]) == 0
+    assert (out / "flight.png").exists()
+    assert main(["run", str(short_file), "--out", str(out), "--seed", "2", "--no-plots"]) == 0
+    assert not (out / "flight.png").exists()
+    assert json.loads((out / "metrics.json").read_text())["seed"] == 2
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [MARKER, "metrics.json", "scenario.toml", "timeseries.csv"]
+    )
+    assert not list(tmp_path.glob(".quadnav-*"))
+
+
+def test_output_folder_helper_replaces_nested_folders_whole(tmp_path):
+    """reproduce moved a new experiment folder *inside* the old one (shutil.move into a dir)."""
+    out = tmp_path / "repro"
+    with OutputFolder(out, "reproduce") as tmp:
+        (tmp / "fig9-multimode").mkdir()
+        (tmp / "fig9-multimode" / "metrics.json").write_text('{"seed": 1}')
+        (tmp / "old-only.txt").write_text("x")
+    with OutputFolder(out, "reproduce") as tmp:
+        (tmp / "fig9-multimode").mkdir()
+        (tmp / "fig9-multimode" / "metrics.json").write_text('{"seed": 2}')
+    assert json.loads((out / "fig9-multimode" / "metrics.json").read_text()) == {"seed": 2}
+    assert not (out / "fig9-multimode" / "fig9-multimode").exists()
+    assert not (out / "old-only.txt").exists()
+    assert _strict_json((out / MARKER).read_text())["command"] == "reproduce"
+
+
+def test_a_failed_command_leaves_the_folder_as_it_was(tmp_path):
+    out = tmp_path / "out"
+    with OutputFolder(out, "run") as tmp:
+        (tmp / "metrics.json").write_text("old")
+    with pytest.raises(RuntimeError), OutputFolder(out, "run") as tmp:
+        (tmp / "metrics.json").write_text("new")
+        raise RuntimeError("the run failed")
+    assert (out / "metrics.json").read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+def test_a_folder_quadnav_did_not_write_is_refused_unless_force(short_file, tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("precious")
+    assert main(["run", str(short_file), "--out", str(out)]) == 2
+    assert "--force" in _one_line_error(capsys)
+    assert (out / "thesis.tex").read_text() == "precious"
+    assert main(["run", str(short_file), "--out", str(out), "--force", "--no-plots"]) == 0
+    assert not (out / "thesis.tex").exists() and (out / "metrics.json").exists()
+
+
+def test_an_empty_folder_is_used_and_stale_staging_folders_are_removed(short_file, tmp_path):
+    out = tmp_path / "empty"
+    out.mkdir()
+    stale = tmp_path / ".quadnav-999999999-abc"  # left by a killed quadnav (no such process)
+    stale.mkdir()
+    (stale / "metrics.json").write_text("{}")
+    alive = tmp_path / f".quadnav-{os.getpid()}-abc"  # a staging folder of a running process
+    alive.mkdir()
+    assert main(["run", str(short_file), "--out", str(out), "--no-plots"]) == 0
+    assert (out / "metrics.json").exists()
+    assert not stale.exists() and alive.exists()
+
+
+def test_api_override_of_a_table_merges_into_it():
+    """{"gps.denial": {"start_s": 80}} reset duration_s to 0: the denial disappeared."""
+    sc = load_scenario("fig9-multimode")
+    merged = sc.with_overrides({"gps.denial": {"start_s": 80}})
+    assert (
+        merged.gps.denial.start_s == 80 and merged.gps.denial.duration_s == sc.gps.denial.duration_s
+    )
+    assert load_scenario("fig9-multimode", {"gps": {"denial": {"start_s": 80}}}) == merged
+    with pytest.raises(ScenarioError, match="gps.denial.start_s: is given twice"):
+        sc.with_overrides({"gps.denial.start_s": 1, "gps.denial": {"start_s": 2}})
+    with pytest.raises(ScenarioError, match="gps.denial.bogus: unknown field"):
+        sc.with_overrides({"gps.denial": {"bogus": 1}})
+
+
+DUPLICATE_GRID = """\
+seeds_per_point = 1
+scenario = "fig9-multimode"
+[grid]
+"gps.denial.duration_s" = [5, 10]
+gps.denial.duration_s = [20, 40]
+"""
+
+
+@pytest.mark.parametrize("table", ["grid", "overrides", "cases"])
+def test_duplicate_keys_in_a_campaign_are_refused(table):
+    """A dotted key and a quoted key naming the same field silently dropped an axis."""
+    text = DUPLICATE_GRID.replace("[grid]", f"[{'[cases]' if table == 'cases' else table}]")
+    if table != "grid":
+        text = text.replace("[5, 10]", "5.0").replace("[20, 40]", "20.0")
+    data = tomllib.loads(text)
+    with pytest.raises(CampaignError, match="gps.denial.duration_s: is given twice"):
+        campaign_from_dict(data)
+
+
+def test_duplicate_keys_in_a_campaign_file_exit_2(tmp_path, capsys):
+    p = tmp_path / "dup.toml"
+    p.write_text(DUPLICATE_GRID)
+    assert main(["campaign", str(p), "--out", str(tmp_path / "o"), "--dry-run"]) == 2
+    assert "grid.gps.denial.duration_s" in _one_line_error(capsys)
+
+
+_TEXT = st.text(st.characters(exclude_categories=("Cs",)), max_size=40)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(name=_TEXT, description=_TEXT)
+def test_written_scenario_toml_loads_back_equal(name, description):
+    """Control characters (\\r, \\u0001, \\u0007, \\u0000) were written unescaped."""
+    sc = quadnav.Scenario(name=name, description=description)
+    assert scenario_from_dict(tomllib.loads(sc.to_toml())) == sc
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(name=_TEXT, description=_TEXT, label=_TEXT.filter(bool))
+def test_written_campaign_toml_loads_back_equal(name, description, label):
+    data = {
+        "name": name,
+        "description": description,
+        "seeds_per_point": 2,
+        "scenario": "fig9-multimode",
+        "cases": [{"label": label, "modes.strategy": "multimode"}],
+    }
+    c = campaign_from_dict(data)
+    again = campaign_from_dict(tomllib.loads(c.to_toml()))
+    assert again.fingerprint() == c.fingerprint()
+    assert (again.name, again.description, again.cases) == (c.name, c.description, c.cases)
+
+
+_SCALAR = st.one_of(
+    st.booleans(),
+    st.integers(-(2**63), 2**63 - 1),
+    st.floats(allow_nan=False),
+    _TEXT,
+)
+_KEY = st.text(st.characters(exclude_categories=("Cs",), exclude_characters="."), min_size=1)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.recursive(
+        st.dictionaries(_KEY, st.one_of(_SCALAR, st.lists(_SCALAR, max_size=3)), max_size=4),
+        lambda children: st.dictionaries(_KEY, children, max_size=3),
+        max_leaves=12,
+    )
+)
+def test_the_toml_writer_round_trips_any_table(data):
+    assert tomllib.loads(dumps_toml(data)) == data
+
+
+def test_resolved_scenario_beside_results_reproduces_them(short_file, tmp_path):
+    """scenario.toml held the file's seed, not the --seed the results came from."""
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert main(["run", str(short_file), "--out", str(first), "--seed", "7", "--no-plots"]) == 0
+    resolved = first / "scenario.toml"
+    assert load_scenario(resolved).seed == 7
+    assert main(["run", str(resolved), "--out", str(again), "--no-plots"]) == 0
+    assert (again / "metrics.json").read_text() == (first / "metrics.json").read_text()
+    assert (again / "timeseries.csv").read_bytes() == (first / "timeseries.csv").read_bytes()
+
+
+# ============================================================================================
+# 2. tracebacks: unreadable input
+
+
+def _fifo(path: Path) -> Path:
+    os.mkfifo(path)
+    return path
+
+
+UNREADABLE = {
+    "latin-1": lambda p: p.write_bytes('name = "Mélanie"\n'.encode("latin-1")) and p,
+    "utf-16": lambda p: p.write_text('name = "x"\n', encoding="utf-16") and p,
+    "random bytes": lambda p: p.write_bytes(bytes(range(256)) * 4) and p,
+    "NUL bytes": lambda p: p.write_bytes(b'name = "a\0b"\n') and p,
+    "a directory named x.toml": lambda p: p.mkdir() or p,
+    "missing": lambda p: p,
+    "a device": lambda p: Path("/dev/zero"),
+    "a FIFO (would block)": _fifo,
+    "5000-deep array": lambda p: p.write_text("a = " + "[" * 5000 + "]" * 5000 + "\n") and p,
+    "deep inline tables": lambda p: p.write_text("a = " + "{b = " * 3000 + "1" + "}" * 3000) and p,
+}
+
+
+@pytest.mark.parametrize("kind", list(UNREADABLE))
+@pytest.mark.parametrize("command", ["validate", "campaign"])
+def test_unreadable_input_is_one_line_exit_2(tmp_path, kind, command, capsys):
+    path = UNREADABLE[kind](tmp_path / "x.toml")
+    argv = [command, str(path)] + (
+        ["--out", str(tmp_path / "o"), "--dry-run"] * (command == "campaign")
+    )
+    assert main(argv) == 2
+    _one_line_error(capsys)
+    assert not (tmp_path / "o").exists()
+
+
+def test_unreadable_input_in_a_subprocess_does_not_hang(tmp_path):
+    fifo = _fifo(tmp_path / "pipe.toml")
+    proc = subprocess.run(
+        [sys.executable, "-m", "quadnav", "validate", str(fifo)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and "not a regular file" in proc.stderr
+
+
+def test_a_file_without_read_permission(tmp_path, capsys, monkeypatch):
+    p = tmp_path / "secret.toml"
+    p.write_text(SHORT)
+    p.chmod(0)
+    if os.geteuid() == 0:  # root reads anything: make open() refuse as it would for a user
+        real_open = open
+
+        def refuse(file, *a, **k):
+            if str(file) == str(p):
+                raise PermissionError(13, "Permission denied", str(file))
+            return real_open(file, *a, **k)
+
+        monkeypatch.setattr("builtins.open", refuse)
+    assert main(["validate", str(p)]) == 2
+    assert "permission denied" in _one_line_error(capsys)
+
+
+def test_a_utf8_byte_order_mark_is_accepted(tmp_path, capsys):
+    p = tmp_path / "bom.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + SHORT.encode())
+    assert main(["validate", str(p)]) == 0
+    assert load_scenario(p).name == "short"
+
+
+# ============================================================================================
+# 2. tracebacks: bad output paths, for every command that writes
+
+
+def _bad_outs(tmp_path: Path) -> dict[str, str]:
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    ro = tmp_path / "read-only"
+    ro.mkdir()
+    ro.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    outs = {
+        "empty": "",
+        "under a regular file": str(f / "out"),
+        "a regular file": str(f),
+        "under /proc": "/proc/quadnav-out",
+        "under /sys": "/sys/quadnav-out",
+        "the current folder": ".",
+        "the root": "/",
+    }
+    if os.geteuid() != 0:  # root writes into read-only folders
+        outs["in a read-only folder"] = str(ro / "out")
+    return outs
+
+
+@pytest.fixture
+def tiny_campaign(tmp_path, short_file):
+    """A finished one-run campaign folder, written in-process (no Dask)."""
+    from quadnav.campaigns.runner import Batch, RunTask, run_batch
+    from quadnav.campaigns.storage import CampaignStore, rows_to_table
+
+    c = campaign_from_dict(
+        {"name": "tiny", "scenario": str(short_file), "seeds_per_point": 1, "seed": 3}
+    )
+    out = tmp_path / "camp"
+    batch = Batch(
+        (RunTask(0, 0, c.seed_of(0)),),
+        {0: c.points[0].scenario},
+        c.metrics,
+        c.escape_thresholds_m,
+    )
+    with CampaignStore(out, c) as store:
+        store.write_part(rows_to_table(c, run_batch(batch)["rows"], store.schema))
+        store.finish()
+    return out
+
+
+COMMANDS = {
+    "run": lambda f, c: ["run", f],
+    "reproduce": lambda f, c: ["reproduce"],
+    "compare": lambda f, c: ["compare", f, "--seeds", "1"],
+    "consistency": lambda f, c: ["consistency", f, "--seeds", "1"],
+    "campaign": lambda f, c: ["campaign", str(c / "campaign.toml")],
+    "campaign-report": lambda f, c: ["campaign-report", str(c)],
+}
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_bad_output_paths_are_one_line_exit_2(
+    command, short_file, tiny_campaign, tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    outs = _bad_outs(tmp_path)
+    before = sorted(str(p) for p in tmp_path.rglob("*"))
+    for why, out in outs.items():
+        argv = COMMANDS[command](str(short_file), tiny_campaign) + ["--out", out]
+        assert main(argv) == 2, why
+        line = _one_line_error(capsys)
+        assert "--out" in line, (why, line)
+    after = sorted(str(p) for p in tmp_path.rglob("*"))
+    assert after == before  # nothing written, nothing created
+
+
+def test_report_into_a_fresh_folder_and_again(tiny_campaign, tmp_path, capsys):
+    out = tmp_path / "rep"
+    for _ in range(2):
+        assert main(["campaign-report", str(tiny_campaign), "--out", str(out)]) == 0
+    assert (out / "summary.md").exists() and (out / MARKER).exists()
+    assert main(["campaign-report", str(tiny_campaign)]) == 0  # default: DIR/report
+    assert (tiny_campaign / "report" / "summary.csv").exists()
+
+
+def test_campaign_failing_to_connect_keeps_the_users_empty_folder(tiny_campaign, tmp_path):
+    from quadnav.campaigns import load_campaign
+    from quadnav.campaigns.engine import run_campaign
+
+    c = campaign_from_dict({"name": "other", "scenario": "fig9-multimode", "seeds_per_point": 1})
+    out = tmp_path / "users-own"
+    out.mkdir()
+    with pytest.raises(CampaignError, match="--scheduler"):
+        run_campaign(c, out, scheduler="tcp://127.0.0.1:1")
+    assert out.is_dir() and not any(out.iterdir())
+    assert load_campaign(tiny_campaign / "campaign.toml").n_runs == 1
+
+
+# ============================================================================================
+# 2. tracebacks: API types, strict JSON
+
+
+def test_numpy_scalars_are_accepted_as_overrides_like_seeds():
+    sc = load_scenario(
+        "fig9-multimode",
+        {"physics.duration_s": np.float32(80.0), "gps.denial.duration_s": np.int64(4)},
+    )
+    assert sc.physics.duration_s == 80.0 and type(sc.physics.duration_s) is float
+    assert sc.gps.denial.duration_s == 4.0
+    assert sc.with_overrides(seed=np.int64(5)).seed == 5
+    assert scenario_from_dict(tomllib.loads(sc.to_toml())) == sc
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: load_scenario(None),
+        lambda: load_scenario(3),
+        lambda: load_scenario(""),
+        lambda: quadnav.simulate({"physics": {"duration_s": 5.0}}),
+        lambda: quadnav.simulate(None),
+        lambda: scenario_from_dict(["not", "a", "table"]),
+        lambda: load_scenario("fig9-multimode", overrides=[("gps.rate_hz", 5)]),
+        lambda: load_scenario("fig9-multimode", {"name": "\ud800"}),
+    ],
+)
+def test_wrong_api_types_raise_the_librarys_error(call):
+    with pytest.raises(ScenarioError):
+        call()
+
+
+def test_saved_metrics_json_is_strict(tmp_path):
+    res = quadnav.simulate(load_scenario("fig7-gps", {"physics.duration_s": 5.0}))
+    assert math.isnan(res.metrics()["max_deviation_denial_m"])  # no denial: NaN
+    res.save(tmp_path / "api", plots=False)
+    data = _strict_json((tmp_path / "api" / "metrics.json").read_text())
+    assert data["metrics"]["max_deviation_denial_m"] is None
+    assert load_scenario(tmp_path / "api" / "scenario.toml") == res.scenario
+
+
+def test_dumps_json_is_strict_for_numpy_and_non_finite_values():
+    text = dumps_json({"a": np.float64("nan"), "b": [np.int64(3), float("inf")], "c": np.ones(2)})
+    assert _strict_json(text) == {"a": None, "b": [3, None], "c": [1.0, 1.0]}
+
+
+# ============================================================================================
+# 2. tracebacks: resource limits and physics corners
+
+
+def test_a_run_too_big_for_memory_is_refused_before_allocating(tmp_path, capsys):
+    huge = tmp_path / "huge.toml"
+    huge.write_text("[physics]\nduration_s = 1e6\n")
+    with pytest.raises(ScenarioError, match="physics.duration_s"):
+        quadnav.simulate(load_scenario(huge))
+    for argv in (["run", str(huge), "--out", str(tmp_path / "o")], ["validate", str(huge)]):
+        assert main(argv) == 2
+        line = _one_line_error(capsys)
+        assert "memory" in line and "physics.duration_s" in line and "log.rate_hz" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_campaign_too_big_for_memory_is_refused(tmp_path):
+    from quadnav.campaigns.engine import run_campaign
+
+    c = campaign_from_dict(
+        {
+            "scenario": "fig9-multimode",
+            "seeds_per_point": 1,
+            "overrides": {"physics": {"duration_s": 1e6}},
+        }
+    )
+    with pytest.raises(CampaignError, match="memory"):
+        run_campaign(c, tmp_path / "o", workers=2)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ({"vehicle.gravity_mps2": 0.0}, "vehicle.gravity_mps2"),
+        ({"motors.max_speed_radps": 1e300}, "motors.max_speed_radps"),
+        ({"estimator.dead_reckoning_position_std_m": 1e300}, "dead_reckoning_position_std_m"),
+    ],
+)
+def test_physics_corners_that_passed_range_checks_are_refused(override, field):
+    """gravity 0 divided by zero in the thrust-to-weight check; 1e300 overflowed a square."""
+    with pytest.raises(ScenarioError, match=field):
+        load_scenario("fig9-multimode", override)
+
+
+def test_output_error_is_raised_not_printed_by_the_helper(tmp_path):
+    with pytest.raises(OutputError, match="is empty"), OutputFolder("", "run"):
+        pass
