@@ -264,11 +264,45 @@ def test_killed_campaign_resumes_without_loss_or_duplicates(reference, campaign_
     assert _runs_bytes(out) == _runs_bytes(reference)
 
 
+def test_ctrl_c_prints_one_line_and_the_same_command_resumes(reference, campaign_file, tmp_path):
+    """Ctrl-C printed ~67 lines of worker tracebacks and left the manifest saying running."""
+    out = tmp_path / "interrupted"
+    cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file), "--out", str(out)]
+    cmd += ["--workers", "2", "--batch-size", "1", "--no-progress"]
+    proc = subprocess.Popen(
+        cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    parts_dir = out / "runs"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if parts_dir.is_dir() and list(parts_dir.glob("part-*.parquet")):
+            break
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the whole process group
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 130, err
+    assert len(lines) == 1 and "the same command resumes" in lines[0], err
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    assert main(["campaign", str(campaign_file), "--out", str(out), "--no-progress"]) == 0
+    assert _runs_bytes(out) == _runs_bytes(reference)
+
+
 def test_report_tables_and_figures(reference, tmp_path, capsys):
     dest = tmp_path / "rep"
     assert main(["campaign-report", str(reference), "--out", str(dest)]) == 0
     names = sorted(p.name for p in dest.iterdir())
-    assert names == ["deviation_vs_outage.png", "escape_time.png", "summary.csv", "summary.md"]
+    assert names == [
+        ".quadnav-output.json",  # marks a folder quadnav wrote (replaceable without --force)
+        "deviation_vs_outage.png",
+        "escape_time.png",
+        "summary.csv",
+        "summary.md",
+    ]
     for png in ("deviation_vs_outage.png", "escape_time.png"):
         assert (dest / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     import csv

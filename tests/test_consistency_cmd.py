@@ -165,6 +165,7 @@ def test_consistency_command_end_to_end(fig9_short, tmp_path, capsys):
     assert "paper-switching" in printed and "NEES position" in printed
     names = sorted(p.name for p in out.iterdir())
     assert names == [
+        ".quadnav-output.json",  # marks a folder quadnav wrote (replaceable without --force)
         "consistency.json",
         "consistency.md",
         "nees_paper-switching.png",

@@ -481,3 +481,73 @@ def test_physics_corners_that_passed_range_checks_are_refused(override, field):
 def test_output_error_is_raised_not_printed_by_the_helper(tmp_path):
     with pytest.raises(OutputError, match="is empty"), OutputFolder("", "run"):
         pass
+
+
+# ============================================================================================
+# 3. corrupt campaign storage
+
+
+def _part(folder: Path) -> Path:
+    (part,) = sorted((folder / "runs").glob("part-*.parquet"))
+    return part
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def _other_campaign_part(tmp_path: Path, short_file: Path) -> Path:
+    from quadnav.campaigns.runner import Batch, RunTask, run_batch
+    from quadnav.campaigns.storage import CampaignStore, rows_to_table
+
+    c = campaign_from_dict(
+        {"name": "other", "scenario": str(short_file), "seeds_per_point": 1, "seed": 4}
+    )
+    batch = Batch((RunTask(0, 0, c.seed_of(0)),), {0: c.points[0].scenario}, c.metrics, ())
+    with CampaignStore(tmp_path / "other", c) as store:
+        return store.write_part(rows_to_table(c, run_batch(batch)["rows"], store.schema))
+
+
+DAMAGE = {
+    "zero-byte part": lambda out, other: _part(out).write_bytes(b""),
+    "truncated part": lambda out, other: _truncate(_part(out)),
+    "a part from another campaign": lambda out, other: _part(out).write_bytes(other.read_bytes()),
+}
+
+
+@pytest.mark.parametrize("damage", list(DAMAGE))
+def test_a_bad_part_is_named_by_the_report_and_set_aside_on_resume(
+    damage, tiny_campaign, tmp_path, short_file, capsys
+):
+    from quadnav.campaigns import load_campaign
+    from quadnav.campaigns.storage import CampaignStore
+
+    (tiny_campaign / "runs.parquet").unlink()  # an unfinished campaign: the parts are the data
+    part = _part(tiny_campaign)
+    DAMAGE[damage](tiny_campaign, _other_campaign_part(tmp_path, short_file))
+    assert main(["campaign-report", str(tiny_campaign)]) == 2
+    line = _one_line_error(capsys)
+    assert part.name in line and "quadnav campaign" in line
+    c = load_campaign(tiny_campaign / "campaign.toml")
+    with CampaignStore(tiny_campaign, c) as store:
+        assert store.done == set()  # its run is computed again
+    assert not part.exists()
+    assert (tiny_campaign / "runs" / "quarantine" / part.name).exists()
+    assert part.name in capsys.readouterr().err
+
+
+def test_a_damaged_runs_parquet_or_manifest_is_survived(tiny_campaign, capsys):
+    _truncate(tiny_campaign / "runs.parquet")
+    assert main(["campaign-report", str(tiny_campaign)]) == 0  # read from the parts instead
+    _truncate(tiny_campaign / "manifest.json")
+    assert main(["campaign-report", str(tiny_campaign)]) == 0
+    _truncate(_part(tiny_campaign))
+    assert main(["campaign-report", str(tiny_campaign)]) == 2
+    assert _part(tiny_campaign).name in _one_line_error(capsys)
+
+
+def test_a_damaged_campaign_toml_is_one_line(tiny_campaign, capsys):
+    (tiny_campaign / "campaign.toml").write_bytes(b"\xff\xfe garbage [")
+    assert main(["campaign-report", str(tiny_campaign)]) == 2
+    assert "campaign.toml" in _one_line_error(capsys)

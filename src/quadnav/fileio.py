@@ -94,7 +94,7 @@ def parse_toml(text: str, origin: str, error=ScenarioError) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 # TOML writing (the standard library reads TOML but cannot write it)
 
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 _ESCAPES = {"\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r", '"': '\\"'}
 _ESCAPES["\\"] = "\\\\"
 
@@ -116,7 +116,7 @@ def _toml_string(s: str) -> str:
 
 def _toml_key(path: str) -> str:
     """A dotted path written so that it reads back as the same nested keys."""
-    return ".".join(p if _BARE_KEY.match(p) else _toml_string(p) for p in path.split("."))
+    return ".".join(p if _BARE_KEY.fullmatch(p) else _toml_string(p) for p in path.split("."))
 
 
 def toml_value(v: Any) -> str:

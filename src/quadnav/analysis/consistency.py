@@ -468,7 +468,7 @@ def _dumps(obj: Any, indent: int = 0) -> str:
     if isinstance(obj, list) and any(isinstance(v, (dict, list)) for v in obj):
         items = [pad + _dumps(v, indent + 1) for v in obj]
         return "[\n" + ",\n".join(items) + "\n" + "  " * indent + "]"
-    return json.dumps(obj, separators=(",", ":"))
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False)
 
 
 def _fmt(v: float) -> str:
@@ -691,7 +691,9 @@ def write_consistency(study: ConsistencyStudy, out_dir: str | Path) -> list[Path
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "consistency.json", out / "consistency.md"]
-    paths[0].write_text(_dumps(study_to_json(study)) + "\n", encoding="utf-8")
+    from ..fileio import jsonable  # strict JSON: a NaN or infinity is written as null
+
+    paths[0].write_text(_dumps(jsonable(study_to_json(study))) + "\n", encoding="utf-8")
     paths[1].write_text(markdown_report(study), encoding="utf-8")
     for s in study.strategies:
         for kind, plot in (("nees", plot_nees), ("nis", plot_nis)):

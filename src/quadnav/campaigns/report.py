@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import math
-import tomllib
 import warnings
 from collections import Counter
 from pathlib import Path
@@ -94,8 +93,14 @@ def load_results(out: str | Path) -> CampaignResults:
     """Read a campaign folder (complete, or the parts written so far)."""
     out = Path(out)
     table, complete = read_runs(out)
-    text = (out / CAMPAIGN_FILE).read_text(encoding="utf-8")
-    campaign = campaign_from_dict(tomllib.loads(text))
+    from ..fileio import parse_toml, read_text
+
+    where = out / CAMPAIGN_FILE
+    data = parse_toml(read_text(where, "campaign file", CampaignError), str(where), CampaignError)
+    try:
+        campaign = campaign_from_dict(data)
+    except CampaignError as err:
+        raise CampaignError("", f"{where} cannot be used ({err})") from None
     names = [n for n in table.column_names if n != "events"]
     cols = {}
     for n in names:

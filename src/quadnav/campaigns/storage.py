@@ -15,9 +15,11 @@ nothing about where or when a run was computed, so the same campaign gives the s
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +37,8 @@ CAMPAIGN_FILE = "campaign.toml"
 MANIFEST_FILE = "manifest.json"
 RUNS_FILE = "runs.parquet"
 PARTS_DIR = "runs"
+#: Under PARTS_DIR: parts that could not be read or belong to another campaign, set aside.
+QUARANTINE_DIR = "quarantine"
 _LOCK_FILE = ".lock"
 _ARROW_TYPES = {str: pa.string(), bool: pa.bool_(), int: pa.int64(), float: pa.float64()}
 EVENT_TYPE = pa.list_(
@@ -140,7 +144,9 @@ class CampaignStore:
         text = self.campaign.to_toml()
         existing = out / CAMPAIGN_FILE
         if existing.is_file():
-            self._check_same(existing.read_text(encoding="utf-8"), text)
+            from ..fileio import read_text
+
+            self._check_same(read_text(existing, "campaign file", CampaignError), text)
         elif out.is_dir() and any(out.iterdir()):
             raise CampaignError(
                 "--out", f"{str(out)!r} is not empty and holds no campaign; choose a new folder"
@@ -218,13 +224,36 @@ class CampaignStore:
         self._lock = f
 
     def _scan_parts(self) -> set[int]:
+        """Indices of the runs in the parts; an unreadable part, or one written for another
+        campaign, is moved to ``runs/quarantine/`` (one warning line) and its runs recomputed."""
         done: set[int] = set()
         for tmp in (self.out / PARTS_DIR).glob(".*.tmp"):
             tmp.unlink()  # a part whose writer was killed before the rename
+        fingerprint = self.campaign.fingerprint()
         for part in self.parts():
-            idx = pq.read_table(part, columns=["index"]).column("index").to_numpy()
+            try:
+                idx = read_part_index(part, fingerprint, self.campaign.n_runs)
+            except CampaignError as err:
+                self.quarantine(part, err.message)
+                continue
             done.update(int(i) for i in idx)
         return done
+
+    def quarantine(self, part: Path, why: str) -> Path:
+        """Move a bad part aside (kept for inspection, never read again)."""
+        qdir = self.out / PARTS_DIR / QUARANTINE_DIR
+        qdir.mkdir(exist_ok=True)
+        dest = qdir / part.name
+        n = 1
+        while dest.exists():
+            dest = qdir / f"{part.stem}-{n}{part.suffix}"
+            n += 1
+        os.replace(part, dest)
+        print(
+            f"quadnav: warning: {part} {why}; moved to {dest}, its runs are computed again",
+            file=sys.stderr,
+        )
+        return dest
 
     # -------------------------------------------------------------------- files
     def parts(self) -> list[Path]:
@@ -244,8 +273,8 @@ class CampaignStore:
         return path
 
     def read_manifest(self) -> dict[str, Any]:
-        p = self.out / MANIFEST_FILE
-        return json.loads(p.read_text(encoding="utf-8")) if p.is_file() else {}
+        """The manifest, or ``{}`` when missing or unreadable (it is rewritten on every run)."""
+        return _read_manifest(self.out)
 
     def write_manifest(self, status: str, timing: dict[str, Any] | None = None) -> None:
         c = self.campaign
@@ -281,16 +310,72 @@ class CampaignStore:
         return path
 
 
-def combine_parts(parts: list[Path], schema: pa.Schema | None = None) -> pa.Table:
-    """All part files as one table sorted by run index, each index once."""
-    tables = [pq.read_table(p) for p in parts]
+def _read_manifest(out: Path) -> dict[str, Any]:
+    p = out / MANIFEST_FILE
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # missing, truncated, not UTF-8
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _bad(path: Path, why: str) -> CampaignError:
+    return CampaignError("", f"{path} {why}")
+
+
+def read_part_index(part: Path, fingerprint: str | None, n_runs: int | None = None) -> np.ndarray:
+    """The ``index`` column of a part, or :class:`CampaignError` saying what is wrong with it:
+    unreadable (truncated, empty), written for another campaign, or indices out of range."""
+    try:
+        meta = pq.read_schema(part).metadata or {}
+        idx = pq.read_table(part, columns=["index"]).column("index").to_numpy()
+    except (OSError, pa.ArrowException, KeyError, ValueError) as err:
+        reason = str(err).splitlines()[0][:100] if str(err) else type(err).__name__
+        raise _bad(part, f"is not a readable Parquet part ({reason})") from None
+    theirs = meta.get(b"campaign_sha256", b"").decode("ascii", "replace")
+    if fingerprint is not None and theirs != fingerprint:
+        raise _bad(part, "was written for another campaign")
+    if n_runs is not None and idx.size and (idx.min() < 0 or idx.max() >= n_runs):
+        raise _bad(part, f"holds run indices outside 0..{n_runs - 1}")
+    return idx
+
+
+def _read_table(path: Path, what: str) -> pa.Table:
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException, ValueError) as err:
+        reason = str(err).splitlines()[0][:100] if str(err) else type(err).__name__
+        raise _bad(path, f"is not a readable {what} ({reason}); {_REPAIR}") from None
+
+
+_REPAIR = "run the same quadnav campaign command on the folder to set it aside and recompute"
+
+
+def combine_parts(
+    parts: list[Path], schema: pa.Schema | None = None, fingerprint: str | None = None
+) -> pa.Table:
+    """All part files as one table sorted by run index, each index once.
+
+    ``fingerprint`` (default: the schema's ``campaign_sha256``, else the first part's) is the
+    campaign every part must have been written for."""
+    tables = [_read_table(p, "Parquet part") for p in parts]
     if not tables:
         if schema is None:
             raise CampaignError("runs", "no results yet")
         return schema.empty_table()
     if schema is not None:
         tables = [t.cast(schema) if t.schema != schema else t for t in tables]
-    table = pa.concat_tables(tables).sort_by("index")
+    sha = [(t.schema.metadata or {}).get(b"campaign_sha256") for t in tables]
+    if fingerprint is None and schema is not None and schema.metadata:
+        fingerprint = schema.metadata.get(b"campaign_sha256", b"").decode()
+    want = fingerprint.encode() if fingerprint else sha[0]
+    for p, h in zip(parts, sha, strict=True):
+        if h != want:
+            raise _bad(p, f"was written for another campaign; {_REPAIR}")
+    try:
+        table = pa.concat_tables(tables).sort_by("index")
+    except (pa.ArrowException, ValueError) as err:
+        raise CampaignError("", f"the parts in {parts[0].parent} do not match ({err})") from None
     idx = table.column("index").to_numpy()
     _, first = np.unique(idx, return_index=True)
     if first.size != idx.size:
@@ -306,11 +391,23 @@ def read_runs(out: str | Path) -> tuple[pa.Table, bool]:
     out = Path(out)
     if not (out / CAMPAIGN_FILE).is_file():
         raise CampaignError("", f"{str(out)!r} is not a campaign folder (no {CAMPAIGN_FILE})")
-    manifest_path = out / MANIFEST_FILE
-    manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
+    # campaign.toml is the resolved campaign's text: its hash is the campaign's fingerprint
+    fingerprint = hashlib.sha256((out / CAMPAIGN_FILE).read_bytes()).hexdigest()
+    manifest = _read_manifest(out)
     if manifest.get("status") == "complete" and (out / RUNS_FILE).is_file():
-        return pq.read_table(out / RUNS_FILE), True
+        try:
+            return _read_table(out / RUNS_FILE, "runs.parquet"), True
+        except CampaignError:
+            # a damaged runs.parquet: the parts it was combined from say the same
+            parts = sorted((out / PARTS_DIR).glob("part-*.parquet"))
+            total = manifest.get("runs_total")
+            if not parts:
+                raise
+            table = combine_parts(parts, fingerprint=fingerprint)
+            if table.num_rows != total:
+                raise
+            return table, True
     parts = sorted((out / PARTS_DIR).glob("part-*.parquet"))
     if not parts:
         raise CampaignError("", f"{str(out)!r} holds no finished runs yet")
-    return combine_parts(parts), False
+    return combine_parts(parts, fingerprint=fingerprint), False

@@ -84,7 +84,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
         )
     except CampaignRunError as err:
-        print(f"quadnav: campaign failed: {err}", file=sys.stderr)
+        from .main import one_line
+
+        print(f"quadnav: campaign failed: {one_line(err)}", file=sys.stderr)
         print(
             "quadnav: finished batches are kept; run the command again to resume", file=sys.stderr
         )

@@ -35,7 +35,7 @@ class UsageError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, no usage dump
-        raise UsageError(f"{self.prog}: {message} (see --help)")
+        raise UsageError(one_line(f"{self.prog}: {message} (see --help)"))
 
 
 def _seed(text: str) -> int:
@@ -390,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
     except (ScenarioError, UsageError, OutputError) as err:
-        print(f"quadnav: error: {_one_line(err)}", file=sys.stderr)
+        print(f"quadnav: error: {one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("quadnav: interrupted; nothing was written to --out", file=sys.stderr)
@@ -403,13 +403,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except OSError as err:  # a disk that fills up, a file that vanishes while being read
         where = f" ({err.filename})" if getattr(err, "filename", None) else ""
-        print(f"quadnav: error: {err.strerror or err}{where}", file=sys.stderr)
+        print(f"quadnav: error: {one_line(f'{err.strerror or err}{where}')}", file=sys.stderr)
         return 1
 
 
-def _one_line(err: Exception) -> str:
-    """An error's message on one line (a message quoting a file may hold line breaks)."""
-    return " ".join(str(err).split("\n"))
+#: Characters str.splitlines() breaks at: an echoed key or value holding one would split the
+#: error over lines.
+_LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+
+
+def one_line(message: object) -> str:
+    """``message`` as one line: line breaks in echoed user text are shown escaped."""
+    text = str(message)
+    return "".join(repr(c)[1:-1] if c in _LINE_BREAKS else c for c in text)
 
 
 if __name__ == "__main__":  # pragma: no cover

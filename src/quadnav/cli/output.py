@@ -35,7 +35,7 @@ __all__ = ["MARKER", "OutputFolder", "check_out_path"]
 
 #: File that marks a folder as written by quadnav (and so replaceable without ``--force``).
 MARKER = ".quadnav-output.json"
-_STAGING = re.compile(r"^\.quadnav-(\d+)-[A-Za-z0-9_]+$")
+_STAGING = re.compile(r"\.quadnav-(\d+)-[A-Za-z0-9_]+")
 _VIRTUAL = ("/proc", "/sys", "/dev")
 
 
@@ -103,7 +103,7 @@ def remove_stale_staging(parent: Path) -> None:
     except OSError:
         return
     for entry in entries:
-        m = _STAGING.match(entry.name)
+        m = _STAGING.fullmatch(entry.name)
         if m and entry.is_dir() and not entry.is_symlink() and not _pid_alive(int(m.group(1))):
             shutil.rmtree(entry, ignore_errors=True)
 

@@ -1,0 +1,227 @@
+"""Fuzzing the paths a user reaches without flying: scenario and campaign files through
+``validate`` and ``campaign --dry-run``, and argument lists through the parser.
+
+Whatever is generated, the command ends with status 0 or 2, a failure is one ``quadnav:
+error:`` line, nothing escapes as an exception (hypothesis would report a traceback), nothing
+hangs (each example is bounded by its deadline), and any JSON quadnav writes is strict.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from quadnav.cli.main import UsageError, build_parser, main
+from quadnav.fileio import dumps_json, dumps_toml
+from quadnav.sim.scenarios import Scenario
+
+FUZZ = settings(
+    max_examples=200,
+    deadline=5000,  # ms per example: a hang fails the test instead of stalling it
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+
+_FIELDS = Scenario().to_dict()
+_PATHS = []
+
+
+def _collect(table, prefix=""):
+    for k, v in table.items():
+        p = f"{prefix}.{k}" if prefix else k
+        _PATHS.append(p)
+        if isinstance(v, dict):
+            _collect(v, p)
+
+
+_collect(_FIELDS)
+
+_TEXT = st.text(st.characters(exclude_categories=("Cs",)), max_size=20)
+_NUMBER = st.one_of(
+    st.integers(-(10**20), 10**20),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 0.0, -1, 1e-300, 1e300, 1e6, 2**63, 0.5]),
+)
+_VALUE = st.recursive(
+    st.one_of(_NUMBER, st.booleans(), _TEXT, st.sampled_from(["paper", "strapdown", "multimode"])),
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(_TEXT, inner, max_size=3)),
+    max_leaves=8,
+)
+#: Scenario-like tables: real field paths with values of any type, plus unknown keys.
+_SCENARIO = st.dictionaries(
+    st.one_of(st.sampled_from(_PATHS), _TEXT.filter(bool)), _VALUE, max_size=6
+)
+
+
+def _nest(flat: dict) -> dict:
+    """Dotted paths -> nested tables (a path clashing with a value stays a quoted key)."""
+    out: dict = {}
+    for path, value in flat.items():
+        node = out
+        parts = path.split(".")
+        for key in parts[:-1]:
+            nxt = node.setdefault(key, {})
+            if not isinstance(nxt, dict):
+                node = None
+                break
+            node = nxt
+        if node is None or parts[-1] in node:
+            out[path] = value
+        else:
+            node[parts[-1]] = value
+    return out
+
+
+def _toml_text(data: dict) -> str:
+    try:
+        return dumps_toml(data)
+    except (TypeError, ValueError):  # lists mixing tables and scalars: write them as text
+        return "\n".join(f'"{k!s}" = {json.dumps(str(v))}' for k, v in data.items())
+
+
+def _check_outcome(code: int, err: str) -> None:
+    assert code in (0, 2), (code, err)
+    if code == 2:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("quadnav: error:"), err
+    assert "Traceback" not in err
+
+
+@FUZZ
+@given(
+    data=_SCENARIO,
+    mutate=st.one_of(st.none(), st.binary(max_size=8)),
+    where=st.integers(0, 400),
+)
+def test_validate_generated_scenario_files(data, mutate, where, capsys):
+    text = _toml_text(_nest(data)).encode("utf-8")
+    if mutate is not None:  # a few raw bytes anywhere: broken UTF-8, control characters
+        text = text[:where] + mutate + text[where:]
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "fuzz.toml"
+        path.write_bytes(text)
+        code = main(["validate", str(path)])
+    _check_outcome(code, capsys.readouterr().err)
+
+
+@FUZZ
+@given(
+    grid=st.dictionaries(st.sampled_from(_PATHS), st.lists(_VALUE, max_size=3), max_size=3),
+    overrides=_SCENARIO,
+    spp=st.one_of(st.integers(-2, 5), _VALUE),
+    quoted=st.booleans(),
+)
+def test_campaign_dry_run_on_generated_campaign_files(grid, overrides, spp, quoted, capsys):
+    data = {"scenario": "fig9-multimode", "seeds_per_point": spp, "overrides": _nest(overrides)}
+    data["grid"] = dict(grid) if quoted else _nest(grid)  # quoted dotted keys or nested tables
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "c.toml"
+        path.write_text(_toml_text(data), encoding="utf-8")
+        code = main(["campaign", str(path), "--out", str(Path(d) / "o"), "--dry-run"])
+        assert not (Path(d) / "o").exists()
+    _check_outcome(code, capsys.readouterr().err)
+
+
+_WORDS = st.sampled_from(
+    [
+        "run",
+        "reproduce",
+        "compare",
+        "consistency",
+        "scenarios",
+        "validate",
+        "campaign",
+        "campaign-report",
+        "--out",
+        "--seed",
+        "--seeds",
+        "--no-plots",
+        "--force",
+        "--strategies",
+        "--set",
+        "--confidence",
+        "--workers",
+        "--scheduler",
+        "--batch-size",
+        "--threshold",
+        "--dry-run",
+        "fig9-multimode",
+        "-1",
+        "0",
+        "1e9",
+        "nan",
+        "",
+        "=",
+        "a=b",
+        "gps.rate_hz=5",
+        "paper-switching,fused-ukf",
+        "tcp://",
+    ]
+)
+
+
+@FUZZ
+@given(argv=st.lists(st.one_of(_WORDS, _TEXT), max_size=8))
+def test_argument_lists_parse_or_give_one_usage_line(argv):
+    """The parser alone (no command runs): a namespace, or one UsageError line."""
+    try:
+        build_parser().parse_args(argv)
+    except UsageError as err:
+        assert "\n" not in str(err)
+    except SystemExit as exit_:  # --help / --version print and exit 0
+        assert exit_.code == 0
+
+
+@FUZZ
+@given(
+    argv=st.lists(st.one_of(_WORDS, _TEXT), max_size=6),
+    command=st.sampled_from(["validate", "campaign", "campaign-report", "scenarios"]),
+)
+def test_commands_that_fly_nothing_end_in_one_line(argv, command, capsys):
+    """validate, campaign --dry-run, campaign-report and scenarios on generated arguments."""
+    full = [command, *argv]
+    if command == "campaign":
+        full.append("--dry-run")
+    try:
+        code = main(full)
+    except SystemExit as exit_:  # --help / --version
+        code = exit_.code
+    assert not any(Path.cwd().iterdir())  # none of these writes anything
+    _check_outcome(code, capsys.readouterr().err)
+
+
+_JSONISH = st.recursive(
+    st.one_of(st.floats(), st.integers(), st.booleans(), st.none(), _TEXT),
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(_TEXT, inner, max_size=4)),
+    max_leaves=20,
+)
+
+
+@FUZZ
+@given(_JSONISH)
+def test_written_json_is_always_strict(data):
+    def refuse(token):
+        raise AssertionError(f"non-strict token {token}")
+
+    back = json.loads(dumps_json(data), parse_constant=refuse)
+
+    def same(a, b):
+        if isinstance(a, float) and not math.isfinite(a):
+            return b is None
+        if isinstance(a, dict):
+            return set(a) == set(b) and all(same(a[k], b[k]) for k in a)
+        if isinstance(a, (list, tuple)):
+            return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+        return a == b
+
+    assert same(data, back)
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # generated relative paths land in a throw-away folder
