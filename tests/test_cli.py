@@ -87,7 +87,17 @@ def test_bad_arguments_one_line_exit_2(argv, capsys, tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_reproduce_writes_the_four_figures_and_summary(tmp_path):
     out = tmp_path / "repro"
+    # an earlier reproduce's folder (issue 11: the new experiment folders were moved *inside*
+    # the old ones, so summary.json and fig9-multimode/metrics.json came from different runs)
+    old = out / "fig9-multimode"
+    old.mkdir(parents=True)
+    (old / "metrics.json").write_text('{"seed": 999}')
+    (old / "flight.png").write_text("stale")
+    files = ["fig9-multimode/metrics.json", "fig9-multimode/flight.png"]
+    (out / ".quadnav-output.json").write_text(json.dumps({"command": "reproduce", "files": files}))
     assert main(["reproduce", "--out", str(out)]) == 0
+    assert json.loads((old / "metrics.json").read_text())["seed"] != 999
+    assert not (old / "flight.png").exists() and not (old / "fig9-multimode").exists()
     for name in ("fig7.png", "fig8.png", "fig9.png", "fig10.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
     summary = json.loads((out / "summary.json").read_text())

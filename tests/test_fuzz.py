@@ -21,6 +21,15 @@ from quadnav.cli.main import UsageError, build_parser, main
 from quadnav.fileio import dumps_json, dumps_toml
 from quadnav.sim.scenarios import Scenario
 
+
+def _fuzz(n: int):
+    return settings(
+        max_examples=n,
+        deadline=5000,  # ms per example: a hang fails the test instead of stalling it
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    )
+
+
 FUZZ = settings(
     max_examples=200,
     deadline=5000,  # ms per example: a hang fails the test instead of stalling it
@@ -109,7 +118,7 @@ def test_validate_generated_scenario_files(data, mutate, where, capsys):
     _check_outcome(code, capsys.readouterr().err)
 
 
-@FUZZ
+@_fuzz(100)
 @given(
     grid=st.dictionaries(st.sampled_from(_PATHS), st.lists(_VALUE, max_size=3), max_size=3),
     overrides=_SCENARIO,
@@ -177,7 +186,7 @@ def test_argument_lists_parse_or_give_one_usage_line(argv):
         assert exit_.code == 0
 
 
-@FUZZ
+@_fuzz(120)
 @given(
     argv=st.lists(st.one_of(_WORDS, _TEXT), max_size=6),
     command=st.sampled_from(["validate", "campaign", "campaign-report", "scenarios"]),

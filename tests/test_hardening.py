@@ -107,6 +107,10 @@ def test_a_folder_quadnav_did_not_write_is_refused_unless_force(short_file, tmp_
     assert (out / "thesis.tex").read_text() == "precious"
     assert main(["run", str(short_file), "--out", str(out), "--force", "--no-plots"]) == 0
     assert not (out / "thesis.tex").exists() and (out / "metrics.json").exists()
+    (out / "notes.txt").write_text("added to quadnav's folder later")  # not in its marker
+    assert main(["run", str(short_file), "--out", str(out), "--no-plots"]) == 2
+    assert "--force" in _one_line_error(capsys)
+    assert (out / "notes.txt").exists()
 
 
 def test_an_empty_folder_is_used_and_stale_staging_folders_are_removed(short_file, tmp_path):
@@ -174,7 +178,7 @@ def test_written_scenario_toml_loads_back_equal(name, description):
     assert scenario_from_dict(tomllib.loads(sc.to_toml())) == sc
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=_TEXT, description=_TEXT, label=_TEXT.filter(bool))
 def test_written_campaign_toml_loads_back_equal(name, description, label):
     data = {

@@ -10,11 +10,20 @@ folder named after a hash of every source file compiled code can depend on (the 
 use Numba and what they import), and any edit to one of them starts a fresh one; editing the
 plots, the command line or the campaign engine keeps it. A ``NUMBA_CACHE_DIR`` set by the user
 takes precedence.
+
+Where the package's folder cannot be written (a system or shared install, a read-only image)
+the cache goes to the user's cache folder (``$XDG_CACHE_HOME/quadnav``, ``~/.cache/quadnav``,
+``~/Library/Caches/quadnav`` or ``%LOCALAPPDATA%\\quadnav``) instead of failing or compiling on
+every run. ``numba-<hash>`` folders of earlier sources are removed from there once unused for
+an hour.
 """
 
 import hashlib
 import os
 import re
+import shutil
+import sys
+import time
 from pathlib import Path
 
 import numba
@@ -57,9 +66,71 @@ def _source_key(root: Path) -> str:
     return h.hexdigest()[:16]
 
 
+#: A stale cache folder is removed only once it has been left alone this long [s], so a process
+#: that started just before an edit is not pulled from under.
+STALE_AFTER_S = 3600.0
+
+
+def user_cache_dir() -> Path:
+    """The platform's per-user cache folder for quadnav."""
+    if sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA") or str(Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = str(Path.home() / "Library" / "Caches")
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "quadnav"
+
+
+def _usable(folder: Path) -> bool:
+    """True if ``folder`` exists (or can be made) and a file can be written in it."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
+def remove_stale(base: Path, keep: str, now: float | None = None) -> list[Path]:
+    """Remove ``numba-<hash>`` folders in ``base`` other than ``keep`` (earlier versions of the
+    sources), each once unused for :data:`STALE_AFTER_S`. Returns what was removed."""
+    now = time.time() if now is None else now
+    removed = []
+    try:
+        entries = list(base.iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        if not _CACHE_NAME.fullmatch(entry.name) or entry.name == keep or entry.is_symlink():
+            continue
+        try:
+            age = now - entry.stat().st_mtime
+        except OSError:
+            continue
+        if entry.is_dir() and age > STALE_AFTER_S:
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed
+
+
+def cache_dir(root: Path) -> Path:
+    """Where compiled code is cached: beside the package, or in the user's cache folder when
+    the package's folder cannot be written (a system or shared install, a read-only image)."""
+    name = f"numba-{_source_key(root)}"
+    for base in (root / "__pycache__", user_cache_dir()):
+        if _usable(base):
+            remove_stale(base, keep=name)
+            return base / name
+    return root / "__pycache__" / name  # nowhere writable: Numba compiles without caching
+
+
+_CACHE_NAME = re.compile(r"numba-[0-9a-f]{16}")
+
 if not os.environ.get("NUMBA_CACHE_DIR"):
-    _root = Path(__file__).resolve().parent
-    numba.config.CACHE_DIR = str(_root / "__pycache__" / f"numba-{_source_key(_root)}")
+    numba.config.CACHE_DIR = str(cache_dir(Path(__file__).resolve().parent))
 
 jit = njit(cache=True, error_model="numpy")
 

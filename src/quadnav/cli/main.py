@@ -393,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"quadnav: error: {one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("quadnav: interrupted; nothing was written to --out", file=sys.stderr)
+        print("quadnav: interrupted; no output folder was changed", file=sys.stderr)
         return 130
     except MemoryError:
         print(

@@ -9,7 +9,8 @@
   nothing of an earlier run (a stale ``flight.png``) survives. On failure or Ctrl-C the staging
   folder is removed and the target is left exactly as it was.
 * A target that already exists is replaced only if it is empty or was written by quadnav (it
-  holds the marker file ``.quadnav-output.json``); anything else is refused unless ``--force``.
+  holds the marker file ``.quadnav-output.json`` and no file the marker does not list);
+  anything else is refused unless ``--force``.
 * Staging folders left by a killed quadnav (their process is gone) are removed on the next run.
 
 ``quadnav campaign`` is the exception: its folder is resumed in place (see
@@ -130,10 +131,18 @@ def _exchange(a: Path, b: Path) -> bool:
 
 
 def _is_replaceable(target: Path) -> bool:
+    """Empty, or written by quadnav and holding nothing else: every file in it is one the
+    marker lists (a file a user added later is never deleted without ``--force``)."""
+    import json
+
     try:
-        return not any(target.iterdir()) or (target / MARKER).is_file()
-    except OSError:
+        if not any(target.iterdir()):
+            return True
+        listed = json.loads((target / MARKER).read_text(encoding="utf-8"))["files"]
+        present = {str(p.relative_to(target)) for p in target.rglob("*") if not p.is_dir()}
+    except (OSError, ValueError, KeyError, TypeError):
         return False
+    return isinstance(listed, list) and present - {MARKER} <= set(map(str, listed))
 
 
 class OutputFolder:
@@ -158,8 +167,8 @@ class OutputFolder:
             raise _refuse(
                 self.option,
                 str(self.out),
-                "exists and holds files quadnav did not write; choose a new folder, or pass "
-                "--force to replace it whole",
+                "exists and holds files quadnav did not write (no .quadnav-output.json, or "
+                "files it does not list); choose a new folder, or pass --force to replace it whole",
             )
         if target.is_dir() and not os.access(target, os.W_OK | os.X_OK):
             raise _refuse(self.option, str(self.out), "cannot be replaced (permission denied)")
