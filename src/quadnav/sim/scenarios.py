@@ -210,9 +210,8 @@ class Scenario:
                 "overrides", f"must be a dict of dotted field paths, got {type(overrides).__name__}"
             )
         items: dict[str, Any] = {}
-        sources = [("", dict(overrides or {}))]
-        sources.append(("", {k.replace("__", "."): v for k, v in kwargs.items()}))
-        for _, table in sources:
+        keywords = {k.replace("__", "."): v for k, v in kwargs.items()}
+        for table in (dict(overrides or {}), keywords):
             for path, value in _leaves(table).items():
                 if path in items:
                     raise ScenarioError(path, "is given twice; set each field once")
