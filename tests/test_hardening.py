@@ -320,16 +320,19 @@ def _bad_outs(tmp_path: Path) -> dict[str, str]:
     return outs
 
 
-@pytest.fixture
-def tiny_campaign(tmp_path, short_file):
-    """A finished one-run campaign folder, written in-process (no Dask)."""
+@pytest.fixture(scope="module")
+def _pristine_campaign(tmp_path_factory):
+    """A finished one-run campaign folder, written in-process (no Dask), once per module."""
     from quadnav.campaigns.runner import Batch, RunTask, run_batch
     from quadnav.campaigns.storage import CampaignStore, rows_to_table
 
+    base = tmp_path_factory.mktemp("tiny")
+    scenario = base / "short.toml"
+    scenario.write_text(SHORT)
     c = campaign_from_dict(
-        {"name": "tiny", "scenario": str(short_file), "seeds_per_point": 1, "seed": 3}
+        {"name": "tiny", "scenario": str(scenario), "seeds_per_point": 1, "seed": 3}
     )
-    out = tmp_path / "camp"
+    out = base / "camp"
     batch = Batch(
         (RunTask(0, 0, c.seed_of(0)),),
         {0: c.points[0].scenario},
@@ -339,6 +342,16 @@ def tiny_campaign(tmp_path, short_file):
     with CampaignStore(out, c) as store:
         store.write_part(rows_to_table(c, run_batch(batch)["rows"], store.schema))
         store.finish()
+    return out
+
+
+@pytest.fixture
+def tiny_campaign(_pristine_campaign, tmp_path):
+    """A copy of the finished one-run campaign that a test may damage."""
+    import shutil
+
+    out = tmp_path / "camp"
+    shutil.copytree(_pristine_campaign, out)
     return out
 
 
@@ -377,6 +390,7 @@ def test_report_into_a_fresh_folder_and_again(tiny_campaign, tmp_path, capsys):
     assert (tiny_campaign / "report" / "summary.csv").exists()
 
 
+@pytest.mark.slow  # Dask retries the connection until its time-out (5 s)
 def test_campaign_failing_to_connect_keeps_the_users_empty_folder(tiny_campaign, tmp_path):
     from quadnav.campaigns import load_campaign
     from quadnav.campaigns.engine import run_campaign
