@@ -196,6 +196,44 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(campaign_file, tmp_path, c
     assert not out.exists()
 
 
+@pytest.mark.parametrize("reply", [b"", b"\xff" * 64], ids=["never answers", "other bytes"])
+def test_a_listener_that_is_not_dask_ends_within_the_time_out(campaign_file, tmp_path, reply):
+    """A TCP listener that never answered hung the campaign forever; one sending other bytes
+    raised a 2.8 EiB allocation error. A user's empty --out folder is kept as it was."""
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    held = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if reply:
+                conn.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    out = tmp_path / "mine"
+    out.mkdir()
+    cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file), "--out", str(out)]
+    cmd += ["--scheduler", f"tcp://127.0.0.1:{server.getsockname()[1]}", "--no-progress"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("quadnav: error: --scheduler:"), proc.stderr
+    assert out.is_dir() and not any(out.iterdir())
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

@@ -20,6 +20,8 @@ import math
 import os
 import re
 import signal
+import sys
+import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -156,16 +158,51 @@ def _connect_remote(scheduler: str):
         raise CampaignError(
             "--scheduler", f"must look like tcp://host:port, got {scheduler!r}"
         ) from None
-    try:
-        client = Client(address, timeout=f"{CONNECT_TIMEOUT_S}s", set_as_default=False)
-    except (OSError, TimeoutError) as err:
-        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+    # Dask's own time-out does not cover a listener that accepts and never answers (it waited
+    # forever) or one that answers with other bytes: connect in a thread, bounded here.
+    outcome: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            outcome["client"] = Client(
+                address, timeout=f"{CONNECT_TIMEOUT_S}s", set_as_default=False
+            )
+        except BaseException as err:  # reported below, in the caller's thread
+            outcome["error"] = err
+
+    thread = threading.Thread(target=connect, name="quadnav-connect", daemon=True)
+    thread.start()
+    thread.join(CONNECT_TIMEOUT_S + 3.0)
+    if thread.is_alive():
+        _quiet_abandoned_clients()
         raise CampaignError(
             "--scheduler",
-            f"cannot reach a Dask scheduler at {address} within {CONNECT_TIMEOUT_S:g} s "
-            f"({reason[:120]})",
-        ) from None
-    return client, None
+            f"{address} accepted the connection but did not answer as a Dask scheduler within "
+            f"{CONNECT_TIMEOUT_S:g} s; check the address",
+        )
+    err = outcome.get("error")
+    if err is not None:
+        _quiet_abandoned_clients()
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        if isinstance(err, (OSError, TimeoutError)):
+            what = f"cannot reach a Dask scheduler at {address} within {CONNECT_TIMEOUT_S:g} s"
+        else:  # e.g. a server speaking another protocol
+            what = f"{address} does not answer as a Dask scheduler ({type(err).__name__})"
+        raise CampaignError("--scheduler", f"{what} ({reason[:120]})") from None
+    return outcome["client"], None
+
+
+def _quiet_abandoned_clients() -> None:
+    """A Client that never connected closes itself when collected and reports, as an ignored
+    exception with a traceback, that the close timed out: keep that off the user's screen."""
+    previous = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        if getattr(unraisable.object, "__module__", "").startswith("distributed"):
+            return
+        previous(unraisable)
+
+    sys.unraisablehook = hook
 
 
 def _warm_up(client, scheduler: str | None) -> tuple[float, int, int]:
