@@ -234,6 +234,16 @@ def test_a_listener_that_is_not_dask_ends_within_the_time_out(campaign_file, tmp
     assert out.is_dir() and not any(out.iterdir())
 
 
+def test_tls_without_a_tls_configuration_is_one_line(campaign_file, tmp_path):
+    """tls:// without Dask's TLS settings raised TypeError (no ssl_context)."""
+    cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file)]
+    cmd += ["--out", str(tmp_path / "o"), "--scheduler", f"tls://127.0.0.1:{_free_port()}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "TLS configuration" in lines[0]
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

@@ -186,6 +186,12 @@ def _connect_remote(scheduler: str):
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
         if isinstance(err, (OSError, TimeoutError)):
             what = f"cannot reach a Dask scheduler at {address} within {CONNECT_TIMEOUT_S:g} s"
+        elif address.startswith("tls://") and isinstance(err, TypeError):
+            raise CampaignError(
+                "--scheduler",
+                f"{address} needs Dask's TLS configuration (distributed.comm.tls.ca-file, "
+                "distributed.comm.tls.client.cert and .key) and none is set",
+            ) from None
         else:  # e.g. a server speaking another protocol
             what = f"{address} does not answer as a Dask scheduler ({type(err).__name__})"
         raise CampaignError("--scheduler", f"{what} ({reason[:120]})") from None
