@@ -196,6 +196,54 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(campaign_file, tmp_path, c
     assert not out.exists()
 
 
+@pytest.mark.parametrize("reply", [b"", b"\xff" * 64], ids=["never answers", "other bytes"])
+def test_a_listener_that_is_not_dask_ends_within_the_time_out(campaign_file, tmp_path, reply):
+    """A TCP listener that never answered hung the campaign forever; one sending other bytes
+    raised a 2.8 EiB allocation error. A user's empty --out folder is kept as it was."""
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    held = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if reply:
+                conn.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    out = tmp_path / "mine"
+    out.mkdir()
+    cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file), "--out", str(out)]
+    cmd += ["--scheduler", f"tcp://127.0.0.1:{server.getsockname()[1]}", "--no-progress"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("quadnav: error: --scheduler:"), proc.stderr
+    assert out.is_dir() and not any(out.iterdir())
+
+
+def test_tls_without_a_tls_configuration_is_one_line(campaign_file, tmp_path):
+    """tls:// without Dask's TLS settings raised TypeError (no ssl_context)."""
+    cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file)]
+    cmd += ["--out", str(tmp_path / "o"), "--scheduler", f"tls://127.0.0.1:{_free_port()}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "TLS configuration" in lines[0]
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
@@ -264,6 +312,33 @@ def test_killed_campaign_resumes_without_loss_or_duplicates(reference, campaign_
     assert _runs_bytes(out) == _runs_bytes(reference)
 
 
+def test_ctrl_c_prints_one_line_and_leaves_the_manifest_interrupted(campaign_file, tmp_path):
+    """Ctrl-C printed ~67 lines of worker tracebacks and left the manifest saying running."""
+    out = tmp_path / "interrupted"
+    cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file), "--out", str(out)]
+    cmd += ["--workers", "2", "--batch-size", "1", "--no-progress"]
+    proc = subprocess.Popen(
+        cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    parts_dir = out / "runs"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if parts_dir.is_dir() and list(parts_dir.glob("part-*.parquet")):
+            break
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the whole process group
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 130, err
+    assert len(lines) == 1 and "the same command resumes" in lines[0], err
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    # resuming is the same as after a kill (test_killed_campaign_resumes_...), not repeated here
+
+
 def test_report_tables_and_figures(reference, tmp_path, capsys):
     dest = tmp_path / "rep"
     assert main(["campaign-report", str(reference), "--out", str(dest)]) == 0
@@ -272,7 +347,7 @@ def test_report_tables_and_figures(reference, tmp_path, capsys):
 
     html = ["report.html"] if report_available() else []
     assert names == sorted(
-        ["deviation_vs_outage.png", "escape_time.png", "summary.csv", "summary.md", *html]
+        [".quadnav-output.json", "deviation_vs_outage.png", "escape_time.png", "summary.csv", "summary.md", *html]
     )
     for png in ("deviation_vs_outage.png", "escape_time.png"):
         assert (dest / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -95,8 +95,14 @@ def load_results(out: str | Path) -> CampaignResults:
     """Read a campaign folder (complete, or the parts written so far)."""
     out = Path(out)
     table, complete = read_runs(out)
-    text = (out / CAMPAIGN_FILE).read_text(encoding="utf-8")
-    campaign = campaign_from_dict(tomllib.loads(text))
+    from ..fileio import parse_toml, read_text
+
+    where = out / CAMPAIGN_FILE
+    data = parse_toml(read_text(where, "campaign file", CampaignError), str(where), CampaignError)
+    try:
+        campaign = campaign_from_dict(data)
+    except CampaignError as err:
+        raise CampaignError("", f"{where} cannot be used ({err})") from None
     names = [n for n in table.column_names if n != "events"]
     cols = {}
     for n in names:
@@ -435,20 +441,24 @@ def _markdown(res: CampaignResults, rows: list[dict[str, Any]], threshold_m: flo
 
 
 def write_report(
-    out: str | Path, report_dir: str | Path | None = None, threshold_m: float = ESCAPE_THRESHOLD_M
+    out: str | Path,
+    report_dir: str | Path | None = None,
+    threshold_m: float = ESCAPE_THRESHOLD_M,
+    results: CampaignResults | None = None,
 ) -> list[Path]:
     """Write ``summary.csv``, ``summary.md``, ``deviation_vs_outage.png``, ``escape_time.png``
     and, with Plotly installed, the interactive ``report.html``.
 
     Into ``report_dir`` (default ``out/report``); a partial campaign is reported as such.
-    Returns the paths written.
+    ``results`` is ``load_results(out)`` when the caller has read it already. Returns the paths
+    written.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    res = load_results(out)
+    res = results if results is not None else load_results(out)
     res.escape_column(threshold_m)  # refuse an unrecorded threshold before writing anything
     dest = Path(report_dir) if report_dir is not None else Path(out) / "report"
     dest.mkdir(parents=True, exist_ok=True)

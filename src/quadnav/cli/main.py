@@ -10,11 +10,7 @@ field and what is allowed, exits with status 2, writes nothing and shows no trac
 from __future__ import annotations
 
 import argparse
-import json
-import math
-import shutil
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -22,6 +18,7 @@ from typing import Any
 from .. import __version__
 from ..validation import ScenarioError
 from .report import keep_trace, write_compare_report, write_reproduce_index, write_run_report
+from .output import OutputError, OutputFolder
 
 #: The paper's experiments, in the order ``reproduce`` runs them.
 PAPER_EXPERIMENTS = (
@@ -43,17 +40,7 @@ class UsageError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, no usage dump
-        raise UsageError(f"{self.prog}: {message} (see --help)")
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    return obj
+        raise UsageError(one_line(f"{self.prog}: {message} (see --help)"))
 
 
 def _seed(text: str) -> int:
@@ -66,30 +53,16 @@ def _seed(text: str) -> int:
     return value
 
 
-class _Staged:
-    """Write into a temporary folder beside ``out`` and move the files in only on success."""
-
-    def __init__(self, out: Path):
-        self.out = out
-
-    def __enter__(self) -> Path:
-        if self.out.exists() and not self.out.is_dir():
-            raise UsageError(f"--out {str(self.out)!r} exists and is not a directory")
-        parent = self.out.resolve().parent
-        parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=".quadnav-", dir=parent))
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.out.mkdir(parents=True, exist_ok=True)
-            for f in sorted(self.tmp.iterdir()):
-                shutil.move(str(f), str(self.out / f.name))
-        shutil.rmtree(self.tmp, ignore_errors=True)
+def _staged(args: argparse.Namespace, command: str) -> OutputFolder:
+    """The output folder of a command (see :mod:`quadnav.cli.output`): written into a staging
+    folder and put in place of ``--out`` whole, only on success."""
+    return OutputFolder(args.out, command, force=getattr(args, "force", False))
 
 
 def _write_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(_jsonable(data), indent=2) + "\n", encoding="utf-8")
+    from ..fileio import dumps_json
+
+    path.write_text(dumps_json(data), encoding="utf-8")
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -103,10 +76,12 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from ..sim.budget import check_memory
     from ..sim.scenarios import load_scenario
     from ..sim.tuning import accelerometer_mode_source, noise_figures
 
     sc = load_scenario(args.file)
+    check_memory(sc)  # a file that could not run on this machine is not ok
     if sc.fused:
         nav = f"estimator {sc.estimator.strategy} on the {sc.imu.preset} IMU"
     elif sc.estimator.enabled:
@@ -152,7 +127,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..sim.scenarios import load_scenario
 
     sc = load_scenario(args.scenario)
-    with _Staged(Path(args.out)) as tmp:
+    with _staged(args, "run") as tmp:
         res = simulate(sc, seed=args.seed, progress=True)
         res.save(tmp, plots=not args.no_plots)
         _write_json(tmp / "metrics.json", res.summary())
@@ -185,9 +160,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     scenarios[FIG9_PAPER_UPDATE] = scenarios["fig9-multimode"].with_overrides(
         {"name": FIG9_PAPER_UPDATE, "estimator.accelerometer_update": "paper"}
     )
-    out = Path(args.out)
+    out = args.out
     results = {}
-    with _Staged(out) as tmp:
+    with _staged(args, "reproduce") as tmp:
         for i, (name, sc) in enumerate(scenarios.items(), 1):
             res = simulate(sc, seed=args.seed, progress=f"[{i}/{len(scenarios)}] {name}")
             results[name] = res
@@ -247,7 +222,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print(f"[{done[0]}/{total}] {strategy} seed {seed}", file=sys.stderr)
 
     traces = None if args.no_report else []
-    with _Staged(Path(args.out)) as tmp:
+    with _staged(args, "compare") as tmp:
         rows = compare(sc, tuple(args.strategies), seeds, progress=tick, on_run=keep_trace(traces))
         table = markdown_table(rows)
         (tmp / "compare.md").write_text(
@@ -334,7 +309,7 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         done[0] += 1
         print(f"[{done[0]}/{total}] {strategy} seed {seed}", file=sys.stderr)
 
-    with _Staged(Path(args.out)) as tmp:
+    with _staged(args, "consistency") as tmp:
         study = consistency_study(sc, args.seeds, strategies, args.confidence, progress=tick)
         paths = write_consistency(study, tmp)
     print(f"{sc.name}: {args.seeds} seeds (0..{args.seeds - 1}), "
@@ -357,6 +332,8 @@ def _confidence(text: str) -> float:
     return value
 
 
+FORCE_HELP = "replace an existing --out folder even if quadnav did not write it"
+
 #: Extra subcommands registered by other modules: ``name -> (configure(parser), run(args))``.
 EXTRA_COMMANDS: dict[str, tuple[str, Callable, Callable]] = {}
 
@@ -375,11 +352,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: the scenario's)")
     s.add_argument("--no-plots", action="store_true", help="skip flight.png")
     s.add_argument("--no-report", action="store_true", help="skip report.html")
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("reproduce", help="run the paper's five experiments, write fig7-fig10")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: each scenario's)")
     s.add_argument("--no-report", action="store_true", help="skip report.html and index.html")
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_reproduce)
     s = sub.add_parser("compare", help="fly a scenario with each estimation strategy, same seeds")
     s.add_argument("scenario", help="built-in scenario name or path to a .toml file")
@@ -399,6 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--no-report", action="store_true", help="skip compare.html")
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_compare)
     s = sub.add_parser(
         "consistency", help="Monte Carlo NEES/NIS of the filter against chi-square bounds"
@@ -429,6 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.95,
         help="two-sided confidence of the bounds (default 0.95)",
     )
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_consistency)
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)
@@ -446,12 +427,33 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
-    except (ScenarioError, UsageError) as err:
-        print(f"quadnav: error: {err}", file=sys.stderr)
+    except (ScenarioError, UsageError, OutputError) as err:
+        print(f"quadnav: error: {one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("quadnav: interrupted", file=sys.stderr)
+        print("quadnav: interrupted; no output folder was changed", file=sys.stderr)
         return 130
+    except MemoryError:
+        print(
+            "quadnav: error: out of memory; shorten physics.duration_s or lower log.rate_hz",
+            file=sys.stderr,
+        )
+        return 2
+    except OSError as err:  # a disk that fills up, a file that vanishes while being read
+        where = f" ({err.filename})" if getattr(err, "filename", None) else ""
+        print(f"quadnav: error: {one_line(f'{err.strerror or err}{where}')}", file=sys.stderr)
+        return 1
+
+
+#: Characters str.splitlines() breaks at: an echoed key or value holding one would split the
+#: error over lines.
+_LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+
+
+def one_line(message: object) -> str:
+    """``message`` as one line: line breaks in echoed user text are shown escaped."""
+    text = str(message)
+    return "".join(repr(c)[1:-1] if c in _LINE_BREAKS else c for c in text)
 
 
 if __name__ == "__main__":  # pragma: no cover
