@@ -347,7 +347,14 @@ def test_report_tables_and_figures(reference, tmp_path, capsys):
 
     html = ["report.html"] if report_available() else []
     assert names == sorted(
-        [".quadnav-output.json", "deviation_vs_outage.png", "escape_time.png", "summary.csv", "summary.md", *html]
+        [
+            ".quadnav-output.json",
+            "deviation_vs_outage.png",
+            "escape_time.png",
+            "summary.csv",
+            "summary.md",
+            *html,
+        ]
     )
     for png in ("deviation_vs_outage.png", "escape_time.png"):
         assert (dest / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

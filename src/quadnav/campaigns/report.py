@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import math
 import textwrap
-import tomllib
 import warnings
 from collections import Counter
 from pathlib import Path

@@ -17,8 +17,8 @@ from typing import Any
 
 from .. import __version__
 from ..validation import ScenarioError
-from .report import keep_trace, write_compare_report, write_reproduce_index, write_run_report
 from .output import OutputError, OutputFolder
+from .report import keep_trace, write_compare_report, write_reproduce_index, write_run_report
 
 #: The paper's experiments, in the order ``reproduce`` runs them.
 PAPER_EXPERIMENTS = (
