@@ -98,13 +98,14 @@ def test_reproduce_writes_the_four_figures_and_summary(tmp_path):
     assert main(["reproduce", "--out", str(out)]) == 0
     assert json.loads((old / "metrics.json").read_text())["seed"] != 999
     assert not (old / "flight.png").exists() and not (old / "fig9-multimode").exists()
-    for name in ("fig7.png", "fig8.png", "fig9.png", "fig10.png"):
+    for name in ("fig7.png", "fig8.png", "fig9.png", "fig10.png", "fig9-formulations.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == {
         "fig7-gps",
         "fig8-denied-no-fallback",
         "fig9-multimode",
+        "fig9-multimode-paper-update",  # Fig. 9 with the paper's literal accelerometer update
         "fig10-no-ukf",
         "fig10-ukf",
     }

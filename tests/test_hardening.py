@@ -65,8 +65,11 @@ def test_rerun_into_an_output_folder_replaces_it_whole(short_file, tmp_path):
     assert main(["run", str(short_file), "--out", str(out), "--seed", "2", "--no-plots"]) == 0
     assert not (out / "flight.png").exists()
     assert json.loads((out / "metrics.json").read_text())["seed"] == 2
+    from quadnav.analysis.report import report_available
+
+    html = ["report.html"] if report_available() else []
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [MARKER, "metrics.json", "scenario.toml", "timeseries.csv"]
+        [MARKER, "metrics.json", "scenario.toml", "timeseries.csv", *html]
     )
     assert not list(tmp_path.glob(".quadnav-*"))
 
