@@ -291,7 +291,6 @@ def _add_bands(fig, res: SimulationResult, n_rows: int) -> None:
 def timeline_figure(res: SimulationResult):
     """Errors, satellites and DOP, NEES/NIS, motors and events on one shared time axis."""
     go, make_subplots = _plotly()
-    from ..navigation.consistency import NEES_GROUPS, chi2_bounds
 
     n_rows = len(TIMELINE_PANELS)
     fig = make_subplots(
@@ -305,9 +304,28 @@ def timeline_figure(res: SimulationResult):
     )
     k = _stride(len(res.time))
     t = res.time[::k]
-    pos, ref, est = res.state[::k, :3], res.reference[::k, :3], res.estimate[::k, :3]
+    for panel in (
+        _timeline_errors,
+        _timeline_satellites,
+        _timeline_consistency,
+        _timeline_motors,
+        _timeline_events,
+    ):
+        panel(fig, go, res, k, t)
+    fig.update_xaxes(title_text="time [s]", row=n_rows, col=1)
+    _add_bands(fig, res, n_rows)
+    fig.update_layout(
+        height=1250,
+        margin={"l": 10, "r": 10, "t": 40, "b": 10},
+        hovermode="x unified",
+        legend={"groupclick": "togglegroup"},
+    )
+    return fig
 
-    # (1) errors with the filter's 3 sigma
+
+def _timeline_errors(fig, go, res: SimulationResult, k: int, t: np.ndarray) -> None:
+    """Row 1: tracking, path and estimation errors [m] with the filter's 3-sigma band."""
+    pos, ref, est = res.state[::k, :3], res.reference[::k, :3], res.estimate[::k, :3]
     est_err = np.linalg.norm(pos - est, axis=1)
     three_sigma = 3.0 * np.sqrt(np.sum(res.covariance_diag[::k, 0:3], axis=1))
     if np.isfinite(three_sigma).any():
@@ -360,7 +378,9 @@ def timeline_figure(res: SimulationResult):
         )
     fig.update_yaxes(title_text="error [m]", rangemode="tozero", row=1, col=1)
 
-    # (2) satellites (step line) and HDOP
+
+def _timeline_satellites(fig, go, res: SimulationResult, k: int, t: np.ndarray) -> None:
+    """Row 2: satellites (a step line of the fewest per bin, the range as a band) and HDOP."""
     edges, lo, hi = satellite_bins(res.time, res.satellites, SATELLITE_BIN_S)
     te = np.append(edges[:-1], edges[-1])
     fig.add_trace(
@@ -418,7 +438,11 @@ def timeline_figure(res: SimulationResult):
         fig.update_yaxes(title_text="HDOP", rangemode="tozero", row=2, col=1, secondary_y=True)
     fig.update_yaxes(title_text="satellites", rangemode="tozero", row=2, col=1, secondary_y=False)
 
-    # (3) NEES per group and NIS, against 95 % chi-square bounds of one run
+
+def _timeline_consistency(fig, go, res: SimulationResult, k: int, t: np.ndarray) -> None:
+    """Row 3: NEES per state group and NIS against their 95 % chi-square bounds (one run)."""
+    from ..navigation.consistency import NEES_GROUPS, chi2_bounds
+
     colors = ("#1f77b4", "#2ca02c", "#9467bd")
     for j, group in enumerate(NEES_GROUPS):
         y = res.nees[::k, j]
@@ -481,7 +505,9 @@ def timeline_figure(res: SimulationResult):
         )
     fig.update_yaxes(title_text="NEES, NIS", type="log", row=3, col=1)
 
-    # (4) motors with limits; saturated samples marked
+
+def _timeline_motors(fig, go, res: SimulationResult, k: int, t: np.ndarray) -> None:
+    """Row 4: the four motor speeds [rad/s], their limits and the samples on a limit."""
     m = res.scenario.motors
     w = res.motor_speeds[::k]
     for j in range(4):
@@ -524,7 +550,9 @@ def timeline_figure(res: SimulationResult):
     )
     fig.update_yaxes(title_text="speed [rad/s]", row=4, col=1)
 
-    # (5) events: one row per kind, hover for the value
+
+def _timeline_events(fig, go, res: SimulationResult, k: int, t: np.ndarray) -> None:
+    """Row 5: one marker row per event kind; mode switches and run-ending events as lines."""
     kinds = sorted({e.kind for e in res.events})
     for i, kind in enumerate(kinds):
         ev = res.events_of(kind)
@@ -547,20 +575,11 @@ def timeline_figure(res: SimulationResult):
         )
     for e in res.events:
         if e.kind == "mode_switch" or e.kind in TERMINAL_EVENTS:
-            for row in range(1, n_rows):
+            for row in range(1, len(TIMELINE_PANELS)):
                 fig.add_vline(
                     x=e.time_s, line={"color": "#444", "dash": "dot", "width": 1}, row=row, col=1
                 )
     fig.update_yaxes(title_text="event", row=5, col=1)
-    fig.update_xaxes(title_text="time [s]", row=n_rows, col=1)
-    _add_bands(fig, res, n_rows)
-    fig.update_layout(
-        height=1250,
-        margin={"l": 10, "r": 10, "t": 40, "b": 10},
-        hovermode="x unified",
-        legend={"groupclick": "togglegroup"},
-    )
-    return fig
 
 
 def _saturated(omega_radps: np.ndarray, lo: float, hi: float, tol: float = 1e-6) -> np.ndarray:
