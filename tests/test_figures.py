@@ -48,6 +48,7 @@ def figures(paper_results, urban):
 NAMES = ("fig7", "fig8", "fig9", "fig10", "urban")
 
 
+@pytest.mark.slow  # draws each figure with a renderer: about 2 s apiece
 @pytest.mark.parametrize("name", NAMES)
 def test_no_text_overlaps_at_the_default_size(figures, name):
     assert overlapping_texts(figures[name], pad_px=PAD_PX) == []

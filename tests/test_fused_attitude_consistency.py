@@ -30,6 +30,9 @@ from quadnav.navigation.fused import (
 )
 from quadnav.sensors.imu import icm42688p
 
+#: A 20-seed, 200 s replay of both filters: about 15 s.
+pytestmark = pytest.mark.slow
+
 SEEDS = 20
 DURATION_S = 200.0
 DIV = 10  # IMU samples (1 kHz) per filter period (100 Hz)
@@ -97,4 +100,3 @@ def test_hover_attitude_nees_consistent_late(mc_nees):
     lo, hi = chi2_bounds(3, SEEDS)
     assert lo <= _window(mc_nees, 20.0, 70.0) <= hi
     assert lo <= _window(mc_nees, 70.0, DURATION_S) <= hi
-

@@ -21,6 +21,9 @@ from quadnav.cli.main import UsageError, build_parser, main
 from quadnav.fileio import dumps_json, dumps_toml
 from quadnav.sim.scenarios import Scenario
 
+#: Several hundred generated cases, about 8 s: in the full suite, not the quick subset.
+pytestmark = pytest.mark.slow
+
 
 def _fuzz(n: int):
     return settings(

@@ -154,6 +154,7 @@ def js_errors(stderr: str) -> list[str]:
     return [line for line in stderr.splitlines() if "CONSOLE" in line and "Uncaught" in line]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(chromium() is None, reason="no Chromium on the PATH (apt-get install chromium)")
 def test_report_renders_in_headless_chromium(urban, tmp_path):
     from PIL import Image
@@ -190,6 +191,7 @@ def test_report_renders_in_headless_chromium(urban, tmp_path):
     assert (img < 128).mean() > 0.005  # some ink: lines, text
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(chromium() is None, reason="no Chromium on the PATH (apt-get install chromium)")
 def test_campaign_page_renders_in_headless_chromium(tmp_path):
     from quadnav.campaigns.html import write_campaign_html
@@ -230,6 +232,7 @@ def test_campaign_page_renders_in_headless_chromium(tmp_path):
     assert "GPS outage duration [s]" in dom
 
 
+@pytest.mark.slow
 def test_compare_writes_a_page_with_every_run(tmp_path, capsys):
     from quadnav.cli.main import main
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
 
 
 def gauss_markov_sequence(
@@ -21,6 +20,8 @@ def gauss_markov_sequence(
     with ``phi = exp(-1 / (rate_hz T_c))``. The result has the shape of ``z`` and stationary
     standard deviation ``sigma``; its continuous-time PSD is ``2 sigma^2 T_c / (1 + (w T_c)^2)``.
     """
+    from scipy.signal import lfilter  # on use: scipy.signal takes over a second to import
+
     z = np.asarray(z, dtype=float)
     if z.shape[0] == 0:
         return z.copy()
