@@ -4,8 +4,10 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
+import quadnav
 from quadnav.cli.main import main
 
 SHORT = "[physics]\nduration_s = 30.0\n[gps.denial]\nstart_s = 22.0\nduration_s = 3.0\n"
@@ -170,3 +172,27 @@ def test_compare_rejects_an_unknown_strategy(capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "invalid choice: 'kalman'" in err[0]
     assert not (tmp_path / "x").exists()
+
+
+def test_run_log_rate_and_parquet_time_series(tmp_path, short_file, capsys):
+    """--log-rate sets log.rate_hz; --timeseries parquet writes the CSV's columns, bit for bit
+    at full precision, and loads back; a rate that does not divide the physics is one line."""
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "pq"
+    argv = ["run", str(short_file), "--out", str(out), "--no-plots", "--no-report"]
+    assert main([*argv, "--log-rate", "10", "--timeseries", "parquet"]) == 0
+    assert not (out / "timeseries.csv").exists()
+    table = pq.read_table(out / "timeseries.parquet")
+    res = quadnav.simulate(
+        quadnav.load_scenario(str(out / "scenario.toml"))  # the resolved file, 10 Hz log
+    )
+    cols = res.columns()
+    assert table.column_names == list(cols)
+    for name, values in cols.items():
+        assert np.array_equal(table.column(name).to_numpy(), values, equal_nan=True), name
+    assert np.allclose(np.diff(cols["time_s"]), 0.1)
+    capsys.readouterr()
+    assert main([*argv, "--log-rate", "3", "--force"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "log.rate_hz" in err[0]

@@ -30,6 +30,10 @@ PAPER_EXPERIMENTS = (
 )
 
 
+#: Time series formats of ``run --timeseries`` (as ``SimulationResult.save``; kept here so the
+#: parser does not import the simulation).
+TIMESERIES_FORMATS = ("csv", "parquet", "none")
+
 #: ``reproduce``'s extra run: Fig. 9 with ``estimator.accelerometer_update = "paper"``.
 FIG9_PAPER_UPDATE = "fig9-multimode-paper-update"
 
@@ -127,14 +131,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..sim.scenarios import load_scenario
 
     sc = load_scenario(args.scenario)
+    if args.log_rate is not None:  # validated like the file's field (it must divide the physics)
+        sc = sc.with_overrides({"log.rate_hz": args.log_rate})
     with _staged(args, "run") as tmp:
         res = simulate(sc, seed=args.seed, progress=True)
-        res.save(tmp, plots=not args.no_plots)
+        res.save(tmp, plots=not args.no_plots, timeseries=args.timeseries)
         _write_json(tmp / "metrics.json", res.summary())
         report = None if args.no_report else write_run_report(res, tmp / "report.html")
     _print_metrics(sc.name, res.metrics())
+    series = "" if args.timeseries == "none" else f", timeseries.{args.timeseries}"
     print(
-        f"wrote {args.out}/metrics.json, timeseries.csv, scenario.toml"
+        f"wrote {args.out}/metrics.json{series}, scenario.toml"
         + ("" if args.no_plots else ", flight.png")
         + ("" if report is None else ", report.html")
     )
@@ -352,6 +359,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: the scenario's)")
     s.add_argument("--no-plots", action="store_true", help="skip flight.png")
     s.add_argument("--no-report", action="store_true", help="skip report.html")
+    s.add_argument(
+        "--log-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="log rate [Hz], must divide physics.rate_hz (default: the scenario's log.rate_hz)",
+    )
+    s.add_argument(
+        "--timeseries",
+        choices=TIMESERIES_FORMATS,
+        default="csv",
+        help="time series file: timeseries.csv (default), timeseries.parquet, or none",
+    )
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_run)
     s = sub.add_parser("reproduce", help="run the paper's five experiments, write fig7-fig10")

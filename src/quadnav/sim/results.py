@@ -60,6 +60,10 @@ class Event:
         return f"t={self.time_s:8.2f} s  {self.kind} ({self.value:.3g})"
 
 
+#: What :meth:`SimulationResult.save` can write the time series as.
+TIMESERIES_FORMATS = ("csv", "parquet", "none")
+
+
 @dataclass(frozen=True, eq=False)
 class SimulationResult:
     """Logged flight, at ``scenario.log.rate_hz``.
@@ -215,6 +219,21 @@ class SimulationResult:
         np.savetxt(path, data, delimiter=",", fmt="%.12g", header=",".join(names), comments="")
         return path
 
+    def to_parquet(self, path: str | Path) -> Path:
+        """Write the time series to ``path`` as Parquet (the columns of :meth:`to_csv`, each at
+        its own dtype and full precision, zstd-compressed: about a tenth of the CSV)."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        path = Path(path)
+        table = pa.table(self.columns())
+        meta = {
+            b"quadnav.scenario": self.scenario.name.encode(),
+            b"quadnav.seed": str(self.seed).encode(),
+        }
+        pq.write_table(table.replace_schema_metadata(meta), path, compression="zstd")
+        return path
+
     def to_dataframe(self):
         """The time series as a :class:`pandas.DataFrame` (needs ``quadnav[pandas]``)."""
         try:
@@ -253,9 +272,13 @@ class SimulationResult:
             return self.scenario
         return dataclasses.replace(self.scenario, seed=self.seed)
 
-    def save(self, out_dir: str | Path, plots: bool = True) -> list[Path]:
-        """Write ``metrics.json`` (strict JSON), ``timeseries.csv``, ``scenario.toml`` (resolved,
-        with the seed of this run) and plots."""
+    def save(self, out_dir: str | Path, plots: bool = True, timeseries: str = "csv") -> list[Path]:
+        """Write ``metrics.json`` (strict JSON), the time series (``timeseries`` one of
+        :data:`TIMESERIES_FORMATS`: ``timeseries.csv``, ``timeseries.parquet`` or none),
+        ``scenario.toml`` (resolved, with the seed of this run) and plots."""
+        from ..validation import check_choice
+
+        check_choice("timeseries", timeseries, TIMESERIES_FORMATS)
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         written = []
@@ -264,7 +287,10 @@ class SimulationResult:
         p = out / "metrics.json"
         p.write_text(dumps_json(self.summary()), encoding="utf-8")  # strict JSON: NaN -> null
         written.append(p)
-        written.append(self.to_csv(out / "timeseries.csv"))
+        if timeseries == "csv":
+            written.append(self.to_csv(out / "timeseries.csv"))
+        elif timeseries == "parquet":
+            written.append(self.to_parquet(out / "timeseries.parquet"))
         p = out / "scenario.toml"
         p.write_text(self.resolved_scenario().to_toml(), encoding="utf-8")
         written.append(p)
