@@ -165,7 +165,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     # Fig. 9 once more with the paper's literal accelerometer-mode update (eq. 33: the
     # dead-reckoned position fused as a fix), beside the shipped "inertial" formulation.
     scenarios[FIG9_PAPER_UPDATE] = scenarios["fig9-multimode"].with_overrides(
-        {"name": FIG9_PAPER_UPDATE, "estimator.accelerometer_update": "paper"}
+        {
+            "name": FIG9_PAPER_UPDATE,
+            "description": "Fig. 9 again with the paper's literal accelerometer-mode update "
+            "(eq. 33: the dead-reckoned position fused as a fix), for fig9-formulations.png",
+            "estimator.accelerometer_update": "paper",
+        }
     )
     out = args.out
     results = {}
