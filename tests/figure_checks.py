@@ -135,3 +135,30 @@ def legend_labels(fig) -> list[str]:
         if leg is not None:
             out += [t.get_text() for t in leg.get_texts()]
     return out
+
+
+def fake_campaign(escape_times_s):
+    """Campaign results without flying: three outage lengths x 2 seeds of fig9-multimode,
+    deviations 1..30 m, ``escape_times_s`` (6,) with NaN for "never escaped"."""
+    from quadnav.campaigns.report import CampaignResults
+    from quadnav.campaigns.spec import campaign_from_dict
+
+    campaign = campaign_from_dict(
+        {
+            "name": "fake",
+            "scenario": "fig9-multimode",
+            "seeds_per_point": 2,
+            "metrics": ["max_deviation_denial_m", "escape_time_s"],
+            "escape_thresholds_m": [5.0],
+            "grid": {"gps": {"denial": {"duration_s": [5.0, 10.0, 20.0]}}},
+        }
+    )
+    n = campaign.n_runs
+    columns = {
+        "index": np.arange(n),
+        "point": np.arange(n) // 2,
+        "end_reason": np.array(["completed"] * n, dtype=object),
+        "max_deviation_denial_m": np.linspace(1.0, 30.0, n),
+        "escape_time_5m_s": np.asarray(escape_times_s, dtype=float),
+    }
+    return CampaignResults(campaign, columns, complete=True)

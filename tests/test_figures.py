@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from figure_checks import legend_labels, overlapping_texts, unlabelled_axes
+from figure_checks import fake_campaign, legend_labels, overlapping_texts, unlabelled_axes
 from matplotlib.collections import PolyCollection
 from matplotlib.colors import to_hex
 from matplotlib.patches import Rectangle
@@ -15,13 +15,11 @@ import quadnav
 from quadnav.analysis.plots import ACCEL_PATH_GID, plot_run, plot_side_top, plot_ukf_comparison
 from quadnav.analysis.style import BANDS
 from quadnav.campaigns.report import (
-    CampaignResults,
     _markdown,
     plot_escape_time,
     plot_metric_vs_parameter,
     summarize,
 )
-from quadnav.campaigns.spec import campaign_from_dict
 from quadnav.navigation.modes import MODE_ACCEL
 
 #: Tolerance [pixels] of the overlap test (anti-aliased edges, 3-D label placement).
@@ -126,31 +124,8 @@ def test_satellites_of_the_simple_model_are_a_step_line(figures, paper_results):
 
 
 # ------------------------------------------------------------------------------ campaigns
-def _campaign(escape_times_s) -> CampaignResults:
-    """Three outage lengths x 2 seeds; ``escape_times_s`` (6,) with NaN for "never escaped"."""
-    campaign = campaign_from_dict(
-        {
-            "name": "fake",
-            "scenario": "fig9-multimode",
-            "seeds_per_point": 2,
-            "metrics": ["max_deviation_denial_m", "escape_time_s"],
-            "escape_thresholds_m": [5.0],
-            "grid": {"gps": {"denial": {"duration_s": [5.0, 10.0, 20.0]}}},
-        }
-    )
-    n = campaign.n_runs
-    columns = {
-        "index": np.arange(n),
-        "point": np.arange(n) // 2,
-        "end_reason": np.array(["completed"] * n, dtype=object),
-        "max_deviation_denial_m": np.linspace(1.0, 30.0, n),
-        "escape_time_5m_s": np.asarray(escape_times_s, dtype=float),
-    }
-    return CampaignResults(campaign, columns, complete=True)
-
-
 def test_campaign_axes_in_words_without_doubled_units():
-    fig = plot_metric_vs_parameter(_campaign([np.nan] * 6))
+    fig = plot_metric_vs_parameter(fake_campaign([np.nan] * 6))
     ax = fig.axes[0]
     for label in (ax.get_xlabel(), ax.get_ylabel()):
         assert "_" not in label and label.count("[") == 1, label
@@ -160,7 +135,7 @@ def test_campaign_axes_in_words_without_doubled_units():
 
 def test_escape_legend_hides_no_entry_on_zero():
     times = [np.nan, np.nan, np.nan, 4.0, 2.0, 3.0]  # only the 20 s point escapes at all
-    fig = plot_escape_time(_campaign(times))
+    fig = plot_escape_time(fake_campaign(times))
     ax = fig.axes[0]
     drawn = [ln for ln in ax.get_lines() if not ln.get_label().startswith("_")]
     curves = [ln for ln in drawn if len(ln.get_xdata())]
@@ -173,7 +148,7 @@ def test_escape_legend_hides_no_entry_on_zero():
 
 
 def test_summary_shows_n_and_no_percentiles_for_one_value():
-    res = _campaign([np.nan, np.nan, np.nan, 4.0, 2.0, 3.0])
+    res = fake_campaign([np.nan, np.nan, np.nan, 4.0, 2.0, 3.0])
     text = _markdown(res, summarize(res), 5.0)
     assert "(n=2)" in text
     row = next(line for line in text.splitlines() if line.startswith("| 1 |"))

@@ -194,32 +194,12 @@ def test_report_renders_in_headless_chromium(urban, tmp_path):
 @pytest.mark.slow
 @pytest.mark.skipif(chromium() is None, reason="no Chromium on the PATH (apt-get install chromium)")
 def test_campaign_page_renders_in_headless_chromium(tmp_path):
-    from quadnav.campaigns.html import write_campaign_html
-    from quadnav.campaigns.report import CampaignResults, _markdown, summarize
-    from quadnav.campaigns.spec import campaign_from_dict
+    from figure_checks import fake_campaign
 
-    campaign = campaign_from_dict(
-        {
-            "name": "fake",
-            "scenario": "fig9-multimode",
-            "seeds_per_point": 2,
-            "metrics": ["max_deviation_denial_m", "escape_time_s"],
-            "escape_thresholds_m": [5.0],
-            "grid": {"gps": {"denial": {"duration_s": [5.0, 10.0, 20.0]}}},
-        }
-    )
-    n = campaign.n_runs
-    res = CampaignResults(
-        campaign,
-        {
-            "index": np.arange(n),
-            "point": np.arange(n) // 2,
-            "end_reason": np.array(["completed"] * n, dtype=object),
-            "max_deviation_denial_m": np.linspace(1.0, 30.0, n),
-            "escape_time_5m_s": np.array([np.nan, np.nan, np.nan, 4.0, 2.0, 3.0]),
-        },
-        complete=True,
-    )
+    from quadnav.campaigns.html import write_campaign_html
+    from quadnav.campaigns.report import _markdown, summarize
+
+    res = fake_campaign([np.nan, np.nan, np.nan, 4.0, 2.0, 3.0])
     md = _markdown(res, summarize(res), 5.0)
     page = write_campaign_html(res, md, tmp_path / "report.html", "max_deviation_denial_m")
     proc = run_chromium(page.resolve().as_uri(), tmp_path / "profile", "--dump-dom")
