@@ -110,12 +110,36 @@ def test_fused_attitude_is_no_longer_overconfident(kind):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="attitude conservative (the filter starts at the true attitude with a 0.05 rad "
-    "prior that flight never fully resolves) and vertical velocity overconfident in the "
-    "outage; docs/consistency.md",
-)
-def test_fused_attitude_and_outage_velocity_inside_the_bounds():
-    gps, outage, _ = _fused_nees("fused-ekf")
-    assert LO <= gps[2] <= HI and LO <= outage[2] <= HI and LO <= outage[1] <= HI
+@pytest.mark.parametrize("kind", ["fused-ekf", "fused-ukf"])
+def test_fused_attitude_inside_the_bounds(kind):
+    # The filters start at the truth plus an error drawn from their prior
+    # (fusion.initial_error = "drawn"). Started at the truth ("none"), the attitude NEES sat
+    # at 1.9-2.2 in GPS flight and 1.4-1.6 through the outage, below the lower bound: the
+    # prior's 0.05 rad stayed along what flight cannot resolve while the error there was nil.
+    gps, outage, _ = _fused_nees(kind)
+    assert LO <= gps[2] <= HI, f"GPS flight, attitude: average NEES {gps[2]:.2f}"
+    assert LO <= outage[2] <= HI, f"outage, attitude: average NEES {outage[2]:.2f}"
+
+
+@pytest.mark.slow
+def test_fused_vertical_velocity_bias_is_as_documented():
+    # What is left (docs/consistency.md): after the climb the fused filters' vertical velocity
+    # carries a systematic error of about +7 mm/s (the mean over seeds, with a seed-to-seed
+    # spread of 3 mm/s), against a sigma of 5-7 mm/s, so the velocity NEES sits near or above
+    # the upper bound depending on the seeds (4.0 / 4.7 / 3.3 through the outage for seeds
+    # 0-19 / 20-39 / 40-59). The open-loop replay of a climb reproduces it, so it is the
+    # filter's, not the loop's. This asserts its direction and size; a fix makes it fail.
+    sc = quadnav.load_scenario(
+        "fig9-multimode",
+        {"physics.duration_s": 70.0, "gps.denial.duration_s": 0.0,
+         "estimator.strategy": "fused-ekf", "imu.preset": "icm42688p"},
+    )  # fmt: skip
+    runs = [quadnav.simulate(sc, seed=s) for s in range(N_SEEDS)]
+    t = runs[0].time
+    flight = (t > sc.trajectory.takeoff_end_s) & (t < 70.0)
+    err = np.stack([r.estimate[flight, 8] - r.state[flight, 8] for r in runs])
+    per_seed = err.mean(axis=1)
+    sigma = np.sqrt(np.stack([r.covariance_diag[flight, 8] for r in runs]).mean())
+    assert 0.003 < per_seed.mean() < 0.012, f"mean vertical velocity error {per_seed.mean():.4f}"
+    assert per_seed.mean() > 3 * per_seed.std() / np.sqrt(N_SEEDS)  # systematic, not chance
+    assert per_seed.mean() > 0.5 * sigma

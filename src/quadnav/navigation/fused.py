@@ -143,6 +143,8 @@ FUSED_STATE_NAMES = (
 
 #: Filter kinds, as the strategy names of issue 4; the index is the ``kind`` code.
 FILTER_KINDS = ("fused-ukf", "fused-ekf")
+#: Where a fused filter starts (:attr:`FusionParams.initial_error`).
+INITIAL_ERRORS = ("drawn", "none")
 FUSED_UKF = 0
 FUSED_EKF = 1
 
@@ -349,6 +351,16 @@ class FusionParams:
     initial_accel_bias_std_mps2, initial_gyro_bias_std_radps : float or None
         Initial bias standard deviations, the same on every axis; ``None``: the part's turn-on
         and in-run bias combined, per axis.
+    initial_error : {"drawn", "none"}
+        Where the filter starts. ``"drawn"`` (the default): at the true position, velocity and
+        attitude plus an error drawn from the initial covariance (the run's ``alignment``
+        random stream), as an alignment leaves one; the biases start at zero while the part's
+        true biases are drawn from the same figures, so every state's initial error is a draw
+        from the filter's prior, which is what a consistent filter assumes and the NEES tests
+        (Bar-Shalom, Li and Kirubarajan, *Estimation with Applications to Tracking and
+        Navigation*, 2001, sec. 5.4) take for granted. ``"none"``: at the truth; the filter's
+        prior is then larger than its error, and the NEES of whatever flight cannot observe
+        (yaw in hover, the tilt that a horizontal bias mimics) stays below its bounds.
     """
 
     rate_hz: float = 100.0
@@ -369,8 +381,10 @@ class FusionParams:
     initial_attitude_std_rad: float = 0.05
     initial_accel_bias_std_mps2: float | None = None
     initial_gyro_bias_std_radps: float | None = None
+    initial_error: str = "drawn"
 
     def __post_init__(self) -> None:
+        check_choice("initial_error", self.initial_error, INITIAL_ERRORS)
         check_range("rate_hz", self.rate_hz, 1.0, 100000.0)
         for name in (
             "accel_noise_density",
@@ -434,6 +448,22 @@ class FusionParams:
             ]
         )
         return np.diag(s**2)
+
+    def initial_estimate(
+        self, x_true: np.ndarray, sensor: FusedSensorNoise, rng: np.random.Generator
+    ) -> np.ndarray:
+        """The filter's state at start-up from the true one (15,) with zero biases.
+
+        With ``initial_error = "drawn"``: position, velocity and attitude plus a draw from
+        their initial standard deviations (nine normal numbers from ``rng``, whatever the
+        figures, so that changing one never changes another's draw); otherwise ``x_true``.
+        """
+        x = np.array(x_true, dtype=float)
+        if self.initial_error == "drawn":
+            sd = np.sqrt(np.diag(self.initial_covariance(sensor)))[:I_BA]
+            x[:I_BA] += rng.standard_normal(I_BA) * sd
+            x[I_YAW] = wrap_angle(float(x[I_YAW]))
+        return x
 
     def consts(self, sensor: FusedSensorNoise = DEFAULT_FUSED_NOISE) -> FusionConsts:
         """Compiled-code view, with the figures of ``sensor`` wherever a field is ``None``."""

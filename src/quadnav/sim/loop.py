@@ -94,7 +94,9 @@ from .tuning import (
 )
 
 # Streams of the run's SeedSequence, in spawn order. Appending is safe; reordering changes runs.
-STREAMS = ("gps", "gyro", "accelerometer", "imu", "gnss", "wind")
+#: Random streams, one child of ``SeedSequence(seed)`` each; new ones go at the end, so the
+#: earlier streams (and every run flown before a stream was added) keep their numbers.
+STREAMS = ("gps", "gyro", "accelerometer", "imu", "gnss", "wind", "alignment")
 
 __all__ = ["LogBuffers", "make_buffers", "prepare", "run_prepared", "simulate"]
 
@@ -330,7 +332,9 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
         multipath,
         x0,
         s.estimator.initial_covariance(),
-        initial_fused_state(x0[0:3], x0[6:9], x0[3:6]),
+        s.fusion.initial_estimate(
+            initial_fused_state(x0[0:3], x0[6:9], x0[3:6]), fused_noise, rng["alignment"]
+        ),
         s.fusion.initial_covariance(fused_noise),
     )
     return PreparedRun(

@@ -716,7 +716,12 @@ def estimate_fused(
         for j in range(3):
             sen.f_sum[j] /= n
             nav.w_mean[j] = sen.w_sum[j] / n
-        st |= fused_predict(kind, xf, Pf, mon, sen.f_sum, nav.w_mean, dt_fus, fc, fws)
+        # An IMU sample taken at tick k covers the tick before it (the thrust that acted
+        # then), so the samples of ticks k-d+1..k span exactly this step's period. The one of
+        # tick 0 covers the time before the run: the filter starts at t = 0 and does not
+        # predict with it (harmless when the run starts at rest, a period's lead otherwise).
+        if t > 0.0:
+            st |= fused_predict(kind, xf, Pf, mon, sen.f_sum, nav.w_mean, dt_fus, fc, fws)
         sen.f_sum[:] = 0.0
         sen.w_sum[:] = 0.0
         sen.n_sum = 0
