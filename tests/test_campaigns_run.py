@@ -23,7 +23,7 @@ import pytest
 from quadnav import simulate
 from quadnav.analysis.metrics import compute_metrics
 from quadnav.campaigns import METRICS, load_campaign, run_seed
-from quadnav.campaigns.engine import run_campaign
+from quadnav.campaigns.engine import CONNECT_TIMEOUT_ENV, run_campaign
 from quadnav.campaigns.runner import Batch, RunTask, escape_times, run_batch, warm_up
 from quadnav.campaigns.spec import escape_column
 from quadnav.campaigns.storage import read_runs
@@ -173,7 +173,12 @@ def test_real_scheduler_gives_the_same_parquet_as_local(
     assert manifest["timing"]["workers"] == 2
 
 
-def test_unreachable_scheduler_is_one_line_and_exit_2(campaign_file, tmp_path, capsys):
+#: A short connect time-out for the tests of addresses that do not answer (the default is 5 s).
+FAST_TIMEOUT = {CONNECT_TIMEOUT_ENV: "1"}
+
+
+def test_unreachable_scheduler_is_one_line_and_exit_2(campaign_file, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv(CONNECT_TIMEOUT_ENV, FAST_TIMEOUT[CONNECT_TIMEOUT_ENV])
     out = tmp_path / "o"
     t0 = time.perf_counter()
     code = main(
@@ -188,10 +193,11 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(campaign_file, tmp_path, c
     )
     elapsed = time.perf_counter() - t0
     err = capsys.readouterr().err
-    assert code == 2 and elapsed < 20
+    assert code == 2 and elapsed < 1 + 2 + 3  # the time-out, the engine's slack, a margin
     lines = [ln for ln in err.splitlines() if ln.startswith("quadnav")]
     assert lines == [ln for ln in err.splitlines() if ln.strip()][-1:]
     assert lines[0].startswith("quadnav: error: --scheduler: cannot reach a Dask scheduler")
+    assert "within 1 s" in lines[0]
     assert "Traceback" not in err
     assert not out.exists()
 
@@ -222,15 +228,23 @@ def test_a_listener_that_is_not_dask_ends_within_the_time_out(campaign_file, tmp
     out.mkdir()
     cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file), "--out", str(out)]
     cmd += ["--scheduler", f"tcp://127.0.0.1:{server.getsockname()[1]}", "--no-progress"]
+    env = {**os.environ, **FAST_TIMEOUT}
+    t0 = time.perf_counter()
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
     finally:
         server.close()
         for conn in held:
             conn.close()
+    elapsed = time.perf_counter() - t0
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and lines[0].startswith("quadnav: error: --scheduler:"), proc.stderr
+    if reply:
+        assert "does not answer as a Dask scheduler" in lines[0], lines
+    else:
+        assert "did not answer as a Dask scheduler within 1 s" in lines[0], lines
+    assert elapsed < 30  # the 1 s time-out and its slack, plus starting Python and Dask
     assert out.is_dir() and not any(out.iterdir())
 
 
@@ -238,9 +252,12 @@ def test_tls_without_a_tls_configuration_is_one_line(campaign_file, tmp_path):
     """tls:// without Dask's TLS settings raised TypeError (no ssl_context)."""
     cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file)]
     cmd += ["--out", str(tmp_path / "o"), "--scheduler", f"tls://127.0.0.1:{_free_port()}"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_")}
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
     lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2 and len(lines) == 1 and "TLS configuration" in lines[0]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("quadnav: error: --scheduler: a tls:// scheduler needs"), lines
+    assert "--tls-ca-file" in lines[0] and "distributed.comm.tls.ca-file" in lines[0]
     assert not (tmp_path / "o").exists()
 
 

@@ -393,7 +393,6 @@ def test_report_into_a_fresh_folder_and_again(tiny_campaign, tmp_path, capsys):
     assert (tiny_campaign / "report" / "summary.csv").exists()
 
 
-@pytest.mark.slow  # Dask retries the connection until its time-out (5 s)
 def test_campaign_failing_to_connect_keeps_the_users_empty_folder(tiny_campaign, tmp_path):
     from quadnav.campaigns import load_campaign
     from quadnav.campaigns.engine import run_campaign
@@ -402,7 +401,8 @@ def test_campaign_failing_to_connect_keeps_the_users_empty_folder(tiny_campaign,
     out = tmp_path / "users-own"
     out.mkdir()
     with pytest.raises(CampaignError, match="--scheduler"):
-        run_campaign(c, out, scheduler="tcp://127.0.0.1:1")
+        # Dask retries the connection until the time-out: 1 s here (5 s by default)
+        run_campaign(c, out, scheduler="tcp://127.0.0.1:1", connect_timeout_s=1.0)
     assert out.is_dir() and not any(out.iterdir())
     assert load_campaign(tiny_campaign / "campaign.toml").n_runs == 1
 

@@ -44,7 +44,30 @@ def configure_campaign(p: argparse.ArgumentParser) -> None:
         help="local worker processes (default: cores)",
     )
     p.add_argument(
-        "--scheduler", default=None, help="address of a running Dask scheduler, tcp://host:port"
+        "--scheduler",
+        default=None,
+        help="address of a running Dask scheduler, tls://host:port (or plain tcp://host:port)",
+    )
+    tls = p.add_argument_group(
+        "TLS (with --scheduler tls://...; without these, Dask's distributed.comm.tls.* settings)"
+    )
+    tls.add_argument(
+        "--tls-ca-file",
+        metavar="CA",
+        default=None,
+        help="PEM file of the CA that signed the scheduler's certificate",
+    )
+    tls.add_argument(
+        "--tls-cert",
+        metavar="CERT",
+        default=None,
+        help="this client's PEM certificate, signed by a CA the scheduler trusts",
+    )
+    tls.add_argument(
+        "--tls-key",
+        metavar="KEY",
+        default=None,
+        help="unencrypted PEM private key of --tls-cert (default: in the --tls-cert file)",
     )
     p.add_argument(
         "--batch-size", type=_positive_int, default=None, help="runs per task (default: automatic)"
@@ -61,6 +84,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if not args.dry_run:
         # the path checks of every command; the folder itself is resumed in place
         check_out_path(args.out)
+    security = _security(args)
     plan = (
         f"{campaign.name}: {campaign.n_points} grid points x {campaign.seeds_per_point} seeds "
         f"= {campaign.n_runs} runs"
@@ -82,6 +106,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             batch_size=args.batch_size,
             progress=not args.no_progress,
+            security=security,
         )
     except CampaignRunError as err:
         from .main import one_line
@@ -100,6 +125,23 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         return 130
     print(run.summary())
     return 0
+
+
+def _security(args: argparse.Namespace):
+    """The TLS settings of the --tls-* flags, checked (None without them)."""
+    files = (args.tls_ca_file, args.tls_cert, args.tls_key)
+    if all(f is None for f in files):
+        return None
+    from ..campaigns.spec import CampaignError
+
+    if not (args.scheduler or "").startswith("tls://"):
+        raise CampaignError(
+            "--tls-ca-file/--tls-cert/--tls-key",
+            "only with --scheduler tls://host:port (the local cluster listens on 127.0.0.1 only)",
+        )
+    from ..campaigns.engine import tls_security
+
+    return tls_security(*files)
 
 
 def configure_report(p: argparse.ArgumentParser) -> None:
