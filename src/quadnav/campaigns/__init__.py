@@ -11,6 +11,12 @@ Typical use::
     c = load_campaign("outage-duration")
     run_campaign(c, "out/outage")
     write_report("out/outage")
+
+On a cluster secured with TLS::
+
+    from quadnav.campaigns import tls_security
+    sec = tls_security("ca.pem", "client.pem", "client.key")
+    run_campaign(c, "out/outage", scheduler="tls://head-node:8786", security=sec)
 """
 
 from .spec import (
@@ -36,13 +42,14 @@ __all__ = [
     "read_runs",
     "run_campaign",
     "run_seed",
+    "tls_security",
     "write_report",
 ]
 
 
 def __getattr__(name: str):
     # The engine, storage and report import Dask, pyarrow and matplotlib: load them on use.
-    if name in ("run_campaign", "CampaignRun"):
+    if name in ("run_campaign", "CampaignRun", "tls_security"):
         from . import engine
 
         return getattr(engine, name)
