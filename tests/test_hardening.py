@@ -129,6 +129,37 @@ def test_an_empty_folder_is_used_and_stale_staging_folders_are_removed(short_fil
     assert not stale.exists() and alive.exists()
 
 
+def test_a_run_killed_with_sigkill_leaves_a_staging_folder_the_next_run_removes(
+    short_file, tmp_path
+):
+    """SIGKILL during `run` left a .quadnav-* folder beside --out for good."""
+    import signal
+    import time
+
+    long_file = tmp_path / "long.toml"
+    long_file.write_text(SHORT.replace("duration_s = 12.0", "duration_s = 600.0", 1))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "quadnav", "run", str(long_file), "--out", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, "--no-plots"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        deadline = time.monotonic() + 120
+        staging: list[Path] = []
+        while not staging and proc.poll() is None and time.monotonic() < deadline:
+            staging = list(tmp_path.glob(f".quadnav-{proc.pid}-*"))
+            time.sleep(0.01)
+        assert staging, "the run ended (or never started) before its staging folder was seen"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert staging[0].is_dir() and not out.exists()  # what SIGKILL leaves behind
+    assert main(["run", str(short_file), "--out", str(out), "--no-plots"]) == 0
+    assert not staging[0].exists()
+    assert not list(tmp_path.glob(".quadnav-*")) and (out / "metrics.json").exists()
+
+
 def test_api_override_of_a_table_merges_into_it():
     """{"gps.denial": {"start_s": 80}} reset duration_s to 0: the denial disappeared."""
     sc = load_scenario("fig9-multimode")
