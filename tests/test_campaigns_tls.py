@@ -271,6 +271,23 @@ def test_tls_security_requires_encryption_and_uses_only_the_given_files(pki):
         engine._remote("tls://127.0.0.1:8786", {"ca": "x"})
 
 
+def test_a_security_holding_pem_text_is_checked_too(pki):
+    """Security.temporary() keeps its PEM text in memory instead of naming files."""
+    from distributed.security import Security
+
+    text = {n: (pki / n).read_text() for n in ("ca.pem", "client.pem", "client.key")}
+    sec = Security(
+        require_encryption=True,
+        tls_ca_file=text["ca.pem"],
+        tls_client_cert=text["client.pem"],
+        tls_client_key=text["client.key"],
+    )
+    assert engine._remote("tls://127.0.0.1:8786", sec) == ("tls://127.0.0.1:8786", sec)
+    sec.tls_client_key = (pki / "encrypted.key").read_text()
+    with pytest.raises(CampaignError, match="^security.tls_client_key: the key in the PEM text"):
+        engine._remote("tls://127.0.0.1:8786", sec)
+
+
 def test_security_needs_a_tls_scheduler(pki, campaign_file, tmp_path):
     sec = tls_security(pki / "ca.pem", pki / "client.pem", pki / "client.key")
     c = load_campaign(campaign_file)

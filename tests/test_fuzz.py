@@ -173,6 +173,11 @@ _WORDS = st.sampled_from(
         "gps.rate_hz=5",
         "paper-switching,fused-ukf",
         "tcp://",
+        "--tls-ca-file",
+        "--tls-cert",
+        "--tls-key",
+        "tls://127.0.0.1:1",
+        "/dev/zero",
     ]
 )
 

@@ -176,10 +176,14 @@ def _pem_text(value: Any, label: str) -> str:
     if not isinstance(value, (str, os.PathLike)):
         raise CampaignError(label, f"must be the path of a PEM file, got {type(value).__name__}")
     path = os.fspath(value)
+    if not isinstance(path, str):
+        raise CampaignError(label, f"must be the path of a PEM file, got {path!r}")
     if "\n" in path:
         return path
     if not path.strip():
         raise CampaignError(label, "is empty; give the path of a PEM file")
+    if "\0" in path:
+        raise CampaignError(label, f"{path!r} holds a NUL character")
     try:
         info = os.stat(path)
         if stat.S_ISDIR(info.st_mode):

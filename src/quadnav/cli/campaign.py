@@ -49,7 +49,7 @@ def configure_campaign(p: argparse.ArgumentParser) -> None:
         help="address of a running Dask scheduler, tls://host:port (or plain tcp://host:port)",
     )
     tls = p.add_argument_group(
-        "TLS (with --scheduler tls://...; without these, Dask's distributed.comm.tls.* settings)"
+        "TLS, with --scheduler tls:// (default: Dask's distributed.comm.tls.* settings)"
     )
     tls.add_argument(
         "--tls-ca-file",
