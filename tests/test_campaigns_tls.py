@@ -336,6 +336,47 @@ def test_the_warning_comes_before_the_connection_error(campaign_file, tmp_path, 
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("reply", [b"", b"\xff" * 64], ids=["never answers", "other bytes"])
+def test_tls_to_a_listener_that_is_not_dask_is_one_line(
+    pki, campaign_file, tmp_path, capsys, monkeypatch, reply
+):
+    import threading
+
+    monkeypatch.setenv(engine.CONNECT_TIMEOUT_ENV, "1")
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    held = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if reply:
+                conn.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    out = tmp_path / "mine"
+    out.mkdir()
+    args = ["campaign", str(campaign_file), "--out", str(out), "--no-progress"]
+    args += ["--scheduler", f"tls://127.0.0.1:{server.getsockname()[1]}", *_flags(pki)]
+    t0 = time.perf_counter()
+    try:
+        code = main(args)
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+    elapsed = time.perf_counter() - t0
+    lines = _quadnav_lines(capsys.readouterr().err)
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("quadnav: error: --scheduler:")
+    assert elapsed < 1 + 2 + 3  # the time-out, the engine's slack, a margin
+    assert out.is_dir() and not any(out.iterdir())
+
+
 def test_connect_timeout_parameter_and_environment_variable(monkeypatch):
     monkeypatch.delenv(engine.CONNECT_TIMEOUT_ENV, raising=False)
     assert connect_timeout() == engine.CONNECT_TIMEOUT_S == 5.0
