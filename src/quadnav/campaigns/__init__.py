@@ -1,9 +1,9 @@
 """Monte Carlo campaigns: many runs of a scenario over a grid of overrides and seeds.
 
 ``spec`` reads and validates campaign files, ``engine`` runs them on Dask (a local cluster or
-an existing one), ``storage`` keeps the results as incremental Parquet with resume, ``report``
-turns them into percentile tables and figures, and ``cli`` adds ``quadnav campaign`` and
-``quadnav campaign-report``. See ``docs/campaigns.md``.
+an existing one; ``tls`` secures the connection to it), ``storage`` keeps the results as
+incremental Parquet with resume, ``report`` turns them into percentile tables and figures, and
+``cli`` adds ``quadnav campaign`` and ``quadnav campaign-report``. See ``docs/campaigns.md``.
 
 Typical use::
 
@@ -49,7 +49,11 @@ __all__ = [
 
 def __getattr__(name: str):
     # The engine, storage and report import Dask, pyarrow and matplotlib: load them on use.
-    if name in ("run_campaign", "CampaignRun", "tls_security"):
+    if name == "tls_security":
+        from .tls import tls_security
+
+        return tls_security
+    if name in ("run_campaign", "CampaignRun"):
         from . import engine
 
         return getattr(engine, name)
