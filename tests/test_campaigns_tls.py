@@ -145,6 +145,7 @@ def _tree(folder: Path) -> list[str]:
         ("missing CA", "--tls-ca-file: cannot read '{pki}/nope.pem' (No such file or directory)"),
         ("CA is a folder", "--tls-ca-file: '{pki}' is a folder, not a PEM file"),
         ("CA is a device", "--tls-ca-file: '/dev/zero' is not a regular file"),
+        ("key is a pipe", "--tls-key: '{tmp}/fifo' is not a regular file"),  # would block
         ("CA is not PEM", "--tls-ca-file: '{pki}/leaf.ext' holds no PEM certificate"),
         ("missing cert", "--tls-cert: cannot read '{pki}/nope.pem' (No such file or directory)"),
         ("unreadable key", "--tls-key: cannot read '{pki}/client.key' (Permission denied)"),
@@ -172,6 +173,10 @@ def test_bad_tls_settings_are_one_line_exit_2_and_nothing_written(
         flags[ca] = str(pki)
     elif case == "CA is a device":
         flags[ca] = "/dev/zero"
+    elif case == "key is a pipe":
+        os.mkfifo(tmp_path / "fifo")
+        flags[key] = str(tmp_path / "fifo")
+        message = message.replace("{tmp}", str(tmp_path))
     elif case == "CA is not PEM":
         flags[ca] = str(pki / "leaf.ext")
     elif case == "missing cert":
