@@ -510,7 +510,7 @@ def test_campaign_over_tls_from_the_api_and_from_dask_config(
     [
         ("rogue-ca", "rogue", "this client does not trust the certificate of tls://"),
         ("rogue-ca", "client", "this client does not trust the certificate of tls://"),
-        ("ca", "rogue", "--tls-cert must be signed by a CA the scheduler trusts"),
+        ("ca", "rogue", "refused this client's certificate"),
     ],
     ids=["another CA and its certificate", "another CA", "a certificate of another CA"],
 )

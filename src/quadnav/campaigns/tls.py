@@ -279,9 +279,9 @@ def tls_failure(address: str, err: BaseException) -> str:
         # after this client accepted the scheduler's certificate (TLS 1.3): the scheduler hung
         # up, as it does on a certificate it does not accept, before or instead of an alert
         return (
-            f"{address} closed the connection during the TLS handshake, as it does when it "
-            "refuses this client's certificate: --tls-cert must be signed by a CA the scheduler "
-            "trusts"
+            f"{address} closed the connection during the TLS handshake (most likely it "
+            "refused this client's certificate): --tls-cert must be signed by a CA the "
+            "scheduler trusts"
         )
     return (
         f"the TLS handshake with {address} failed ({_ssl_reason(err)}); check --tls-ca-file, "
