@@ -129,6 +129,37 @@ def test_an_empty_folder_is_used_and_stale_staging_folders_are_removed(short_fil
     assert not stale.exists() and alive.exists()
 
 
+def test_a_run_killed_with_sigkill_leaves_a_staging_folder_the_next_run_removes(
+    short_file, tmp_path
+):
+    """SIGKILL during `run` left a .quadnav-* folder beside --out for good."""
+    import signal
+    import time
+
+    long_file = tmp_path / "long.toml"
+    long_file.write_text(SHORT.replace("duration_s = 12.0", "duration_s = 600.0", 1))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "quadnav", "run", str(long_file), "--out", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, "--no-plots"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        deadline = time.monotonic() + 120
+        staging: list[Path] = []
+        while not staging and proc.poll() is None and time.monotonic() < deadline:
+            staging = list(tmp_path.glob(f".quadnav-{proc.pid}-*"))
+            time.sleep(0.01)
+        assert staging, "the run ended (or never started) before its staging folder was seen"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert staging[0].is_dir() and not out.exists()  # what SIGKILL leaves behind
+    assert main(["run", str(short_file), "--out", str(out), "--no-plots"]) == 0
+    assert not staging[0].exists()
+    assert not list(tmp_path.glob(".quadnav-*")) and (out / "metrics.json").exists()
+
+
 def test_api_override_of_a_table_merges_into_it():
     """{"gps.denial": {"start_s": 80}} reset duration_s to 0: the denial disappeared."""
     sc = load_scenario("fig9-multimode")
@@ -393,7 +424,6 @@ def test_report_into_a_fresh_folder_and_again(tiny_campaign, tmp_path, capsys):
     assert (tiny_campaign / "report" / "summary.csv").exists()
 
 
-@pytest.mark.slow  # Dask retries the connection until its time-out (5 s)
 def test_campaign_failing_to_connect_keeps_the_users_empty_folder(tiny_campaign, tmp_path):
     from quadnav.campaigns import load_campaign
     from quadnav.campaigns.engine import run_campaign
@@ -402,7 +432,8 @@ def test_campaign_failing_to_connect_keeps_the_users_empty_folder(tiny_campaign,
     out = tmp_path / "users-own"
     out.mkdir()
     with pytest.raises(CampaignError, match="--scheduler"):
-        run_campaign(c, out, scheduler="tcp://127.0.0.1:1")
+        # Dask retries the connection until the time-out: 1 s here (5 s by default)
+        run_campaign(c, out, scheduler="tcp://127.0.0.1:1", connect_timeout_s=1.0)
     assert out.is_dir() and not any(out.iterdir())
     assert load_campaign(tiny_campaign / "campaign.toml").n_runs == 1
 

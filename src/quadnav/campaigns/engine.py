@@ -2,7 +2,11 @@
 
 With no scheduler address a :class:`distributed.LocalCluster` is started on loopback with one
 single-threaded worker process per core (``workers`` to choose); with an address such as
-``tcp://host:8786`` the runs go to an existing cluster. Each worker first flies a one-second
+``tls://host:8786`` (or plain ``tcp://``) the runs go to an existing cluster. A ``tls://``
+connection uses a :class:`distributed.security.Security` (:func:`tls_security` builds one from
+certificate files, or Dask's own ``distributed.comm.tls.*`` configuration is used); a plain
+``tcp://`` address that is not on loopback gets one warning line, since anyone who can reach
+such a scheduler runs code on its workers. Each worker first flies a one-second
 warm-up run so the compiled kernel is loaded (from Numba's cache, or compiled) before the clock
 of the campaign starts; that time is reported separately.
 
@@ -17,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import numbers
 import os
 import re
 import signal
@@ -34,16 +39,26 @@ from .progress import CampaignProgress
 from .runner import Batch, RunTask, run_batch, worker_info
 from .spec import Campaign, CampaignError
 from .storage import CampaignStore, rows_to_table
+from .tls import SECURITY_LABELS, check_tls, is_loopback, tls_cause, tls_failure, tls_security
 
-__all__ = ["CampaignRun", "CampaignRunError", "auto_batch_size", "run_campaign"]
+__all__ = [
+    "CampaignRun",
+    "CampaignRunError",
+    "auto_batch_size",
+    "connect_timeout",
+    "run_campaign",
+    "tls_security",
+]
 
 #: Seconds a task should take, roughly, when the batch size is chosen automatically.
 TARGET_TASK_S = 4.0
-#: Seconds to wait for a scheduler to answer before giving up.
+#: Seconds to wait for a scheduler to answer before giving up (default of ``connect_timeout_s``).
 CONNECT_TIMEOUT_S = 5.0
+#: Environment variable that overrides :data:`CONNECT_TIMEOUT_S` (seconds, 0.1 to 600).
+CONNECT_TIMEOUT_ENV = "QUADNAV_CONNECT_TIMEOUT_S"
 #: Seconds to wait for a worker to join a scheduler that has none.
 WORKER_WAIT_S = 60.0
-_ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}$")
+_ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
 
 class CampaignRunError(RuntimeError):
@@ -103,8 +118,78 @@ def _batches(campaign: Campaign, todo: list[int], size: int) -> Iterator[Batch]:
         yield Batch(runs, scenarios, campaign.metrics, campaign.escape_thresholds_m)
 
 
-def _connect(scheduler: str | None, workers: int | None):
-    """A Dask client, and the LocalCluster it owns (None for an existing cluster)."""
+def connect_timeout(value: Any = None) -> float:
+    """Seconds to wait for a scheduler to answer: ``value`` if given, else the environment
+    variable :data:`CONNECT_TIMEOUT_ENV` (``QUADNAV_CONNECT_TIMEOUT_S``) if set, else
+    :data:`CONNECT_TIMEOUT_S`; from 0.1 to 600 s."""
+    where = "connect_timeout_s"
+    if value is None:
+        text = os.environ.get(CONNECT_TIMEOUT_ENV, "").strip()
+        if not text:
+            return CONNECT_TIMEOUT_S
+        where = CONNECT_TIMEOUT_ENV
+        try:
+            value = float(text)
+        except ValueError:
+            value = text
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Real)
+        or not 0.1 <= float(value) <= 600.0
+    ):
+        raise CampaignError(where, f"must be a number of seconds from 0.1 to 600, got {value!r}")
+    return float(value)
+
+
+def _parse_address(scheduler: Any) -> tuple[str, str, str]:
+    """``(address, scheme, host)`` of a scheduler address; a bare ``host:port`` is tcp://."""
+    text = scheduler if isinstance(scheduler, str) else repr(scheduler)
+    address = text if "://" in text else f"tcp://{text}"
+    m = _ADDRESS.match(address)
+    if not isinstance(scheduler, str) or m is None or not 1 <= int(m.group(3)) <= 65535:
+        raise CampaignError(
+            "--scheduler", f"must look like tcp://host:port or tls://host:port, got {scheduler!r}"
+        )
+    return address, m.group(1), m.group(2)
+
+
+def _remote(scheduler: Any, security: Any):
+    """The scheduler's full address and the Security to reach it with (None for tcp://);
+    everything checked before the output folder is touched."""
+    address, scheme, host = _parse_address(scheduler)
+    if scheme == "tcp":
+        if security is not None:
+            raise CampaignError(
+                "--scheduler",
+                f"{address} is plain tcp:// but TLS settings were given; use "
+                f"tls://{address.removeprefix('tcp://')}",
+            )
+        if not is_loopback(host):
+            print(
+                f"quadnav: warning: {address} is plain tcp:// (neither encrypted nor "
+                "authenticated) and not on loopback: anyone who can reach that scheduler can "
+                "run code on its workers; use tls:// with --tls-ca-file, --tls-cert, --tls-key",
+                file=sys.stderr,
+            )
+        return address, None
+    if security is None:
+        return address, tls_security()
+    from distributed.security import Security
+
+    if not isinstance(security, Security):
+        raise CampaignError(
+            "security",
+            f"must be a distributed.security.Security (see tls_security), "
+            f"got {type(security).__name__}",
+        )
+    check_tls(security, SECURITY_LABELS)
+    return address, security
+
+
+def _connect(scheduler: str | None, workers: int | None, security=None, timeout_s=None):
+    """A Dask client, and the LocalCluster it owns (None for an existing cluster).
+
+    ``scheduler`` and ``security`` are as :func:`_remote` returned them."""
     from distributed import Client
 
     if scheduler is None:
@@ -116,7 +201,7 @@ def _connect(scheduler: str | None, workers: int | None):
         except BaseException:
             cluster.close()
             raise
-    return _connect_remote(scheduler)
+    return _connect_remote(scheduler, security, timeout_s or CONNECT_TIMEOUT_S)
 
 
 @contextlib.contextmanager
@@ -150,50 +235,47 @@ def _local_cluster(n: int):
     )
 
 
-def _connect_remote(scheduler: str):
+def _connect_remote(address: str, security, timeout_s: float):
     from distributed import Client
 
-    address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
-    if not _ADDRESS.match(address):
-        raise CampaignError(
-            "--scheduler", f"must look like tcp://host:port, got {scheduler!r}"
-        ) from None
     # Dask's own time-out does not cover a listener that accepts and never answers (it waited
-    # forever) or one that answers with other bytes: connect in a thread, bounded here.
+    # forever) or one that answers with other bytes: connect in a thread, bounded here, with
+    # a little slack so that Dask's own error (a refused connection) arrives first.
     outcome: dict[str, Any] = {}
 
     def connect() -> None:
         try:
             outcome["client"] = Client(
-                address, timeout=f"{CONNECT_TIMEOUT_S}s", set_as_default=False
+                address, timeout=f"{timeout_s}s", security=security, set_as_default=False
             )
         except BaseException as err:  # reported below, in the caller's thread
             outcome["error"] = err
 
     thread = threading.Thread(target=connect, name="quadnav-connect", daemon=True)
     thread.start()
-    thread.join(CONNECT_TIMEOUT_S + 3.0)
+    thread.join(timeout_s + min(3.0, 1.0 + timeout_s))
     if thread.is_alive():
         _quiet_abandoned_clients()
         raise CampaignError(
             "--scheduler",
             f"{address} accepted the connection but did not answer as a Dask scheduler within "
-            f"{CONNECT_TIMEOUT_S:g} s; check the address",
+            f"{timeout_s:g} s; check the address",
         )
     err = outcome.get("error")
     if err is not None:
         _quiet_abandoned_clients()
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        tls_error = tls_cause(err)
+        if address.startswith("tls://") and tls_error is not None:
+            raise CampaignError("--scheduler", tls_failure(address, tls_error)) from None
         if isinstance(err, (OSError, TimeoutError)):
-            what = f"cannot reach a Dask scheduler at {address} within {CONNECT_TIMEOUT_S:g} s"
-        elif address.startswith("tls://") and isinstance(err, TypeError):
-            raise CampaignError(
-                "--scheduler",
-                f"{address} needs Dask's TLS configuration (distributed.comm.tls.ca-file, "
-                "distributed.comm.tls.client.cert and .key) and none is set",
-            ) from None
+            what = f"cannot reach a Dask scheduler at {address} within {timeout_s:g} s"
+            if "ConnectionResetError" in reason:  # e.g. a TLS scheduler hanging up on tcp://
+                what += "; if that scheduler uses TLS, use tls://"
         else:  # e.g. a server speaking another protocol
             what = f"{address} does not answer as a Dask scheduler ({type(err).__name__})"
+            if address.startswith("tls://"):
+                what += "; is it a TLS scheduler?"
         raise CampaignError("--scheduler", f"{what} ({reason[:120]})") from None
     return outcome["client"], None
 
@@ -254,6 +336,8 @@ def run_campaign(
     progress: bool = True,
     stream=None,
     max_batches: int | None = None,
+    security=None,
+    connect_timeout_s: float | None = None,
 ) -> CampaignRun:
     """Run the missing runs of ``campaign`` into the folder ``out``; resume what is there.
 
@@ -267,7 +351,9 @@ def run_campaign(
     workers : int, optional
         Worker processes of the local cluster (default: one per core). Not with ``scheduler``.
     scheduler : str, optional
-        Address of an existing Dask scheduler (``tcp://host:port``).
+        Address of an existing Dask scheduler: ``tls://host:port`` (encrypted and
+        authenticated, see ``security``) or ``tcp://host:port`` (plain; one warning line on
+        standard error when the host is not on loopback).
     batch_size : int, optional
         Runs per task (default: :func:`auto_batch_size`).
     progress : bool
@@ -275,6 +361,13 @@ def run_campaign(
     max_batches : int, optional
         Stop after writing this many batches, as an interruption would (for tests and
         partial runs); running again resumes.
+    security : distributed.security.Security, optional
+        TLS settings for a ``tls://`` scheduler (:func:`tls_security` builds and checks one
+        from certificate files). Without it, a ``tls://`` address uses Dask's own configuration
+        (``distributed.comm.tls.*``), and is refused with one line when that is not set.
+    connect_timeout_s : float, optional
+        Seconds to wait for the scheduler to answer (0.1 to 600; default: the environment
+        variable ``QUADNAV_CONNECT_TIMEOUT_S`` if set, else :data:`CONNECT_TIMEOUT_S`).
 
     Raises
     ------
@@ -289,8 +382,20 @@ def run_campaign(
         raise CampaignError("--workers", f"must be from 1 to 1024, got {workers}")
     if batch_size is not None and not 1 <= batch_size <= 100_000:
         raise CampaignError("--batch-size", f"must be from 1 to 100000, got {batch_size}")
-    if scheduler is None:  # local workers each hold one run at a time
-        _check_memory(campaign, workers or os.cpu_count() or 1)
+    # the environment variable matters only with a scheduler; a given value is always checked
+    timeout_s = None
+    if scheduler is not None or connect_timeout_s is not None:
+        timeout_s = connect_timeout(connect_timeout_s)
+    if scheduler is None:
+        if security is not None:
+            raise CampaignError(
+                "--tls-ca-file/--tls-cert/--tls-key",
+                "only with --scheduler tls://host:port (the local cluster listens on "
+                "127.0.0.1 only)",
+            )
+        _check_memory(campaign, workers or os.cpu_count() or 1)  # one run per local worker
+    else:  # address and TLS files checked before the output folder is touched
+        scheduler, security = _remote(scheduler, security)
     out = Path(out)
     t_start = time.perf_counter()
     with CampaignStore(out, campaign) as store:
@@ -303,7 +408,7 @@ def run_campaign(
                 out, campaign.n_runs, resumed, 0, True, 0, {"finish_s": time.perf_counter() - t0}
             )
         try:
-            client, cluster = _connect(scheduler, workers)
+            client, cluster = _connect(scheduler, workers, security, timeout_s)
         except CampaignError:
             store.discard_new()  # leave no trace of a campaign that never started
             raise
