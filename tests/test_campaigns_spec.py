@@ -93,7 +93,7 @@ def test_cases_multiply_the_grid():
         SMALL,
         grid={"gps.denial.duration_s": [2, 8]},
         cases=[
-            {"label": "multimode", "modes": {"strategy": "multimode"}},
+            {"label": "multimode", "modes": {"selector": "multimode"}},
             {"label": "no-ukf", "estimator.enabled": False},
         ],
     )
@@ -101,7 +101,7 @@ def test_cases_multiply_the_grid():
     assert c.n_points == 4
     assert [p.case for p in c.points] == ["multimode", "multimode", "no-ukf", "no-ukf"]
     assert c.points[3].scenario.estimator.enabled is False
-    assert c.override_paths == ("modes.strategy", "estimator.enabled", "gps.denial.duration_s")
+    assert c.override_paths == ("modes.selector", "estimator.enabled", "gps.denial.duration_s")
     text = c.to_toml()
     assert "[[cases]]" in text
     assert campaign_from_dict(tomllib.loads(text)).to_toml() == text

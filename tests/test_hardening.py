@@ -189,7 +189,7 @@ def test_written_campaign_toml_loads_back_equal(name, description, label):
         "description": description,
         "seeds_per_point": 2,
         "scenario": "fig9-multimode",
-        "cases": [{"label": label, "modes.strategy": "multimode"}],
+        "cases": [{"label": label, "modes.selector": "multimode"}],
     }
     c = campaign_from_dict(data)
     again = campaign_from_dict(tomllib.loads(c.to_toml()))

@@ -29,13 +29,13 @@ def test_builtin_scenarios_are_shipped_and_valid():
 def test_paper_scenarios_encode_the_experiments():
     assert load_scenario("fig7-gps").gps.denial.duration_s == 0.0
     f8 = load_scenario("fig8-denied-no-fallback")
-    assert (f8.modes.strategy, f8.gps.denial.start_s, f8.gps.denial.duration_s) == (
+    assert (f8.modes.selector, f8.gps.denial.start_s, f8.gps.denial.duration_s) == (
         "gps_only",
         70.0,
         5.0,
     )
     f9 = load_scenario("fig9-multimode")
-    assert (f9.modes.strategy, f9.gps.denial.start_s, f9.gps.denial.duration_s) == (
+    assert (f9.modes.selector, f9.gps.denial.start_s, f9.gps.denial.duration_s) == (
         "multimode",
         70.0,
         5.0,
@@ -93,7 +93,7 @@ BAD = [
     ("[gps]\nrate_hz = 3", r"^gps\.rate_hz: gps\.rate_hz = 3 does not divide physics\.rate_hz"),
     ("[control]\nrate_hz = 300", r"^control\.rate_hz: .*does not divide physics\.rate_hz = 1000"),
     ("[gps.denial]\nstart_s = 219\nduration_s = 5", r"^gps\.denial: outage 219-224 s ends after"),
-    ("[modes]\nstrategy = 'gps-only'", r"^modes\.strategy: must be one of 'multimode', 'gps_only'"),
+    ("[modes]\nselector = 'gps-only'", r"^modes\.selector: must be one of 'multimode', 'gps_only'"),
     ("[accelerometer]\nmodel = 'imu'", r"^accelerometer\.model: must be one of 'paper', 'strap"),
     ("[modes]\nmin_satellites = 4.5", r"^modes\.min_satellites: must be an integer, got 4\.5$"),
     ("[estimator]\nenabled = 1", r"^estimator\.enabled: must be true or false, got 1$"),

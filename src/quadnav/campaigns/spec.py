@@ -17,7 +17,7 @@ A campaign is a TOML file (every key is described in ``docs/campaigns.md``)::
 
     [[cases]]                          # optional list of named override sets (x the grid)
     label = "multimode"
-    modes.strategy = "multimode"
+    modes.selector = "multimode"
 
 Loading builds and validates every grid point's scenario up front, so a bad value is reported
 before any run starts, as one :class:`CampaignError` line naming the key and what is allowed.
@@ -45,7 +45,14 @@ from typing import Any
 
 import numpy as np
 
-from ..sim.scenarios import Scenario, dumps_toml, load_scenario, scenario_from_dict, set_dotted
+from ..sim.scenarios import (
+    Scenario,
+    current_field,
+    dumps_toml,
+    load_scenario,
+    scenario_from_dict,
+    set_dotted,
+)
 from ..validation import ScenarioError, check_int_range
 
 __all__ = [
@@ -271,7 +278,12 @@ def _flatten(table: dict[str, Any], prefix: str = "", where: str = "") -> dict[s
     out: dict[str, Any] = {}
     for key, value in table.items():
         path = f"{prefix}.{key}" if prefix else key
-        items = _flatten(value, path, where) if isinstance(value, dict) else {path: value}
+        # an earlier field name (modes.strategy) is read as the current one, with a warning
+        items = (
+            _flatten(value, path, where)
+            if isinstance(value, dict)
+            else {current_field(path): value}
+        )
         for p, v in items.items():
             if p in out:
                 at = f"{where}.{p}" if where else p

@@ -2,7 +2,7 @@
 
 GPS mode has priority. The selector looks at the satellite count of each GPS epoch: below
 ``min_satellites`` it switches to accelerometer mode, and back once the count is at least
-``min_satellites + hysteresis``. With ``strategy = "gps_only"`` there is no fallback (Fig. 8).
+``min_satellites + hysteresis``. With ``selector = "gps_only"`` there is no fallback (Fig. 8).
 """
 
 from __future__ import annotations
@@ -17,7 +17,9 @@ MODE_ACCEL = 1
 MODE_FAILSAFE = 2
 MODE_NAMES = ("gps", "accelerometer", "failsafe")
 FAILSAFE_ACTIONS = ("descend", "hold")
-STRATEGIES = ("multimode", "gps_only")
+#: Values of ``modes.selector`` (formerly ``modes.strategy``, an earlier name still read for one
+#: release: :data:`quadnav.sim.scenarios.RENAMED_FIELDS`).
+SELECTORS = ("multimode", "gps_only")
 
 
 @dataclass(frozen=True)
@@ -26,8 +28,10 @@ class ModeParams:
 
     Parameters
     ----------
-    strategy : str
+    selector : str
         ``"multimode"`` (GPS with accelerometer fallback) or ``"gps_only"`` (no fallback).
+        Called ``strategy`` before; renamed so that "strategy" names only the estimation
+        strategy (``estimator.strategy``).
     min_satellites : int
         GPS mode needs at least this many satellites (the paper: 4).
     hysteresis : int
@@ -40,14 +44,14 @@ class ModeParams:
         Descent rate of the ``"descend"`` failsafe [m/s].
     """
 
-    strategy: str = "multimode"
+    selector: str = "multimode"
     min_satellites: int = 4
     hysteresis: int = 0
     failsafe: str = "descend"
     failsafe_descent_mps: float = 0.5
 
     def __post_init__(self) -> None:
-        check_choice("strategy", self.strategy, STRATEGIES)
+        check_choice("selector", self.selector, SELECTORS)
         check_int_range("min_satellites", self.min_satellites, 1, 50)
         check_int_range("hysteresis", self.hysteresis, 0, 50)
         check_choice("failsafe", self.failsafe, FAILSAFE_ACTIONS)
@@ -55,7 +59,7 @@ class ModeParams:
 
     @property
     def has_fallback(self) -> bool:
-        return self.strategy == "multimode"
+        return self.selector == "multimode"
 
 
 @jit

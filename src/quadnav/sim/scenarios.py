@@ -14,6 +14,7 @@ import math
 import tomllib
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -47,7 +48,48 @@ MAX_MAGNITUDE = 1e100
 #: Sections with a ``rate_hz`` that must divide ``physics.rate_hz``.
 RATED_SECTIONS = ("control", "gps", "gyro", "accelerometer", "imu", "estimator", "fusion", "log")
 
+#: Earlier dotted names of scenario fields, read for one more release with a
+#: :class:`DeprecatedFieldWarning`: ``modes.strategy`` became ``modes.selector`` so that
+#: "strategy" names one field only, the estimation strategy (``estimator.strategy``).
+RENAMED_FIELDS = {"modes.strategy": "modes.selector"}
+
+
+class DeprecatedFieldWarning(FutureWarning):
+    """A scenario uses an earlier name of a field (:data:`RENAMED_FIELDS`); it still works."""
+
+
+def current_field(path: str) -> str:
+    """The current dotted name of field ``path``, warning once if ``path`` is an earlier name."""
+    new = RENAMED_FIELDS.get(path)
+    if new is None:
+        return path
+    warnings.warn(
+        f"{path} is now called {new}; the old name is read until the next release",
+        DeprecatedFieldWarning,
+        stacklevel=3,
+    )
+    return new
+
+
+def _rename_fields(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` (a scenario as parsed) with earlier field names replaced by the current ones;
+    giving both names of one field is refused. ``data`` itself is not changed."""
+    for old, new in RENAMED_FIELDS.items():
+        table, old_key = old.rsplit(".", 1)
+        new_key = new.rsplit(".", 1)[1]
+        node = data.get(table) if isinstance(data, dict) else None
+        if isinstance(node, dict) and old_key in node:
+            if new_key in node:
+                raise ScenarioError(old, f"and {new} name the same field; keep {new}")
+            current_field(old)
+            node = {(new_key if k == old_key else k): v for k, v in node.items()}
+            data = {**data, table: node}
+    return data
+
+
 __all__ = [
+    "DeprecatedFieldWarning",
+    "RENAMED_FIELDS",
     "PhysicsParams",
     "LogParams",
     "SafetyParams",
@@ -213,6 +255,7 @@ class Scenario:
         keywords = {k.replace("__", "."): v for k, v in kwargs.items()}
         for table in (dict(overrides or {}), keywords):
             for path, value in _leaves(table).items():
+                path = current_field(path)
                 if path in items:
                     raise ScenarioError(path, "is given twice; set each field once")
                 items[path] = value
@@ -369,8 +412,11 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
 
 
 def scenario_from_dict(data: dict[str, Any]) -> Scenario:
-    """Build and validate a :class:`Scenario` from a nested dict (as parsed from TOML)."""
-    return _build(Scenario, data)
+    """Build and validate a :class:`Scenario` from a nested dict (as parsed from TOML).
+
+    Earlier field names (:data:`RENAMED_FIELDS`) are read with a :class:`DeprecatedFieldWarning`.
+    """
+    return _build(Scenario, _rename_fields(data))
 
 
 # --------------------------------------------------------------------------------------------
