@@ -1,10 +1,10 @@
 """Monte Carlo consistency study: is a filter's covariance as large as its errors?
 
-:func:`consistency_study` flies one scenario on seeds ``0 .. N-1`` (for one or more estimation
-strategies), aligns the runs on their common log grid and computes, per time sample, the
-Monte Carlo average of each NEES group (position, velocity, attitude; 3 degrees of freedom
-each) and of the NIS (grouped by the update's degrees of freedom). Each average is judged
-against the two-sided chi-square bounds of :func:`quadnav.navigation.consistency.chi2_bounds`
+:func:`consistency_study` flies one scenario on seeds ``S .. S+N-1`` (``S = 0`` by default; for
+one or more estimation strategies), aligns the runs on their common log grid and computes, per
+time sample, the Monte Carlo average of each NEES group (position, velocity, attitude; 3 degrees
+of freedom each) and of the NIS (grouped by the update's degrees of freedom). Each average is
+judged against the two-sided chi-square bounds of :func:`quadnav.navigation.consistency.chi2_bounds`
 (Bar-Shalom, Li and Kirubarajan, *Estimation with Applications to Tracking and Navigation*,
 2001, section 5.4.2), and the flight is cut into phases (GPS flight after take-off, each
 outage, failsafe) to say where the filter is consistent and where it is not.
@@ -37,7 +37,7 @@ import numpy as np
 from ..navigation.consistency import NEES_GROUPS, chi2_bounds
 from ..navigation.modes import MODE_FAILSAFE, MODE_GPS, MODE_NAMES
 from ..navigation.paper_ukf import STRATEGIES
-from ..validation import ScenarioError, check_choice
+from ..validation import ScenarioError, check_choice, check_int_range
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..sim.scenarios import Scenario
@@ -337,9 +337,10 @@ def consistency_study(
     strategies: Sequence[str] | None = None,
     confidence: float = 0.95,
     progress: Callable[[str, int], None] | None = None,
+    seed_start: int = 0,
 ) -> ConsistencyStudy:
-    """Fly ``scenario`` on seeds ``0 .. n_seeds-1`` with each strategy (default: the
-    scenario's own) and reduce the runs with :func:`aggregate_runs`.
+    """Fly ``scenario`` on seeds ``seed_start .. seed_start + n_seeds - 1`` with each strategy
+    (default: the scenario's own) and reduce the runs with :func:`aggregate_runs`.
 
     Runs that end early are kept up to their end (their later samples count as absent, and
     the averages there are over fewer runs, with bounds to match).
@@ -354,7 +355,8 @@ def consistency_study(
     if len(set(strategies)) != len(strategies):
         raise ScenarioError("strategies", f"each strategy once, got {', '.join(strategies)}")
     scenarios = {s: strategy_scenario(scenario, s) for s in strategies}  # refuse before flying
-    seeds = list(range(n_seeds))
+    check_int_range("seed_start", seed_start, 0, 2**63 - n_seeds)
+    seeds = list(range(seed_start, seed_start + n_seeds))
     study = ConsistencyStudy(
         scenario=scenario.name,
         n_seeds=n_seeds,
@@ -520,13 +522,15 @@ def text_table(rows: list[list[str]], header: list[str] = SUMMARY_HEADER) -> str
     return "\n".join(lines) + "\n"
 
 
-def markdown_report(study: ConsistencyStudy) -> str:
-    """``consistency.md``: one table per strategy, phase x group."""
+def markdown_report(study: ConsistencyStudy, plots: bool = True) -> str:
+    """``consistency.md``: one table per strategy, phase x group (naming the figures when
+    ``plots``, as :func:`write_consistency` writes them)."""
     conf = f"{100 * study.confidence:g} %"
+    seeds = study.strategies[0].seeds if study.strategies else [0, study.n_seeds - 1]
     lines = [
         f"# Consistency of {study.scenario}: {study.n_seeds} seeds",
         "",
-        f"Scenario `{study.scenario}`, N = {study.n_seeds} seeds (0..{study.n_seeds - 1}), "
+        f"Scenario `{study.scenario}`, N = {study.n_seeds} seeds ({seeds[0]}..{seeds[-1]}), "
         f"two-sided {conf} chi-square bounds on the Monte Carlo average "
         "(Bar-Shalom, Li, Kirubarajan 2001, sec. 5.4.2). NEES groups have 3 degrees of "
         "freedom; NIS is grouped by the update's degrees of freedom. *mean*: time mean of the "
@@ -560,7 +564,9 @@ def markdown_report(study: ConsistencyStudy) -> str:
             "|" + "---|" * len(SUMMARY_HEADER),
         ]
         lines += ["| " + " | ".join(r) + " |" for r in summary_rows(s)]
-        lines += ["", f"Figures: `nees_{s.strategy}.png`, `nis_{s.strategy}.png`.", ""]
+        lines.append("")
+        if plots:
+            lines += [f"Figures: `nees_{s.strategy}.png`, `nis_{s.strategy}.png`.", ""]
     return "\n".join(lines)
 
 
@@ -685,17 +691,19 @@ def plot_nis(s: StrategyConsistency, scenario: str, takeoff_end_s: float):
     return fig
 
 
-def write_consistency(study: ConsistencyStudy, out_dir: str | Path) -> list[Path]:
-    """Write ``consistency.json``, ``consistency.md``, ``nees_<strategy>.png`` and
-    ``nis_<strategy>.png`` into ``out_dir`` (created); returns the paths."""
+def write_consistency(
+    study: ConsistencyStudy, out_dir: str | Path, plots: bool = True
+) -> list[Path]:
+    """Write ``consistency.json``, ``consistency.md`` and, with ``plots``, ``nees_<strategy>.png``
+    and ``nis_<strategy>.png`` into ``out_dir`` (created); returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "consistency.json", out / "consistency.md"]
     from ..fileio import jsonable  # strict JSON: a NaN or infinity is written as null
 
     paths[0].write_text(_dumps(jsonable(study_to_json(study))) + "\n", encoding="utf-8")
-    paths[1].write_text(markdown_report(study), encoding="utf-8")
-    for s in study.strategies:
+    paths[1].write_text(markdown_report(study, plots), encoding="utf-8")
+    for s in study.strategies if plots else ():
         for kind, plot in (("nees", plot_nees), ("nis", plot_nis)):
             p = out / f"{kind}_{s.strategy}.png"
             plot(s, study.scenario, study.takeoff_end_s).savefig(p, dpi=110)

@@ -444,9 +444,12 @@ def write_report(
     report_dir: str | Path | None = None,
     threshold_m: float = ESCAPE_THRESHOLD_M,
     results: CampaignResults | None = None,
+    plots: bool = True,
+    page: bool = True,
 ) -> list[Path]:
     """Write ``summary.csv``, ``summary.md``, ``deviation_vs_outage.png``, ``escape_time.png``
-    and, with Plotly installed, the interactive ``report.html``.
+    and, with Plotly installed, the interactive ``report.html`` (the figures only with ``plots``,
+    the page only with ``page``).
 
     Into ``report_dir`` (default ``out/report``); a partial campaign is reported as such.
     ``results`` is ``load_results(out)`` when the caller has read it already. Returns the paths
@@ -474,10 +477,15 @@ def write_report(
     md = _markdown(res, rows, threshold_m)
     p.write_text(md, encoding="utf-8")
     written.append(p)
-    for name, fig in (
-        ("deviation_vs_outage.png", plot_metric_vs_parameter(res)),
-        ("escape_time.png", plot_escape_time(res, threshold_m)),
-    ):
+    figures = (
+        ()
+        if not plots
+        else (
+            ("deviation_vs_outage.png", plot_metric_vs_parameter(res)),
+            ("escape_time.png", plot_escape_time(res, threshold_m)),
+        )
+    )
+    for name, fig in figures:
         if fig is None:
             continue
         p = dest / name
@@ -486,7 +494,7 @@ def write_report(
         written.append(p)
     from ..analysis.report import report_available
 
-    if report_available():  # the interactive page, when Plotly is installed
+    if page and report_available():  # the interactive page, when Plotly is installed
         from .html import write_campaign_html
 
         written.append(

@@ -35,8 +35,14 @@ def _positive_float(text: str) -> float:
 
 
 def configure_campaign(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Run a Monte Carlo campaign -- a grid of scenario fields times seeds -- on a local "
+        "Dask cluster or an existing scheduler, writing one Parquet row per run into --out as "
+        "it goes; the same command resumes an interrupted campaign. 'quadnav campaigns' lists "
+        "the shipped ones; see docs/campaigns.md."
+    )
     p.add_argument("file", help="campaign .toml file (or a shipped campaign's name)")
-    p.add_argument("--out", required=True, help="output folder (an existing one is resumed)")
+    p.add_argument("-o", "--out", required=True, help="output folder (an existing one is resumed)")
     p.add_argument(
         "--workers",
         type=_positive_int,
@@ -51,6 +57,9 @@ def configure_campaign(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--dry-run", action="store_true", help="validate and show the plan, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bar and no summary on stdout"
+    )
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
@@ -81,12 +90,12 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             workers=args.workers,
             scheduler=args.scheduler,
             batch_size=args.batch_size,
-            progress=not args.no_progress,
+            progress=not (args.no_progress or args.quiet),
         )
     except CampaignRunError as err:
         from .main import one_line
 
-        print(f"quadnav: campaign failed: {one_line(err)}", file=sys.stderr)
+        print(f"quadnav: error: campaign failed: {one_line(err)}", file=sys.stderr)
         print(
             "quadnav: finished batches are kept; run the command again to resume", file=sys.stderr
         )
@@ -98,13 +107,20 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
-    print(run.summary())
+    if not args.quiet:
+        print(run.summary())
     return 0
 
 
 def configure_report(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Summarise a campaign folder (finished or not): percentile tables (summary.csv, "
+        "summary.md), figures and an interactive report.html, written into --out."
+    )
     p.add_argument("dir", help="campaign output folder")
-    p.add_argument("--out", default=None, help="where to write the report (default: DIR/report)")
+    p.add_argument(
+        "-o", "--out", default=None, help="where to write the report (default: DIR/report)"
+    )
     p.add_argument(
         "--force",
         action="store_true",
@@ -116,6 +132,9 @@ def configure_report(p: argparse.ArgumentParser) -> None:
         default=5.0,
         help="escape threshold [m], one the campaign recorded (default: 5)",
     )
+    p.add_argument("--no-plots", action="store_true", help="skip the .png figures")
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on stdout")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -128,8 +147,16 @@ def cmd_report(args: argparse.Namespace) -> int:
     res.escape_column(args.threshold)
     dest = args.out if args.out is not None else str(Path(args.dir) / "report")
     with OutputFolder(dest, "campaign-report", force=args.force) as tmp:
-        paths = write_report(args.dir, tmp, threshold_m=args.threshold, results=res)
-    print("wrote " + ", ".join(str(Path(dest) / p.name) for p in paths))
+        paths = write_report(
+            args.dir,
+            tmp,
+            threshold_m=args.threshold,
+            results=res,
+            plots=not args.no_plots,
+            page=not args.no_report,
+        )
+    if not args.quiet:
+        print("wrote " + ", ".join(str(Path(dest) / p.name) for p in paths))
     return 0
 
 

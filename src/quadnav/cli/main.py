@@ -1,22 +1,37 @@
-"""Command line: ``quadnav run | reproduce | compare | consistency | scenarios | validate |
-campaign ...``.
+"""Command line: ``quadnav run | reproduce | compare | consistency | scenarios | campaigns |
+validate | campaign | campaign-report``.
 
-Also ``python -m quadnav``.
+Also ``python -m quadnav``. The options every command spells the same way (``-o/--out``,
+``--seed``/``--seeds``/``--seed-start``, ``--set``, ``--no-plots``/``--no-progress``/``--quiet``)
+are in :mod:`quadnav.cli.options`.
 
-Bad input (a broken scenario file, an unknown name, a bad argument) prints one line naming the
-field and what is allowed, exits with status 2, writes nothing and shows no traceback.
+Bad input (a broken scenario file, an unknown name, a bad argument, a bad ``--set``) prints one
+line ``quadnav: error: ...`` naming the field or option and what is allowed, exits with status
+2, writes nothing and shows no traceback. An earlier spelling of an option or a field still
+works for one release, with one line ``quadnav: warning: ...`` saying what to write instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from .. import __version__
 from ..validation import ScenarioError
+from .options import (
+    DeprecatedAlias,
+    add_out,
+    add_output_flags,
+    add_set,
+    apply_sets,
+    say,
+    show_progress,
+    warn,
+)
 from .output import OutputError, OutputFolder
 from .report import keep_trace, write_compare_report, write_reproduce_index, write_run_report
 
@@ -34,6 +49,10 @@ PAPER_EXPERIMENTS = (
 #: parser does not import the simulation).
 TIMESERIES_FORMATS = ("csv", "parquet", "none")
 
+#: Estimation strategies (``estimator.strategy``; kept here so the parser does not import the
+#: filters).
+STRATEGY_NAMES = ("paper-switching", "fused-ukf", "fused-ekf")
+
 #: ``reproduce``'s extra run: Fig. 9 with ``estimator.accelerometer_update = "paper"``.
 FIG9_PAPER_UPDATE = "fig9-multimode-paper-update"
 
@@ -43,8 +62,12 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, no usage dump
-        raise UsageError(one_line(f"{self.prog}: {message} (see --help)"))
+    """argparse, with its errors as one line in quadnav's format instead of a usage dump."""
+
+    def error(self, message: str):
+        # "quadnav: error: argument --seed: ... (see quadnav run --help)": main() prints the
+        # one prefix; the command is named where its help is
+        raise UsageError(one_line(f"{message} (see {self.prog} --help)"))
 
 
 def _seed(text: str) -> int:
@@ -52,8 +75,17 @@ def _seed(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(
+            f"must be a non-negative integer below 2**63, got {text!r}"
+        )
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = _seed(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
     return value
 
 
@@ -61,6 +93,38 @@ def _staged(args: argparse.Namespace, command: str) -> OutputFolder:
     """The output folder of a command (see :mod:`quadnav.cli.output`): written into a staging
     folder and put in place of ``--out`` whole, only on success."""
     return OutputFolder(args.out, command, force=getattr(args, "force", False))
+
+
+def _scenario(args: argparse.Namespace, attr: str = "scenario"):
+    """The scenario named on the command line with its ``--set`` changes applied; a bad one is
+    refused (one line, exit 2) before any output folder is touched."""
+    from ..sim.scenarios import load_scenario
+
+    return apply_sets(load_scenario(getattr(args, attr)), getattr(args, "set", None) or [])
+
+
+def _seed_range(args: argparse.Namespace, sc) -> tuple[int, ...]:
+    """Seeds ``S .. S + N - 1`` of ``--seeds N --seed-start S`` (S: the scenario's seed)."""
+    start = sc.seed if args.seed_start is None else args.seed_start
+    if start + args.seeds > 2**63:
+        raise UsageError(
+            f"--seed-start {start} --seeds {args.seeds}: the last seed must be below 2**63"
+        )
+    return tuple(range(start, start + args.seeds))
+
+
+def _ticker(args: argparse.Namespace, total: int) -> Callable[[str, int], None] | None:
+    """``[k/total] strategy seed s`` on stderr after each flight; None with ``--no-progress``
+    or ``--quiet``."""
+    if not show_progress(args):
+        return None
+    done = [0]
+
+    def tick(strategy: str, seed: int) -> None:
+        done[0] += 1
+        print(f"[{done[0]}/{total}] {strategy} seed {seed}", file=sys.stderr)
+
+    return tick
 
 
 def _write_json(path: Path, data: Any) -> None:
@@ -79,23 +143,42 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_campaigns(args: argparse.Namespace) -> int:
+    """List the shipped campaigns with their descriptions, as ``scenarios`` does."""
+    from ..campaigns.spec import builtin_campaigns
+
+    items = builtin_campaigns()
+    width = max(map(len, items), default=0)
+    for name, desc in items.items():
+        print(f"{name:<{width}}  {desc}")
+    return 0
+
+
+def navigation_summary(sc) -> str:
+    """How ``sc`` navigates, in the scenario's own field names (``validate`` prints it).
+
+    Only ``estimator.strategy`` is called a strategy; the paper's mode selector is
+    ``modes.selector`` and is named only where it is used (the paper-switching strategy).
+    """
+    if sc.fused:
+        return f"estimator.strategy {sc.estimator.strategy}, imu.preset {sc.imu.preset}"
+    ukf = (
+        f"UKF on, accelerometer_update {sc.estimator.accelerometer_update}"
+        if sc.estimator.enabled
+        else "UKF off"
+    )
+    return f"estimator.strategy paper-switching, modes.selector {sc.modes.selector}, {ukf}"
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     from ..sim.budget import check_memory
-    from ..sim.scenarios import load_scenario
     from ..sim.tuning import accelerometer_mode_source, noise_figures
 
-    sc = load_scenario(args.file)
+    sc = _scenario(args, "file")
     check_memory(sc)  # a file that could not run on this machine is not ok
-    if sc.fused:
-        nav = f"estimator {sc.estimator.strategy} on the {sc.imu.preset} IMU"
-    elif sc.estimator.enabled:
-        nav = (
-            f"estimator paper-switching (modes {sc.modes.strategy}, UKF on, "
-            f"accelerometer mode {sc.estimator.accelerometer_update})"
-        )
-    else:
-        nav = f"estimator paper-switching (modes {sc.modes.strategy}, UKF off)"
-    print(f"{args.file}: ok ({sc.name}, {sc.physics.duration_s:g} s, {nav})")
+    changed = f" with {len(args.set)} --set" if args.set else ""
+    nav = navigation_summary(sc)
+    print(f"{args.file}{changed}: ok ({sc.name}, {sc.physics.duration_s:g} s, {nav})")
     if not sc.fused and sc.modes.has_fallback and accelerometer_mode_source(sc) == "oracle":
         print(
             "  note: accelerometer.model = 'paper' is an oracle: eq. (15) evaluated on the true "
@@ -109,7 +192,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_metrics(name: str, m: dict[str, Any]) -> None:
+def _print_metrics(args: argparse.Namespace, name: str, m: dict[str, Any]) -> None:
     keys = (
         "end_reason",
         "rms_horizontal_tracking_error_m",
@@ -123,27 +206,27 @@ def _print_metrics(name: str, m: dict[str, Any]) -> None:
     for k in keys:
         v = m[k]
         parts.append(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}")
-    print(f"{name}: " + ", ".join(parts))
+    say(args, f"{name}: " + ", ".join(parts))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from ..sim.loop import simulate
-    from ..sim.scenarios import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = _scenario(args)
     if args.log_rate is not None:  # validated like the file's field (it must divide the physics)
         sc = sc.with_overrides({"log.rate_hz": args.log_rate})
     with _staged(args, "run") as tmp:
-        res = simulate(sc, seed=args.seed, progress=True)
+        res = simulate(sc, seed=args.seed, progress=show_progress(args))
         res.save(tmp, plots=not args.no_plots, timeseries=args.timeseries)
         _write_json(tmp / "metrics.json", res.summary())
         report = None if args.no_report else write_run_report(res, tmp / "report.html")
-    _print_metrics(sc.name, res.metrics())
+    _print_metrics(args, sc.name, res.metrics())
     series = "" if args.timeseries == "none" else f", timeseries.{args.timeseries}"
-    print(
+    say(
+        args,
         f"wrote {args.out}/metrics.json{series}, scenario.toml"
         + ("" if args.no_plots else ", flight.png")
-        + ("" if report is None else ", report.html")
+        + ("" if report is None else ", report.html"),
     )
     return 0
 
@@ -176,44 +259,50 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     results = {}
     with _staged(args, "reproduce") as tmp:
         for i, (name, sc) in enumerate(scenarios.items(), 1):
-            res = simulate(sc, seed=args.seed, progress=f"[{i}/{len(scenarios)}] {name}")
+            label = f"[{i}/{len(scenarios)}] {name}" if show_progress(args) else False
+            res = simulate(sc, seed=args.seed, progress=label)
             results[name] = res
             res.save(tmp / name, plots=False)
             _write_json(tmp / name / "metrics.json", res.summary())
             if not args.no_report:
                 write_run_report(res, tmp / name / "report.html")
-            _print_metrics(name, res.metrics())
-        figs = {
-            "fig7.png": plot_run(results["fig7-gps"], "Fig. 7 - GPS mode"),
-            "fig8.png": plot_run(
-                results["fig8-denied-no-fallback"],
-                "Fig. 8 - GPS denied 5 s at t = 70 s, no fallback",
-            ),
-            "fig9.png": plot_side_top(
-                results["fig9-multimode"],
-                "Fig. 9 - multimode: accelerometer mode during the denial",
-            ),
-            "fig10.png": plot_ukf_comparison(
-                results["fig10-ukf"],
-                results["fig10-no-ukf"],
-                "Fig. 10 - 30 s in accelerometer mode, with and without the UKF",
-            ),
-            "fig9-formulations.png": plot_accel_formulations(
-                results["fig9-multimode"],
-                results[FIG9_PAPER_UPDATE],
-                "Fig. 9, accelerometer mode: the shipped formulation and the paper's literal one",
-            ),
-        }
+            _print_metrics(args, name, res.metrics())
+        figs = {}
+        if not args.no_plots:
+            figs = {
+                "fig7.png": plot_run(results["fig7-gps"], "Fig. 7 - GPS mode"),
+                "fig8.png": plot_run(
+                    results["fig8-denied-no-fallback"],
+                    "Fig. 8 - GPS denied 5 s at t = 70 s, no fallback",
+                ),
+                "fig9.png": plot_side_top(
+                    results["fig9-multimode"],
+                    "Fig. 9 - multimode: accelerometer mode during the denial",
+                ),
+                "fig10.png": plot_ukf_comparison(
+                    results["fig10-ukf"],
+                    results["fig10-no-ukf"],
+                    "Fig. 10 - 30 s in accelerometer mode, with and without the UKF",
+                ),
+                "fig9-formulations.png": plot_accel_formulations(
+                    results["fig9-multimode"],
+                    results[FIG9_PAPER_UPDATE],
+                    "Fig. 9, accelerometer mode: the shipped formulation and the paper's "
+                    "literal one",
+                ),
+            }
         for fname, fig in figs.items():
             fig.savefig(tmp / fname, dpi=110)
         summary = {name: r.metrics() for name, r in results.items()}
         _write_json(tmp / "summary.json", summary)
         descriptions = {n: r.scenario.description for n, r in results.items()}
         index = None if args.no_report else write_reproduce_index(tmp, descriptions, list(figs))
-    print(
-        f"wrote {out}/summary.json, fig7.png ... fig10.png, fig9-formulations.png"
+    say(
+        args,
+        f"wrote {out}/summary.json"
+        + ("" if args.no_plots else ", fig7.png ... fig10.png, fig9-formulations.png")
         + ("" if index is None else ", index.html")
-        + " and one folder per experiment"
+        + " and one folder per experiment",
     )
     return 0
 
@@ -222,20 +311,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
     import csv
 
     from ..analysis.compare import COLUMNS, compare, markdown_table
-    from ..sim.scenarios import load_scenario
 
-    sc = load_scenario(args.scenario)
-    seeds = tuple(range(sc.seed, sc.seed + args.seeds))
-    total = len(args.strategies) * len(seeds)
-    done = [0]
-
-    def tick(strategy: str, seed: int) -> None:
-        done[0] += 1
-        print(f"[{done[0]}/{total}] {strategy} seed {seed}", file=sys.stderr)
-
-    traces = None if args.no_report else []
+    sc = _scenario(args)
+    strategies = _strategies(args) or list(STRATEGY_NAMES)
+    seeds = _seed_range(args, sc)
+    tick = _ticker(args, len(strategies) * len(seeds))
+    traces = None if (args.no_report or args.no_plots) else []
     with _staged(args, "compare") as tmp:
-        rows = compare(sc, tuple(args.strategies), seeds, progress=tick, on_run=keep_trace(traces))
+        rows = compare(sc, tuple(strategies), seeds, progress=tick, on_run=keep_trace(traces))
         table = markdown_table(rows)
         (tmp / "compare.md").write_text(
             f"# {sc.name}: strategies on seeds {seeds[0]}..{seeds[-1]}\n\n" + table,
@@ -248,53 +331,40 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 w.writerow([r[c] for c in COLUMNS])
         _write_json(tmp / "compare.json", {"scenario": sc.name, "seeds": list(seeds), "rows": rows})
         page = write_compare_report(sc.name, traces, rows, COLUMNS, tmp / "compare.html")
-    print(table, end="")
+    say(args, table, end="")
     for r in rows:
         if r["note"]:
-            print(f"note: {r['strategy']}: {r['note']}")
-    print(
+            say(args, f"note: {r['strategy']}: {r['note']}")
+    say(
+        args,
         f"wrote {args.out}/compare.md, compare.csv, compare.json"
-        + (", compare.html" if page else "")
+        + (", compare.html" if page else ""),
     )
     return 0
 
 
-def _positive_int(text: str) -> int:
-    value = _seed(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
-
-
 def _strategy_list(text: str) -> list[str]:
-    from ..navigation.paper_ukf import STRATEGIES
-
+    """One ``--strategies`` word: a strategy name, or several separated by commas."""
     names = [s.strip() for s in text.split(",") if s.strip()]
     if not names:
         raise argparse.ArgumentTypeError("name at least one strategy")
     for n in names:
-        if n not in STRATEGIES:
+        if n not in STRATEGY_NAMES:
             raise argparse.ArgumentTypeError(
-                f"unknown strategy {n!r}; choose from {', '.join(STRATEGIES)}"
+                f"invalid choice: {n!r} (choose from {', '.join(STRATEGY_NAMES)})"
             )
-    if len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"each strategy once, got {text!r}")
     return names
 
 
-def _override(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` with VALUE a TOML value (a bare word is taken as a string)."""
-    import tomllib
-
-    key, sep, raw = text.partition("=")
-    key, raw = key.strip(), raw.strip()
-    if not sep or not key or not raw:
-        raise argparse.ArgumentTypeError(f"must be KEY=VALUE, got {text!r}")
-    try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw
-    return key, value
+def _strategies(args: argparse.Namespace) -> list[str] | None:
+    """``--strategies A,B`` or ``--strategies A B`` (either spelling on either command) as one
+    list, each strategy once; None when not given."""
+    if args.strategies is None:
+        return None
+    names = [n for word in args.strategies for n in word]
+    if len(set(names)) != len(names):
+        raise UsageError(f"argument --strategies: each strategy once, got {', '.join(names)}")
+    return names
 
 
 def cmd_consistency(args: argparse.Namespace) -> int:
@@ -308,29 +378,25 @@ def cmd_consistency(args: argparse.Namespace) -> int:
         text_table,
         write_consistency,
     )
-    from ..sim.scenarios import load_scenario
 
-    sc = load_scenario(args.scenario, dict(args.set) if args.set else None)
-    strategies = args.strategies or [sc.estimator.strategy]
+    sc = _scenario(args)
+    strategies = _strategies(args) or [sc.estimator.strategy]
     for s in strategies:  # refuse before any output or flight
         strategy_scenario(sc, s)
-    total = len(strategies) * args.seeds
-    done = [0]
-
-    def tick(strategy: str, seed: int) -> None:
-        done[0] += 1
-        print(f"[{done[0]}/{total}] {strategy} seed {seed}", file=sys.stderr)
-
+    seeds = _seed_range(args, sc)
+    tick = _ticker(args, len(strategies) * len(seeds))
     with _staged(args, "consistency") as tmp:
-        study = consistency_study(sc, args.seeds, strategies, args.confidence, progress=tick)
-        paths = write_consistency(study, tmp)
-    print(f"{sc.name}: {args.seeds} seeds (0..{args.seeds - 1}), "
-          f"{100 * args.confidence:g} % chi-square bounds")  # fmt: skip
+        study = consistency_study(
+            sc, len(seeds), strategies, args.confidence, progress=tick, seed_start=seeds[0]
+        )
+        paths = write_consistency(study, tmp, plots=not args.no_plots)
+    say(args, f"{sc.name}: {len(seeds)} seeds ({seeds[0]}..{seeds[-1]}), "
+        f"{100 * args.confidence:g} % chi-square bounds")  # fmt: skip
     for s in study.strategies:
         ends = ", ".join(f"{s.end_reasons.count(e)} {e}" for e in sorted(set(s.end_reasons)))
-        print(f"\n{s.strategy} ({ends})")
-        print(text_table(summary_rows(s)), end="")
-    print(f"\nwrote {args.out}/" + ", ".join(p.name for p in paths))
+        say(args, f"\n{s.strategy} ({ends})")
+        say(args, text_table(summary_rows(s)), end="")
+    say(args, f"\nwrote {args.out}/" + ", ".join(p.name for p in paths))
     return 0
 
 
@@ -354,16 +420,73 @@ from .campaign import register as _register_campaigns  # noqa: E402
 _register_campaigns(EXTRA_COMMANDS)
 
 
+def _seed_options(p: argparse.ArgumentParser, default_count: int) -> None:
+    """``--seeds N --seed-start S``, and the earlier ``--seed N`` (which argparse took as an
+    abbreviation of ``--seeds``: a count) kept for one release with a warning."""
+    p.add_argument(
+        "--seeds",
+        type=_positive_int,
+        default=default_count,
+        metavar="N",
+        help=f"how many seeds to fly (a count; default {default_count})",
+    )
+    p.add_argument(
+        "--seed-start",
+        type=_seed,
+        default=None,
+        metavar="S",
+        help="first seed: the seeds are S, S+1, ..., S+N-1 (default: the scenario's seed)",
+    )
+    p.add_argument(
+        "--seed",
+        dest="seeds",
+        type=_positive_int,
+        action=DeprecatedAlias,
+        instead="--seeds N for a count, --seed-start S for the first seed",
+        meaning="read as --seeds, a count, as before",
+    )
+
+
+def _strategies_option(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument(
+        "--strategies",
+        type=_strategy_list,
+        nargs="+",
+        default=None,
+        metavar="STRATEGY",
+        help=f"any of {', '.join(STRATEGY_NAMES)}, separated by spaces or commas "
+        f"(default: {default})",
+    )
+
+
+SCENARIO_HELP = "built-in scenario name (see quadnav scenarios) or path to a .toml file"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="quadnav", description="Quadcopter flight through GNSS denial.")
+    p = _Parser(
+        prog="quadnav",
+        description="Quadcopter flight through GNSS denial: fly scenarios, reproduce the "
+        "paper, compare estimators, run Monte Carlo campaigns.",
+        epilog="Errors are one line 'quadnav: error: ...' with exit status 2. "
+        "Run 'quadnav COMMAND --help' for a command's options.",
+    )
     p.add_argument("--version", action="version", version=f"quadnav {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    s = sub.add_parser("run", help="fly one scenario and write metrics, time series and a plot")
-    s.add_argument("scenario", help="built-in scenario name or path to a .toml file")
-    s.add_argument("--out", required=True, help="output folder")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+
+    def command(name: str, summary: str, description: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=summary, description=description)
+
+    s = command(
+        "run",
+        "fly one scenario and write metrics, time series, a plot and a flight review",
+        "Fly one scenario and write, into --out: metrics.json, the time series, the resolved "
+        "scenario.toml (with the seed actually used: 'quadnav run OUT/scenario.toml' flies the "
+        "same flight again, bit for bit), flight.png and the interactive report.html.",
+    )
+    s.add_argument("scenario", help=SCENARIO_HELP)
+    add_out(s, "output folder")
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: the scenario's)")
-    s.add_argument("--no-plots", action="store_true", help="skip flight.png")
-    s.add_argument("--no-report", action="store_true", help="skip report.html")
+    add_set(s)
     s.add_argument(
         "--log-rate",
         type=float,
@@ -377,78 +500,119 @@ def build_parser() -> argparse.ArgumentParser:
         default="csv",
         help="time series file: timeseries.csv (default), timeseries.parquet, or none",
     )
+    s.add_argument("--no-report", action="store_true", help="skip report.html")
+    add_output_flags(s, "flight.png", "the progress line of a long run")
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_run)
-    s = sub.add_parser("reproduce", help="run the paper's five experiments, write fig7-fig10")
-    s.add_argument("--out", required=True, help="output folder")
+
+    s = command(
+        "reproduce",
+        "run the paper's five experiments, write fig7-fig10",
+        "Fly the paper's experiments (Figs. 7-10, and Fig. 9 with the paper's literal "
+        "accelerometer update) and write, into --out, the figures, summary.json, one folder "
+        "per experiment and index.html linking their flight reviews.",
+    )
+    add_out(s, "output folder")
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: each scenario's)")
     s.add_argument("--no-report", action="store_true", help="skip report.html and index.html")
+    add_output_flags(
+        s, "fig7.png ... fig10.png and fig9-formulations.png", "the progress line of each run"
+    )
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_reproduce)
-    s = sub.add_parser("compare", help="fly a scenario with each estimation strategy, same seeds")
-    s.add_argument("scenario", help="built-in scenario name or path to a .toml file")
-    s.add_argument(
-        "--strategies",
-        nargs="+",
-        default=["paper-switching", "fused-ukf", "fused-ekf"],
-        choices=["paper-switching", "fused-ukf", "fused-ekf"],
-        metavar="STRATEGY",
-        help="any of paper-switching, fused-ukf, fused-ekf (default: all)",
+
+    s = command(
+        "compare",
+        "fly a scenario with each estimation strategy, same seeds",
+        "Fly one scenario with each estimation strategy (estimator.strategy) on the same "
+        "seeds -- the same sensor noise, sky and wind -- and write compare.md, compare.csv, "
+        "compare.json and compare.html into --out.",
     )
-    s.add_argument(
-        "--seeds",
-        type=_positive_int,
-        default=3,
-        help="number of seeds, from the scenario's seed on (default 3)",
-    )
-    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("scenario", help=SCENARIO_HELP)
+    add_out(s, "output folder")
+    _strategies_option(s, "all three")
+    _seed_options(s, 3)
+    add_set(s)
     s.add_argument("--no-report", action="store_true", help="skip compare.html")
+    add_output_flags(s, "compare.html, the only file of compare with figures")
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_compare)
-    s = sub.add_parser(
-        "consistency", help="Monte Carlo NEES/NIS of the filter against chi-square bounds"
+
+    s = command(
+        "consistency",
+        "Monte Carlo NEES/NIS of the filter against chi-square bounds",
+        "Fly one scenario on N seeds with each strategy named and check the filter's "
+        "covariance against its errors: Monte Carlo average NEES and NIS against two-sided "
+        "chi-square bounds, per flight phase. Writes consistency.md, consistency.json and "
+        "NEES/NIS figures into --out (see docs/consistency.md).",
     )
-    s.add_argument("scenario", help="built-in scenario name or path to a .toml file")
-    s.add_argument(
-        "--seeds", type=_positive_int, default=20, help="number of seeds, 0..N-1 (default 20)"
-    )
-    s.add_argument("--out", required=True, help="output folder")
-    s.add_argument(
-        "--strategies",
-        type=_strategy_list,
-        default=None,
-        metavar="A,B,...",
-        help="comma-separated, any of paper-switching, fused-ukf, fused-ekf "
-        "(default: the scenario's)",
-    )
-    s.add_argument(
-        "--set",
-        type=_override,
-        action="append",
-        metavar="KEY=VALUE",
-        help="override a scenario field, e.g. --set imu.preset=icm42688p (repeatable)",
-    )
+    s.add_argument("scenario", help=SCENARIO_HELP)
+    add_out(s, "output folder")
+    _strategies_option(s, "the scenario's estimator.strategy")
+    _seed_options(s, 20)
+    add_set(s)
     s.add_argument(
         "--confidence",
         type=_confidence,
         default=0.95,
         help="two-sided confidence of the bounds (default 0.95)",
     )
+    add_output_flags(s, "nees_<strategy>.png and nis_<strategy>.png")
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_consistency)
-    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    s = command(
+        "scenarios",
+        "list the built-in scenarios",
+        "List the built-in scenarios, one a line with its description. Any command that "
+        "takes a scenario takes one of these names or a path to a .toml file.",
+    )
     s.set_defaults(func=cmd_scenarios)
-    s = sub.add_parser("validate", help="check a scenario file without running it")
+
+    s = command(
+        "campaigns",
+        "list the shipped campaigns",
+        "List the shipped campaign files, one a line with its description; 'quadnav campaign "
+        "NAME -o DIR' runs one.",
+    )
+    s.set_defaults(func=cmd_campaigns)
+
+    s = command(
+        "validate",
+        "check a scenario file without running it",
+        "Check a scenario (a file, or a built-in name, with any --set changes) as a run "
+        "would, without flying it; print how it navigates and the filter's noise figures.",
+    )
     s.add_argument("file", help="path to a .toml scenario (or a built-in name)")
+    add_set(s)
     s.set_defaults(func=cmd_validate)
     for name, (help_text, configure, run) in EXTRA_COMMANDS.items():
-        s = sub.add_parser(name, help=help_text)
-        configure(s)
+        s = command(name, help_text, help_text[:1].upper() + help_text[1:] + ".")
+        configure(s)  # may set a longer s.description
         s.set_defaults(func=run)
     return p
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """quadnav's own deprecation warnings as one ``quadnav: warning:`` line; others as usual."""
+    from ..sim.scenarios import DeprecatedFieldWarning
+
+    if issubclass(category, DeprecatedFieldWarning):
+        warn(message)
+    else:
+        _SHOW_WARNING(message, category, filename, lineno, file, line)
+
+
+_SHOW_WARNING = warnings.showwarning
+
+
 def main(argv: list[str] | None = None) -> int:
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)

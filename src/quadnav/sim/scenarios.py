@@ -80,7 +80,11 @@ def _rename_fields(data: dict[str, Any]) -> dict[str, Any]:
         node = data.get(table) if isinstance(data, dict) else None
         if isinstance(node, dict) and old_key in node:
             if new_key in node:
-                raise ScenarioError(old, f"and {new} name the same field; keep {new}")
+                raise ScenarioError(
+                    table,
+                    f"{old_key} (the earlier name of {new_key}) and {new_key} are both "
+                    f"given; keep {new_key}",
+                )
             current_field(old)
             node = {(new_key if k == old_key else k): v for k, v in node.items()}
             data = {**data, table: node}
