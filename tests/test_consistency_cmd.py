@@ -146,7 +146,7 @@ def test_write_consistency_outputs(tmp_path):
 
 SHORT_FIG9 = (
     'name = "fig9-short"\n[physics]\nduration_s = 80.0\n[gps.denial]\nstart_s = 70.0\n'
-    'duration_s = 5.0\n[modes]\nstrategy = "multimode"\n'
+    'duration_s = 5.0\n[modes]\nselector = "multimode"\n'
 )
 
 
