@@ -243,10 +243,25 @@ def test_the_resolved_scenario_toml_flies_the_same_flight_again(short_file, tmp_
     assert (again / "scenario.toml").read_bytes() == (first / "scenario.toml").read_bytes()
 
 
-@pytest.mark.parametrize("command", ["compare", "consistency"])
-def test_seeds_is_a_count_and_seed_start_the_first(command):
-    args = build_parser().parse_args([command, "x", "-o", "o", "--seeds", "4", "--seed-start", "9"])
+@pytest.mark.parametrize(("command", "default"), [("compare", 3), ("consistency", 20)])
+def test_seeds_is_a_count_and_seed_start_the_first(command, default, capsys):
+    parser = build_parser()
+    args = parser.parse_args([command, "x", "-o", "o", "--seeds", "4", "--seed-start", "9"])
     assert (args.seeds, args.seed_start) == (4, 9)
+    args = parser.parse_args([command, "x", "-o", "o"])
+    assert (args.seeds, args.seed_start) == (default, None)  # None: from the scenario's seed
+    assert capsys.readouterr().err == ""  # no deprecation warning for the current spelling
+
+
+@pytest.mark.parametrize(
+    ("flags", "shown"), [([], True), (["--no-progress"], False), (["--quiet"], False)]
+)
+def test_no_progress_and_quiet_turn_progress_off(flags, shown):
+    from quadnav.cli.options import show_progress
+
+    for command in ("run", "reproduce", "compare", "consistency"):
+        argv = [command] + (["x"] if command != "reproduce" else []) + ["-o", "o", *flags]
+        assert show_progress(build_parser().parse_args(argv)) is shown
 
 
 @pytest.mark.parametrize("command", ["compare", "consistency"])
@@ -375,3 +390,12 @@ def test_old_field_name_on_the_command_line_is_one_warning_line(tmp_path, capsys
     assert main(["validate", "fig9-multimode", "--set", "modes.strategy=gps_only"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(WARNING)
+
+
+@pytest.mark.slow
+def test_reproduce_no_plots_no_report_quiet(tmp_path, capsys):
+    out = tmp_path / "paper"
+    assert main(["reproduce", "-o", str(out), "--no-plots", "--no-report", "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
+    assert (out / "summary.json").exists() and (out / "fig9-multimode" / "metrics.json").exists()
+    assert not list(out.rglob("*.png")) and not list(out.rglob("*.html"))
