@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 MISSING = (
-    "quadnav: note: report.html skipped: Plotly is not installed (pip install 'quadnav[report]')"
+    "quadnav: warning: report.html skipped: Plotly is not installed (pip install 'quadnav[report]')"
 )
 
 
