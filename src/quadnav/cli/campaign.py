@@ -58,7 +58,7 @@ def configure_campaign(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dry-run", action="store_true", help="validate and show the plan, run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
-        "-q", "--quiet", action="store_true", help="no progress bar and no summary on stdout"
+        "-q", "--quiet", action="store_true", help="no progress bar and nothing on standard output"
     )
 
 
@@ -90,7 +90,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             workers=args.workers,
             scheduler=args.scheduler,
             batch_size=args.batch_size,
-            progress=not (args.no_progress or args.quiet),
+            progress=not args.no_progress,
         )
     except CampaignRunError as err:
         from .main import one_line
@@ -107,8 +107,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
-    if not args.quiet:
-        print(run.summary())
+    print(run.summary())
     return 0
 
 
@@ -134,7 +133,7 @@ def configure_report(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-plots", action="store_true", help="skip the .png figures")
     p.add_argument("--no-report", action="store_true", help="skip report.html")
-    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on stdout")
+    p.add_argument("-q", "--quiet", action="store_true", help="nothing on standard output")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -155,8 +154,7 @@ def cmd_report(args: argparse.Namespace) -> int:
             plots=not args.no_plots,
             page=not args.no_report,
         )
-    if not args.quiet:
-        print("wrote " + ", ".join(str(Path(dest) / p.name) for p in paths))
+    print("wrote " + ", ".join(str(Path(dest) / p.name) for p in paths))
     return 0
 
 

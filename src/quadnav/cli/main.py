@@ -14,6 +14,8 @@ works for one release, with one line ``quadnav: warning: ...`` saying what to wr
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import warnings
 from collections.abc import Callable
@@ -28,7 +30,6 @@ from .options import (
     add_output_flags,
     add_set,
     apply_sets,
-    say,
     show_progress,
     warn,
 )
@@ -192,7 +193,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_metrics(args: argparse.Namespace, name: str, m: dict[str, Any]) -> None:
+def _print_metrics(name: str, m: dict[str, Any]) -> None:
     keys = (
         "end_reason",
         "rms_horizontal_tracking_error_m",
@@ -206,7 +207,7 @@ def _print_metrics(args: argparse.Namespace, name: str, m: dict[str, Any]) -> No
     for k in keys:
         v = m[k]
         parts.append(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}")
-    say(args, f"{name}: " + ", ".join(parts))
+    print(f"{name}: " + ", ".join(parts))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -220,13 +221,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         res.save(tmp, plots=not args.no_plots, timeseries=args.timeseries)
         _write_json(tmp / "metrics.json", res.summary())
         report = None if args.no_report else write_run_report(res, tmp / "report.html")
-    _print_metrics(args, sc.name, res.metrics())
+    _print_metrics(sc.name, res.metrics())
     series = "" if args.timeseries == "none" else f", timeseries.{args.timeseries}"
-    say(
-        args,
+    print(
         f"wrote {args.out}/metrics.json{series}, scenario.toml"
         + ("" if args.no_plots else ", flight.png")
-        + ("" if report is None else ", report.html"),
+        + ("" if report is None else ", report.html")
     )
     return 0
 
@@ -266,7 +266,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             _write_json(tmp / name / "metrics.json", res.summary())
             if not args.no_report:
                 write_run_report(res, tmp / name / "report.html")
-            _print_metrics(args, name, res.metrics())
+            _print_metrics(name, res.metrics())
         figs = {}
         if not args.no_plots:
             figs = {
@@ -297,12 +297,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         _write_json(tmp / "summary.json", summary)
         descriptions = {n: r.scenario.description for n, r in results.items()}
         index = None if args.no_report else write_reproduce_index(tmp, descriptions, list(figs))
-    say(
-        args,
+    print(
         f"wrote {out}/summary.json"
         + ("" if args.no_plots else ", fig7.png ... fig10.png, fig9-formulations.png")
         + ("" if index is None else ", index.html")
-        + " and one folder per experiment",
+        + " and one folder per experiment"
     )
     return 0
 
@@ -331,14 +330,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 w.writerow([r[c] for c in COLUMNS])
         _write_json(tmp / "compare.json", {"scenario": sc.name, "seeds": list(seeds), "rows": rows})
         page = write_compare_report(sc.name, traces, rows, COLUMNS, tmp / "compare.html")
-    say(args, table, end="")
+    print(table, end="")
     for r in rows:
         if r["note"]:
-            say(args, f"note: {r['strategy']}: {r['note']}")
-    say(
-        args,
+            print(f"note: {r['strategy']}: {r['note']}")
+    print(
         f"wrote {args.out}/compare.md, compare.csv, compare.json"
-        + (", compare.html" if page else ""),
+        + (", compare.html" if page else "")
     )
     return 0
 
@@ -390,13 +388,13 @@ def cmd_consistency(args: argparse.Namespace) -> int:
             sc, len(seeds), strategies, args.confidence, progress=tick, seed_start=seeds[0]
         )
         paths = write_consistency(study, tmp, plots=not args.no_plots)
-    say(args, f"{sc.name}: {len(seeds)} seeds ({seeds[0]}..{seeds[-1]}), "
-        f"{100 * args.confidence:g} % chi-square bounds")  # fmt: skip
+    print(f"{sc.name}: {len(seeds)} seeds ({seeds[0]}..{seeds[-1]}), "
+          f"{100 * args.confidence:g} % chi-square bounds")  # fmt: skip
     for s in study.strategies:
         ends = ", ".join(f"{s.end_reasons.count(e)} {e}" for e in sorted(set(s.end_reasons)))
-        say(args, f"\n{s.strategy} ({ends})")
-        say(args, text_table(summary_rows(s)), end="")
-    say(args, f"\nwrote {args.out}/" + ", ".join(p.name for p in paths))
+        print(f"\n{s.strategy} ({ends})")
+        print(text_table(summary_rows(s)), end="")
+    print(f"\nwrote {args.out}/" + ", ".join(p.name for p in paths))
     return 0
 
 
@@ -487,6 +485,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_out(s, "output folder")
     s.add_argument("--seed", type=_seed, default=None, help="seed (default: the scenario's)")
     add_set(s)
+    add_output_flags(s, "flight.png", "the progress line of a long run")
+    s.add_argument("--no-report", action="store_true", help="skip report.html")
     s.add_argument(
         "--log-rate",
         type=float,
@@ -500,8 +500,6 @@ def build_parser() -> argparse.ArgumentParser:
         default="csv",
         help="time series file: timeseries.csv (default), timeseries.parquet, or none",
     )
-    s.add_argument("--no-report", action="store_true", help="skip report.html")
-    add_output_flags(s, "flight.png", "the progress line of a long run")
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_run)
 
@@ -615,7 +613,12 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        return int(args.func(args) or 0)
+        if not getattr(args, "quiet", False):
+            return int(args.func(args) or 0)
+        # --quiet: no progress, and nothing on standard output (stderr keeps warnings, errors)
+        args.no_progress = True
+        with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+            return int(args.func(args) or 0)
     except (ScenarioError, UsageError, OutputError) as err:
         print(f"quadnav: error: {one_line(err)}", file=sys.stderr)
         return 2

@@ -26,7 +26,6 @@ __all__ = [
     "add_set",
     "apply_sets",
     "parse_set",
-    "say",
     "show_progress",
     "warn",
 ]
@@ -41,14 +40,10 @@ def warn(message: object) -> None:
     print(f"{PREFIX}: warning: {one_line(message)}", file=sys.stderr)
 
 
-def say(args: argparse.Namespace, text: str = "", end: str = "\n") -> None:
-    """Print ``text`` on standard output unless ``--quiet`` was given."""
-    if not getattr(args, "quiet", False):
-        print(text, end=end)
-
-
 def show_progress(args: argparse.Namespace) -> bool:
-    """Whether progress lines go to standard error (not with ``--no-progress`` or ``--quiet``)."""
+    """Whether progress lines go to standard error: not with ``--no-progress``, nor with
+    ``--quiet`` (which :func:`quadnav.cli.main.main` also applies by sending standard output
+    nowhere)."""
     return not (getattr(args, "no_progress", False) or getattr(args, "quiet", False))
 
 
