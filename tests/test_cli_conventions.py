@@ -127,6 +127,7 @@ def test_output_flags_where_a_command_plots_or_shows_progress(command, flags):
         (["consistency", "fig9-multimode", "-o", "x", "--strategies", "kalman"], "'kalman'"),
         (["run", "nope", "-o", "x"], "no scenario named 'nope'"),
         (["campaign", "nope", "-o", "x"], "no campaign named 'nope'"),
+        (["campaigns", "-q"], "unrecognized arguments: -q (see quadnav campaigns --help)"),
     ],
 )
 def test_one_error_prefix_for_usage_and_input_errors(argv, needle, capsys, tmp_path, monkeypatch):

@@ -70,6 +70,17 @@ class _Parser(argparse.ArgumentParser):
         # one prefix; the command is named where its help is
         raise UsageError(one_line(f"{message} (see {self.prog} --help)"))
 
+    def parse_args(self, args=None, namespace=None):
+        """As argparse, but a word no option takes points to the help of the command it was
+        given to (argparse's own message names only the top-level ``quadnav``)."""
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            where = f"{self.prog} {ns.command}" if getattr(ns, "command", None) else self.prog
+            raise UsageError(
+                one_line(f"unrecognized arguments: {' '.join(extras)} (see {where} --help)")
+            )
+        return ns
+
 
 def _seed(text: str) -> int:
     try:
