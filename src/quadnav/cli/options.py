@@ -3,12 +3,14 @@
 Conventions (one meaning per spelling, on every command that has the option):
 
 * ``-o/--out DIR``: the folder a command writes.
-* ``--seed S``: one seed value. ``--seeds N``: a *count* of seeds, ``S .. S+N-1``, with
-  ``--seed-start S`` the first (default: the scenario's ``seed``).
+* ``--seed S``: one seed value (``run``, ``reproduce``). ``--seeds N``: a *count* of seeds,
+  ``S .. S+N-1``, with ``--seed-start S`` the first (default: the scenario's ``seed``;
+  ``compare``, ``consistency``, whose ``--seed N`` -- before, argparse's abbreviation of
+  ``--seeds`` -- still means a count for one release, with a warning).
 * ``--set FIELD=VALUE`` (repeatable): change one scenario field, typed and validated as in a
   scenario file.
-* ``--no-plots``, ``--no-progress``, ``--quiet``: no figures; no progress lines; nothing on
-  standard output (warnings and errors still go to standard error).
+* ``--no-plots``, ``--no-progress``, ``-q/--quiet``: no figures; no progress lines; neither
+  progress nor anything on standard output (warnings and errors still go to standard error).
 * Errors are one line ``quadnav: error: ...`` and exit status 2; warnings (an earlier spelling
   that still works for one release) are one line ``quadnav: warning: ...``.
 """
