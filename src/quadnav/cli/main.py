@@ -138,12 +138,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         res.save(tmp, plots=not args.no_plots, timeseries=args.timeseries)
         _write_json(tmp / "metrics.json", res.summary())
         report = None if args.no_report else write_run_report(res, tmp / "report.html")
+        if args.tlog:
+            res.to_tlog(tmp / "flight.tlog")
     _print_metrics(sc.name, res.metrics())
     series = "" if args.timeseries == "none" else f", timeseries.{args.timeseries}"
     print(
         f"wrote {args.out}/metrics.json{series}, scenario.toml"
         + ("" if args.no_plots else ", flight.png")
         + ("" if report is None else ", report.html")
+        + (", flight.tlog" if args.tlog else "")
     )
     return 0
 
@@ -376,6 +379,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=TIMESERIES_FORMATS,
         default="csv",
         help="time series file: timeseries.csv (default), timeseries.parquet, or none",
+    )
+    s.add_argument(
+        "--tlog",
+        action="store_true",
+        help="also write flight.tlog, a MAVLink telemetry log (needs quadnav[mavlink])",
     )
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_run)

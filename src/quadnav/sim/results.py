@@ -235,6 +235,16 @@ class SimulationResult:
         pq.write_table(table.replace_schema_metadata(meta), path, compression="zstd")
         return path
 
+    def to_tlog(self, path: str | Path, home=None, **kwargs) -> Path:
+        """Write the run as a MAVLink 2 telemetry log (``.tlog``, needs ``quadnav[mavlink]``):
+        the estimate as GLOBAL_POSITION_INT and ATTITUDE, GPS_RAW_INT, EKF_STATUS_REPORT,
+        events as STATUSTEXT, the truth as SIM_STATE. ``home``: (lat [deg], lon [deg][, alt
+        [m]]) of the local frame's origin (x east, y north, z up). Options and the messages:
+        :func:`quadnav.ecosystem.tlog.write_tlog` and ``docs/ecosystem.md``."""
+        from ..ecosystem.tlog import write_tlog
+
+        return write_tlog(self, path, home=home, **kwargs)
+
     def to_dataframe(self):
         """The time series as a :class:`pandas.DataFrame` (needs ``quadnav[pandas]``)."""
         try:
