@@ -22,6 +22,8 @@ ALLOWED = {
     "analysis": {"vehicle", "sensors", "control", "navigation", "sim"},
     "campaigns": {"vehicle", "sensors", "control", "navigation", "sim", "analysis"},
     "cli": {"vehicle", "sensors", "control", "navigation", "sim", "analysis", "campaigns"},
+    "gym": {"vehicle", "sensors", "control", "navigation", "sim"},
+    "telemetry": {"vehicle", "sensors", "control", "navigation", "sim"},
 }
 
 

@@ -9,17 +9,16 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from quadnav.ecosystem.geodesy import (  # noqa: E402
-    DEFAULT_HOME,
+from quadnav.navigation.modes import MODE_ACCEL, MODE_FAILSAFE, MODE_GPS  # noqa: E402
+from quadnav.sim.results import Event, SimulationResult  # noqa: E402
+from quadnav.sim.scenarios import load_scenario  # noqa: E402
+from quadnav.telemetry.geodesy import (  # noqa: E402
     Home,
     euler_enu_flu_to_ned_frd,
     geodetic_to_local,
     local_to_geodetic,
 )
-from quadnav.ecosystem.tlog import DEFAULT_START_UNIX_S, ekf_flags, event_text  # noqa: E402
-from quadnav.navigation.modes import MODE_ACCEL, MODE_FAILSAFE, MODE_GPS  # noqa: E402
-from quadnav.sim.results import Event, SimulationResult  # noqa: E402
-from quadnav.sim.scenarios import load_scenario  # noqa: E402
+from quadnav.telemetry.tlog import DEFAULT_START_UNIX_S, ekf_flags, event_text  # noqa: E402
 
 
 def read_tlog(path):
@@ -99,8 +98,13 @@ def test_geodesy_round_trip_and_angles():
     lla = local_to_geodetic(pts, home)
     assert lla[0] == pytest.approx([home.lat_deg, home.lon_deg, home.alt_m], abs=1e-9)
     # 1 km north is about 1/111 of a degree of latitude; 1 km east shortens with cos(lat).
-    north = local_to_geodetic([[0.0, 1000.0, 0.0]], DEFAULT_HOME)[0]
-    assert (north[0] - DEFAULT_HOME.lat_deg) * 111_200 == pytest.approx(1000, rel=0.01)
+    paris = Home(48.85, 2.35, 50.0)
+    north = local_to_geodetic([[0.0, 1000.0, 0.0]], paris)[0]
+    assert (north[0] - paris.lat_deg) * 111_200 == pytest.approx(1000, rel=0.01)
+    east = local_to_geodetic([[1000.0, 0.0, 0.0]], paris)[0]
+    assert (east[1] - paris.lon_deg) * 111_320 * math.cos(math.radians(48.85)) == pytest.approx(
+        1000, rel=0.01
+    )
     assert geodetic_to_local(lla, home) == pytest.approx(pts, abs=1e-6)
     # ENU/FLU -> NED/FRD: heading east (yaw 0) is 90 deg in NED, north (yaw 90) is 0.
     _, _, yaw = euler_enu_flu_to_ned_frd(0.0, 0.0, np.array([0.0, math.pi / 2]))
@@ -184,6 +188,13 @@ def test_tlog_rate_and_determinism(tmp_path):
     assert "SIM_STATE" not in slow
     with pytest.raises(ValueError, match="home"):
         res.to_tlog(tmp_path / "d.tlog", home=(95.0, 0.0))
+    # Default home: the scenario's [gnss] location.
+    first = read_tlog(a)["GLOBAL_POSITION_INT"][0]
+    g = res.scenario.gnss
+    lla = local_to_geodetic(
+        res.estimate[:1, 0:3], Home(g.latitude_deg, g.longitude_deg, g.height_m)
+    )
+    assert (first.lat, first.lon) == (round(lla[0, 0] * 1e7), round(lla[0, 1] * 1e7))
 
 
 def test_run_tlog_of_a_flight(tmp_path, capsys):

@@ -239,9 +239,10 @@ class SimulationResult:
         """Write the run as a MAVLink 2 telemetry log (``.tlog``, needs ``quadnav[mavlink]``):
         the estimate as GLOBAL_POSITION_INT and ATTITUDE, GPS_RAW_INT, EKF_STATUS_REPORT,
         events as STATUSTEXT, the truth as SIM_STATE. ``home``: (lat [deg], lon [deg][, alt
-        [m]]) of the local frame's origin (x east, y north, z up). Options and the messages:
-        :func:`quadnav.ecosystem.tlog.write_tlog` and ``docs/ecosystem.md``."""
-        from ..ecosystem.tlog import write_tlog
+        [m]]) of the local frame's origin (x east, y north, z up), by default the scenario's
+        ``[gnss]`` location. Options and the messages:
+        :func:`quadnav.telemetry.tlog.write_tlog` and ``docs/ecosystem.md``."""
+        from ..telemetry.tlog import write_tlog
 
         return write_tlog(self, path, home=home, **kwargs)
 

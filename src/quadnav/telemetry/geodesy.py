@@ -1,10 +1,13 @@
 """Local frame to geodetic coordinates, for exports that need latitude and longitude.
 
-quadnav's world frame (:mod:`quadnav.frames`) is read as a local East-North-Up tangent plane
-at a *home* point: x east, y north, z up, in metres, origin at home. The conversion goes
+quadnav's world frame (:mod:`quadnav.frames`) is a local East-North-Up tangent plane at a
+*home* point: x east, y north, z up, in metres, origin at home -- the frame the GNSS geometry
+model already uses (:mod:`quadnav.sensors.gnss`). The default home is the scenario's own
+``[gnss]`` location (``latitude_deg``, ``longitude_deg``, ``height_m``: where its satellite sky
+is computed), so an exported flight sits under the sky it was flown with. The conversion goes
 through Earth-centred, Earth-fixed coordinates on the WGS-84 ellipsoid, so it is exact at any
-distance (no flat-Earth approximation). Home's altitude is taken as given (the exports call it
-AMSL); the geoid is not modelled, so heights are simply home altitude + z.
+distance (no flat-Earth approximation). Home's height is taken as given (the exports report
+it as altitude AMSL; the geoid is not modelled), so altitudes are home height + z.
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: WGS-84 semi-major axis [m] and flattening.
+from ..sensors.gnss import ecef_to_enu_matrix, geodetic_to_ecef
+
+#: WGS-84 semi-major axis [m] and flattening (as :mod:`quadnav.sensors.gnss`).
 WGS84_A = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
@@ -28,18 +33,22 @@ class Home(NamedTuple):
     alt_m: float
 
 
-#: Default home: PX4's simulation default (Zurich, 488 m), so a replayed log lands where users
-#: of PX4's and ArduPilot's tools are used to seeing a simulated vehicle.
-DEFAULT_HOME = Home(47.397742, 8.545594, 488.0)
+def scenario_home(scenario) -> Home:
+    """The default home of a scenario's exports: its ``[gnss]`` location."""
+    g = scenario.gnss
+    return Home(float(g.latitude_deg), float(g.longitude_deg), float(g.height_m))
 
 
-def as_home(home) -> Home:
-    """A :class:`Home` from ``None`` (the default), a ``Home`` or a ``(lat, lon[, alt])`` tuple."""
+def as_home(home, scenario=None) -> Home:
+    """A :class:`Home` from a ``Home``, a ``(lat_deg, lon_deg[, alt_m])`` tuple (the altitude
+    defaults to the scenario's, else 0), or ``None``: the scenario's :func:`scenario_home`."""
     if home is None:
-        return DEFAULT_HOME
+        if scenario is None:
+            raise ValueError("home is needed without a scenario")
+        return scenario_home(scenario)
     vals = tuple(float(v) for v in home)
     if len(vals) == 2:
-        vals = (*vals, DEFAULT_HOME.alt_m)
+        vals = (*vals, scenario_home(scenario).alt_m if scenario is not None else 0.0)
     if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
         raise ValueError(f"home must be (lat_deg, lon_deg[, alt_m]), got {home!r}")
     if not -90.0 < vals[0] < 90.0 or not -180.0 <= vals[1] <= 180.0:
@@ -61,23 +70,15 @@ def _geodetic_to_ecef(lat: np.ndarray, lon: np.ndarray, h: np.ndarray) -> np.nda
     )
 
 
-def _enu_axes(lat0: float, lon0: float) -> np.ndarray:
-    """Rows: the east, north and up unit vectors at (lat0, lon0) [rad], in ECEF."""
-    sl, cl = math.sin(lat0), math.cos(lat0)
-    so, co = math.sin(lon0), math.cos(lon0)
-    return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
-
-
-def local_to_geodetic(enu_m: np.ndarray, home: Home = DEFAULT_HOME) -> np.ndarray:
+def local_to_geodetic(enu_m: np.ndarray, home: Home) -> np.ndarray:
     """(N, 3) latitude [deg], longitude [deg], altitude [m] of local ENU points (N, 3) [m].
 
     ECEF to geodetic by Newton iteration on the latitude (converges to well below a micrometre
     in four steps for points near the surface).
     """
     enu = np.atleast_2d(np.asarray(enu_m, dtype=np.float64))
-    lat0, lon0 = math.radians(home.lat_deg), math.radians(home.lon_deg)
-    origin = _geodetic_to_ecef(np.array([lat0]), np.array([lon0]), np.array([home.alt_m]))[0]
-    ecef = origin + enu @ _enu_axes(lat0, lon0)
+    origin = geodetic_to_ecef(home.lat_deg, home.lon_deg, home.alt_m)
+    ecef = origin + enu @ ecef_to_enu_matrix(home.lat_deg, home.lon_deg)
     x, y, z = ecef[:, 0], ecef[:, 1], ecef[:, 2]
     p = np.hypot(x, y)
     lon = np.arctan2(y, x)
@@ -91,14 +92,13 @@ def local_to_geodetic(enu_m: np.ndarray, home: Home = DEFAULT_HOME) -> np.ndarra
     return np.column_stack([np.degrees(lat), np.degrees(lon), h])
 
 
-def geodetic_to_local(lla: np.ndarray, home: Home = DEFAULT_HOME) -> np.ndarray:
+def geodetic_to_local(lla: np.ndarray, home: Home) -> np.ndarray:
     """Inverse of :func:`local_to_geodetic`: (N, 3) local ENU [m] of (lat [deg], lon [deg],
     alt [m]) rows."""
     lla = np.atleast_2d(np.asarray(lla, dtype=np.float64))
-    lat0, lon0 = math.radians(home.lat_deg), math.radians(home.lon_deg)
-    origin = _geodetic_to_ecef(np.array([lat0]), np.array([lon0]), np.array([home.alt_m]))[0]
+    origin = geodetic_to_ecef(home.lat_deg, home.lon_deg, home.alt_m)
     ecef = _geodetic_to_ecef(np.radians(lla[:, 0]), np.radians(lla[:, 1]), lla[:, 2])
-    return (ecef - origin) @ _enu_axes(lat0, lon0).T
+    return (ecef - origin) @ ecef_to_enu_matrix(home.lat_deg, home.lon_deg).T
 
 
 def euler_enu_flu_to_ned_frd(roll, pitch, yaw):

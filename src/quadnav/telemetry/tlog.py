@@ -173,8 +173,9 @@ def write_tlog(
     path : str or Path
         Output file (conventionally ``*.tlog``).
     home : Home or (lat_deg, lon_deg[, alt_m]), optional
-        Geodetic position of the local frame's origin (x east, y north, z up); default
-        :data:`~quadnav.ecosystem.geodesy.DEFAULT_HOME`.
+        Geodetic position of the local frame's origin (x east, y north, z up) [deg, deg, m
+        AMSL]; default: the scenario's ``[gnss]`` location (``latitude_deg``,
+        ``longitude_deg``, ``height_m``), where its satellite sky is computed.
     rate_hz : float or None
         Rate of the position, attitude, GPS and estimator messages [Hz]; ``None``: every
         logged row. HEARTBEAT and SYSTEM_TIME go at 1 Hz, STATUSTEXT at each event.
@@ -184,7 +185,7 @@ def write_tlog(
         Also write the true state as SIM_STATE.
     """
     mavlink = _mavlink()
-    home = as_home(home)
+    home = as_home(home, res.scenario)
     path = Path(path)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     idx = _rows(res, rate_hz)

@@ -1,0 +1,147 @@
+"""The Gymnasium environment: Gymnasium's own checker, seeded resets, no truth in the
+observation, and a path-following baseline that beats a random policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+
+import quadnav.gym  # noqa: E402, F401
+from quadnav.gym import ENV_ID, path_following_policy  # noqa: E402
+from quadnav.gym.env import OBS_NAMES, GNSSDeniedEnv  # noqa: E402
+from quadnav.sim.scenarios import load_scenario  # noqa: E402
+
+#: 40 s flights; fig9's outage moved from 70 s to 20 s to fall inside them.
+SHORT = {"physics.duration_s": 40.0}
+
+
+def short(name: str, **extra):
+    if name == "fig9-multimode":
+        extra = {"gps.denial.start_s": 20.0, **extra}
+    return load_scenario(name).with_overrides({**SHORT, **extra})
+
+
+def fly(env, policy, seed: int, n_max: int = 10**6):
+    """(observations, rewards, last info) of one episode."""
+    obs, info = env.reset(seed=seed)
+    observations, rewards = [obs], []
+    for _ in range(n_max):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        observations.append(obs)
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    return np.array(observations), np.array(rewards), info
+
+
+def test_registered_and_validated():
+    assert ENV_ID in gym.registry
+    with pytest.raises(Exception, match="action_rate_hz"):
+        GNSSDeniedEnv("fig7-gps", action_rate_hz=7.0)
+    env = GNSSDeniedEnv("fig7-gps")
+    assert env.observation_space.shape == (len(OBS_NAMES),)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(4))
+
+
+@pytest.mark.slow
+def test_passes_gymnasiums_env_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(ENV_ID, scenario=short("fig9-multimode"))
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.slow
+def test_reset_seed_is_deterministic_and_seeds_differ():
+    env = gym.make(ENV_ID, scenario=short("fig9-multimode"))
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, size=(1000, 4)).astype(np.float32)
+
+    def policy_from(actions):
+        it = iter(actions)
+        return lambda obs: next(it)
+
+    a = fly(env, policy_from(actions), seed=7)
+    b = fly(env, policy_from(actions), seed=7)
+    c = fly(env, policy_from(actions), seed=8)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert len(a[1]) == 400  # 40 s at 10 Hz
+    assert not np.array_equal(a[0], c[0])
+    res = env.unwrapped.result()
+    assert res.seed == 8 and res.time[-1] == pytest.approx(c[2]["time_s"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name, fields",
+    [
+        ("fig9-multimode", {"gps.denial.start_s": 25.0}),  # the paper's switching UKF
+        ("urban-delivery", {"estimator.strategy": "fused-ekf"}),  # IMU, buildings, wind
+    ],
+)
+def test_autopilot_reproduces_simulate_bit_for_bit(name, fields):
+    """The environment's compiled step is the loop's tick: with the scenario's own controller
+    (autopilot) it gives what quadnav.simulate gives, for both compiled families."""
+    from quadnav.sim.loop import simulate
+
+    sc = short(name, **fields)
+    env = GNSSDeniedEnv(sc, autopilot=True, action_rate_hz=20.0)
+    _, _, info = fly(env, lambda obs: env.action_space.sample(), seed=5)
+    assert info["end_reason"] == "completed"
+    got, want = env.unwrapped.result(), simulate(sc, seed=5)
+    for name in ("time", "state", "estimate", "covariance_diag", "reference", "mode"):
+        assert np.array_equal(getattr(got, name), getattr(want, name), equal_nan=True), name
+    assert got.events == want.events
+    # The agent flies the same family too (the same compiled step).
+    agent = GNSSDeniedEnv(sc)
+    obs, _ = agent.reset(seed=5)
+    for _ in range(50):
+        obs, _, terminated, truncated, info = agent.step(path_following_policy(agent, obs))
+    assert not terminated and info["distance_m"] < 3.0
+
+
+@pytest.mark.slow
+def test_observation_is_the_estimate_not_the_truth():
+    """GNSS denied at 20-30 s and a strapdown accelerometer with a turn-on bias: during the
+    outage the observed position is the drifting estimate, not the true one."""
+    sc = short(
+        "fig9-multimode",
+        **{
+            "gps.denial.start_s": 20.0,
+            "gps.denial.duration_s": 10.0,
+            "accelerometer.model": "strapdown",
+            "accelerometer.bias_mps2": 0.05,
+        },
+    )
+    env = GNSSDeniedEnv(sc)
+    obs, _ = env.reset(seed=2)
+    gaps, modes = [], []
+    while True:
+        obs, _, terminated, truncated, info = env.step(path_following_policy(env, obs))
+        truth = env.true_state()
+        nav = env._run.st.nav[0]["nav"]
+        assert np.array_equal(obs[0:3], nav[0:3].astype(np.float32))  # the estimate
+        gaps.append(np.linalg.norm(obs[0:3] - truth[0:3]))
+        modes.append(info["mode"])
+        if terminated or truncated:
+            break
+    gaps, modes = np.array(gaps), np.array(modes)
+    assert "accelerometer" in modes
+    assert np.all(gaps > 0.0)
+    assert np.max(gaps[modes == "accelerometer"]) > 0.1  # dead reckoning drifts from the truth
+    assert obs[OBS_NAMES.index("satellites")] >= 4  # GPS back at the end
+
+
+@pytest.mark.slow
+def test_path_following_baseline_beats_random_on_fig7():
+    sc = short("fig7-gps")
+    env = gym.make(ENV_ID, scenario=sc)
+    env.action_space.seed(0)
+    _, base, base_info = fly(env, lambda obs: path_following_policy(env, obs), seed=1)
+    _, rand, _ = fly(env, lambda obs: env.action_space.sample(), seed=1)
+    assert base_info["end_reason"] == "completed"
+    assert base.sum() > 0.5 * rand.sum()  # returns are negative: at most half the error
+    assert base_info["distance_m"] < 2.0
