@@ -137,11 +137,23 @@ def test_observation_is_the_estimate_not_the_truth():
 
 @pytest.mark.slow
 def test_path_following_baseline_beats_random_on_fig7():
-    sc = short("fig7-gps")
-    env = gym.make(ENV_ID, scenario=sc)
+    env = gym.make(ENV_ID, scenario="fig7-gps")  # the whole 220 s flight
     env.action_space.seed(0)
     _, base, base_info = fly(env, lambda obs: path_following_policy(env, obs), seed=1)
     _, rand, _ = fly(env, lambda obs: env.action_space.sample(), seed=1)
-    assert base_info["end_reason"] == "completed"
-    assert base.sum() > 0.5 * rand.sum()  # returns are negative: at most half the error
-    assert base_info["distance_m"] < 2.0
+    assert base_info["end_reason"] == "completed" and len(base) == 2200
+    assert base.sum() > 0.1 * rand.sum()  # returns are negative: a tenth of the error or less
+    assert -base.sum() / 220.0 < 0.5  # mean distance from the reference point [m]
+
+
+@pytest.mark.slow
+def test_an_event_that_ends_the_run_terminates_with_the_time_left_charged():
+    sc = short("fig7-gps", **{"safety.max_distance_m": 3.0})
+    env = GNSSDeniedEnv(sc, distance_cap_m=10.0)
+    climb_then_east = lambda obs: np.array([1.0, 0.0, 0.5, 0.0], dtype=np.float32)  # noqa: E731
+    _, rewards, info = fly(env, climb_then_east, seed=1)
+    assert info["end_reason"] == "diverged"
+    left = 40.0 - info["time_s"]
+    assert left > 20.0
+    assert rewards[-1] < -10.0 * left  # the cap times the time left, and the last step's own
+    assert env.result().end_reason == "diverged"

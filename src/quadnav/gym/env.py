@@ -38,6 +38,7 @@ from gymnasium import spaces
 from ..navigation.fused import make_fusion_workspace
 from ..navigation.modes import MODE_NAMES
 from ..navigation.paper_ukf import make_workspace
+from ..sim.budget import check_memory
 from ..sim.loop import prepare
 from ..sim.results import EVENT_NAMES, SimulationResult
 from ..sim.scenarios import Scenario, load_scenario
@@ -123,6 +124,7 @@ class GNSSDeniedEnv(gym.Env):
     ) -> None:
         super().__init__()
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        check_memory(self.scenario, result_copy=False)  # refuse what cannot fit, as simulate()
         rate = self.scenario.physics.rate_hz
         ticks = rate / action_rate_hz if action_rate_hz > 0 else math.nan
         if not (math.isfinite(ticks) and abs(ticks - round(ticks)) < 1e-9 and ticks >= 1):
