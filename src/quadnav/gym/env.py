@@ -208,7 +208,10 @@ class GNSSDeniedEnv(gym.Env):
         """Time of the state the last step ended on [s]."""
         r = self._run
         k = int(r.clock[CLOCK_TICK])
-        if r.clock[CLOCK_DONE] and r.st.events.count[2] == 0:
+        if r.clock[CLOCK_DONE]:
+            ev = r.st.events
+            if ev.count[2] != 0:  # the event that ended the run is the last stored, at its time
+                return float(ev.time[int(ev.count[0]) - 1])
             k -= 1  # the last tick is logged, not integrated
         return k * r.pr.rc.dt
 
