@@ -474,21 +474,15 @@ def _strategies_option(p: argparse.ArgumentParser, default: str) -> None:
 SCENARIO_HELP = "built-in scenario name (see quadnav scenarios) or path to a .toml file"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(
-        prog="quadnav",
-        description="Quadcopter flight through GNSS denial: fly scenarios, reproduce the "
-        "paper, compare estimators, run Monte Carlo campaigns.",
-        epilog="Errors are one line 'quadnav: error: ...' with exit status 2. "
-        "Run 'quadnav COMMAND --help' for a command's options.",
-    )
-    p.add_argument("--version", action="version", version=f"quadnav {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+def _command(sub, name: str, summary: str, description: str) -> argparse.ArgumentParser:
+    """A subcommand with its one-line summary (the command list) and description (its help)."""
+    return sub.add_parser(name, help=summary, description=description)
 
-    def command(name: str, summary: str, description: str) -> argparse.ArgumentParser:
-        return sub.add_parser(name, help=summary, description=description)
 
-    s = command(
+def _add_run(sub) -> None:
+    """The options of ``quadnav run``."""
+    s = _command(
+        sub,
         "run",
         "fly one scenario and write metrics, time series, a plot and a flight review",
         "Fly one scenario and write, into --out: metrics.json, the time series, the resolved "
@@ -522,7 +516,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_run)
 
-    s = command(
+
+def _add_reproduce(sub) -> None:
+    """The options of ``quadnav reproduce``."""
+    s = _command(
+        sub,
         "reproduce",
         "run the paper's five experiments, write fig7-fig10",
         "Fly the paper's experiments (Figs. 7-10, and Fig. 9 with the paper's literal "
@@ -538,7 +536,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_reproduce)
 
-    s = command(
+
+def _add_compare(sub) -> None:
+    """The options of ``quadnav compare``."""
+    s = _command(
+        sub,
         "compare",
         "fly a scenario with each estimation strategy, same seeds",
         "Fly one scenario with each estimation strategy (estimator.strategy) on the same "
@@ -555,7 +557,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_compare)
 
-    s = command(
+
+def _add_consistency(sub) -> None:
+    """The options of ``quadnav consistency``."""
+    s = _command(
+        sub,
         "consistency",
         "Monte Carlo NEES/NIS of the filter against chi-square bounds",
         "Fly one scenario on N seeds with each strategy named and check the filter's "
@@ -578,7 +584,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_consistency)
 
-    s = command(
+
+def _add_listings(sub) -> None:
+    """The options of ``quadnav scenarios``, ``quadnav campaigns`` and ``quadnav validate``."""
+    s = _command(
+        sub,
         "scenarios",
         "list the built-in scenarios",
         "List the built-in scenarios, one a line with its description. Any command that "
@@ -586,7 +596,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=cmd_scenarios)
 
-    s = command(
+    s = _command(
+        sub,
         "campaigns",
         "list the shipped campaigns",
         "List the shipped campaign files, one a line with its description; 'quadnav campaign "
@@ -594,7 +605,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=cmd_campaigns)
 
-    s = command(
+    s = _command(
+        sub,
         "validate",
         "check a scenario file without running it",
         "Check a scenario (a file, or a built-in name, with any --set changes) as a run "
@@ -603,8 +615,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("file", help="path to a .toml scenario (or a built-in name)")
     add_set(s)
     s.set_defaults(func=cmd_validate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="quadnav",
+        description="Quadcopter flight through GNSS denial: fly scenarios, reproduce the "
+        "paper, compare estimators, run Monte Carlo campaigns.",
+        epilog="Errors are one line 'quadnav: error: ...' with exit status 2. "
+        "Run 'quadnav COMMAND --help' for a command's options.",
+    )
+    p.add_argument("--version", action="version", version=f"quadnav {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+
+    for add in (_add_run, _add_reproduce, _add_compare, _add_consistency, _add_listings):
+        add(sub)
     for name, (help_text, configure, run) in EXTRA_COMMANDS.items():
-        s = command(name, help_text, help_text[:1].upper() + help_text[1:] + ".")
+        s = _command(sub, name, help_text, help_text[:1].upper() + help_text[1:] + ".")
         configure(s)  # may set a longer s.description
         s.set_defaults(func=run)
     return p
