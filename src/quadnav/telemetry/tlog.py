@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 import struct
 from pathlib import Path
+from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -189,43 +190,12 @@ def write_tlog(
     path = Path(path)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     idx = _rows(res, rate_hz)
-    t = res.time[idx]
-    est = res.estimate[idx]
-    cov = res.covariance_diag[idx]
-    mode = res.mode[idx].astype(np.int64)
-    sats = res.satellites[idx].astype(np.int64)
-    hdop = res.hdop[idx]
-
-    lla = local_to_geodetic(est[:, 0:3], home)
-    lat_e7, lon_e7 = _deg_e7(lla[:, 0]), _deg_e7(lla[:, 1])
-    alt_mm = _int_clip(lla[:, 2] * 1000.0, -(2**31), 2**31 - 1)
-    rel_mm = _int_clip(est[:, 2] * 1000.0, -(2**31), 2**31 - 1)
-    v_ned = enu_to_ned(est[:, 6:9])
-    v_cms = _int_clip(v_ned * 100.0, -32768, 32767)
-    roll, pitch, yaw = euler_enu_flu_to_ned_frd(est[:, 3], est[:, 4], est[:, 5])
-    rates = np.column_stack([est[:, 9], -est[:, 10], -est[:, 11]])
-    hdg = _int_clip(np.degrees(np.mod(yaw, 2 * math.pi)) * 100.0, 0, 35999)
-    ground = np.hypot(v_ned[:, 0], v_ned[:, 1])
-    cog = _int_clip(
-        np.degrees(np.mod(np.arctan2(v_ned[:, 1], v_ned[:, 0]), 2 * math.pi)) * 100, 0, 35999
-    )
-    eph = np.where(
-        np.isfinite(hdop), _int_clip(hdop * 100.0, 0, _UINT16_UNKNOWN - 1), _UINT16_UNKNOWN
-    )
-    fix = sats >= MIN_SATS_3D_FIX
-
-    if truth:
-        tru = res.state[idx]
-        t_lla = local_to_geodetic(tru[:, 0:3], home)
-        t_rpy = euler_enu_flu_to_ned_frd(tru[:, 3], tru[:, 4], tru[:, 5])
-        t_q = _quaternions(*t_rpy)
-        t_vel = enu_to_ned(tru[:, 6:9])
-        t_rates = np.column_stack([tru[:, 9], -tru[:, 10], -tru[:, 11]])
+    c = _columns(res, idx, home, truth)
+    t, mode, airborne = c.t, c.mode, c.airborne
 
     events = sorted(res.events, key=lambda e: e.time_s)
     glitch_t = np.array([e.time_s for e in events if e.kind == "gnss_rejected"])
     terminal_t = math.inf if res.completed else res.events[-1].time_s if res.events else math.inf
-    airborne = np.maximum.accumulate(res.state[idx, 2] > 0.5) if len(idx) else idx
 
     start_us = int(round(start_time_s * 1e6))
     out = bytearray()
@@ -257,42 +227,94 @@ def write_tlog(
             ))  # fmt: skip
             put(ts, mavlink.MAVLink_system_time_message(start_us + int(round(ts * 1e6)), boot_ms))
             next_beat = math.floor(ts) + 1.0
-        put(ts, mavlink.MAVLink_global_position_int_message(
-            boot_ms, int(lat_e7[r]), int(lon_e7[r]), int(alt_mm[r]), int(rel_mm[r]),
-            int(v_cms[r, 0]), int(v_cms[r, 1]), int(v_cms[r, 2]), int(hdg[r]),
-        ))  # fmt: skip
-        put(ts, mavlink.MAVLink_attitude_message(
-            boot_ms, float(roll[r]), float(pitch[r]), float(yaw[r]),
-            float(rates[r, 0]), float(rates[r, 1]), float(rates[r, 2]),
-        ))  # fmt: skip
-        f = bool(fix[r])
-        put(ts, mavlink.MAVLink_gps_raw_int_message(
-            int(round(ts * 1e6)), 3 if f else 1,
-            int(lat_e7[r]) if f else 0, int(lon_e7[r]) if f else 0, int(alt_mm[r]) if f else 0,
-            int(eph[r]), _UINT16_UNKNOWN,
-            int(min(round(ground[r] * 100.0), _UINT16_UNKNOWN - 1)) if f else _UINT16_UNKNOWN,
-            int(cog[r]) if f else _UINT16_UNKNOWN, int(sats[r]),
-        ))  # fmt: skip
         glitch = bool(np.any((glitch_t > prev_t) & (glitch_t <= ts)))
-        put(ts, mavlink.MAVLink_ekf_status_report_message(
-            ekf_flags(int(mode[r]), glitch),
-            float(cov[r, 6] + cov[r, 7] + cov[r, 8]), float(cov[r, 0] + cov[r, 1]),
-            float(cov[r, 2]), float(cov[r, 5]), 0.0,
-        ))  # fmt: skip
-        if truth:
-            put(ts, mavlink.MAVLink_sim_state_message(
-                *(float(q) for q in t_q[r]), float(t_rpy[0][r]), float(t_rpy[1][r]),
-                float(t_rpy[2][r]), 0.0, 0.0, 0.0, *(float(w) for w in t_rates[r]),
-                float(t_lla[r, 0]), float(t_lla[r, 1]), float(t_lla[r, 2]), 0.0, 0.0,
-                *(float(v) for v in t_vel[r]), int(round(t_lla[r, 0] * 1e7)),
-                int(round(t_lla[r, 1] * 1e7)),
-            ))  # fmt: skip
+        _put_row(put, mavlink, c, r, ts, boot_ms, glitch, truth)
         prev_t = ts
     for e in events[ie:]:
         text = event_text(e.kind, e.value).encode()
         put(e.time_s, mavlink.MAVLink_statustext_message(_SEVERITY.get(e.kind, 6), text))
     path.write_bytes(bytes(out))
     return path
+
+
+def _columns(res: SimulationResult, idx: np.ndarray, home, truth: bool) -> SimpleNamespace:
+    """The logged rows ``idx`` of ``res`` converted to what the messages carry: geodetic
+    position (1e-7 deg, mm), north-east-down velocity (cm/s), forward-right-down angles and
+    rates, heading and course (cdeg), the receiver's fix, and the truth for SIM_STATE."""
+    t = res.time[idx]
+    est = res.estimate[idx]
+    cov = res.covariance_diag[idx]
+    mode = res.mode[idx].astype(np.int64)
+    sats = res.satellites[idx].astype(np.int64)
+    hdop = res.hdop[idx]
+
+    lla = local_to_geodetic(est[:, 0:3], home)
+    lat_e7, lon_e7 = _deg_e7(lla[:, 0]), _deg_e7(lla[:, 1])
+    alt_mm = _int_clip(lla[:, 2] * 1000.0, -(2**31), 2**31 - 1)
+    rel_mm = _int_clip(est[:, 2] * 1000.0, -(2**31), 2**31 - 1)
+    v_ned = enu_to_ned(est[:, 6:9])
+    v_cms = _int_clip(v_ned * 100.0, -32768, 32767)
+    roll, pitch, yaw = euler_enu_flu_to_ned_frd(est[:, 3], est[:, 4], est[:, 5])
+    rates = np.column_stack([est[:, 9], -est[:, 10], -est[:, 11]])
+    hdg = _int_clip(np.degrees(np.mod(yaw, 2 * math.pi)) * 100.0, 0, 35999)
+    ground = np.hypot(v_ned[:, 0], v_ned[:, 1])
+    cog = _int_clip(
+        np.degrees(np.mod(np.arctan2(v_ned[:, 1], v_ned[:, 0]), 2 * math.pi)) * 100, 0, 35999
+    )
+    eph = np.where(
+        np.isfinite(hdop), _int_clip(hdop * 100.0, 0, _UINT16_UNKNOWN - 1), _UINT16_UNKNOWN
+    )
+    fix = sats >= MIN_SATS_3D_FIX
+
+    c = SimpleNamespace(
+        t=t, cov=cov, mode=mode, sats=sats, lat_e7=lat_e7, lon_e7=lon_e7, alt_mm=alt_mm,
+        rel_mm=rel_mm, v_cms=v_cms, roll=roll, pitch=pitch, yaw=yaw, rates=rates, hdg=hdg,
+        ground=ground, cog=cog, eph=eph, fix=fix,
+        airborne=np.maximum.accumulate(res.state[idx, 2] > 0.5) if len(idx) else idx,
+    )  # fmt: skip
+    if truth:
+        tru = res.state[idx]
+        c.t_lla = local_to_geodetic(tru[:, 0:3], home)
+        c.t_rpy = euler_enu_flu_to_ned_frd(tru[:, 3], tru[:, 4], tru[:, 5])
+        c.t_q = _quaternions(*c.t_rpy)
+        c.t_vel = enu_to_ned(tru[:, 6:9])
+        c.t_rates = np.column_stack([tru[:, 9], -tru[:, 10], -tru[:, 11]])
+    return c
+
+
+def _put_row(
+    put, mavlink, c: SimpleNamespace, r: int, ts: float, boot_ms: int, glitch: bool, truth: bool
+) -> None:
+    """One logged row's position, attitude, GPS and estimator messages (and SIM_STATE)."""
+    put(ts, mavlink.MAVLink_global_position_int_message(
+        boot_ms, int(c.lat_e7[r]), int(c.lon_e7[r]), int(c.alt_mm[r]), int(c.rel_mm[r]),
+        int(c.v_cms[r, 0]), int(c.v_cms[r, 1]), int(c.v_cms[r, 2]), int(c.hdg[r]),
+    ))  # fmt: skip
+    put(ts, mavlink.MAVLink_attitude_message(
+        boot_ms, float(c.roll[r]), float(c.pitch[r]), float(c.yaw[r]),
+        float(c.rates[r, 0]), float(c.rates[r, 1]), float(c.rates[r, 2]),
+    ))  # fmt: skip
+    f = bool(c.fix[r])
+    put(ts, mavlink.MAVLink_gps_raw_int_message(
+        int(round(ts * 1e6)), 3 if f else 1,
+        int(c.lat_e7[r]) if f else 0, int(c.lon_e7[r]) if f else 0, int(c.alt_mm[r]) if f else 0,
+        int(c.eph[r]), _UINT16_UNKNOWN,
+        int(min(round(c.ground[r] * 100.0), _UINT16_UNKNOWN - 1)) if f else _UINT16_UNKNOWN,
+        int(c.cog[r]) if f else _UINT16_UNKNOWN, int(c.sats[r]),
+    ))  # fmt: skip
+    put(ts, mavlink.MAVLink_ekf_status_report_message(
+        ekf_flags(int(c.mode[r]), glitch),
+        float(c.cov[r, 6] + c.cov[r, 7] + c.cov[r, 8]), float(c.cov[r, 0] + c.cov[r, 1]),
+        float(c.cov[r, 2]), float(c.cov[r, 5]), 0.0,
+    ))  # fmt: skip
+    if truth:
+        put(ts, mavlink.MAVLink_sim_state_message(
+            *(float(q) for q in c.t_q[r]), float(c.t_rpy[0][r]), float(c.t_rpy[1][r]),
+            float(c.t_rpy[2][r]), 0.0, 0.0, 0.0, *(float(w) for w in c.t_rates[r]),
+            float(c.t_lla[r, 0]), float(c.t_lla[r, 1]), float(c.t_lla[r, 2]), 0.0, 0.0,
+            *(float(v) for v in c.t_vel[r]), int(round(c.t_lla[r, 0] * 1e7)),
+            int(round(c.t_lla[r, 1] * 1e7)),
+        ))  # fmt: skip
 
 
 def _quaternions(roll, pitch, yaw) -> np.ndarray:
