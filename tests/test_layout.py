@@ -73,3 +73,23 @@ def test_imports_point_down_the_diagram():
             elif there not in ALLOWED.get(here, set()):
                 bad.append(f"{path.relative_to(PKG)} -> {'.'.join(target)}")
     assert not bad, "imports against the diagram:\n" + "\n".join(sorted(bad))
+
+
+#: Functions still over the limit, each with the issue that shortens it. A new long function
+#: fails the test below; shortening one of these makes it fail too, until it leaves the list.
+LONG_FUNCTIONS = {
+    "navigation/fused.py:_fused_update": "issue 8: the GNSS update becomes a measurement source",
+    "sim/loop.py:prepare": "issue 8: each source and sensor prepares its own inputs",
+}
+MAX_FUNCTION_LINES = 120
+
+
+def test_functions_fit_on_a_screen_or_two():
+    long = {}
+    for path in PKG.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text("utf-8"))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    long[f"{path.relative_to(PKG).as_posix()}:{node.name}"] = n
+    assert set(long) == set(LONG_FUNCTIONS), f"functions over {MAX_FUNCTION_LINES} lines: {long}"

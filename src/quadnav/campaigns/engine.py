@@ -376,26 +376,9 @@ def run_campaign(
     CampaignRunError
         A run raised on a worker.
     """
-    if workers is not None and scheduler is not None:
-        raise CampaignError("--workers", "sizes the local cluster; not used with --scheduler")
-    if workers is not None and not 1 <= workers <= 1024:
-        raise CampaignError("--workers", f"must be from 1 to 1024, got {workers}")
-    if batch_size is not None and not 1 <= batch_size <= 100_000:
-        raise CampaignError("--batch-size", f"must be from 1 to 100000, got {batch_size}")
-    # the environment variable matters only with a scheduler; a given value is always checked
-    timeout_s = None
-    if scheduler is not None or connect_timeout_s is not None:
-        timeout_s = connect_timeout(connect_timeout_s)
-    if scheduler is None:
-        if security is not None:
-            raise CampaignError(
-                "--tls-ca-file/--tls-cert/--tls-key",
-                "only with --scheduler tls://host:port (the local cluster listens on "
-                "127.0.0.1 only)",
-            )
-        _check_memory(campaign, workers or os.cpu_count() or 1)  # one run per local worker
-    else:  # address and TLS files checked before the output folder is touched
-        scheduler, security = _remote(scheduler, security)
+    scheduler, security, timeout_s = _check_options(
+        campaign, workers, scheduler, batch_size, security, connect_timeout_s
+    )
     out = Path(out)
     t_start = time.perf_counter()
     with CampaignStore(out, campaign) as store:
@@ -441,17 +424,7 @@ def run_campaign(
             client.close()
             if cluster is not None:
                 cluster.close()
-        timing = {
-            "cluster_start_s": round(t_cluster, 3),
-            "warm_up_s": round(warm, 3),
-            "warm_up_wall_s": round(t_warm, 3),
-            "run_s": round(run_s, 3),
-            "runs": computed,
-            "runs_per_s": round(computed / run_s, 3) if run_s > 0 else None,
-            "workers": n_workers,
-            "threads": n_threads,
-            "batch_size": size,
-        }
+        timing = _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size)
         complete = not stopped and len(store.done) == campaign.n_runs
         if complete:
             t0 = time.perf_counter()
@@ -462,6 +435,48 @@ def run_campaign(
             store.write_manifest("running", timing)
         timing["total_s"] = round(time.perf_counter() - t_start, 3)
         return CampaignRun(out, campaign.n_runs, resumed, computed, complete, size, timing)
+
+
+def _check_options(campaign, workers, scheduler, batch_size, security, connect_timeout_s):
+    """:func:`run_campaign`'s options checked before anything is touched; returns the
+    scheduler address and TLS settings to use and the connect time-out (``None`` without a
+    scheduler)."""
+    if workers is not None and scheduler is not None:
+        raise CampaignError("--workers", "sizes the local cluster; not used with --scheduler")
+    if workers is not None and not 1 <= workers <= 1024:
+        raise CampaignError("--workers", f"must be from 1 to 1024, got {workers}")
+    if batch_size is not None and not 1 <= batch_size <= 100_000:
+        raise CampaignError("--batch-size", f"must be from 1 to 100000, got {batch_size}")
+    # the environment variable matters only with a scheduler; a given value is always checked
+    timeout_s = None
+    if scheduler is not None or connect_timeout_s is not None:
+        timeout_s = connect_timeout(connect_timeout_s)
+    if scheduler is None:
+        if security is not None:
+            raise CampaignError(
+                "--tls-ca-file/--tls-cert/--tls-key",
+                "only with --scheduler tls://host:port (the local cluster listens on "
+                "127.0.0.1 only)",
+            )
+        _check_memory(campaign, workers or os.cpu_count() or 1)  # one run per local worker
+    else:  # address and TLS files checked before the output folder is touched
+        scheduler, security = _remote(scheduler, security)
+    return scheduler, security, timeout_s
+
+
+def _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size) -> dict:
+    """What the manifest records of a campaign's execution [s, runs per s]."""
+    return {
+        "cluster_start_s": round(t_cluster, 3),
+        "warm_up_s": round(warm, 3),
+        "warm_up_wall_s": round(t_warm, 3),
+        "run_s": round(run_s, 3),
+        "runs": computed,
+        "runs_per_s": round(computed / run_s, 3) if run_s > 0 else None,
+        "workers": n_workers,
+        "threads": n_threads,
+        "batch_size": size,
+    }
 
 
 def _check_memory(campaign: Campaign, copies: int) -> None:
