@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from conftest import not_dask_listener
 
 from quadnav import simulate
 from quadnav.analysis.metrics import compute_metrics
@@ -206,37 +207,15 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(campaign_file, tmp_path, c
 def test_a_listener_that_is_not_dask_ends_within_the_time_out(campaign_file, tmp_path, reply):
     """A TCP listener that never answered hung the campaign forever; one sending other bytes
     raised a 2.8 EiB allocation error. A user's empty --out folder is kept as it was."""
-    import threading
-
-    server = socket.socket()
-    server.bind(("127.0.0.1", 0))
-    server.listen(4)
-    held = []
-
-    def serve() -> None:
-        while True:
-            try:
-                conn, _ = server.accept()
-            except OSError:
-                return
-            held.append(conn)
-            if reply:
-                conn.sendall(reply)
-
-    threading.Thread(target=serve, daemon=True).start()
     out = tmp_path / "mine"
     out.mkdir()
     cmd = [sys.executable, "-m", "quadnav", "campaign", str(campaign_file), "--out", str(out)]
-    cmd += ["--scheduler", f"tcp://127.0.0.1:{server.getsockname()[1]}", "--no-progress"]
     env = {**os.environ, **FAST_TIMEOUT}
-    t0 = time.perf_counter()
-    try:
+    with not_dask_listener(reply) as port:
+        cmd += ["--scheduler", f"tcp://127.0.0.1:{port}", "--no-progress"]
+        t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env)
-    finally:
-        server.close()
-        for conn in held:
-            conn.close()
-    elapsed = time.perf_counter() - t0
+        elapsed = time.perf_counter() - t0
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and lines[0].startswith("quadnav: error: --scheduler:"), proc.stderr

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from conftest import not_dask_listener
 
 from quadnav.campaigns import CampaignError, engine, load_campaign
 from quadnav.campaigns.engine import connect_timeout, run_campaign, tls_security
@@ -345,37 +346,15 @@ def test_the_warning_comes_before_the_connection_error(campaign_file, tmp_path, 
 def test_tls_to_a_listener_that_is_not_dask_is_one_line(
     pki, campaign_file, tmp_path, capsys, monkeypatch, reply
 ):
-    import threading
-
     monkeypatch.setenv(engine.CONNECT_TIMEOUT_ENV, "1")
-    server = socket.socket()
-    server.bind(("127.0.0.1", 0))
-    server.listen(4)
-    held = []
-
-    def serve() -> None:
-        while True:
-            try:
-                conn, _ = server.accept()
-            except OSError:
-                return
-            held.append(conn)
-            if reply:
-                conn.sendall(reply)
-
-    threading.Thread(target=serve, daemon=True).start()
     out = tmp_path / "mine"
     out.mkdir()
     args = ["campaign", str(campaign_file), "--out", str(out), "--no-progress"]
-    args += ["--scheduler", f"tls://127.0.0.1:{server.getsockname()[1]}", *_flags(pki)]
-    t0 = time.perf_counter()
-    try:
+    with not_dask_listener(reply) as port:
+        args += ["--scheduler", f"tls://127.0.0.1:{port}", *_flags(pki)]
+        t0 = time.perf_counter()
         code = main(args)
-    finally:
-        server.close()
-        for conn in held:
-            conn.close()
-    elapsed = time.perf_counter() - t0
+        elapsed = time.perf_counter() - t0
     lines = _quadnav_lines(capsys.readouterr().err)
     assert code == 2 and len(lines) == 1 and lines[0].startswith("quadnav: error: --scheduler:")
     assert elapsed < 1 + 2 + 3  # the time-out, the engine's slack, a margin
