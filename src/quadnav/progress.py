@@ -1,12 +1,18 @@
-"""Progress reporting for long runs, on standard error, never from inside library maths.
+"""Progress reporting for long runs, on standard error, never from inside library maths, and
+stopping them on Ctrl-C.
 
-The compiled kernel writes the physics tick it has reached into a one-element array every few
-thousand ticks; :class:`RunProgress` watches that array from a thread (the kernel releases the
-GIL) and shows a line once a run has taken longer than a second.
+The compiled kernel writes the physics tick it has reached into ``counter[0]`` every 4096 ticks
+and stops there when ``counter[1]`` is non-zero. :class:`RunProgress` watches the counter from a
+thread (the kernel releases the GIL) and shows a line once a run has taken longer than a second;
+:class:`StopOnInterrupt` sets the stop flag the moment Ctrl-C arrives, since Python's own
+handler would only run once the compiled loop had returned.
 """
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import socket
 import sys
 import threading
 import time
@@ -20,7 +26,7 @@ class RunProgress:
     def __init__(
         self, label: str, n_ticks: int, duration_s: float, delay_s: float = 1.0, stream=None
     ):
-        self.counter = np.zeros(1, dtype=np.int64)
+        self.counter = np.zeros(2, dtype=np.int64)  # tick reached, stop flag
         self.label = label
         self.n_ticks = max(int(n_ticks), 1)
         self.duration_s = duration_s
@@ -57,11 +63,83 @@ class RunProgress:
         self._thread.start()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, exc, tb) -> None:
         self._stop.set()
         self._thread.join()
         if self._shown:
             tty = getattr(self.stream, "isatty", lambda: False)()
+            if exc_type is not None or self.counter[1] != 0:  # failed or stopped: not "done"
+                if tty:
+                    self.stream.write("\r\033[K")
+                    self.stream.flush()
+                return
             done = f"{self.label}: done in {time.perf_counter() - self._start:.1f} s"
             self.stream.write(("\r\033[K" + done + "\n") if tty else done + "\n")
             self.stream.flush()
+
+
+class StopOnInterrupt:
+    """Context manager: while it is active, Ctrl-C (SIGINT) sets ``flag[1] = 1`` at once.
+
+    Python runs its signal handlers in the main thread between bytecodes, so a Ctrl-C during a
+    compiled loop would wait for the loop to end. The C-level handler does write the signal's
+    number to the wake-up file descriptor (:func:`signal.set_wakeup_fd`) immediately; a thread
+    reading a socket pair set as that descriptor raises the flag, the kernel stops at its next
+    progress check with an ``interrupted`` event, and Python's handler then raises
+    :class:`KeyboardInterrupt` as usual. Does nothing outside the main thread, when SIGINT has
+    no Python handler, or when a wake-up descriptor is already in use (an event loop's).
+    """
+
+    def __init__(self, flag: np.ndarray):
+        self.flag = flag
+        self._sockets: tuple[socket.socket, socket.socket] | None = None
+        self._thread: threading.Thread | None = None
+        self._closing = False
+
+    def __enter__(self) -> StopOnInterrupt:
+        if threading.current_thread() is not threading.main_thread() or self.flag.shape[0] < 2:
+            return self
+        if not callable(signal.getsignal(signal.SIGINT)):
+            return self
+        r, w = socket.socketpair()
+        w.setblocking(False)
+        try:
+            old = signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
+        except (ValueError, OSError):
+            r.close()
+            w.close()
+            return self
+        if old != -1:  # someone else's: leave it in place
+            signal.set_wakeup_fd(old)
+            r.close()
+            w.close()
+            return self
+        self._sockets = (r, w)
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+        self._thread.start()
+        return self
+
+    def _watch(self) -> None:
+        r = self._sockets[0]
+        while True:
+            try:
+                data = r.recv(64)
+            except OSError:
+                return
+            if not data or self._closing:
+                return
+            if signal.SIGINT in data:
+                self.flag[1] = 1
+
+    def __exit__(self, *exc) -> None:
+        if self._sockets is None:
+            return
+        signal.set_wakeup_fd(-1)
+        self._closing = True
+        r, w = self._sockets
+        with contextlib.suppress(OSError):
+            w.send(b"\0")
+        self._thread.join()
+        r.close()
+        w.close()
+        self._sockets = None

@@ -48,6 +48,8 @@ def run_memory_bytes(scenario: Scenario, result_copy: bool = True) -> int:
         total += samples("imu") * 6 * 8 * 3  # accel, gyro, stacked
     if s.wind.turbulence != "none" or any(s.wind.mean_world_mps):
         total += (ticks + 1) * 3 * 8 * 4  # the sequence and the filter's work arrays
+    if s.faults.wind_gust.start_s is not None:
+        total += (ticks + 1) * 3 * 8 * 3  # the gust's copy of the sequence and its times
     gps = samples("gps")
     total += gps * (7 * 8 + 1)
     if s.gps.model == "geometry":

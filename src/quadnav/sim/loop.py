@@ -41,7 +41,7 @@ from ..navigation.fused import (
 )
 from ..navigation.paper_ukf import STRATEGIES as ESTIMATION_STRATEGIES
 from ..navigation.paper_ukf import UKFConsts, UKFWorkspace, make_workspace
-from ..progress import RunProgress
+from ..progress import RunProgress, StopOnInterrupt
 from ..sensors.basic import AccelConsts, accel_samples, gps_epochs, gyro_samples
 from ..sensors.gnss import GNSSConsts, gnss_noise, gnss_sky
 from ..sensors.imu import imu_errors
@@ -50,6 +50,7 @@ from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
 from ..vehicle.wind import wind_sequence
+from .faults import F_GNSS_FREEZE, F_GNSS_JUMP, apply_to_inputs, fault_arrays
 from .results import SimulationResult
 from .scenarios import RATED_SECTIONS, Scenario, load_scenario
 from .stages import (
@@ -61,6 +62,7 @@ from .stages import (
     C_GYRO,
     C_IMU,
     C_LOG,
+    EV_INTERRUPTED,
     STRATEGY_PAPER,
     EventLog,
     LogBuffers,
@@ -68,6 +70,7 @@ from .stages import (
     RunInputs,
     accelerometer_sample,
     actuate,
+    apply_gnss_jump,
     begin_paper_ukf_step,
     control_step,
     due,
@@ -75,6 +78,7 @@ from .stages import (
     end_run,
     estimate_fused,
     estimate_raw,
+    fault_on,
     gnss_fix_geometry,
     gnss_fix_simple,
     integrate,
@@ -123,27 +127,41 @@ def _make_kernel(FUSED: bool):
 
         ``air0`` holds the airframe's drag (the wind comes from ``inp.wind`` each tick),
         ``air_model`` is the estimator's model of the air (drag, no wind).
+
+        ``progress[0]`` receives the tick reached every 4096 ticks; a non-zero ``progress[1]``
+        (set from another thread, e.g. on Ctrl-C) stops the run there with an ``interrupted``
+        event.
         """
         veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
+        fw, fp = inp.fault_window, inp.fault_param
         n_log = 0
         n_wind = inp.wind.shape[0]
+        stoppable = progress.shape[0] > 1
         for k in range(rc.n_ticks + 1):
             t = k * rc.dt
             if k & 4095 == 0:
                 progress[0] = k
+                if stoppable and progress[1] != 0:
+                    end_run(ev, EV_INTERRUPTED, t, 0.0)
+                    break
             iw = min(k, n_wind - 1)  # scalars, not a row view: a view costs a reference count
             air = with_wind(air0, inp.wind[iw, 0], inp.wind[iw, 1], inp.wind[iw, 2])
             # 1. sense
             if rc.imu_enabled and due(ctl, C_IMU, k, rc.imu_div):
-                sense_imu(k, rc, vp, air, inp.imu_err, veh, sen)
+                sense_imu(k, rc, vp, air, inp.imu_err, fw, fp, veh, sen)
             new_epoch = due(ctl, C_GPS, k, rc.gps_div)
             if new_epoch:
-                if rc.gnss_geometry:
-                    gnss_fix_geometry(k, rc, gc, inp, veh, sen)
+                if fault_on(fw, F_GNSS_FREEZE, t):
+                    sen.gps_fresh = True  # the receiver repeats its last output
                 else:
-                    gnss_fix_simple(k, rc, inp, veh, sen)
+                    if rc.gnss_geometry:
+                        gnss_fix_geometry(k, rc, gc, inp, veh, sen)
+                    else:
+                        gnss_fix_simple(k, rc, inp, veh, sen)
+                    if fault_on(fw, F_GNSS_JUMP, t):
+                        apply_gnss_jump(fp, sen)
             if due(ctl, C_GYRO, k, rc.gyro_div):
-                sense_gyro(k, rc, inp.gyro_noise, veh, sen)
+                sense_gyro(k, rc, inp.gyro_noise, fw, fp, veh, sen)
             # 2. select mode
             if not FUSED and new_epoch:
                 select_mode_paper(t, rc, sen, nav, ev)
@@ -152,26 +170,28 @@ def _make_kernel(FUSED: bool):
             # 3. estimate
             if FUSED:
                 if due(ctl, C_FUS, k, rc.fus_div):
-                    estimate_fused(t, rc, fc, fws, veh, sen, nav, ev)
+                    estimate_fused(t, rc, fc, fws, veh, sen, nav, ev, fw, fp)
             elif rc.ukf_enabled:
                 if due(ctl, C_EST, k, rc.est_div):
                     # Sliced: a record's array fields are typed with their shape, and the
                     # 12- and 15-state filters would otherwise compile the whole UKF twice.
                     if begin_paper_ukf_step(uc, nav):
                         paper_ukf_step(
-                            nav.xa[:], nav.Pa[:], t, rc, vp, air_model, uc, ws, sen, nav, ev, True
-                        )
+                            nav.xa[:], nav.Pa[:], t, rc, vp, air_model, uc, ws, sen, nav, ev,
+                            True, fw, fp,
+                        )  # fmt: skip
                     else:
                         paper_ukf_step(
-                            nav.x[:], nav.P[:], t, rc, vp, air_model, uc, ws, sen, nav, ev, False
-                        )
+                            nav.x[:], nav.P[:], t, rc, vp, air_model, uc, ws, sen, nav, ev,
+                            False, fw, fp,
+                        )  # fmt: skip
                     end_paper_ukf_step(t, veh, sen, nav, ev)
             else:
                 estimate_raw(sen, nav)
             # 4. control, 5. actuate
             if due(ctl, C_CTRL, k, rc.ctrl_div) and ev.count[2] == 0:
                 control_step(t, rc, vp, mc, cc, inp.knot_t, inp.knot_p, nav, ctl, veh)
-            actuate(rc, vp, mc, veh)
+            actuate(t, rc, vp, mc, fw, fp, veh)
             # 6. log
             if due(ctl, C_LOG, k, rc.log_div) and n_log < buf.time.shape[0]:
                 log_row(buf, n_log, t, rc, veh, sen, nav, ctl)
@@ -187,7 +207,8 @@ def _make_kernel(FUSED: bool):
                     log_row(buf, n_log, t + rc.dt, rc, veh, sen, nav, ctl)
                     n_log += 1
                 break
-        progress[0] = rc.n_ticks
+        if ev.count[2] != EV_INTERRUPTED:
+            progress[0] = rc.n_ticks
         return n_log
 
     return run_kernel
@@ -307,6 +328,8 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
         wind = wind_sequence(s.wind, n_ticks + 1, rate, rng["wind"])
     else:
         wind = np.zeros((1, 3))
+    imu_err, wind = apply_to_inputs(s, imu_err, div["imu"] * dt, wind, dt)
+    fault_window, fault_param = fault_arrays(s)
     knot_t, knot_p = s.trajectory.knots()
     fused_noise = fused_sensor_noise(s)
     x0 = np.zeros(N_STATE)
@@ -332,6 +355,8 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
         s.estimator.initial_covariance(),
         initial_fused_state(x0[0:3], x0[6:9], x0[3:6]),
         s.fusion.initial_covariance(fused_noise),
+        fault_window,
+        fault_param,
     )
     return PreparedRun(
         rc,
@@ -415,6 +440,8 @@ def simulate(
     buf = make_buffers(pr.n_log)
     label = progress if isinstance(progress, str) else scenario.name
     watcher = RunProgress(label, pr.rc.n_ticks, scenario.physics.duration_s)
-    with watcher if progress else contextlib.nullcontext():
+    # Ctrl-C stops the compiled loop at its next progress check (an "interrupted" event); Python
+    # then raises KeyboardInterrupt as usual.
+    with StopOnInterrupt(watcher.counter), watcher if progress else contextlib.nullcontext():
         out = run_prepared(pr, buf, make_workspace(), make_fusion_workspace(), watcher.counter)
     return SimulationResult.from_buffers(scenario, seed, buf, *out)

@@ -28,6 +28,7 @@ EVENT_CODES = {
     "position_invalid": 11,
     "position_valid": 12,
     "collision": 13,
+    "interrupted": 14,
 }
 EVENT_NAMES = {v: k for k, v in EVENT_CODES.items()}
 #: Events that end a run early.
@@ -38,6 +39,7 @@ TERMINAL_EVENTS = (
     "loss_of_control",
     "nonfinite_state",
     "estimator_diverged",
+    "interrupted",
 )
 
 

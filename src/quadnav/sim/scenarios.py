@@ -33,6 +33,7 @@ from ..validation import ScenarioError, check_int_range, check_range, divisor_of
 from ..vehicle.dynamics import VehicleParams
 from ..vehicle.mixer import MotorParams
 from ..vehicle.wind import DragParams, WindParams
+from .faults import FaultParams, check_faults
 
 
 def _no_drag() -> DragParams:
@@ -121,7 +122,8 @@ class Scenario:
     ``drag`` (none by default, as in the paper), ``motors``, ``control``, ``gps`` (with
     ``gps.denial``), ``gnss`` (sky for ``gps.model = "geometry"``), ``world`` (obstacles),
     ``gyro``, ``accelerometer``, ``imu``, ``wind``, ``modes``, ``estimator``, ``fusion``,
-    ``trajectory``, ``log``, ``safety``; plus ``name``, ``description`` and ``seed``.
+    ``trajectory``, ``log``, ``safety``, ``faults`` (the fault schedule, all off by default:
+    :mod:`quadnav.sim.faults`); plus ``name``, ``description`` and ``seed``.
     """
 
     name: str = "custom"
@@ -145,6 +147,7 @@ class Scenario:
     trajectory: TrajectoryParams = field(default_factory=TrajectoryParams)
     log: LogParams = field(default_factory=LogParams)
     safety: SafetyParams = field(default_factory=SafetyParams)
+    faults: FaultParams = field(default_factory=FaultParams)
 
     def __post_init__(self) -> None:
         check_int_range("seed", self.seed, 0, 2**63 - 1)
@@ -166,6 +169,7 @@ class Scenario:
                 f"(physics.duration_s = {self.physics.duration_s:g})",
             )
         _check_combinations(self)
+        check_faults(self)
         twr = self.motors.thrust_to_weight(
             self.vehicle.mass_kg, self.vehicle.gravity_mps2, self.vehicle.thrust_coeff_N_s2
         )

@@ -70,6 +70,13 @@ from ..sensors.gnss import GNSSConsts, gnss_epoch
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, rk4_step, specific_force_body
 from ..vehicle.mixer import MotorConsts, forces_to_inputs, mix, rotor_sum
 from ..vehicle.motors import motor_lag_step
+from .faults import (
+    F_COVARIANCE,
+    F_GNSS_JUMP,
+    F_GYRO_STUCK,
+    F_IMU_SATURATION,
+    F_MOTOR,
+)
 from .results import EVENT_CODES
 
 # np.int64, not int: Numba types a global Python int as a literal, and a callee taking it
@@ -87,6 +94,7 @@ EV_POSITION_RESET = np.int64(EVENT_CODES["position_reset"])
 EV_POSITION_INVALID = np.int64(EVENT_CODES["position_invalid"])
 EV_POSITION_VALID = np.int64(EVENT_CODES["position_valid"])
 EV_COLLISION = np.int64(EVENT_CODES["collision"])
+EV_INTERRUPTED = np.int64(EVENT_CODES["interrupted"])
 NO_EVENT = np.int64(0)
 
 STRATEGY_PAPER = 0
@@ -161,6 +169,8 @@ class RunInputs(NamedTuple):
     P0: np.ndarray  # (12, 12) initial UKF covariance
     xf0: np.ndarray  # (15,) initial fused state
     Pf0: np.ndarray  # (15, 15) initial fused covariance
+    fault_window: np.ndarray  # (F, 2) start, end [s] of each fault (inf: off), quadnav.sim.faults
+    fault_param: np.ndarray  # (F, 4) the faults' parameters (see faults.fault_arrays)
 
 
 class LogBuffers(NamedTuple):
@@ -232,6 +242,7 @@ VEHICLE_STATE = np.dtype(
         ("u_mix", _F, 4),  # U the mixer sends (known to the flight computer)
         ("u_del", _F, 4),  # U the motors deliver (differs with a motor lag)
         ("rotor", _F),  # net rotor speed of the gyroscopic term [rad/s]
+        ("omega_eff", _F, 4),  # speeds of sound rotors of the same thrust (motor fault) [rad/s]
         ("airborne", _B),  # has been above 0.5 m
         ("on_ground", _B),
     ],
@@ -288,6 +299,7 @@ NAV_STATE = np.dtype(
         ("nis", _F),  # NIS of the latest update
         ("nis_dof", _I),  # its degrees of freedom
         ("nees", _F, 3),  # NEES of position, velocity, attitude after the latest step
+        ("cov_fault_done", _B),  # faults.covariance has been injected
     ],
     align=True,
 )
@@ -419,18 +431,46 @@ def _all_finite(x: np.ndarray) -> bool:
     return True
 
 
+@jit_inline
+def fault_on(fw: np.ndarray, f: int, t: float) -> bool:
+    """Fault row ``f`` of the schedule (:mod:`quadnav.sim.faults`) is active at ``t`` [s]."""
+    return fw[f, 0] <= t and t < fw[f, 1]
+
+
+@jit
+def inject_covariance_fault(P: np.ndarray, fp: np.ndarray, nav) -> None:
+    """``faults.covariance``: corrupt the live filter's covariance once, before its step."""
+    nav.cov_fault_done = True
+    if fp[F_COVARIANCE, 0] == 0.0:  # negative_diagonal: negative definite
+        for i in range(P.shape[0]):
+            P[i, i] = -abs(P[i, i]) - 1e-12
+    else:  # nan
+        P[0, 0] = np.nan
+
+
 # --------------------------------------------------------------------------------------------
 # 1. sense
 
 
 @jit_inline
 def sense_imu(
-    k: int, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, imu_err: np.ndarray, veh, sen
-) -> None:
+    k: int, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, imu_err: np.ndarray,
+    fw: np.ndarray, fp: np.ndarray, veh, sen,
+) -> None:  # fmt: skip
     """IMU sample: true specific force and rate plus the part's errors; summed for the
     estimator period (when the IMU drives the estimator: always for the fused filters, for the
-    paper's UKF when it feeds accelerometer mode) and for the dead-reckoning step."""
+    paper's UKF when it feeds accelerometer mode) and for the dead-reckoning step.
+
+    Faults (``fw``, ``fp``: the schedule's arrays): ``imu_saturation`` clips each axis of the
+    reading [m/s^2, rad/s]; ``gyro_stuck`` repeats the previous rate on its body axis."""
     i = k // rc.imu_div
+    t = k * rc.dt
+    stuck = fault_on(fw, F_GYRO_STUCK, t)
+    ax = 0
+    held = 0.0
+    if stuck:
+        ax = int(fp[F_GYRO_STUCK, 0])
+        held = sen.w_imu[ax]
     x = veh.x
     if veh.on_ground:
         # Resting on the ground: no acceleration, the ground carries the weight.
@@ -448,6 +488,14 @@ def sense_imu(
     for j in range(3):
         sen.f_imu[j] += imu_err[i, j]
         sen.w_imu[j] += imu_err[i, 3 + j]
+    if fault_on(fw, F_IMU_SATURATION, t):
+        f_max, w_max = fp[F_IMU_SATURATION, 0], fp[F_IMU_SATURATION, 1]
+        for j in range(3):
+            sen.f_imu[j] = min(max(sen.f_imu[j], -f_max), f_max)
+            sen.w_imu[j] = min(max(sen.w_imu[j], -w_max), w_max)
+    if stuck:
+        sen.w_imu[ax] = held
+    for j in range(3):
         sen.dr_f[j] += sen.f_imu[j]
     sen.n_dr += 1
     if rc.strategy != STRATEGY_PAPER or rc.accel_source == ACCEL_FROM_IMU:
@@ -515,12 +563,29 @@ def gnss_output(e: int, rc: RunConsts, inp: RunInputs, veh, sen) -> None:
 
 
 @jit
-def sense_gyro(k: int, rc: RunConsts, gyro_noise: np.ndarray, veh, sen) -> None:
-    """The paper's attitude sensor: Euler angles and rates with white noise."""
+def apply_gnss_jump(fp: np.ndarray, sen) -> None:
+    """``faults.gnss_jump``: the reported position of a fix moves by the offset [m, world]."""
+    if sen.gps_fix:
+        for j in range(3):
+            sen.gps_pos[j] += fp[F_GNSS_JUMP, j]
+
+
+@jit
+def sense_gyro(
+    k: int, rc: RunConsts, gyro_noise: np.ndarray, fw: np.ndarray, fp: np.ndarray, veh, sen
+) -> None:
+    """The paper's attitude sensor: Euler angles and rates with white noise. A stuck axis
+    (``faults.gyro_stuck``) repeats its previous angle and rate."""
     i = k // rc.gyro_div
+    stuck = fault_on(fw, F_GYRO_STUCK, k * rc.dt)
+    ax = int(fp[F_GYRO_STUCK, 0])
+    att, rate = sen.gyro_att[ax], sen.gyro_rate[ax]
     for j in range(3):
         sen.gyro_att[j] = veh.x[3 + j] + gyro_noise[i, j]
         sen.gyro_rate[j] = veh.x[9 + j] + gyro_noise[i, 3 + j]
+    if stuck:
+        sen.gyro_att[ax] = att
+        sen.gyro_rate[ax] = rate
     sen.gyro_fresh = True
 
 
@@ -604,10 +669,13 @@ def accelerometer_sample(
 @jit
 def paper_ukf_step(
     x, P, t: float, rc: RunConsts, vp: VehicleConsts, air_model: AeroConsts, uc: UKFConsts,
-    ws: UKFWorkspace, sen, nav, ev: EventLog, inertial: bool,
+    ws: UKFWorkspace, sen, nav, ev: EventLog, inertial: bool, fw: np.ndarray, fp: np.ndarray,
 ) -> None:  # fmt: skip
     """The paper's UKF (eqs. 32-34) on ``(x, P)``: predict with the inputs sent since its last
     step, correct with the position of the active mode and the gyro's attitude.
+
+    ``faults.covariance`` (``fw``, ``fp``) corrupts ``P`` before the step it falls in; the
+    prediction's Cholesky check then repairs it (``covariance_repaired``).
 
     ``(x, P)`` is the 12-state filter, or in accelerometer mode with the ``inertial``
     formulation the 15-state one (``nav.xa``, ``nav.Pa``): then the accelerometer drives the
@@ -616,6 +684,8 @@ def paper_ukf_step(
     why that is overconfident).
     """
     dt_est = rc.est_div * rc.dt
+    if not nav.cov_fault_done and t >= fw[F_COVARIANCE, 0]:
+        inject_covariance_fault(P, fp, nav)
     n_u = nav.n_u
     if n_u > 0:
         for j in range(4):
@@ -701,14 +771,17 @@ def end_paper_ukf_step(t: float, veh, sen, nav, ev: EventLog) -> None:
 @jit
 def estimate_fused(
     t: float, rc: RunConsts, fc: FusionConsts, fws: FusionWorkspace, veh,
-    sen, nav, ev: EventLog,
+    sen, nav, ev: EventLog, fw: np.ndarray, fp: np.ndarray,
 ) -> None:  # fmt: skip
     """A fused GNSS/INS filter (``fused-ukf`` or ``fused-ekf``): predict with the period's mean
     IMU readings, correct with a fix that passes the gate, declare the position invalid after
-    the dead-reckoning time-out (failsafe)."""
+    the dead-reckoning time-out (failsafe). ``faults.covariance`` (``fw``, ``fp``) corrupts the
+    covariance before the step it falls in."""
     kind = FUSED_EKF if rc.strategy == STRATEGY_FUSED_EKF else FUSED_UKF
     dt_fus = rc.fus_div * rc.dt
     xf, Pf, mon = nav.xf, nav.Pf, nav.mon
+    if not nav.cov_fault_done and t >= fw[F_COVARIANCE, 0]:
+        inject_covariance_fault(Pf, fp, nav)
     st = 0
     was_valid = mon[MON_POS_VALID] > 0.5
     n = sen.n_sum
@@ -805,14 +878,28 @@ def control_step(
 
 
 @jit
-def actuate(rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, veh) -> None:
-    """Motors follow their commands (first-order lag, or at once) and deliver U."""
+def actuate(
+    t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, fw: np.ndarray,
+    fp: np.ndarray, veh,
+) -> None:  # fmt: skip
+    """Motors follow their commands (first-order lag, or at once) and deliver U.
+
+    ``faults.motor``: the faulty rotor makes ``efficiency`` times its thrust and torque, i.e.
+    those of a sound rotor at ``sqrt(efficiency)`` times its speed (``veh.omega_eff``); a lost
+    one (efficiency 0) stops."""
     if rc.motor_alpha > 0.0:
         motor_lag_step(veh.omega, veh.omega_cmd, rc.motor_alpha, mc, veh.omega)
         forces_to_inputs(veh.omega, vp, veh.u_del)
     else:
         copy_into(veh.omega, veh.omega_cmd)
         copy_into(veh.u_del, veh.u_mix)
+    if fault_on(fw, F_MOTOR, t):
+        m = int(fp[F_MOTOR, 0])
+        if fp[F_MOTOR, 1] == 0.0:
+            veh.omega[m] = 0.0
+        copy_into(veh.omega_eff, veh.omega)
+        veh.omega_eff[m] *= fp[F_MOTOR, 2]
+        forces_to_inputs(veh.omega_eff, vp, veh.u_del)
     veh.rotor = rotor_sum(veh.omega)
 
 
@@ -905,4 +992,3 @@ def log_row(
     buf.nis_dof[i] = nav.nis_dof
     for j in range(3):
         buf.nees[i, j] = nav.nees[j]
-

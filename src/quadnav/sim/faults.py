@@ -1,0 +1,350 @@
+"""Fault injection: the ``[faults]`` schedule of a scenario.
+
+Each fault is a table of ``[faults]`` (``[faults.gnss_freeze]``, ``[faults.motor]``, ...) with a
+start time ``start_s`` [s] (left out: the fault is off) and, where it lasts, a ``duration_s``
+[s] (0: until the end of the run). Every field is an ordinary scenario field, validated on
+load and sweepable by a campaign (``faults.motor.start_s``). ``docs/faults.md`` gives each
+fault's model.
+
+What reaches the compiled loop is two small arrays of the run inputs, one row per fault kind
+(:data:`FAULT_KINDS`): ``window[f] = (start, end)`` in seconds (``+inf`` when off) and
+``param[f]`` (up to :data:`N_PARAMS` numbers). A stage checks its fault with two float
+comparisons when it runs; faults that only change what is drawn up front (an IMU bias step, a
+wind gust) are written into the IMU error and wind sequences by :func:`apply_to_inputs` and cost
+nothing in the loop. A new fault kind (the GNSS threats of spoofing, jamming, latency) adds a
+row and a check where its stage runs, never a kernel variant.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..validation import ScenarioError, check_choice, check_int_range, check_range
+
+# Rows of the fault arrays, in this order (appending is safe; reordering changes nothing saved,
+# the arrays are rebuilt for every run).
+F_GNSS_FREEZE = 0
+F_GNSS_JUMP = 1
+F_IMU_SATURATION = 2
+F_GYRO_STUCK = 3
+F_MOTOR = 4
+F_COVARIANCE = 5
+FAULT_KINDS = ("gnss_freeze", "gnss_jump", "imu_saturation", "gyro_stuck", "motor", "covariance")
+N_PARAMS = 4
+
+#: ``faults.covariance.kind``: what is written into the filter's covariance.
+COVARIANCE_KINDS = ("negative_diagonal", "nan")
+AXES = ("x", "y", "z")
+
+G0 = 9.80665  # m/s^2 per g (the datasheets' g)
+DEG = math.pi / 180.0
+
+#: Largest selectable full-scale range of each IMU preset: (accelerometer [g], gyroscope
+#: [deg/s]). Flight stacks configure these parts at their largest range, so it is the default
+#: clip of ``faults.imu_saturation``; a part set to a smaller range is modelled by giving the
+#: range in the fault.
+#:
+#: * ICM-42688-P: +/-16 g, +/-2000 deg/s -- DS-000347, "Features" (selectable +/-2..16 g and
+#:   +/-15.625..2000 deg/s).
+#: * MPU-6000: +/-16 g, +/-2000 deg/s -- PS-MPU-6000A-00, sections 6.1 and 6.2 (AFS_SEL and
+#:   FS_SEL 0..3).
+#: * ADIS16495-1: +/-8 g, +/-125 deg/s -- ADIS16495 data sheet, "Features" (the -1 variant).
+FULL_SCALE = {
+    "icm42688p": (16.0, 2000.0),
+    "mpu6000": (16.0, 2000.0),
+    "adis16495": (8.0, 125.0),
+}
+
+
+def _check_start(start_s: float | None) -> None:
+    if start_s is not None:
+        check_range("start_s", start_s, 0.0, 1.0e6)
+
+
+def _check_triple(name: str, value: tuple, limit: float) -> None:
+    for axis, v in zip(AXES, value, strict=True):
+        check_range(f"{name}[{axis}]", v, -limit, limit)
+
+
+@dataclass(frozen=True)
+class GNSSFreeze:
+    """The receiver's output freezes: from ``start_s`` for ``duration_s`` it repeats its last
+    solution at its usual rate (position, velocity, their covariance, satellite count, HDOP and
+    fix flag), each epoch marked new. The satellite count stays what it was, so a count-based
+    selector sees nothing wrong. ``duration_s = 0``: until the end of the run."""
+
+    start_s: float | None = None
+    duration_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_range("duration_s", self.duration_s, 0.0, 1.0e6)
+
+
+@dataclass(frozen=True)
+class GNSSJump:
+    """A step in the reported position: every fix from ``start_s`` for ``duration_s`` is off
+    by ``offset_m`` (world frame, x east, y north, z up [m]); velocity, covariance and satellite
+    count are unchanged (a jump-type spoofer or a wrong ambiguity fix). Epochs without a fix
+    are not moved. ``duration_s = 0``: until the end of the run."""
+
+    start_s: float | None = None
+    duration_s: float = 0.0
+    offset_m: tuple[float, float, float] = (50.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_range("duration_s", self.duration_s, 0.0, 1.0e6)
+        _check_triple("offset_m", self.offset_m, 1.0e5)
+
+
+@dataclass(frozen=True)
+class IMUBias:
+    """A bias step of the IMU part: from ``start_s`` for ``duration_s`` its accelerometer reads
+    ``accel_mps2`` [m/s^2] and its gyroscope ``gyro_dps`` [deg/s] more on each body axis (x
+    forward, y left, z up), on top of the part's own noise and drift (a shock, a temperature
+    step). ``duration_s = 0``: until the end of the run."""
+
+    start_s: float | None = None
+    duration_s: float = 0.0
+    accel_mps2: tuple[float, float, float] = (0.5, 0.0, 0.0)
+    gyro_dps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_range("duration_s", self.duration_s, 0.0, 1.0e6)
+        _check_triple("accel_mps2", self.accel_mps2, 1.0e3)
+        _check_triple("gyro_dps", self.gyro_dps, 1.0e4)
+
+
+@dataclass(frozen=True)
+class IMUSaturation:
+    """The IMU part clips: from ``start_s`` for ``duration_s`` each axis of its specific force
+    is limited to +/-``accel_range_g`` [g] and of its rate to +/-``gyro_range_dps`` [deg/s].
+    Left out, a range is the part's datasheet full scale (:data:`FULL_SCALE`), which normal
+    flight never reaches; a smaller range models a part configured for a smaller full scale
+    (ICM-42688-P down to +/-2 g, +/-15.6 deg/s). ``duration_s = 0``: until the end."""
+
+    start_s: float | None = None
+    duration_s: float = 0.0
+    accel_range_g: float | None = None
+    gyro_range_dps: float | None = None
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_range("duration_s", self.duration_s, 0.0, 1.0e6)
+        if self.accel_range_g is not None:
+            check_range("accel_range_g", self.accel_range_g, 0.01, 1000.0)
+        if self.gyro_range_dps is not None:
+            check_range("gyro_range_dps", self.gyro_range_dps, 0.01, 1.0e5)
+
+
+@dataclass(frozen=True)
+class GyroStuck:
+    """One gyroscope axis sticks at its last reading from ``start_s`` for ``duration_s``: the
+    IMU part's rate about body ``axis``, and the paper's attitude sensor's angle and rate on
+    that axis (x roll, y pitch, z yaw). ``duration_s = 0``: until the end of the run."""
+
+    start_s: float | None = None
+    duration_s: float = 0.0
+    axis: str = "x"
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_range("duration_s", self.duration_s, 0.0, 1.0e6)
+        check_choice("axis", self.axis, AXES)
+
+
+@dataclass(frozen=True)
+class MotorFault:
+    """A motor (1..4, the numbering of eq. 16) loses thrust from ``start_s`` for
+    ``duration_s``: its rotor makes ``efficiency`` times the thrust and drag torque of a sound
+    one at the same speed (a damaged propeller, a weak ESC). ``efficiency = 0`` is the loss of
+    the motor: it stops (its speed is zero, and so are its thrust, torque and gyroscopic
+    term). The flight computer is not told. ``duration_s = 0``: until the end of the run."""
+
+    start_s: float | None = None
+    duration_s: float = 0.0
+    motor: int = 1
+    efficiency: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_range("duration_s", self.duration_s, 0.0, 1.0e6)
+        check_int_range("motor", self.motor, 1, 4)
+        check_range("efficiency", self.efficiency, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class WindGust:
+    """A gust: from ``start_s`` for ``duration_s`` the wind (world frame, x east, y north, z up
+    [m/s]) is ``velocity_mps`` more than ``[wind]`` gives. It acts through the airframe's drag
+    (``[drag]``, which must not be zero). Above the vehicle's authority
+    (:func:`wind_authority_mps`) the vehicle cannot hold its path. ``duration_s = 0``: until
+    the end of the run."""
+
+    start_s: float | None = None
+    duration_s: float = 0.0
+    velocity_mps: tuple[float, float, float] = (15.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_range("duration_s", self.duration_s, 0.0, 1.0e6)
+        _check_triple("velocity_mps", self.velocity_mps, 100.0)
+
+
+@dataclass(frozen=True)
+class CovarianceFault:
+    """The estimator's covariance is corrupted once, at its first step at or after
+    ``start_s``: ``"negative_diagonal"`` negates every diagonal element (the matrix is then
+    negative definite), ``"nan"`` writes NaN into its first diagonal element. The filter must
+    detect it (its Cholesky factorisation fails) and repair the matrix with a
+    ``covariance_repaired`` event, or end the run with ``estimator_diverged``; it must never
+    raise. Needs an estimator (``estimator.enabled`` or a fused strategy)."""
+
+    start_s: float | None = None
+    kind: str = "negative_diagonal"
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_choice("kind", self.kind, COVARIANCE_KINDS)
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    """The scenario's fault schedule; every fault is off unless its ``start_s`` is given."""
+
+    gnss_freeze: GNSSFreeze = field(default_factory=GNSSFreeze)
+    gnss_jump: GNSSJump = field(default_factory=GNSSJump)
+    imu_bias: IMUBias = field(default_factory=IMUBias)
+    imu_saturation: IMUSaturation = field(default_factory=IMUSaturation)
+    gyro_stuck: GyroStuck = field(default_factory=GyroStuck)
+    motor: MotorFault = field(default_factory=MotorFault)
+    wind_gust: WindGust = field(default_factory=WindGust)
+    covariance: CovarianceFault = field(default_factory=CovarianceFault)
+
+    def active(self) -> tuple[str, ...]:
+        """Names of the faults that are switched on."""
+        names = (f for f in type(self).__dataclass_fields__)
+        return tuple(n for n in names if getattr(self, n).start_s is not None)
+
+
+def _window(fault) -> tuple[float, float]:
+    """``(start, end)`` [s] of a fault (``(inf, inf)`` when off)."""
+    if fault.start_s is None:
+        return math.inf, math.inf
+    duration = getattr(fault, "duration_s", 0.0)
+    end = fault.start_s + duration if duration > 0 else math.inf
+    return float(fault.start_s), float(end)
+
+
+def check_faults(s) -> None:
+    """Combinations of a scenario's fields that make a fault impossible (called by
+    :class:`~quadnav.sim.scenarios.Scenario`); one-line errors naming the field."""
+    f = s.faults
+    duration = s.physics.duration_s
+    for name in f.active():
+        start, _ = _window(getattr(f, name))
+        if start >= duration:
+            raise ScenarioError(
+                f"faults.{name}.start_s",
+                f"{start:g} s is not before the end of the run (physics.duration_s = {duration:g})",
+            )
+    needs_imu = ("imu_bias", "imu_saturation")
+    for name in needs_imu:
+        if name in f.active() and not s.imu.enabled:
+            raise ScenarioError(
+                f"faults.{name}",
+                "needs an IMU part: set imu.preset to one of 'icm42688p', 'mpu6000', 'adis16495'",
+            )
+    if "wind_gust" in f.active():
+        d = s.drag
+        if not any(d.linear_N_per_mps) and not any(d.quadratic_N_per_mps2):
+            raise ScenarioError(
+                "faults.wind_gust",
+                "the airframe has no drag ([drag] is zero), so wind exerts no force on it; "
+                "set drag.linear_N_per_mps or drag.quadratic_N_per_mps2",
+            )
+    if "covariance" in f.active() and not (s.fused or s.estimator.enabled):
+        raise ScenarioError(
+            "faults.covariance",
+            "needs an estimator: set estimator.enabled = true or a fused estimator.strategy",
+        )
+
+
+def imu_ranges(s) -> tuple[float, float]:
+    """The clip of ``faults.imu_saturation``: (specific force [m/s^2], rate [rad/s])."""
+    sat = s.faults.imu_saturation
+    acc_g, gyro_dps = FULL_SCALE.get(s.imu.preset, (math.inf, math.inf))
+    if sat.accel_range_g is not None:
+        acc_g = sat.accel_range_g
+    if sat.gyro_range_dps is not None:
+        gyro_dps = sat.gyro_range_dps
+    return acc_g * G0, gyro_dps * DEG
+
+
+def fault_arrays(s) -> tuple[np.ndarray, np.ndarray]:
+    """The loop's view of the schedule: ``window (len(FAULT_KINDS), 2)`` [s] and
+    ``param (len(FAULT_KINDS), N_PARAMS)``."""
+    f = s.faults
+    window = np.full((len(FAULT_KINDS), 2), np.inf)
+    param = np.zeros((len(FAULT_KINDS), N_PARAMS))
+    for row, name in enumerate(FAULT_KINDS):
+        window[row] = _window(getattr(f, name))
+    param[F_GNSS_JUMP, 0:3] = f.gnss_jump.offset_m
+    param[F_IMU_SATURATION, 0:2] = imu_ranges(s)
+    param[F_GYRO_STUCK, 0] = AXES.index(f.gyro_stuck.axis)
+    param[F_MOTOR, 0] = f.motor.motor - 1
+    param[F_MOTOR, 1] = f.motor.efficiency
+    param[F_MOTOR, 2] = math.sqrt(f.motor.efficiency)  # speed factor of the same thrust
+    param[F_COVARIANCE, 0] = COVARIANCE_KINDS.index(f.covariance.kind)
+    return window, param
+
+
+def _rows(start: float, end: float, period: float, n: int) -> slice:
+    """Rows ``i`` of a sequence sampled every ``period`` whose time ``i * period`` is in
+    ``[start, end)`` (the loop's own ``t = k * dt`` comparison, up to rounding)."""
+    t = np.arange(n) * period
+    idx = np.flatnonzero((t >= start) & (t < end))
+    return slice(int(idx[0]), int(idx[-1]) + 1) if idx.size else slice(0, 0)
+
+
+def apply_to_inputs(
+    s, imu_err: np.ndarray, imu_period_s: float, wind: np.ndarray, physics_dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The faults drawn into sequences up front: the IMU bias step added to the IMU errors
+    ``(I, 6)`` (specific force [m/s^2], rate [rad/s]; body), the gust to the wind ``(W, 3)``
+    [m/s]. Returns new arrays (the inputs are not changed); a wind of one row (constant) is
+    expanded to one row per physics tick when a gust needs it."""
+    f = s.faults
+    if f.imu_bias.start_s is not None:
+        imu_err = imu_err.copy()
+        rows = _rows(*_window(f.imu_bias), imu_period_s, imu_err.shape[0])
+        imu_err[rows, 0:3] += np.asarray(f.imu_bias.accel_mps2, dtype=float)
+        imu_err[rows, 3:6] += np.asarray(f.imu_bias.gyro_dps, dtype=float) * DEG
+    if f.wind_gust.start_s is not None:
+        n = int(round(s.physics.duration_s / physics_dt_s)) + 1
+        wind = np.repeat(wind, n, axis=0) if wind.shape[0] == 1 else wind.copy()
+        rows = _rows(*_window(f.wind_gust), physics_dt_s, n)
+        wind[rows] += np.asarray(f.wind_gust.velocity_mps, dtype=float)
+    return imu_err, wind
+
+
+def wind_authority_mps(s) -> float:
+    """The steady horizontal wind [m/s] the vehicle can just hold station against: the drag
+    on its body x axis (``c1 v + c2 v^2``) equal to the horizontal force of full tilt,
+    ``m g tan(control.tilt_limit_deg)`` (the tilt of the airframe's drag axes is neglected).
+    ``inf`` without drag."""
+    c1 = float(s.drag.linear_N_per_mps[0])
+    c2 = float(s.drag.quadratic_N_per_mps2[0])
+    force = (
+        s.vehicle.mass_kg
+        * s.vehicle.gravity_mps2
+        * math.tan(math.radians(s.control.tilt_limit_deg))
+    )
+    if c2 > 0:
+        return (-c1 + math.sqrt(c1 * c1 + 4.0 * c2 * force)) / (2.0 * c2)
+    return force / c1 if c1 > 0 else math.inf
