@@ -126,10 +126,10 @@ class StopOnInterrupt:
                 data = r.recv(64)
             except OSError:
                 return
-            if not data or self._closing:
-                return
             if signal.SIGINT in data:
                 self.flag[1] = 1
+            if not data or self._closing:
+                return
 
     def __exit__(self, *exc) -> None:
         if self._sockets is None:
