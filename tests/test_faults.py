@@ -4,6 +4,7 @@ shipped scenario ends completed or with the right event (never an exception), wr
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import tomllib
@@ -18,7 +19,14 @@ from quadnav.campaigns.spec import campaign_from_dict
 from quadnav.navigation.fused import make_fusion_workspace
 from quadnav.navigation.paper_ukf import make_workspace
 from quadnav.sim import stages
-from quadnav.sim.faults import DEG, FULL_SCALE, G0, fault_arrays, wind_authority_mps
+from quadnav.sim.faults import (
+    DEG,
+    FULL_SCALE,
+    G0,
+    FaultParams,
+    fault_arrays,
+    wind_authority_mps,
+)
 from quadnav.sim.loop import make_buffers, prepare, run_prepared
 from quadnav.sim.scenarios import load_scenario, scenario_from_dict
 
@@ -327,3 +335,10 @@ def test_imu_saturation_clips_and_a_stuck_axis_holds_in_the_sensor_stage():
         prepare(load_scenario("urban-delivery", {**URBAN, **FUSED,
                 "faults.imu_saturation.start_s": 1.0}), 0).inputs.fault_param[2, 0], 16.0 * G0
     )  # fmt: skip
+
+
+def test_every_fault_field_is_named_in_its_docstring():
+    for f in dataclasses.fields(FaultParams):
+        cls = f.default_factory
+        for sub in dataclasses.fields(cls):
+            assert sub.name in (cls.__doc__ or ""), f"{cls.__name__}.{sub.name}"

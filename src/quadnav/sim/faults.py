@@ -199,8 +199,9 @@ class WindGust:
 @dataclass(frozen=True)
 class CovarianceFault:
     """The estimator's covariance is corrupted once, at its first step at or after
-    ``start_s``: ``"negative_diagonal"`` negates every diagonal element (the matrix is then
-    negative definite), ``"nan"`` writes NaN into its first diagonal element. The filter must
+    ``start_s``, as ``kind`` says: ``"negative_diagonal"`` negates every diagonal element
+    (the matrix is then negative definite), ``"nan"`` writes NaN into its first diagonal
+    element. The filter must
     detect it (its Cholesky factorisation fails) and repair the matrix with a
     ``covariance_repaired`` event, or end the run with ``estimator_diverged``; it must never
     raise. Needs an estimator (``estimator.enabled`` or a fused strategy)."""
@@ -215,7 +216,28 @@ class CovarianceFault:
 
 @dataclass(frozen=True)
 class FaultParams:
-    """The scenario's fault schedule; every fault is off unless its ``start_s`` is given."""
+    """The scenario's fault schedule (``docs/faults.md``); every fault is off unless its
+    ``start_s`` is given.
+
+    Parameters
+    ----------
+    gnss_freeze : GNSSFreeze
+        The receiver repeats its last solution.
+    gnss_jump : GNSSJump
+        A step in the reported position [m, world].
+    imu_bias : IMUBias
+        A bias step of the IMU part [m/s^2, deg/s, body].
+    imu_saturation : IMUSaturation
+        The IMU part clips at a range [g, deg/s].
+    gyro_stuck : GyroStuck
+        One gyroscope axis repeats its last reading.
+    motor : MotorFault
+        A motor at a fraction of its thrust, or lost.
+    wind_gust : WindGust
+        Extra wind [m/s, world], e.g. above the vehicle's authority.
+    covariance : CovarianceFault
+        The estimator's covariance corrupted once (negative definite or NaN).
+    """
 
     gnss_freeze: GNSSFreeze = field(default_factory=GNSSFreeze)
     gnss_jump: GNSSJump = field(default_factory=GNSSJump)
