@@ -21,6 +21,7 @@ from quadnav.navigation.paper_ukf import make_workspace
 from quadnav.sim import stages
 from quadnav.sim.faults import (
     DEG,
+    FAULT_KINDS,
     FULL_SCALE,
     G0,
     FaultParams,
@@ -299,8 +300,20 @@ def test_imu_faults_on_the_fused_filter_end_with_a_flight_event(tmp_path, fault)
 
 
 @numba.njit(cache=False)
+def _sense(k, rc, vp, air, imu_err, fw, fp, veh, sen):
+    """One IMU sample, the faults read off the schedule as the loop does."""
+    t = k * rc.dt
+    saturated = fw[2, 0] <= t < fw[2, 1]
+    stuck = fw[3, 0] <= t < fw[3, 1]
+    stages.sense_imu(
+        k, rc, vp, air, imu_err, saturated, fp[2, 0], fp[2, 1], stuck, int(fp[3, 0]), veh[0],
+        sen[0],
+    )  # fmt: skip
+
+
 def _imu_sample(k, rc, vp, air, imu_err, fw, fp, veh, sen):
-    stages.sense_imu(k, rc, vp, air, imu_err, fw, fp, veh[0], sen[0])
+    assert FAULT_KINDS[2] == "imu_saturation" and FAULT_KINDS[3] == "gyro_stuck"
+    _sense(k, rc, vp, air, imu_err, fw, fp, veh, sen)
 
 
 @pytest.mark.slow

@@ -50,7 +50,16 @@ from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
 from ..vehicle.wind import wind_sequence
-from .faults import F_GNSS_FREEZE, F_GNSS_JUMP, apply_to_inputs, fault_arrays
+from .faults import (
+    F_COVARIANCE,
+    F_GNSS_FREEZE,
+    F_GNSS_JUMP,
+    F_GYRO_STUCK,
+    F_IMU_SATURATION,
+    F_MOTOR,
+    apply_to_inputs,
+    fault_arrays,
+)
 from .results import SimulationResult
 from .scenarios import RATED_SECTIONS, Scenario, load_scenario
 from .stages import (
@@ -78,13 +87,13 @@ from .stages import (
     end_run,
     estimate_fused,
     estimate_raw,
-    fault_on,
     gnss_fix_geometry,
     gnss_fix_simple,
     integrate,
     log_row,
     make_buffers,
     make_states,
+    motor_fault,
     paper_ukf_step,
     select_mode_paper,
     sense_gyro,
@@ -133,7 +142,18 @@ def _make_kernel(FUSED: bool):
         event.
         """
         veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
+        # The fault schedule as scalars: a stage taking an array argument pays a reference
+        # count per call, which at every tick costs more than the checks themselves.
         fw, fp = inp.fault_window, inp.fault_param
+        freeze0, freeze1 = fw[F_GNSS_FREEZE, 0], fw[F_GNSS_FREEZE, 1]
+        jump0, jump1 = fw[F_GNSS_JUMP, 0], fw[F_GNSS_JUMP, 1]
+        sat0, sat1 = fw[F_IMU_SATURATION, 0], fw[F_IMU_SATURATION, 1]
+        sat_f, sat_w = fp[F_IMU_SATURATION, 0], fp[F_IMU_SATURATION, 1]
+        stuck0, stuck1 = fw[F_GYRO_STUCK, 0], fw[F_GYRO_STUCK, 1]
+        stuck_ax = int(fp[F_GYRO_STUCK, 0])
+        motor0, motor1 = fw[F_MOTOR, 0], fw[F_MOTOR, 1]
+        motor_m, motor_eff, motor_speed = int(fp[F_MOTOR, 0]), fp[F_MOTOR, 1], fp[F_MOTOR, 2]
+        cov_start, cov_kind = fw[F_COVARIANCE, 0], fp[F_COVARIANCE, 0]
         n_log = 0
         n_wind = inp.wind.shape[0]
         stoppable = progress.shape[0] > 1
@@ -148,20 +168,25 @@ def _make_kernel(FUSED: bool):
             air = with_wind(air0, inp.wind[iw, 0], inp.wind[iw, 1], inp.wind[iw, 2])
             # 1. sense
             if rc.imu_enabled and due(ctl, C_IMU, k, rc.imu_div):
-                sense_imu(k, rc, vp, air, inp.imu_err, fw, fp, veh, sen)
+                saturated = sat0 <= t < sat1
+                stuck = stuck0 <= t < stuck1
+                sense_imu(
+                    k, rc, vp, air, inp.imu_err, saturated, sat_f, sat_w, stuck, stuck_ax, veh,
+                    sen,
+                )  # fmt: skip
             new_epoch = due(ctl, C_GPS, k, rc.gps_div)
             if new_epoch:
-                if fault_on(fw, F_GNSS_FREEZE, t):
+                if freeze0 <= t < freeze1:
                     sen.gps_fresh = True  # the receiver repeats its last output
                 else:
                     if rc.gnss_geometry:
                         gnss_fix_geometry(k, rc, gc, inp, veh, sen)
                     else:
                         gnss_fix_simple(k, rc, inp, veh, sen)
-                    if fault_on(fw, F_GNSS_JUMP, t):
+                    if jump0 <= t < jump1:
                         apply_gnss_jump(fp, sen)
             if due(ctl, C_GYRO, k, rc.gyro_div):
-                sense_gyro(k, rc, inp.gyro_noise, fw, fp, veh, sen)
+                sense_gyro(k, rc, inp.gyro_noise, stuck0 <= t < stuck1, stuck_ax, veh, sen)
             # 2. select mode
             if not FUSED and new_epoch:
                 select_mode_paper(t, rc, sen, nav, ev)
@@ -170,7 +195,7 @@ def _make_kernel(FUSED: bool):
             # 3. estimate
             if FUSED:
                 if due(ctl, C_FUS, k, rc.fus_div):
-                    estimate_fused(t, rc, fc, fws, veh, sen, nav, ev, fw, fp)
+                    estimate_fused(t, rc, fc, fws, veh, sen, nav, ev, cov_start, cov_kind)
             elif rc.ukf_enabled:
                 if due(ctl, C_EST, k, rc.est_div):
                     # Sliced: a record's array fields are typed with their shape, and the
@@ -178,12 +203,12 @@ def _make_kernel(FUSED: bool):
                     if begin_paper_ukf_step(uc, nav):
                         paper_ukf_step(
                             nav.xa[:], nav.Pa[:], t, rc, vp, air_model, uc, ws, sen, nav, ev,
-                            True, fw, fp,
+                            True, cov_start, cov_kind,
                         )  # fmt: skip
                     else:
                         paper_ukf_step(
                             nav.x[:], nav.P[:], t, rc, vp, air_model, uc, ws, sen, nav, ev,
-                            False, fw, fp,
+                            False, cov_start, cov_kind,
                         )  # fmt: skip
                     end_paper_ukf_step(t, veh, sen, nav, ev)
             else:
@@ -191,7 +216,9 @@ def _make_kernel(FUSED: bool):
             # 4. control, 5. actuate
             if due(ctl, C_CTRL, k, rc.ctrl_div) and ev.count[2] == 0:
                 control_step(t, rc, vp, mc, cc, inp.knot_t, inp.knot_p, nav, ctl, veh)
-            actuate(t, rc, vp, mc, fw, fp, veh)
+            actuate(rc, vp, mc, veh)
+            if motor0 <= t < motor1:
+                motor_fault(vp, motor_m, motor_eff, motor_speed, veh)
             # 6. log
             if due(ctl, C_LOG, k, rc.log_div) and n_log < buf.time.shape[0]:
                 log_row(buf, n_log, t, rc, veh, sen, nav, ctl)

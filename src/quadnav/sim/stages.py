@@ -70,13 +70,7 @@ from ..sensors.gnss import GNSSConsts, gnss_epoch
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, rk4_step, specific_force_body
 from ..vehicle.mixer import MotorConsts, forces_to_inputs, mix, rotor_sum
 from ..vehicle.motors import motor_lag_step
-from .faults import (
-    F_COVARIANCE,
-    F_GNSS_JUMP,
-    F_GYRO_STUCK,
-    F_IMU_SATURATION,
-    F_MOTOR,
-)
+from .faults import F_GNSS_JUMP
 from .results import EVENT_CODES
 
 # np.int64, not int: Numba types a global Python int as a literal, and a callee taking it
@@ -431,17 +425,12 @@ def _all_finite(x: np.ndarray) -> bool:
     return True
 
 
-@jit_inline
-def fault_on(fw: np.ndarray, f: int, t: float) -> bool:
-    """Fault row ``f`` of the schedule (:mod:`quadnav.sim.faults`) is active at ``t`` [s]."""
-    return fw[f, 0] <= t and t < fw[f, 1]
-
-
 @jit
-def inject_covariance_fault(P: np.ndarray, fp: np.ndarray, nav) -> None:
-    """``faults.covariance``: corrupt the live filter's covariance once, before its step."""
+def inject_covariance_fault(P: np.ndarray, kind: float, nav) -> None:
+    """``faults.covariance``: corrupt the live filter's covariance once, before its step
+    (``kind`` 0: negate the diagonal, 1: NaN; :data:`quadnav.sim.faults.COVARIANCE_KINDS`)."""
     nav.cov_fault_done = True
-    if fp[F_COVARIANCE, 0] == 0.0:  # negative_diagonal: negative definite
+    if kind == 0.0:  # negative_diagonal: negative definite
         for i in range(P.shape[0]):
             P[i, i] = -abs(P[i, i]) - 1e-12
     else:  # nan
@@ -455,22 +444,18 @@ def inject_covariance_fault(P: np.ndarray, fp: np.ndarray, nav) -> None:
 @jit_inline
 def sense_imu(
     k: int, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, imu_err: np.ndarray,
-    fw: np.ndarray, fp: np.ndarray, veh, sen,
+    saturated: bool, f_max: float, w_max: float, stuck: bool, ax: int, veh, sen,
 ) -> None:  # fmt: skip
     """IMU sample: true specific force and rate plus the part's errors; summed for the
     estimator period (when the IMU drives the estimator: always for the fused filters, for the
     paper's UKF when it feeds accelerometer mode) and for the dead-reckoning step.
 
-    Faults (``fw``, ``fp``: the schedule's arrays): ``imu_saturation`` clips each axis of the
-    reading [m/s^2, rad/s]; ``gyro_stuck`` repeats the previous rate on its body axis."""
+    Faults (the loop reads them off the schedule; scalars, since an array argument costs a
+    reference count per call): ``saturated`` clips each axis of the reading to ``f_max``
+    [m/s^2] and ``w_max`` [rad/s] (``faults.imu_saturation``); ``stuck`` repeats the previous
+    rate on body axis ``ax`` (``faults.gyro_stuck``)."""
     i = k // rc.imu_div
-    t = k * rc.dt
-    stuck = fault_on(fw, F_GYRO_STUCK, t)
-    ax = 0
-    held = 0.0
-    if stuck:
-        ax = int(fp[F_GYRO_STUCK, 0])
-        held = sen.w_imu[ax]
+    held = sen.w_imu[ax]
     x = veh.x
     if veh.on_ground:
         # Resting on the ground: no acceleration, the ground carries the weight.
@@ -488,8 +473,7 @@ def sense_imu(
     for j in range(3):
         sen.f_imu[j] += imu_err[i, j]
         sen.w_imu[j] += imu_err[i, 3 + j]
-    if fault_on(fw, F_IMU_SATURATION, t):
-        f_max, w_max = fp[F_IMU_SATURATION, 0], fp[F_IMU_SATURATION, 1]
+    if saturated:
         for j in range(3):
             sen.f_imu[j] = min(max(sen.f_imu[j], -f_max), f_max)
             sen.w_imu[j] = min(max(sen.w_imu[j], -w_max), w_max)
@@ -572,13 +556,11 @@ def apply_gnss_jump(fp: np.ndarray, sen) -> None:
 
 @jit
 def sense_gyro(
-    k: int, rc: RunConsts, gyro_noise: np.ndarray, fw: np.ndarray, fp: np.ndarray, veh, sen
+    k: int, rc: RunConsts, gyro_noise: np.ndarray, stuck: bool, ax: int, veh, sen
 ) -> None:
-    """The paper's attitude sensor: Euler angles and rates with white noise. A stuck axis
-    (``faults.gyro_stuck``) repeats its previous angle and rate."""
+    """The paper's attitude sensor: Euler angles and rates with white noise. A ``stuck`` axis
+    ``ax`` (``faults.gyro_stuck``) repeats its previous angle and rate."""
     i = k // rc.gyro_div
-    stuck = fault_on(fw, F_GYRO_STUCK, k * rc.dt)
-    ax = int(fp[F_GYRO_STUCK, 0])
     att, rate = sen.gyro_att[ax], sen.gyro_rate[ax]
     for j in range(3):
         sen.gyro_att[j] = veh.x[3 + j] + gyro_noise[i, j]
@@ -669,12 +651,13 @@ def accelerometer_sample(
 @jit
 def paper_ukf_step(
     x, P, t: float, rc: RunConsts, vp: VehicleConsts, air_model: AeroConsts, uc: UKFConsts,
-    ws: UKFWorkspace, sen, nav, ev: EventLog, inertial: bool, fw: np.ndarray, fp: np.ndarray,
+    ws: UKFWorkspace, sen, nav, ev: EventLog, inertial: bool, cov_start: float, cov_kind: float,
 ) -> None:  # fmt: skip
     """The paper's UKF (eqs. 32-34) on ``(x, P)``: predict with the inputs sent since its last
     step, correct with the position of the active mode and the gyro's attitude.
 
-    ``faults.covariance`` (``fw``, ``fp``) corrupts ``P`` before the step it falls in; the
+    ``faults.covariance`` (from ``cov_start`` [s], ``cov_kind``) corrupts ``P`` before the
+    step it falls in; the
     prediction's Cholesky check then repairs it (``covariance_repaired``).
 
     ``(x, P)`` is the 12-state filter, or in accelerometer mode with the ``inertial``
@@ -684,8 +667,8 @@ def paper_ukf_step(
     why that is overconfident).
     """
     dt_est = rc.est_div * rc.dt
-    if not nav.cov_fault_done and t >= fw[F_COVARIANCE, 0]:
-        inject_covariance_fault(P, fp, nav)
+    if not nav.cov_fault_done and t >= cov_start:
+        inject_covariance_fault(P, cov_kind, nav)
     n_u = nav.n_u
     if n_u > 0:
         for j in range(4):
@@ -771,17 +754,17 @@ def end_paper_ukf_step(t: float, veh, sen, nav, ev: EventLog) -> None:
 @jit
 def estimate_fused(
     t: float, rc: RunConsts, fc: FusionConsts, fws: FusionWorkspace, veh,
-    sen, nav, ev: EventLog, fw: np.ndarray, fp: np.ndarray,
+    sen, nav, ev: EventLog, cov_start: float, cov_kind: float,
 ) -> None:  # fmt: skip
     """A fused GNSS/INS filter (``fused-ukf`` or ``fused-ekf``): predict with the period's mean
     IMU readings, correct with a fix that passes the gate, declare the position invalid after
-    the dead-reckoning time-out (failsafe). ``faults.covariance`` (``fw``, ``fp``) corrupts the
-    covariance before the step it falls in."""
+    the dead-reckoning time-out (failsafe). ``faults.covariance`` (from ``cov_start`` [s],
+    ``cov_kind``) corrupts the covariance before the step it falls in."""
     kind = FUSED_EKF if rc.strategy == STRATEGY_FUSED_EKF else FUSED_UKF
     dt_fus = rc.fus_div * rc.dt
     xf, Pf, mon = nav.xf, nav.Pf, nav.mon
-    if not nav.cov_fault_done and t >= fw[F_COVARIANCE, 0]:
-        inject_covariance_fault(Pf, fp, nav)
+    if not nav.cov_fault_done and t >= cov_start:
+        inject_covariance_fault(Pf, cov_kind, nav)
     st = 0
     was_valid = mon[MON_POS_VALID] > 0.5
     n = sen.n_sum
@@ -878,28 +861,27 @@ def control_step(
 
 
 @jit
-def actuate(
-    t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, fw: np.ndarray,
-    fp: np.ndarray, veh,
-) -> None:  # fmt: skip
-    """Motors follow their commands (first-order lag, or at once) and deliver U.
-
-    ``faults.motor``: the faulty rotor makes ``efficiency`` times its thrust and torque, i.e.
-    those of a sound rotor at ``sqrt(efficiency)`` times its speed (``veh.omega_eff``); a lost
-    one (efficiency 0) stops."""
+def actuate(rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, veh) -> None:
+    """Motors follow their commands (first-order lag, or at once) and deliver U."""
     if rc.motor_alpha > 0.0:
         motor_lag_step(veh.omega, veh.omega_cmd, rc.motor_alpha, mc, veh.omega)
         forces_to_inputs(veh.omega, vp, veh.u_del)
     else:
         copy_into(veh.omega, veh.omega_cmd)
         copy_into(veh.u_del, veh.u_mix)
-    if fault_on(fw, F_MOTOR, t):
-        m = int(fp[F_MOTOR, 0])
-        if fp[F_MOTOR, 1] == 0.0:
-            veh.omega[m] = 0.0
-        copy_into(veh.omega_eff, veh.omega)
-        veh.omega_eff[m] *= fp[F_MOTOR, 2]
-        forces_to_inputs(veh.omega_eff, vp, veh.u_del)
+    veh.rotor = rotor_sum(veh.omega)
+
+
+@jit
+def motor_fault(vp: VehicleConsts, m: int, efficiency: float, speed_factor: float, veh) -> None:
+    """``faults.motor``, after :func:`actuate`: rotor ``m`` (0-based) makes ``efficiency``
+    times its thrust and torque, those of a sound rotor at ``speed_factor = sqrt(efficiency)``
+    times its speed (``veh.omega_eff``); a lost one (efficiency 0) stops."""
+    if efficiency == 0.0:
+        veh.omega[m] = 0.0
+    copy_into(veh.omega_eff, veh.omega)
+    veh.omega_eff[m] *= speed_factor
+    forces_to_inputs(veh.omega_eff, vp, veh.u_del)
     veh.rotor = rotor_sum(veh.omega)
 
 
