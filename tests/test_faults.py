@@ -355,3 +355,33 @@ def test_every_fault_field_is_named_in_its_docstring():
         cls = f.default_factory
         for sub in dataclasses.fields(cls):
             assert sub.name in (cls.__doc__ or ""), f"{cls.__name__}.{sub.name}"
+
+
+@pytest.mark.slow
+def test_a_campaign_flies_a_fault_sweep(tmp_path):
+    from quadnav.campaigns.engine import run_campaign
+    from quadnav.campaigns.storage import read_runs
+
+    camp = campaign_from_dict(
+        {
+            "name": "motor-sweep",
+            "scenario": "fig7-gps",
+            "seeds_per_point": 1,
+            "metrics": ["end_reason", "rms_horizontal_tracking_error_m"],
+            "overrides": {"physics.duration_s": 15.0, "faults.motor.start_s": 8.0},
+            "grid": {"faults.motor.efficiency": [0.0, 1.0]},
+        }
+    )
+    run = run_campaign(camp, tmp_path / "c", workers=1, progress=False)
+    assert run.complete
+    table, complete = read_runs(tmp_path / "c")
+    assert complete
+    got = dict(
+        zip(
+            table.column("faults.motor.efficiency").to_pylist(),
+            table.column("end_reason").to_pylist(),
+            strict=True,
+        )
+    )
+    assert got[1.0] == "completed" and got[0.0] in {"loss_of_control", "crash"}
+    assert table.column("events_interrupted").to_pylist() == [0, 0]
