@@ -18,7 +18,7 @@ import quadnav
 from quadnav._jit import jit
 from quadnav.navigation.fused import make_fusion_workspace
 from quadnav.navigation.paper_ukf import make_workspace, nav_ukf_predict, nav_ukf_update
-from quadnav.sim.loop import make_buffers, prepare, run_prepared
+from quadnav.sim.loop import make_buffers, make_clock, prepare, run_prepared
 from quadnav.vehicle.dynamics import still_air
 
 
@@ -44,12 +44,10 @@ def bench_scenario(name: str, repeats: int) -> dict:
     total = best_of(lambda: quadnav.simulate(sc, seed=1), repeats)
     ws = make_workspace()
     fws = make_fusion_workspace()
-    progress = np.zeros(1, dtype=np.int64)
-
     pr = prepare(sc, 1)
 
     def kernel_only():
-        run_prepared(pr, make_buffers(pr.n_log), ws, fws, progress)
+        run_prepared(pr, make_buffers(pr.n_log), ws, fws, make_clock())
 
     kernel = best_of(kernel_only, repeats)
     ticks = pr.rc.n_ticks

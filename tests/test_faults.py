@@ -28,7 +28,7 @@ from quadnav.sim.faults import (
     fault_arrays,
     wind_authority_mps,
 )
-from quadnav.sim.loop import make_buffers, prepare, run_prepared
+from quadnav.sim.loop import CLOCK_STOP, make_buffers, make_clock, prepare, run_prepared
 from quadnav.sim.scenarios import load_scenario, scenario_from_dict
 
 FUSED = {"estimator.strategy": "fused-ukf"}
@@ -165,9 +165,10 @@ def test_the_stop_flag_ends_the_run_with_an_interrupted_event():
     sc = load_scenario("fig7-gps", {"physics.duration_s": 20.0})
     pr = prepare(sc, 0)
     buf = make_buffers(pr.n_log)
-    progress = np.array([0, 1], dtype=np.int64)
+    clock = make_clock()
+    clock[CLOCK_STOP] = 1
     n_log, n_ev, _, end, _, _ = run_prepared(
-        pr, buf, make_workspace(), make_fusion_workspace(), progress
+        pr, buf, make_workspace(), make_fusion_workspace(), clock
     )
     assert end == quadnav.sim.results.EVENT_CODES["interrupted"] and n_log == 0
     assert buf.ev_kind[n_ev - 1] == end and buf.ev_time[n_ev - 1] == 0.0

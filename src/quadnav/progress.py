@@ -24,9 +24,11 @@ class RunProgress:
     """Context manager showing ``label: 45% (t = 99/220 s)`` on stderr for runs over ``delay_s``."""
 
     def __init__(
-        self, label: str, n_ticks: int, duration_s: float, delay_s: float = 1.0, stream=None
-    ):
-        self.counter = np.zeros(2, dtype=np.int64)  # tick reached, stop flag
+        self, label: str, n_ticks: int, duration_s: float, delay_s: float = 1.0, stream=None,
+        counter: np.ndarray | None = None,
+    ):  # fmt: skip
+        # [0]: the tick reached, [1]: the stop flag (the loop's clock, or a fresh pair)
+        self.counter = counter if counter is not None else np.zeros(2, dtype=np.int64)
         self.label = label
         self.n_ticks = max(int(n_ticks), 1)
         self.duration_s = duration_s

@@ -26,7 +26,7 @@ import numpy as np
 from ..analysis.metrics import POST_DENIAL_WINDOW_S, distance_to_polyline, outage_windows
 from ..navigation.fused import make_fusion_workspace
 from ..navigation.paper_ukf import make_workspace
-from ..sim.loop import make_buffers, prepare, run_prepared, simulate
+from ..sim.loop import make_buffers, make_clock, prepare, run_prepared, simulate
 from ..sim.results import EVENT_CODES, SimulationResult
 from ..sim.scenarios import Scenario
 from .spec import escape_column
@@ -129,7 +129,7 @@ def fly_row(scenario: Scenario, seed: int, metrics, thresholds_m) -> dict[str, A
     if s.n_log != pr.n_log:
         s.buf, s.n_log = make_buffers(pr.n_log), pr.n_log
         s.ws, s.fws = make_workspace(), make_fusion_workspace()
-    out = run_prepared(pr, s.buf, s.ws, s.fws, np.zeros(1, dtype=np.int64))
+    out = run_prepared(pr, s.buf, s.ws, s.fws, make_clock())
     res = SimulationResult.from_buffers(scenario, seed, s.buf, *out, copy=False)
     return run_row(res, metrics, thresholds_m)
 

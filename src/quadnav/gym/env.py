@@ -6,10 +6,11 @@ describes it for users. In short:
 * **Action** (``Box(-1, 1, (4,))``): the velocity set-point, east, north and up, scaled by
   ``max_speed_mps`` (horizontal) and ``max_climb_mps`` (vertical), and the yaw rate, scaled
   by ``max_yaw_rate_dps``. Underneath, the scenario's PI-D position and attitude loops follow
-  a reference that moves at that velocity (:func:`~quadnav.gym.kernel.
-  agent_control_step`), at the scenario's control rate. Each step holds the action for
-  ``1 / action_rate_hz`` seconds of flight, run by one call of a compiled function over the
-  physics ticks (:mod:`quadnav.gym.kernel`).
+  a reference that moves at that velocity (:func:`~quadnav.sim.stages.agent_reference`), at
+  the scenario's control rate. Each step holds the action for ``1 / action_rate_hz`` seconds
+  of flight, run by one call of the simulation's own compiled loop over those physics ticks
+  (:func:`quadnav.sim.loop.kernel_for`; the same function :func:`quadnav.simulate` calls once
+  for the whole flight).
 * **Observation** (``Box(float32, (29,))``, layout :data:`OBS_NAMES`): what the flight
   computer knows -- the navigation estimate (position, velocity, attitude, rates), the
   mission's reference relative to the estimate and its velocity, the navigation mode, the
@@ -39,12 +40,11 @@ from ..navigation.fused import make_fusion_workspace
 from ..navigation.modes import MODE_NAMES
 from ..navigation.paper_ukf import make_workspace
 from ..sim.budget import check_memory
-from ..sim.loop import prepare
+from ..sim.loop import CLOCK_DONE, CLOCK_LOGGED, CLOCK_TICK, kernel_for, make_clock, prepare
 from ..sim.results import EVENT_NAMES, SimulationResult
 from ..sim.scenarios import Scenario, load_scenario
 from ..sim.stages import STRATEGY_PAPER, make_buffers, make_states
 from ..validation import ScenarioError
-from .kernel import CLOCK_DONE, CLOCK_LOGGED, CLOCK_TICK, step_kernel_for
 
 #: The observation's entries, in order (units in the names; positions and velocities in the
 #: world frame, x east, y north, z up; attitude as ZYX Euler angles, see quadnav.frames).
@@ -162,7 +162,10 @@ class GNSSDeniedEnv(gym.Env):
         buf = make_buffers(pr.n_log)
         st = make_states(pr.rc, pr.inputs, buf)
         if not self.autopilot:  # the reference starts where the vehicle stands
-            st.ctrl[0]["ref"][0:3] = pr.inputs.x0[0:3]
+            ctl = st.ctrl[0]
+            ctl["ref"][0:3] = pr.inputs.x0[0:3]
+            ctl["agent"] = True
+            ctl["max_lead_m"] = self.max_lead_m
         self._run = _Run(
             seed=sim_seed,
             pr=pr,
@@ -170,9 +173,8 @@ class GNSSDeniedEnv(gym.Env):
             st=st,
             ws=make_workspace(),
             fws=make_fusion_workspace(),
-            clock=np.zeros(3, dtype=np.int64),
-            cmd=np.zeros(4),
-            kernel=step_kernel_for(pr.rc.strategy != STRATEGY_PAPER),
+            clock=make_clock(),
+            kernel=kernel_for(pr.rc.strategy != STRATEGY_PAPER),
         )
         return self._observation(), self._info()
 
@@ -183,7 +185,7 @@ class GNSSDeniedEnv(gym.Env):
         if r.clock[CLOCK_DONE]:
             raise RuntimeError("the episode is over: call reset()")
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(4), -1.0, 1.0)
-        r.cmd[:] = np.nan_to_num(a) * self.scale
+        r.st.ctrl[0]["cmd"][:] = np.nan_to_num(a) * self.scale
         pr, st = r.pr, r.st
         n = self.ticks_per_step
         if r.clock[CLOCK_TICK] + n == pr.rc.n_ticks:
@@ -191,7 +193,7 @@ class GNSSDeniedEnv(gym.Env):
         ran = r.kernel(
             pr.rc, pr.vp, pr.mc, pr.cc, pr.uc, pr.ac, pr.gc, pr.fc, pr.air, pr.air_model,
             r.ws, r.fws, pr.inputs, r.buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events,
-            r.clock, n, r.cmd, self.max_lead_m, not self.autopilot,
+            r.clock, n,
         )  # fmt: skip
         dt = min(ran, self.ticks_per_step) * pr.rc.dt
         reward = -min(self._distance(), self.distance_cap_m) * dt
@@ -308,7 +310,7 @@ class GNSSDeniedEnv(gym.Env):
 class _Run:
     """The state of one episode (prepared inputs, state bundles, log, clock)."""
 
-    __slots__ = ("seed", "pr", "buf", "st", "ws", "fws", "clock", "cmd", "kernel")
+    __slots__ = ("seed", "pr", "buf", "st", "ws", "fws", "clock", "kernel")
 
     def __init__(self, **kw) -> None:
         for k, v in kw.items():

@@ -111,7 +111,7 @@ from .tuning import (
 #: earlier streams (and every run flown before a stream was added) keep their numbers.
 STREAMS = ("gps", "gyro", "accelerometer", "imu", "gnss", "wind", "alignment")
 
-__all__ = ["LogBuffers", "make_buffers", "prepare", "run_prepared", "simulate"]
+__all__ = ["LogBuffers", "make_buffers", "make_clock", "prepare", "run_prepared", "simulate"]
 
 
 def _make_kernel(FUSED: bool):
@@ -131,19 +131,24 @@ def _make_kernel(FUSED: bool):
         ac: AccelConsts, gc: GNSSConsts, fc: FusionConsts, air0: AeroConsts,
         air_model: AeroConsts, ws: UKFWorkspace, fws: FusionWorkspace, inp: RunInputs,
         buf: LogBuffers, vehicle: np.ndarray, sensors: np.ndarray, navigation: np.ndarray,
-        control: np.ndarray, ev: EventLog, progress: np.ndarray,
+        control: np.ndarray, ev: EventLog, clock: np.ndarray, n_steps: int,
     ) -> int:  # fmt: skip
-        """Fly one run; returns the number of rows logged. The end code is ``ev.count[2]`` (0 when
-        the run reached its duration, otherwise the event that ended it).
+        """Fly up to ``n_steps`` ticks from tick ``clock[CLOCK_TICK]``; returns the ticks run.
+
+        :func:`simulate` runs the whole flight in one call; the Gymnasium environment
+        (:mod:`quadnav.gym`) runs it a step at a time, the state bundles carrying over between
+        calls. ``clock`` (:func:`make_clock`) also holds the rows logged (``CLOCK_LOGGED``), 1
+        in ``CLOCK_DONE`` once the run is over, at its duration or at the event that ended it
+        (``ev.count[2]``, 0 for none), and the tick reached every 4096 ticks
+        (``CLOCK_PROGRESS``); a non-zero ``CLOCK_STOP`` (set from another thread, e.g. on
+        Ctrl-C) stops the run there with an ``interrupted`` event.
 
         ``air0`` holds the airframe's drag (the wind comes from ``inp.wind`` each tick),
         ``air_model`` is the estimator's model of the air (drag, no wind).
-
-        ``progress[0]`` receives the tick reached every 4096 ticks; a non-zero ``progress[1]``
-        (set from another thread, e.g. on Ctrl-C) stops the run there with an ``interrupted``
-        event.
         """
         veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
+        if clock[CLOCK_DONE] != 0:
+            return 0
         # The fault schedule as scalars: a stage taking an array argument pays a reference
         # count per call, which at every tick costs more than the checks themselves.
         fw, fp = inp.fault_window, inp.fault_param
@@ -156,14 +161,15 @@ def _make_kernel(FUSED: bool):
         motor0, motor1 = fw[F_MOTOR, 0], fw[F_MOTOR, 1]
         motor_m, motor_eff, motor_speed = int(fp[F_MOTOR, 0]), fp[F_MOTOR, 1], fp[F_MOTOR, 2]
         cov_start, cov_kind = fw[F_COVARIANCE, 0], fp[F_COVARIANCE, 0]
-        n_log = 0
+        n_log = clock[CLOCK_LOGGED]
         n_wind = inp.wind.shape[0]
-        stoppable = progress.shape[0] > 1
-        for k in range(rc.n_ticks + 1):
+        k0 = clock[CLOCK_TICK]
+        k = k0
+        for k in range(k0, min(k0 + n_steps, rc.n_ticks + 1)):
             t = k * rc.dt
             if k & 4095 == 0:
-                progress[0] = k
-                if stoppable and progress[1] != 0:
+                clock[CLOCK_PROGRESS] = k
+                if clock[CLOCK_STOP] != 0:
                     end_run(ev, EV_INTERRUPTED, t, 0.0)
                     break
             iw = min(k, n_wind - 1)  # scalars, not a row view: a view costs a reference count
@@ -226,6 +232,7 @@ def _make_kernel(FUSED: bool):
                 log_row(buf, n_log, t, rc, veh, sen, nav, ctl)
                 n_log += 1
             if k == rc.n_ticks or ev.count[2] != 0:
+                clock[CLOCK_DONE] = 1
                 break
             # 7. integrate
             code, value = integrate(rc, vp, air, inp.obstacles, inp.x0, veh, nav)
@@ -235,15 +242,30 @@ def _make_kernel(FUSED: bool):
                 if n_log < buf.time.shape[0]:
                     log_row(buf, n_log, t + rc.dt, rc, veh, sen, nav, ctl)
                     n_log += 1
+                clock[CLOCK_DONE] = 1
                 break
-        if ev.count[2] != EV_INTERRUPTED:
-            progress[0] = rc.n_ticks
-        return n_log
+        if ev.count[2] == EV_INTERRUPTED:
+            clock[CLOCK_DONE] = 1
+        elif clock[CLOCK_DONE] != 0:
+            clock[CLOCK_PROGRESS] = rc.n_ticks
+        ran = k - k0 + 1 if n_steps > 0 else 0
+        clock[CLOCK_TICK] = k0 + ran
+        clock[CLOCK_LOGGED] = n_log
+        return ran
 
     return run_kernel
 
 
 _KERNELS: dict = {}
+
+#: Slots of the ``clock`` the loop shares with its caller (int64): the tick reached, for the
+#: progress line; a stop request; the next tick to run; the rows logged; 1 once the run is over.
+CLOCK_PROGRESS, CLOCK_STOP, CLOCK_TICK, CLOCK_LOGGED, CLOCK_DONE = range(5)
+
+
+def make_clock() -> np.ndarray:
+    """A fresh ``clock`` for :func:`run_kernel <kernel_for>`: tick 0, nothing logged."""
+    return np.zeros(5, dtype=np.int64)
 
 
 def kernel_for(fused: bool):
@@ -406,16 +428,17 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
 
 
 def run_prepared(
-    pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, progress: np.ndarray
+    pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
 ) -> tuple:
-    """Fly a prepared run into ``buf``: the one place the kernel is called.
+    """Fly a prepared run into ``buf`` in one call of the kernel (``clock``: from
+    :func:`make_clock`, which a progress line or a stop request may watch).
 
     Returns ``(n_logged, n_events_stored, n_events_happened, end_code, saturated_steps,
     control_steps)``.
     """
     st = make_states(pr.rc, pr.inputs, buf)
     run_kernel = kernel_for(pr.rc.strategy != STRATEGY_PAPER)
-    n_log = run_kernel(
+    run_kernel(
         pr.rc,
         pr.vp,
         pr.mc,
@@ -435,8 +458,10 @@ def run_prepared(
         st.nav,
         st.ctrl,
         st.events,
-        progress,
+        clock,
+        pr.rc.n_ticks + 1,
     )
+    n_log = int(clock[CLOCK_LOGGED])
     ctl = st.ctrl[0]
     n_ev, n_happened, end_code = (int(c) for c in st.events.count)
     return n_log, n_ev, n_happened, end_code, int(ctl["steps_saturated"]), int(ctl["steps"])
@@ -470,9 +495,10 @@ def simulate(
     pr = prepare(scenario, seed)
     buf = make_buffers(pr.n_log)
     label = progress if isinstance(progress, str) else scenario.name
-    watcher = RunProgress(label, pr.rc.n_ticks, scenario.physics.duration_s)
+    clock = make_clock()
+    watcher = RunProgress(label, pr.rc.n_ticks, scenario.physics.duration_s, counter=clock)
     # Ctrl-C stops the compiled loop at its next progress check (an "interrupted" event); Python
     # then raises KeyboardInterrupt as usual.
-    with StopOnInterrupt(watcher.counter), watcher if progress else contextlib.nullcontext():
-        out = run_prepared(pr, buf, make_workspace(), make_fusion_workspace(), watcher.counter)
+    with StopOnInterrupt(clock), watcher if progress else contextlib.nullcontext():
+        out = run_prepared(pr, buf, make_workspace(), make_fusion_workspace(), clock)
     return SimulationResult.from_buffers(scenario, seed, buf, *out)

@@ -29,7 +29,7 @@ import numpy as np
 from .._jit import jit, jit_inline
 from ..control.pid import ControlConsts, controller_update
 from ..control.reference import reference_at
-from ..frames import N_STATE, rotation_body_to_world
+from ..frames import N_STATE, rotation_body_to_world, wrap_angle
 from ..navigation.consistency import nees3
 from ..navigation.fused import (
     FUSED_EKF,
@@ -309,6 +309,10 @@ CTRL_STATE = np.dtype(
         ("steps", _I),  # control steps
         ("steps_saturated", _I),  # of which a motor sat on a limit
         ("next", _I, 8),  # next tick of each multi-rate part (C_IMU ... C_LOG)
+        # An agent's velocity set-point in place of the path (the Gymnasium environment):
+        ("agent", _B),  # True: the reference follows cmd
+        ("cmd", _F, 4),  # east, north, up [m/s] (world), yaw rate [rad/s]
+        ("max_lead_m", _F),  # how far the reference may lead the estimate, per axis [m]
     ],
     align=True,
 )
@@ -839,12 +843,31 @@ def estimate_raw(sen, nav) -> None:
 
 
 @jit
+def agent_reference(dt_ctrl: float, nav, ctl) -> None:
+    """The reference moved by an agent's velocity set-point ``ctl.cmd`` over one control
+    period: east, north, up [m/s, world] and yaw rate [rad/s].
+
+    The position reference advances by ``cmd * dt`` but stays within ``ctl.max_lead_m`` of the
+    *estimated* position on each axis (so it does not run away from a vehicle that cannot keep
+    up) and above the ground; the yaw reference advances by the yaw rate.
+    """
+    ref, lim = ctl.ref, ctl.max_lead_m
+    for j in range(3):
+        lead = ref[j] + ctl.cmd[j] * dt_ctrl - nav.nav[j]
+        ref[j] = nav.nav[j] + min(lim, max(-lim, lead))
+    if ref[2] < 0.0:
+        ref[2] = 0.0
+    ref[3] = wrap_angle(ref[3] + ctl.cmd[3] * dt_ctrl)
+
+
+@jit
 def control_step(
     t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: ControlConsts,
     knot_t: np.ndarray, knot_p: np.ndarray, nav, ctl, veh,
 ) -> None:  # fmt: skip
-    """PI-D control (eqs. 22-31) toward the path, or the failsafe's hold point, then the mixer
-    (eq. 16) turns U into motor speeds within their limits."""
+    """PI-D control (eqs. 22-31) toward the path (or an agent's set-point, ``ctl.agent``), or
+    the failsafe's hold point, then the mixer (eq. 16) turns U into motor speeds within their
+    limits."""
     ref = ctl.ref
     if nav.mode == MODE_FAILSAFE:
         # No trustworthy position: hold where the estimate last was, and descend.
@@ -853,6 +876,8 @@ def control_step(
         ref[2] = nav.hold[2]
         if rc.failsafe_descend:
             ref[2] = max(0.0, nav.hold[2] - rc.failsafe_descent_mps * (t - nav.t_failsafe))
+    elif ctl.agent:
+        agent_reference(rc.ctrl_div * rc.dt, nav, ctl)
     else:
         ctl.hint = reference_at(t, knot_t, knot_p, ctl.hint, ref[0:3])
     dt_ctrl = rc.ctrl_div * rc.dt
