@@ -162,6 +162,14 @@ def test_compare_writes_a_table_for_each_strategy(tmp_path, capsys):
     assert [r["strategy"] for r in rows] == ["paper-switching", "fused-ekf"]
     assert all(r["estimator_us_per_step"] > 0 for r in rows)
     assert (out / "compare.csv").read_text().splitlines()[0].startswith("strategy,runs,")
+    # The summary and the per-flight table hold only what the seeds decide; the wall-clock
+    # cost has a table of its own.
+    summary, flights, timing = text.split("\n## ")
+    assert "estimator_us_per_step" not in summary + flights and "estimator_us_per_step" in timing
+    flight_rows = [line for line in flights.splitlines() if line.startswith("| ")][1:]
+    assert len(flight_rows) == 4 and "| fused-ekf | 1 |" in flights
+    seeds_csv = (out / "compare-seeds.csv").read_text().splitlines()
+    assert seeds_csv[0].startswith("strategy,seed,end_reason,") and len(seeds_csv) == 5
 
 
 def test_compare_rejects_an_unknown_strategy(capsys, tmp_path):

@@ -46,8 +46,21 @@ COLUMNS = (
     "time_in_accelerometer_mode_s",
     "time_in_failsafe_s",
     "gnss_rejections",
-    "estimator_us_per_step",
 )
+#: Columns of the per-seed table: what each flight did (deterministic, like the summary).
+SEED_COLUMNS = (
+    "strategy",
+    "seed",
+    "end_reason",
+    "rms_horizontal_tracking_error_m",
+    "max_path_deviation_m",
+    "position_error_end_of_outage_m",
+    "time_in_failsafe_s",
+    "gnss_rejections",
+)
+#: The one wall-clock figure, kept apart: it depends on the machine and its load, where every
+#: other column is the same for the same seeds on any machine.
+TIMING_COLUMNS = ("strategy", "estimator_us_per_step")
 
 
 @jit
@@ -168,13 +181,17 @@ def compare(
             overrides["imu.preset"] = "icm42688p"
             note = "imu.preset = icm42688p (the scenario has no IMU)"
         sc = scenario.with_overrides(overrides)
-        ms, rejections, failsafe = [], [], []
+        ms, rejections, failsafe, per_seed = [], [], [], []
         for seed in seeds:
             res = simulate(sc, seed=seed)
             m = res.metrics()
             ms.append(m)
             rejections.append(sum(e.kind == "gnss_rejected" for e in res.events))
             failsafe.append(float(np.count_nonzero(res.mode == 2)) / sc.log.rate_hz)
+            per_seed.append(
+                {"strategy": strategy, "seed": seed, **{c: m[c] for c in SEED_COLUMNS[2:6]},
+                 "time_in_failsafe_s": failsafe[-1], "gnss_rejections": rejections[-1]}
+            )  # fmt: skip
             if on_run:
                 on_run(strategy, seed, res)
             if progress:
@@ -201,20 +218,41 @@ def compare(
                 "estimator_us_per_step": estimator_step_cost_us(sc, strategy),
                 "end_reasons": sorted({m["end_reason"] for m in ms}),
                 "note": note,
+                "per_seed": per_seed,
             }
         )
     return rows
 
 
-def markdown_table(rows: list[dict[str, Any]]) -> str:
-    """The rows as a Markdown table (the ``COLUMNS``), numbers to three significant figures."""
+def markdown_table(rows: list[dict[str, Any]], columns: tuple[str, ...] = COLUMNS) -> str:
+    """The rows as a Markdown table of ``columns``, numbers to three significant figures."""
 
     def cell(v: Any) -> str:
         if isinstance(v, float):
             return "–" if math.isnan(v) else f"{v:.3g}"
         return str(v)
 
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for r in rows:
-        lines.append("| " + " | ".join(cell(r[c]) for c in COLUMNS) + " |")
+        lines.append("| " + " | ".join(cell(r[c]) for c in columns) + " |")
     return "\n".join(lines) + "\n"
+
+
+def seed_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every flight of a comparison, strategy by strategy (the ``SEED_COLUMNS``)."""
+    return [run for r in rows for run in r["per_seed"]]
+
+
+def markdown_report(name: str, seeds: tuple[int, ...], rows: list[dict[str, Any]]) -> str:
+    """``compare.md``: the summary over the seeds, every flight, and apart from both the
+    wall-clock cost of an estimator period."""
+    return (
+        f"# {name}: strategies on seeds {seeds[0]}..{seeds[-1]}\n\n"
+        "Means over the seeds (`max_path_deviation_m`: the worst flight). The same seeds give "
+        "the same numbers on any machine.\n\n" + markdown_table(rows)
+        + "\n## Every flight\n\n" + markdown_table(seed_rows(rows), SEED_COLUMNS)
+        + "\n## Cost of one estimator period\n\n"
+        "CPU time on this machine (best of five compiled loops of 3,000 periods at a noisy "
+        "hover): it depends on the machine and its load, unlike everything above.\n\n"
+        + markdown_table(rows, TIMING_COLUMNS)
+    )  # fmt: skip

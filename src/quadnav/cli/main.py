@@ -323,7 +323,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     import csv
 
-    from ..analysis.compare import COLUMNS, compare, markdown_table
+    from ..analysis.compare import (
+        COLUMNS,
+        SEED_COLUMNS,
+        compare,
+        markdown_report,
+        markdown_table,
+        seed_rows,
+    )
 
     sc = _scenario(args)
     strategies = _strategies(args) or list(STRATEGY_NAMES)
@@ -333,15 +340,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     with _staged(args, "compare") as tmp:
         rows = compare(sc, tuple(strategies), seeds, progress=tick, on_run=keep_trace(traces))
         table = markdown_table(rows)
-        (tmp / "compare.md").write_text(
-            f"# {sc.name}: strategies on seeds {seeds[0]}..{seeds[-1]}\n\n" + table,
-            encoding="utf-8",
-        )
-        with (tmp / "compare.csv").open("w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(COLUMNS)
-            for r in rows:
-                w.writerow([r[c] for c in COLUMNS])
+        (tmp / "compare.md").write_text(markdown_report(sc.name, seeds, rows), encoding="utf-8")
+        for name, columns, table_rows in (
+            ("compare.csv", COLUMNS, rows),
+            ("compare-seeds.csv", SEED_COLUMNS, seed_rows(rows)),
+        ):
+            with (tmp / name).open("w", newline="", encoding="utf-8") as fh:
+                w = csv.writer(fh)
+                w.writerow(columns)
+                for r in table_rows:
+                    w.writerow([r[c] for c in columns])
         _write_json(tmp / "compare.json", {"scenario": sc.name, "seeds": list(seeds), "rows": rows})
         page = write_compare_report(sc.name, traces, rows, COLUMNS, tmp / "compare.html")
     print(table, end="")
@@ -349,7 +357,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if r["note"]:
             print(f"note: {r['strategy']}: {r['note']}")
     print(
-        f"wrote {args.out}/compare.md, compare.csv, compare.json"
+        f"wrote {args.out}/compare.md, compare.csv, compare-seeds.csv, compare.json"
         + (", compare.html" if page else "")
     )
     return 0
@@ -545,7 +553,7 @@ def _add_compare(sub) -> None:
         "fly a scenario with each estimation strategy, same seeds",
         "Fly one scenario with each estimation strategy (estimator.strategy) on the same "
         "seeds -- the same sensor noise, sky and wind -- and write compare.md, compare.csv, "
-        "compare.json and compare.html into --out.",
+        "compare-seeds.csv (every flight), compare.json and compare.html into --out.",
     )
     s.add_argument("scenario", help=SCENARIO_HELP)
     add_out(s, "output folder")
