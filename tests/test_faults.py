@@ -21,7 +21,6 @@ from quadnav.navigation.paper_ukf import make_workspace
 from quadnav.sim import stages
 from quadnav.sim.faults import (
     DEG,
-    FAULT_KINDS,
     FULL_SCALE,
     G0,
     FaultParams,
@@ -301,20 +300,9 @@ def test_imu_faults_on_the_fused_filter_end_with_a_flight_event(tmp_path, fault)
 
 
 @numba.njit(cache=False)
-def _sense(k, rc, vp, air, imu_err, fw, fp, veh, sen):
-    """One IMU sample, the faults read off the schedule as the loop does."""
-    t = k * rc.dt
-    saturated = fw[2, 0] <= t < fw[2, 1]
-    stuck = fw[3, 0] <= t < fw[3, 1]
-    stages.sense_imu(
-        k, rc, vp, air, imu_err, saturated, fp[2, 0], fp[2, 1], stuck, int(fp[3, 0]), veh[0],
-        sen[0],
-    )  # fmt: skip
-
-
-def _imu_sample(k, rc, vp, air, imu_err, fw, fp, veh, sen):
-    assert FAULT_KINDS[2] == "imu_saturation" and FAULT_KINDS[3] == "gyro_stuck"
-    _sense(k, rc, vp, air, imu_err, fw, fp, veh, sen)
+def _imu_sample(k, rc, vp, air, imu_err, faults, veh, sen):
+    """One IMU sample at tick ``k`` by the loop's own sensor stage."""
+    stages.sense_imu(k, k * rc.dt, rc, vp, air, imu_err, faults, veh[0], sen[0])
 
 
 @pytest.mark.slow
@@ -334,7 +322,7 @@ def test_imu_saturation_clips_and_a_stuck_axis_holds_in_the_sensor_stage():
     veh[0]["x"][9:12] = [0.3, -0.2, 0.1]  # rolling at 17 deg/s
     veh[0]["u_del"][0] = 1.5 * sc.vehicle.mass_kg * sc.vehicle.gravity_mps2
     inp = pr.inputs
-    args = (pr.rc, pr.vp, pr.air, inp.imu_err, inp.fault_window, inp.fault_param, veh, sen)
+    args = (pr.rc, pr.vp, pr.air, inp.imu_err, inp.faults, veh, sen)
     _imu_sample(500, *args)  # t = 0.5 s: no fault
     assert sen[0]["f_imu"][2] > 1.4 * G0 and abs(sen[0]["w_imu"][0]) > 0.25
     _imu_sample(1500, *args)  # saturated
@@ -347,7 +335,7 @@ def test_imu_saturation_clips_and_a_stuck_axis_holds_in_the_sensor_stage():
     assert sen[0]["w_imu"][1] == held and sen[0]["w_imu"][0] == -w_max
     assert FULL_SCALE["icm42688p"] == (16.0, 2000.0) and math.isclose(
         prepare(load_scenario("urban-delivery", {**URBAN, **FUSED,
-                "faults.imu_saturation.start_s": 1.0}), 0).inputs.fault_param[2, 0], 16.0 * G0
+                "faults.imu_saturation.start_s": 1.0}), 0).inputs.faults.sat_accel_mps2, 16.0 * G0
     )  # fmt: skip
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -324,6 +325,46 @@ def fault_arrays(s) -> tuple[np.ndarray, np.ndarray]:
     param[F_MOTOR, 2] = math.sqrt(f.motor.efficiency)  # speed factor of the same thrust
     param[F_COVARIANCE, 0] = COVARIANCE_KINDS.index(f.covariance.kind)
     return window, param
+
+
+class FaultConsts(NamedTuple):
+    """The fault schedule as the compiled stages read it: scalars only (a tuple of scalars is
+    passed by value, where an array argument costs a reference count per call). Each window
+    is ``[from, to)`` [s], ``inf`` when the fault is off (:func:`fault_consts`)."""
+
+    freeze_from: float  # faults.gnss_freeze
+    freeze_to: float
+    jump_from: float  # faults.gnss_jump
+    jump_to: float
+    jump_x: float  # offset [m, world]
+    jump_y: float
+    jump_z: float
+    sat_from: float  # faults.imu_saturation
+    sat_to: float
+    sat_accel_mps2: float  # clip of each axis
+    sat_rate_radps: float
+    stuck_from: float  # faults.gyro_stuck
+    stuck_to: float
+    stuck_axis: int  # body axis 0, 1, 2
+    motor_from: float  # faults.motor
+    motor_to: float
+    motor: int  # 0-based
+    motor_efficiency: float
+    motor_speed_factor: float  # sqrt(efficiency): the speed of a sound rotor of that thrust
+    cov_from: float  # faults.covariance (once, at the first estimator step from then)
+    cov_kind: int  # index in COVARIANCE_KINDS
+
+
+def fault_consts(s) -> FaultConsts:
+    """The compiled stages' view of ``s.faults`` (from :func:`fault_arrays`)."""
+    w, p = fault_arrays(s)
+    return FaultConsts(
+        *w[F_GNSS_FREEZE], *w[F_GNSS_JUMP], *p[F_GNSS_JUMP, 0:3],
+        *w[F_IMU_SATURATION], *p[F_IMU_SATURATION, 0:2],
+        *w[F_GYRO_STUCK], int(p[F_GYRO_STUCK, 0]),
+        *w[F_MOTOR], int(p[F_MOTOR, 0]), *p[F_MOTOR, 1:3],
+        w[F_COVARIANCE, 0], int(p[F_COVARIANCE, 0]),
+    )  # fmt: skip
 
 
 def _rows(start: float, end: float, period: float, n: int) -> slice:

@@ -50,16 +50,7 @@ from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
 from ..vehicle.wind import wind_sequence
-from .faults import (
-    F_COVARIANCE,
-    F_GNSS_FREEZE,
-    F_GNSS_JUMP,
-    F_GYRO_STUCK,
-    F_IMU_SATURATION,
-    F_MOTOR,
-    apply_to_inputs,
-    fault_arrays,
-)
+from .faults import apply_to_inputs, fault_consts
 from .results import SimulationResult
 from .scenarios import RATED_SECTIONS, Scenario, load_scenario
 from .stages import (
@@ -79,7 +70,6 @@ from .stages import (
     RunInputs,
     accelerometer_sample,
     actuate,
-    apply_gnss_jump,
     begin_paper_ukf_step,
     control_step,
     due,
@@ -87,15 +77,13 @@ from .stages import (
     end_run,
     estimate_fused,
     estimate_raw,
-    gnss_fix_geometry,
-    gnss_fix_simple,
     integrate,
     log_row,
     make_buffers,
     make_states,
-    motor_fault,
     paper_ukf_step,
     select_mode_paper,
+    sense_gnss,
     sense_gyro,
     sense_imu,
 )
@@ -149,18 +137,7 @@ def _make_kernel(FUSED: bool):
         veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
         if clock[CLOCK_DONE] != 0:
             return 0
-        # The fault schedule as scalars: a stage taking an array argument pays a reference
-        # count per call, which at every tick costs more than the checks themselves.
-        fw, fp = inp.fault_window, inp.fault_param
-        freeze0, freeze1 = fw[F_GNSS_FREEZE, 0], fw[F_GNSS_FREEZE, 1]
-        jump0, jump1 = fw[F_GNSS_JUMP, 0], fw[F_GNSS_JUMP, 1]
-        sat0, sat1 = fw[F_IMU_SATURATION, 0], fw[F_IMU_SATURATION, 1]
-        sat_f, sat_w = fp[F_IMU_SATURATION, 0], fp[F_IMU_SATURATION, 1]
-        stuck0, stuck1 = fw[F_GYRO_STUCK, 0], fw[F_GYRO_STUCK, 1]
-        stuck_ax = int(fp[F_GYRO_STUCK, 0])
-        motor0, motor1 = fw[F_MOTOR, 0], fw[F_MOTOR, 1]
-        motor_m, motor_eff, motor_speed = int(fp[F_MOTOR, 0]), fp[F_MOTOR, 1], fp[F_MOTOR, 2]
-        cov_start, cov_kind = fw[F_COVARIANCE, 0], fp[F_COVARIANCE, 0]
+        fl = inp.faults
         n_log = clock[CLOCK_LOGGED]
         n_wind = inp.wind.shape[0]
         k0 = clock[CLOCK_TICK]
@@ -176,25 +153,12 @@ def _make_kernel(FUSED: bool):
             air = with_wind(air0, inp.wind[iw, 0], inp.wind[iw, 1], inp.wind[iw, 2])
             # 1. sense
             if rc.imu_enabled and due(ctl, C_IMU, k, rc.imu_div):
-                saturated = sat0 <= t < sat1
-                stuck = stuck0 <= t < stuck1
-                sense_imu(
-                    k, rc, vp, air, inp.imu_err, saturated, sat_f, sat_w, stuck, stuck_ax, veh,
-                    sen,
-                )  # fmt: skip
+                sense_imu(k, t, rc, vp, air, inp.imu_err, fl, veh, sen)
             new_epoch = due(ctl, C_GPS, k, rc.gps_div)
             if new_epoch:
-                if freeze0 <= t < freeze1:
-                    sen.gps_fresh = True  # the receiver repeats its last output
-                else:
-                    if rc.gnss_geometry:
-                        gnss_fix_geometry(k, rc, gc, inp, veh, sen)
-                    else:
-                        gnss_fix_simple(k, rc, inp, veh, sen)
-                    if jump0 <= t < jump1:
-                        apply_gnss_jump(fp, sen)
+                sense_gnss(k, t, rc, gc, inp, veh, sen)
             if due(ctl, C_GYRO, k, rc.gyro_div):
-                sense_gyro(k, rc, inp.gyro_noise, stuck0 <= t < stuck1, stuck_ax, veh, sen)
+                sense_gyro(k, t, rc, inp.gyro_noise, fl, veh, sen)
             # 2. select mode
             if not FUSED and new_epoch:
                 select_mode_paper(t, rc, sen, nav, ev)
@@ -203,7 +167,7 @@ def _make_kernel(FUSED: bool):
             # 3. estimate
             if FUSED:
                 if due(ctl, C_FUS, k, rc.fus_div):
-                    estimate_fused(t, rc, fc, fws, veh, sen, nav, ev, cov_start, cov_kind)
+                    estimate_fused(t, rc, fc, fws, veh, sen, nav, ev, fl)
             elif rc.ukf_enabled:
                 if due(ctl, C_EST, k, rc.est_div):
                     # Sliced: a record's array fields are typed with their shape, and the
@@ -211,12 +175,12 @@ def _make_kernel(FUSED: bool):
                     if begin_paper_ukf_step(uc, nav):
                         paper_ukf_step(
                             nav.xa[:], nav.Pa[:], t, rc, vp, air_model, uc, ws, sen, nav, ev,
-                            True, cov_start, cov_kind,
+                            True, fl,
                         )  # fmt: skip
                     else:
                         paper_ukf_step(
                             nav.x[:], nav.P[:], t, rc, vp, air_model, uc, ws, sen, nav, ev,
-                            False, cov_start, cov_kind,
+                            False, fl,
                         )  # fmt: skip
                     end_paper_ukf_step(t, veh, sen, nav, ev)
             else:
@@ -224,9 +188,7 @@ def _make_kernel(FUSED: bool):
             # 4. control, 5. actuate
             if due(ctl, C_CTRL, k, rc.ctrl_div) and ev.count[2] == 0:
                 control_step(t, rc, vp, mc, cc, inp.knot_t, inp.knot_p, nav, ctl, veh)
-            actuate(rc, vp, mc, veh)
-            if motor0 <= t < motor1:
-                motor_fault(vp, motor_m, motor_eff, motor_speed, veh)
+            actuate(t, rc, vp, mc, fl, veh)
             # 6. log
             if due(ctl, C_LOG, k, rc.log_div) and n_log < buf.time.shape[0]:
                 log_row(buf, n_log, t, rc, veh, sen, nav, ctl)
@@ -380,7 +342,6 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
     else:
         wind = np.zeros((1, 3))
     imu_err, wind = apply_to_inputs(s, imu_err, div["imu"] * dt, wind, dt)
-    fault_window, fault_param = fault_arrays(s)
     knot_t, knot_p = s.trajectory.knots()
     fused_noise = fused_sensor_noise(s)
     x0 = np.zeros(N_STATE)
@@ -408,8 +369,7 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
             initial_fused_state(x0[0:3], x0[6:9], x0[3:6]), fused_noise, rng["alignment"]
         ),
         s.fusion.initial_covariance(fused_noise),
-        fault_window,
-        fault_param,
+        fault_consts(s),
     )
     return PreparedRun(
         rc,

@@ -70,7 +70,7 @@ from ..sensors.gnss import GNSSConsts, gnss_epoch
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, rk4_step, specific_force_body
 from ..vehicle.mixer import MotorConsts, forces_to_inputs, mix, rotor_sum
 from ..vehicle.motors import motor_lag_step
-from .faults import F_GNSS_JUMP
+from .faults import FaultConsts
 from .results import EVENT_CODES
 
 # np.int64, not int: Numba types a global Python int as a literal, and a callee taking it
@@ -163,8 +163,7 @@ class RunInputs(NamedTuple):
     P0: np.ndarray  # (12, 12) initial UKF covariance
     xf0: np.ndarray  # (15,) initial fused state
     Pf0: np.ndarray  # (15, 15) initial fused covariance
-    fault_window: np.ndarray  # (F, 2) start, end [s] of each fault (inf: off), quadnav.sim.faults
-    fault_param: np.ndarray  # (F, 4) the faults' parameters (see faults.fault_arrays)
+    faults: FaultConsts  # the fault schedule (quadnav.sim.faults)
 
 
 class LogBuffers(NamedTuple):
@@ -430,11 +429,11 @@ def _all_finite(x: np.ndarray) -> bool:
 
 
 @jit
-def inject_covariance_fault(P: np.ndarray, kind: float, nav) -> None:
+def inject_covariance_fault(P: np.ndarray, kind: int, nav) -> None:
     """``faults.covariance``: corrupt the live filter's covariance once, before its step
     (``kind`` 0: negate the diagonal, 1: NaN; :data:`quadnav.sim.faults.COVARIANCE_KINDS`)."""
     nav.cov_fault_done = True
-    if kind == 0.0:  # negative_diagonal: negative definite
+    if kind == 0:  # negative_diagonal: negative definite
         for i in range(P.shape[0]):
             P[i, i] = -abs(P[i, i]) - 1e-12
     else:  # nan
@@ -447,18 +446,19 @@ def inject_covariance_fault(P: np.ndarray, kind: float, nav) -> None:
 
 @jit_inline
 def sense_imu(
-    k: int, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, imu_err: np.ndarray,
-    saturated: bool, f_max: float, w_max: float, stuck: bool, ax: int, veh, sen,
+    k: int, t: float, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, imu_err: np.ndarray,
+    fl: FaultConsts, veh, sen,
 ) -> None:  # fmt: skip
     """IMU sample: true specific force and rate plus the part's errors; summed for the
     estimator period (when the IMU drives the estimator: always for the fused filters, for the
     paper's UKF when it feeds accelerometer mode) and for the dead-reckoning step.
 
-    Faults (the loop reads them off the schedule; scalars, since an array argument costs a
-    reference count per call): ``saturated`` clips each axis of the reading to ``f_max``
-    [m/s^2] and ``w_max`` [rad/s] (``faults.imu_saturation``); ``stuck`` repeats the previous
-    rate on body axis ``ax`` (``faults.gyro_stuck``)."""
+    Faults: ``faults.imu_saturation`` clips each axis of the reading to its range;
+    ``faults.gyro_stuck`` repeats the previous rate on its body axis."""
     i = k // rc.imu_div
+    saturated = fl.sat_from <= t < fl.sat_to
+    stuck = fl.stuck_from <= t < fl.stuck_to
+    ax, f_max, w_max = fl.stuck_axis, fl.sat_accel_mps2, fl.sat_rate_radps
     held = sen.w_imu[ax]
     x = veh.x
     if veh.on_ground:
@@ -551,20 +551,34 @@ def gnss_output(e: int, rc: RunConsts, inp: RunInputs, veh, sen) -> None:
 
 
 @jit
-def apply_gnss_jump(fp: np.ndarray, sen) -> None:
-    """``faults.gnss_jump``: the reported position of a fix moves by the offset [m, world]."""
-    if sen.gps_fix:
-        for j in range(3):
-            sen.gps_pos[j] += fp[F_GNSS_JUMP, j]
+def sense_gnss(
+    k: int, t: float, rc: RunConsts, gc: GNSSConsts, inp: RunInputs, veh, sen
+) -> None:  # fmt: skip
+    """GPS epoch: the receiver's fix from the geometry model or the paper's simple one.
+    Faults: ``faults.gnss_freeze`` repeats the last output whole (each epoch marked new);
+    ``faults.gnss_jump`` moves the reported position by its offset [m, world]."""
+    fl = inp.faults
+    if fl.freeze_from <= t < fl.freeze_to:
+        sen.gps_fresh = True
+        return
+    if rc.gnss_geometry:
+        gnss_fix_geometry(k, rc, gc, inp, veh, sen)
+    else:
+        gnss_fix_simple(k, rc, inp, veh, sen)
+    if fl.jump_from <= t < fl.jump_to and sen.gps_fix:
+        sen.gps_pos[0] += fl.jump_x
+        sen.gps_pos[1] += fl.jump_y
+        sen.gps_pos[2] += fl.jump_z
 
 
 @jit
 def sense_gyro(
-    k: int, rc: RunConsts, gyro_noise: np.ndarray, stuck: bool, ax: int, veh, sen
+    k: int, t: float, rc: RunConsts, gyro_noise: np.ndarray, fl: FaultConsts, veh, sen
 ) -> None:
-    """The paper's attitude sensor: Euler angles and rates with white noise. A ``stuck`` axis
-    ``ax`` (``faults.gyro_stuck``) repeats its previous angle and rate."""
+    """The paper's attitude sensor: Euler angles and rates with white noise. The stuck axis of
+    ``faults.gyro_stuck`` repeats its previous angle and rate."""
     i = k // rc.gyro_div
+    stuck, ax = fl.stuck_from <= t < fl.stuck_to, fl.stuck_axis
     att, rate = sen.gyro_att[ax], sen.gyro_rate[ax]
     for j in range(3):
         sen.gyro_att[j] = veh.x[3 + j] + gyro_noise[i, j]
@@ -655,12 +669,12 @@ def accelerometer_sample(
 @jit
 def paper_ukf_step(
     x, P, t: float, rc: RunConsts, vp: VehicleConsts, air_model: AeroConsts, uc: UKFConsts,
-    ws: UKFWorkspace, sen, nav, ev: EventLog, inertial: bool, cov_start: float, cov_kind: float,
+    ws: UKFWorkspace, sen, nav, ev: EventLog, inertial: bool, fl: FaultConsts,
 ) -> None:  # fmt: skip
     """The paper's UKF (eqs. 32-34) on ``(x, P)``: predict with the inputs sent since its last
     step, correct with the position of the active mode and the gyro's attitude.
 
-    ``faults.covariance`` (from ``cov_start`` [s], ``cov_kind``) corrupts ``P`` before the
+    ``faults.covariance`` (``fl``) corrupts ``P`` before the
     step it falls in; the
     prediction's Cholesky check then repairs it (``covariance_repaired``).
 
@@ -671,8 +685,8 @@ def paper_ukf_step(
     why that is overconfident).
     """
     dt_est = rc.est_div * rc.dt
-    if not nav.cov_fault_done and t >= cov_start:
-        inject_covariance_fault(P, cov_kind, nav)
+    if not nav.cov_fault_done and t >= fl.cov_from:
+        inject_covariance_fault(P, fl.cov_kind, nav)
     n_u = nav.n_u
     if n_u > 0:
         for j in range(4):
@@ -758,17 +772,17 @@ def end_paper_ukf_step(t: float, veh, sen, nav, ev: EventLog) -> None:
 @jit
 def estimate_fused(
     t: float, rc: RunConsts, fc: FusionConsts, fws: FusionWorkspace, veh,
-    sen, nav, ev: EventLog, cov_start: float, cov_kind: float,
+    sen, nav, ev: EventLog, fl: FaultConsts,
 ) -> None:  # fmt: skip
     """A fused GNSS/INS filter (``fused-ukf`` or ``fused-ekf``): predict with the period's mean
     IMU readings, correct with a fix that passes the gate, declare the position invalid after
-    the dead-reckoning time-out (failsafe). ``faults.covariance`` (from ``cov_start`` [s],
-    ``cov_kind``) corrupts the covariance before the step it falls in."""
+    the dead-reckoning time-out (failsafe). ``faults.covariance`` (``fl``) corrupts the
+    covariance before the step it falls in."""
     kind = FUSED_EKF if rc.strategy == STRATEGY_FUSED_EKF else FUSED_UKF
     dt_fus = rc.fus_div * rc.dt
     xf, Pf, mon = nav.xf, nav.Pf, nav.mon
-    if not nav.cov_fault_done and t >= cov_start:
-        inject_covariance_fault(Pf, cov_kind, nav)
+    if not nav.cov_fault_done and t >= fl.cov_from:
+        inject_covariance_fault(Pf, fl.cov_kind, nav)
     st = 0
     was_valid = mon[MON_POS_VALID] > 0.5
     n = sen.n_sum
@@ -891,8 +905,11 @@ def control_step(
 
 
 @jit
-def actuate(rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, veh) -> None:
-    """Motors follow their commands (first-order lag, or at once) and deliver U."""
+def actuate(
+    t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, fl: FaultConsts, veh
+) -> None:
+    """Motors follow their commands (first-order lag, or at once) and deliver U; a motor of
+    ``faults.motor`` delivers its share of it (:func:`motor_fault`)."""
     if rc.motor_alpha > 0.0:
         motor_lag_step(veh.omega, veh.omega_cmd, rc.motor_alpha, mc, veh.omega)
         forces_to_inputs(veh.omega, vp, veh.u_del)
@@ -900,6 +917,8 @@ def actuate(rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, veh) -> None:
         copy_into(veh.omega, veh.omega_cmd)
         copy_into(veh.u_del, veh.u_mix)
     veh.rotor = rotor_sum(veh.omega)
+    if fl.motor_from <= t < fl.motor_to:
+        motor_fault(vp, fl.motor, fl.motor_efficiency, fl.motor_speed_factor, veh)
 
 
 @jit
