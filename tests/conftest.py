@@ -3,12 +3,29 @@ import os
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import socket  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import threading  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
 
 import pytest  # noqa: E402
 
 import quadnav  # noqa: E402
+
+
+def pytest_sessionstart(session):
+    """Compile the suite's loops on both cores before the first test (``warm_compile.py``);
+    the controller does it once for all ``pytest-xdist`` workers."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    here = os.path.dirname(__file__)
+    groups = ("paper", "fused")
+    procs = [
+        subprocess.Popen([sys.executable, os.path.join(here, "warm_compile.py"), g]) for g in groups
+    ]
+    failed = [g for g, p in zip(groups, procs, strict=True) if p.wait() != 0]
+    if failed:  # the tests themselves will then say what is wrong
+        print(f"warm_compile: group(s) {', '.join(failed)} failed", file=sys.stderr)
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,48 @@
+"""Compile what the test suite needs, in two groups that run side by side (python -m ...).
+
+On a fresh machine the suite spends minutes compiling the simulation's loops; run one after
+the other, in whichever test needs them first, on two cores that is twice the wall time it
+has to be. ``conftest.pytest_sessionstart`` starts one process per group before any test
+runs, so both cores compile at once and the tests then load the cache. With a warm cache each
+process only imports and loads (a couple of seconds).
+
+Group ``paper``: the paper scenarios' loop, then the estimator-cost loops of ``quadnav
+compare``. Group ``fused``: the fused strategies' loop, then the fused filters' replay.
+"""
+
+import sys
+
+import numpy as np
+
+import quadnav
+
+SHORT = {"physics.duration_s": 1.0}
+
+
+def paper() -> None:
+    from quadnav.analysis.compare import estimator_step_cost_us
+
+    sc = quadnav.load_scenario("fig7-gps", SHORT)
+    quadnav.simulate(sc)
+    for strategy in ("paper-switching", "fused-ekf"):
+        estimator_step_cost_us(sc, strategy, n_steps=10, repeats=1)
+
+
+def fused() -> None:
+    from quadnav.navigation.fused import FusionParams, initial_fused_state, replay
+
+    quadnav.simulate(
+        quadnav.load_scenario(
+            "fig7-gps", {**SHORT, "estimator.strategy": "fused-ekf", "imu.preset": "icm42688p"}
+        )
+    )
+    params = FusionParams()
+    x0 = initial_fused_state(np.zeros(3), np.zeros(3), np.zeros(3))
+    f = np.tile([0.0, 0.0, 9.81], (10, 1))
+    flags = np.zeros(10, dtype=np.int64)
+    replay(params, "fused-ekf", x0, params.initial_covariance(), f, np.zeros((10, 3)), flags,
+           np.zeros((10, 3)), np.ones((10, 3)))  # fmt: skip
+
+
+if __name__ == "__main__":
+    {"paper": paper, "fused": fused}[sys.argv[1]]()
