@@ -122,13 +122,23 @@ def test_fused_attitude_inside_the_bounds(kind):
 
 
 @pytest.mark.slow
-def test_fused_vertical_velocity_bias_is_as_documented():
-    # What is left (docs/consistency.md): after the climb the fused filters' vertical velocity
-    # carries a systematic error of about +7 mm/s (the mean over seeds, with a seed-to-seed
-    # spread of 3 mm/s), against a sigma of 5-7 mm/s, so the velocity NEES sits near or above
-    # the upper bound depending on the seeds (4.0 / 4.7 / 3.3 through the outage for seeds
-    # 0-19 / 20-39 / 40-59). The open-loop replay of a climb reproduces it, so it is the
-    # filter's, not the loop's. This asserts its direction and size; a fix makes it fail.
+@pytest.mark.parametrize("kind", ["fused-ekf", "fused-ukf"])
+def test_fused_velocity_inside_the_bounds_through_the_outage(kind):
+    # Issue 7: the fused filters' vertical velocity carried a systematic +7 mm/s in GPS flight
+    # (sigma 5-7 mm/s), so the ICM-42688-P's outage velocity NEES sat near or above the upper
+    # bound (4.0 / 4.7 / 3.3 for seeds 0-19 / 20-39 / 40-59). The cause was the second-order
+    # tilt term of the velocity-error dynamics, -g tr_h(P_R) / 2 on the vertical axis, which the
+    # predictions now carry (docs/consistency.md). Velocity through the outage and in GPS
+    # flight is inside the bounds.
+    gps, outage, _ = _fused_nees(kind)
+    assert LO <= outage[1] <= HI, f"outage, velocity: average NEES {outage[1]:.2f}"
+    assert LO <= gps[1] <= HI, f"GPS flight, velocity: average NEES {gps[1]:.2f}"
+
+
+@pytest.mark.slow
+def test_fused_vertical_velocity_error_is_not_systematic():
+    # The same 20 seeds that gave +7.5 mm/s (seed-to-seed spread of the time means 3 mm/s,
+    # more than three standard errors and half a sigma) before the fix of issue 7.
     sc = quadnav.load_scenario(
         "fig9-multimode",
         {"physics.duration_s": 70.0, "gps.denial.duration_s": 0.0,
@@ -140,6 +150,6 @@ def test_fused_vertical_velocity_bias_is_as_documented():
     err = np.stack([r.estimate[flight, 8] - r.state[flight, 8] for r in runs])
     per_seed = err.mean(axis=1)
     sigma = np.sqrt(np.stack([r.covariance_diag[flight, 8] for r in runs]).mean())
-    assert 0.003 < per_seed.mean() < 0.012, f"mean vertical velocity error {per_seed.mean():.4f}"
-    assert per_seed.mean() > 3 * per_seed.std() / np.sqrt(N_SEEDS)  # systematic, not chance
-    assert per_seed.mean() > 0.5 * sigma
+    se = per_seed.std(ddof=1) / np.sqrt(N_SEEDS)
+    assert abs(per_seed.mean()) < 3 * se, f"mean vertical velocity error {per_seed.mean():.4f}"
+    assert abs(per_seed.mean()) < 0.25 * sigma

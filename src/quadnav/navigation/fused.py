@@ -33,6 +33,11 @@ Process model over ``dt`` (written once in :func:`fused_process`)::
     R+    = R(eta) Exp(w dt),   eta+ = the ZYX angles of R+
     b_a, b_g: random walks
 
+The predictions (not :func:`fused_process`, which is the noise-free model of one state) add to
+``a`` the mean of the tilt's second-order effect, ``1/2 (P_R - tr(P_R) I) g_vec``
+(:func:`_tilt_mean_drift`; ``P_R`` the world-frame tilt covariance): the mean term of a
+truncated second-order filter, no noise.
+
 Process noise from the IMU noise densities ``N_a`` [m/s^2/sqrt(Hz)] and ``N_g``
 [rad/s/sqrt(Hz)]: the mean of white noise over ``dt`` has variance ``N^2 / dt``, so per axis
 ``Q_vv = N_a^2 dt``, ``Q_pv = N_a^2 dt^2 / 2``, ``Q_pp = N_a^2 dt^3 / 4``; the attitude turns by
@@ -54,7 +59,10 @@ rotation vector (``dR R^T = [E d_eta]x``)::
     zeta_a = R_hat e_ba,   zeta_g = R_hat e_bg
 
 In these coordinates ``xi_R' = -zeta_g``, ``xi_v' = [g_vec]x xi_R - zeta_a - [v]x zeta_g`` and
-``zeta' = [R_hat w]x zeta``: the estimate enters only through the measured rates. In
+``zeta' = [R_hat w]x zeta`` to first order: the estimate enters only through the measured rates.
+(Exactly, ``xi_v'`` has ``(I - Exp(xi_R)) g_vec`` in place of ``[g_vec]x xi_R``; its
+second-order part has the mean ``-g tr_h(P_R) / 2`` on the vertical axis, which the predictions
+carry.) In
 particular the direction that a hover cannot observe, a tilt ``xi_R`` with the horizontal bias
 ``zeta_a = [g_vec]x xi_R``, is the same at every estimate; on Euler angles and body-frame biases
 it turns with the estimated tilt, and an EKF linearised there gains information along it
@@ -923,6 +931,49 @@ def _add_process_noise(P: np.ndarray, x: np.ndarray, dt: float, fc: FusionConsts
             P[6 + i, 6 + j] += qg * e
 
 
+@jit
+def _tilt_mean_drift(x: np.ndarray, P: np.ndarray, gravity: float) -> tuple:
+    """Mean drift of the invariant velocity error from the tilt uncertainty [m/s^2, world].
+
+    The exact invariant velocity-error dynamics are ``xi_v' = -zeta_a - [v]x zeta_g +
+    (I - Exp(xi_R)) g_vec`` (module docstring). The filters keep the first-order part,
+    ``[g_vec]x xi_R``; the second-order part, ``-1/2 [xi_R]x^2 g_vec``, has the non-zero mean
+    ``m = -1/2 (P_R - tr(P_R) I) g_vec`` for a zero-mean tilt error of covariance ``P_R`` (the
+    world-frame ``E P_eta E^T``): the truth's vertical specific force is smaller than the
+    estimate's by ``g (P_Rxx + P_Ryy) / 2`` on average. Returns ``w = -m``, which the
+    predictions add to the estimate's acceleration so that the error stays zero-mean (the mean
+    term of a truncated second-order filter; no noise is added). Without it the vertical
+    channel absorbs ``-g tr_h(P_R) / 2`` into the vertical bias at hover, and gives it back as
+    a vertical-velocity error whenever a manoeuvre shrinks the tilt variance (issue 7).
+    """
+    E = _euler_jac(x[7], x[8])
+    # P_R = E P_eta E^T: only its third column and its trace are needed.
+    EP = (
+        E[0] * P[6, 6] + E[1] * P[7, 6] + E[2] * P[8, 6],
+        E[0] * P[6, 7] + E[1] * P[7, 7] + E[2] * P[8, 7],
+        E[0] * P[6, 8] + E[1] * P[7, 8] + E[2] * P[8, 8],
+        E[3] * P[6, 6] + E[4] * P[7, 6] + E[5] * P[8, 6],
+        E[3] * P[6, 7] + E[4] * P[7, 7] + E[5] * P[8, 7],
+        E[3] * P[6, 8] + E[4] * P[7, 8] + E[5] * P[8, 8],
+        E[6] * P[6, 6] + E[7] * P[7, 6] + E[8] * P[8, 6],
+        E[6] * P[6, 7] + E[7] * P[7, 7] + E[8] * P[8, 7],
+        E[6] * P[6, 8] + E[7] * P[7, 8] + E[8] * P[8, 8],
+    )
+    PR = _mul_nt(EP, E)
+    h = 0.5 * gravity
+    # w = 1/2 (P_R - tr(P_R) I) g_vec with g_vec = (0, 0, -g).
+    return -h * PR[2], -h * PR[5], h * (PR[0] + PR[4])
+
+
+@jit
+def _add_mean_drift(x: np.ndarray, w: tuple, dt: float) -> None:
+    """``v += w dt``, ``p += w dt^2 / 2`` (:func:`_tilt_mean_drift`)."""
+    hdt2 = 0.5 * dt * dt
+    for i in range(3):
+        x[i] += w[i] * hdt2
+        x[3 + i] += w[i] * dt
+
+
 # --------------------------------------------------------------------------------------------
 # The error on the group: retraction, its inverse, and the covariance transport
 # --------------------------------------------------------------------------------------------
@@ -1111,6 +1162,7 @@ def fused_ukf_predict(
     if st & REPAIRED:
         mon[MON_N_REPAIRS] += 1.0
     status |= st
+    drift = _tilt_mean_drift(x, P, fc.gravity_mps2)
     _group_sigma_points(x, ws)
     npts = ws.chi.shape[0]
     n = N_FUSED
@@ -1140,6 +1192,7 @@ def fused_ukf_predict(
         for b in range(a):
             P[a, b] = P[b, a]
     _add_process_noise(P, x, dt, fc)
+    _add_mean_drift(x, drift, dt)
     return status
 
 
@@ -1183,7 +1236,9 @@ def fused_ekf_predict(
         repair_covariance(P)
         mon[MON_N_REPAIRS] += 1.0
         status |= REPAIRED
+    drift = _tilt_mean_drift(x, P, fc.gravity_mps2)
     fused_process_jacobian(x, f_body, omega_body, dt, fc.gravity_mps2, ws.row, ws.F)
+    _add_mean_drift(ws.row, drift, dt)
     n = N_FUSED
     F, T = ws.F, ws.FP
     # F P F^T = F (F P)^T, two products by F done as row operations: F = I except in rows 0..8,
