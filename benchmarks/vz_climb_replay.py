@@ -33,7 +33,9 @@ def climb_truth(duration_s: float, rate_hz: float = 100.0):
     n = int(round(duration_s * rate_hz))
     dt = 1.0 / rate_hz
     t0 = dt * np.arange(n)  # period starts
-    a = np.where((t0 >= 1.0) & (t0 < 2.0), 1.0, 0.0) - np.where((t0 >= 10.0) & (t0 < 11.0), 1.0, 0.0)
+    a = np.where((t0 >= 1.0) & (t0 < 2.0), 1.0, 0.0) - np.where(
+        (t0 >= 10.0) & (t0 < 11.0), 1.0, 0.0
+    )
     v = np.cumsum(a) * dt
     vprev = v - a * dt
     z = 10.0 + np.cumsum(vprev * dt + 0.5 * a * dt * dt)
@@ -123,7 +125,10 @@ def main():
         print(f"{kind}: {args.seeds} seeds, NEES bounds (3 dof) [{lo:.2f}, {hi:.2f}]")
         print("  window      mean vz err [mm/s] (se)  sigma_vz  NEES vel  NEES att  ebz[mm/s2]")
         for t0, t1, m, se, s, nv, na, eb in rows:
-            print(f"  {t0:4.1f}-{t1:4.1f}  {m:+7.2f} ({se:4.2f})          {s:6.2f}   {nv:7.2f}  {na:7.2f}  {eb:+7.2f}")
+            print(
+                f"  {t0:4.1f}-{t1:4.1f}  {m:+7.2f} ({se:4.2f})          {s:6.2f}"
+                f"   {nv:7.2f}  {na:7.2f}  {eb:+7.2f}"
+            )
 
 
 if __name__ == "__main__":

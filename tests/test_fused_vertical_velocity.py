@@ -13,7 +13,16 @@ over 20 seeds, docs/consistency.md). The predictions now add the mean term
 import numpy as np
 import pytest
 
-from quadnav.navigation.fused import FusedNavigator, FusionParams
+from quadnav.navigation.fused import (
+    GNSS_POS,
+    GNSS_VEL,
+    FusedNavigator,
+    FusionParams,
+    imu_sensor_noise,
+    initial_fused_state,
+    replay,
+)
+from quadnav.sensors.imu import icm42688p
 
 
 def _exp(w):
@@ -61,11 +70,6 @@ def test_prediction_keeps_the_invariant_velocity_error_zero_mean(kind):
 def _climb(seed, kind, duration_s=60.0):
     """Open-loop replay of a 1 m/s climb (benchmarks/vz_climb_replay.py): exact IMU data with
     constant biases from the ICM-42688-P prior, GNSS 0.3/0.3/0.5 m and 0.1 m/s at 10 Hz."""
-    from quadnav.navigation.fused import (
-        GNSS_POS, GNSS_VEL, imu_sensor_noise, initial_fused_state, replay,
-    )  # fmt: skip
-    from quadnav.sensors.imu import icm42688p
-
     rng = np.random.default_rng(seed)
     sn = imu_sensor_noise(icm42688p().consts(), gyro_turn_on_calibrated=True)
     params = FusionParams()
