@@ -62,11 +62,10 @@ In these coordinates ``xi_R' = -zeta_g``, ``xi_v' = [g_vec]x xi_R - zeta_a - [v]
 ``zeta' = [R_hat w]x zeta`` to first order: the estimate enters only through the measured rates.
 (Exactly, ``xi_v'`` has ``(I - Exp(xi_R)) g_vec`` in place of ``[g_vec]x xi_R``; its
 second-order part has the mean ``-g tr_h(P_R) / 2`` on the vertical axis, which the predictions
-carry.) In
-particular the direction that a hover cannot observe, a tilt ``xi_R`` with the horizontal bias
-``zeta_a = [g_vec]x xi_R``, is the same at every estimate; on Euler angles and body-frame biases
-it turns with the estimated tilt, and an EKF linearised there gains information along it
-(Huang, Mourikis and Roumeliotis, IJRR 2010; docs/consistency.md).
+carry.) In particular the direction that a hover cannot observe, a tilt ``xi_R`` with the
+horizontal bias ``zeta_a = [g_vec]x xi_R``, is the same at every estimate; on Euler angles and
+body-frame biases it turns with the estimated tilt, and an EKF linearised there gains
+information along it (Huang, Mourikis and Roumeliotis, IJRR 2010; docs/consistency.md).
 
 Between corrections the coordinates do not matter (the EKF uses the exact Jacobian of the
 discrete model, :func:`fused_process_jacobian`). At a correction they do: the Kalman step ``d``
@@ -947,7 +946,7 @@ def _tilt_mean_drift(x: np.ndarray, P: np.ndarray, gravity: float) -> tuple:
     a vertical-velocity error whenever a manoeuvre shrinks the tilt variance (issue 7).
     """
     E = _euler_jac(x[7], x[8])
-    # P_R = E P_eta E^T: only its third column and its trace are needed.
+    # P_R = E P_eta E^T (only its third column and its trace are used below).
     EP = (
         E[0] * P[6, 6] + E[1] * P[7, 6] + E[2] * P[8, 6],
         E[0] * P[6, 7] + E[1] * P[7, 7] + E[2] * P[8, 7],
