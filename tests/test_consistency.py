@@ -153,3 +153,42 @@ def test_fused_vertical_velocity_error_is_not_systematic():
     se = per_seed.std(ddof=1) / np.sqrt(N_SEEDS)
     assert abs(per_seed.mean()) < 3 * se, f"mean vertical velocity error {per_seed.mean():.4f}"
     assert abs(per_seed.mean()) < 0.25 * sigma
+
+
+def _outage_position_nees(duration_s: float, seeds: range):
+    """Per seed, the fused EKF's (ICM-42688-P) position NEES: its mean over the 5 s outage of
+    fig9-multimode (70-75 s) and its value at the last log sample before the outage."""
+    sc = quadnav.load_scenario(
+        "fig9-multimode",
+        {"physics.duration_s": duration_s, "gps.denial.duration_s": 5.0,
+         "estimator.strategy": "fused-ekf", "imu.preset": "icm42688p"},
+    )  # fmt: skip
+    out, before = [], []
+    for s in seeds:
+        r = quadnav.simulate(sc, seed=s)
+        assert r.completed
+        o = (r.time >= sc.gps.denial.start_s) & (r.time < sc.gps.denial.end_s)
+        out.append(r.nees[o, 0].mean())
+        before.append(r.nees[np.flatnonzero(o)[0] - 1, 0])
+    return np.array(out), np.array(before)
+
+
+@pytest.mark.slow
+def test_fused_outage_position_nees_is_set_by_the_last_fixes():
+    # docs/consistency.md, "The position through the outage". `quadnav consistency
+    # fig9-multimode` (220 s) on seeds 0-19 gives an outage position NEES of 1.73, below the
+    # lower bound, for both filters and both parts. It is not the outage: the same group's
+    # NEES at the last sample before the outage is 1.74. Through 5 s the error is mostly the
+    # error of the last fixes carried forward, so a seed's outage mean is about one chi-square
+    # draw, made in GPS flight, and seeds 0-19 drew low (P = 0.4 % for one group).
+    out, before = _outage_position_nees(220.0, range(N_SEEDS))
+    assert out.mean() < LO and before.mean() < LO, (out.mean(), before.mean())
+    assert abs(out.mean() - before.mean()) < 0.15
+    assert np.corrcoef(out, before)[0, 1] > 0.6  # 0.76 over these 20 seeds
+    # More seeds (the 80 s flight of the tests, whose noise draws differ from the 220 s
+    # flight's): seeds 0-199 pooled lie inside the bounds for 200 runs, and a seed's outage
+    # mean follows its NEES at the last fix (correlation 0.94 over seeds 100-499).
+    out, before = _outage_position_nees(80.0, range(200))
+    lo, hi = chi2_bounds(3, 200)
+    assert lo <= out.mean() <= hi, f"seeds 0-199: outage position NEES {out.mean():.2f}"
+    assert np.corrcoef(out, before)[0, 1] > 0.8

@@ -11,7 +11,9 @@ from quadnav.analysis.consistency import (
     ABSENT,
     aggregate_runs,
     majority_mode,
+    nees_before,
     new_updates,
+    outage_start_lines,
     write_consistency,
 )
 from quadnav.cli.main import main
@@ -125,6 +127,19 @@ def test_runs_ending_early_average_over_fewer_runs():
     assert s.nees_runs[1499, 0] == R and s.nees_runs[1500, 0] == R - 5
     assert s.phases[0].nees["position"].runs == R - 5
     assert s.phases[0].nees["position"].upper == chi2_bounds(3, R - 5)[1]
+
+
+def test_report_gives_the_nees_an_outage_starts_from():
+    # A short outage's verdict is inherited from the last fixes (docs/consistency.md): the
+    # report names the MC average at the sample before each outage.
+    time, nees, nis, dof, mode = _synthetic(1.0)
+    nees[:, 999, :] = [1.5, 2.5, 3.5]  # t = 99.9 s, the last sample before the outage
+    s = aggregate_runs(time, nees, nis, dof, mode, T0)
+    outage = s.phases[1]
+    assert nees_before(s, outage) == pytest.approx([1.5, 2.5, 3.5])
+    (line, blank) = outage_start_lines(s)
+    assert line.startswith("outage 1 starts from") and "position 1.50" in line and blank == ""
+    assert nees_before(s, s.phases[0]) == pytest.approx(s.nees_mean[49])  # gps starts at 5 s
 
 
 def test_write_consistency_outputs(tmp_path):

@@ -522,6 +522,33 @@ def text_table(rows: list[list[str]], header: list[str] = SUMMARY_HEADER) -> str
     return "\n".join(lines) + "\n"
 
 
+def nees_before(s: StrategyConsistency, p: Phase) -> list[float]:
+    """The MC average NEES (position, velocity, attitude) at the last sample before phase
+    ``p`` starts (NaN when there is none)."""
+    i = int(np.searchsorted(s.time, p.start_s)) - 1 if p.samples else -1
+    if i < 0:
+        return [math.nan] * len(NEES_GROUPS)
+    return [float(v) for v in s.nees_mean[i]]
+
+
+def outage_start_lines(s: StrategyConsistency) -> list[str]:
+    """One line per outage: the NEES it starts from. Through a short outage each run's error
+    is mostly the error of its last fixes carried forward, so the phase's time mean is about
+    one chi-square draw per run, set before the phase begins (docs/consistency.md)."""
+    out = []
+    for p in s.phases:
+        if p.kind != "outage" or not p.samples:
+            continue
+        v = nees_before(s, p)
+        out.append(
+            f"{p.name} starts from the MC average NEES at the last sample before it: "
+            + ", ".join(f"{g} {_fmt(x)}" for g, x in zip(NEES_GROUPS, v, strict=True))
+            + " (a short outage carries its start's error forward: its mean is about one "
+            "draw per seed)."
+        )
+    return out + ([""] if out else [])
+
+
 def markdown_report(study: ConsistencyStudy, plots: bool = True) -> str:
     """``consistency.md``: one table per strategy, phase x group (naming the figures when
     ``plots``, as :func:`write_consistency` writes them)."""
@@ -565,6 +592,7 @@ def markdown_report(study: ConsistencyStudy, plots: bool = True) -> str:
         ]
         lines += ["| " + " | ".join(r) + " |" for r in summary_rows(s)]
         lines.append("")
+        lines += outage_start_lines(s)
         if plots:
             lines += [f"Figures: `nees_{s.strategy}.png`, `nis_{s.strategy}.png`.", ""]
     return "\n".join(lines)
