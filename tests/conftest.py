@@ -62,3 +62,17 @@ def not_dask_listener(reply: bytes):
         server.close()
         for conn in held:
             conn.close()
+
+
+def stop_cluster(procs) -> None:
+    """Stop a scheduler (``procs[0]``) and its workers started as subprocesses: the workers
+    first (they say goodbye to a live scheduler), then the scheduler; kill what hangs."""
+    for group in (procs[1:], procs[:1]):
+        for p in group:
+            p.terminate()
+        for p in group:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import not_dask_listener
+from conftest import not_dask_listener, stop_cluster
 
 from quadnav import simulate
 from quadnav.analysis.metrics import compute_metrics
@@ -151,16 +151,7 @@ def dask_cluster(tmp_path):
             client.wait_for_workers(2, timeout=60)
         yield addr
     finally:
-        # workers first (they say goodbye to a live scheduler), then the scheduler
-        for group in (procs[1:], procs[:1]):
-            for p in group:
-                p.terminate()
-            for p in group:
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        stop_cluster(procs)
 
 
 def test_real_scheduler_gives_the_same_parquet_as_local(

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from conftest import not_dask_listener
+from conftest import not_dask_listener, stop_cluster
 
 from quadnav.campaigns import CampaignError, engine, load_campaign
 from quadnav.campaigns.engine import connect_timeout, run_campaign, tls_security
@@ -429,15 +429,7 @@ def tls_cluster(pki):
             client.wait_for_workers(1, timeout=60)
         yield addr
     finally:
-        for group in (procs[1:], procs[:1]):  # the worker first, then the scheduler
-            for p in group:
-                p.terminate()
-            for p in group:
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        stop_cluster(procs)
 
 
 def _expected_rows(campaign_file: Path) -> str:
