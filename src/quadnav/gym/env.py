@@ -172,7 +172,7 @@ class GNSSDeniedEnv(gym.Env):
             buf=buf,
             st=st,
             ws=make_workspace(),
-            fws=make_fusion_workspace(),
+            fws=make_fusion_workspace(pr.inputs.xf0.shape[0]),
             clock=make_clock(),
             kernel=kernel_for(pr.rc.strategy != STRATEGY_PAPER),
         )

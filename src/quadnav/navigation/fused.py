@@ -261,7 +261,8 @@ class FusionConsts(NamedTuple):
     gate_vel: float
     timeout_s: float
     reset_timeout_s: float
-    angle_mask: np.ndarray  # (15,) True for yaw, averaged and differenced wrapped
+    angle_mask: np.ndarray  # (n,) True for yaw, averaged and differenced wrapped
+    aid_psd: np.ndarray  # (n - 15,) random-walk PSD of each aid state [unit^2/s]
 
 
 class FusedSensorNoise(NamedTuple):
@@ -472,14 +473,22 @@ class FusionParams:
             x[I_YAW] = wrap_angle(float(x[I_YAW]))
         return x
 
-    def consts(self, sensor: FusedSensorNoise = DEFAULT_FUSED_NOISE) -> FusionConsts:
-        """Compiled-code view, with the figures of ``sensor`` wherever a field is ``None``."""
+    def consts(
+        self, sensor: FusedSensorNoise = DEFAULT_FUSED_NOISE, aid_psd: np.ndarray | None = None
+    ) -> FusionConsts:
+        """Compiled-code view, with the figures of ``sensor`` wherever a field is ``None``.
+
+        ``aid_psd``: random-walk PSDs of the measurement sources' aid states, which follow the
+        15 core states (:func:`quadnav.navigation.sources.plan_sources`); none by default.
+        """
         use = self.noise(sensor)
-        lam, wm, wc = unscented_weights(N_FUSED, self.alpha, self.beta, self.kappa)
-        mask = np.zeros(N_FUSED, dtype=np.bool_)
+        aid = np.zeros(0) if aid_psd is None else np.asarray(aid_psd, dtype=float).copy()
+        n = N_FUSED + aid.shape[0]
+        lam, wm, wc = unscented_weights(n, self.alpha, self.beta, self.kappa)
+        mask = np.zeros(n, dtype=np.bool_)
         mask[I_YAW] = True
         return FusionConsts(
-            N_FUSED,
+            n,
             float(lam),
             wm,
             wc,
@@ -493,6 +502,7 @@ class FusionParams:
             float(self.dead_reckoning_timeout_s),
             float(self.position_reset_timeout_s),
             mask,
+            aid,
         )
 
 
@@ -528,10 +538,12 @@ class FusionWorkspace(NamedTuple):
     y: np.ndarray  # (6,) triangular-solve temporary
     rot: np.ndarray  # (31, 9) rotation matrix of each sigma point (row-major)
     d: np.ndarray  # (15,) Kalman step in the error coordinates
+    H: np.ndarray  # (6, n) dense measurement Jacobian of a source (quadnav.navigation.update)
 
 
-def make_fusion_workspace() -> FusionWorkspace:
-    n, m = N_FUSED, 6
+def make_fusion_workspace(n: int = N_FUSED) -> FusionWorkspace:
+    """Work arrays for a fused state of ``n`` entries (15 core states and any aid states)."""
+    m = 6
     npts = 2 * n + 1
     return FusionWorkspace(
         np.zeros((n, n)),
@@ -563,6 +575,7 @@ def make_fusion_workspace() -> FusionWorkspace:
         np.zeros(m),
         np.zeros((npts, 9)),
         np.zeros(n),
+        np.zeros((m, n)),
     )
 
 
@@ -822,7 +835,7 @@ def _process_rot(
     out[3] = x[3] + ax * dt
     out[4] = x[4] + ay * dt
     out[5] = x[5] + az * dt
-    for j in range(9, 15):
+    for j in range(9, x.shape[0]):  # biases and any aid states: constant
         out[j] = x[j]
     return _mul(Rm, D)
 
@@ -886,8 +899,8 @@ def fused_process_jacobian(
     Gg = _mul(Rm, _skew_mul(fx, fy, fz, _so3_jac(h * wx, h * wy, h * wz, -1.0)))  # / (dt/2)
     Aee = _mul(E1i, E0)
     Aeg = _mul(E1i, _mul(R0, _so3_jac(dt * wx, dt * wy, dt * wz, 1.0)))  # / (-dt)
-    for i in range(15):
-        for j in range(15):
+    for i in range(F.shape[0]):  # 15 core states and any aid states (constant)
+        for j in range(F.shape[0]):
             F[i, j] = 0.0
         F[i, i] = 1.0
     hdt2 = 0.5 * dt * dt
@@ -999,7 +1012,7 @@ def _retract(x: np.ndarray, R0: tuple, E0: tuple, d: np.ndarray, out: np.ndarray
     out[3], out[4], out[5] = _app(D, ux, uy, uz)
     for j in range(3):
         out[j] = x[j] + d[j]
-    for j in range(9, 15):
+    for j in range(9, x.shape[0]):
         out[j] = x[j] + d[j]
     return _mul(D, R0)
 
@@ -1023,7 +1036,7 @@ def _lift(
     out[6], out[7], out[8] = _app(Eci, cx, cy, cz)
     for j in range(3):
         out[j] = xi[j] - xc[j]
-    for j in range(9, 15):
+    for j in range(9, xc.shape[0]):
         out[j] = xi[j] - xc[j]
 
 
@@ -1042,7 +1055,7 @@ def _transport(
     A = _mul(_euler_jac_inv(xb[7], xb[8]), Ea)
     Bv = _skew_mul(xa[3] - xb[3], xa[4] - xb[4], xa[5] - xb[5], Ea)
     C = _mul_tn(Rb, Ra)
-    n = N_FUSED
+    n = P.shape[0]  # aid states (after the 15 core ones) are additive: M is 1 on them
     for j in range(n):  # P <- M P (rows)
         a0, a1, a2 = P[6, j], P[7, j], P[8, j]
         for i in range(3):
@@ -1076,7 +1089,7 @@ def _correct_on_group(x: np.ndarray, P: np.ndarray, d: np.ndarray, ws: FusionWor
     R1 = _retract(x, R0, E0, d, ws.row)
     ws.row[6], ws.row[7], ws.row[8] = _rot_angles(R1)
     _transport(P, x, ws.row, R0, R1, E0)
-    for j in range(N_FUSED):
+    for j in range(x.shape[0]):
         x[j] = ws.row[j]
 
 
@@ -1091,12 +1104,13 @@ def _group_sigma_points(x: np.ndarray, ws: FusionWorkspace) -> None:
     R0 = _rot_euler(x[6], x[7], x[8])
     E0 = _euler_jac(x[7], x[8])
     npts = ws.chi.shape[0]
-    for j in range(N_FUSED):
+    n = x.shape[0]
+    for j in range(n):
         ws.dev[0, j] = 0.0
     for j in range(9):
         ws.rot[0, j] = R0[j]
     for i in range(1, npts):
-        for j in range(N_FUSED):
+        for j in range(n):
             ws.dev[i, j] = ws.chi[i, j] - x[j]
         Ri = _retract(x, R0, E0, ws.dev[i], ws.chi[i])
         for j in range(9):
@@ -1164,7 +1178,7 @@ def fused_ukf_predict(
     drift = _tilt_mean_drift(x, P, fc.gravity_mps2)
     _group_sigma_points(x, ws)
     npts = ws.chi.shape[0]
-    n = N_FUSED
+    n = x.shape[0]
     g = fc.gravity_mps2
     for i in range(1, npts):
         Ri = _process_rot(_row(ws.rot[i]), ws.chi[i], f_body, omega_body, dt, g, ws.row)
@@ -1238,7 +1252,7 @@ def fused_ekf_predict(
     drift = _tilt_mean_drift(x, P, fc.gravity_mps2)
     fused_process_jacobian(x, f_body, omega_body, dt, fc.gravity_mps2, ws.row, ws.F)
     _add_mean_drift(ws.row, drift, dt)
-    n = N_FUSED
+    n = x.shape[0]
     F, T = ws.F, ws.FP
     # F P F^T = F (F P)^T, two products by F done as row operations: F = I except in rows 0..8,
     # and those rows have at most 12 non-zeros, so each product touches 69 rows of 15.
@@ -1270,10 +1284,19 @@ def fused_predict(
     fc: FusionConsts,
     ws: FusionWorkspace,
 ) -> int:
-    """:func:`fused_ukf_predict` or :func:`fused_ekf_predict` by ``kind`` (FUSED_UKF, FUSED_EKF)."""
+    """:func:`fused_ukf_predict` or :func:`fused_ekf_predict` by ``kind`` (FUSED_UKF, FUSED_EKF).
+
+    A state longer than the 15 core states carries the aid states of the measurement sources
+    (:mod:`quadnav.navigation.sources`) after them: constant in the model, random walks of the
+    densities ``fc.aid_psd`` (``P_aa += q_a dt``), uncorrelated with the core's process noise.
+    """
     if kind == FUSED_EKF:
-        return fused_ekf_predict(x, P, mon, f_body, omega_body, dt, fc, ws)
-    return fused_ukf_predict(x, P, mon, f_body, omega_body, dt, fc, ws)
+        st = fused_ekf_predict(x, P, mon, f_body, omega_body, dt, fc, ws)
+    else:
+        st = fused_ukf_predict(x, P, mon, f_body, omega_body, dt, fc, ws)
+    for a in range(N_FUSED, x.shape[0]):
+        P[a, a] += fc.aid_psd[a - N_FUSED] * dt
+    return st
 
 
 # --------------------------------------------------------------------------------------------
@@ -1307,7 +1330,7 @@ def _linear_correct(
     (``ws.R_acc``), then symmetrised.
     Returns ``(status, nis)``.
     """
-    n = N_FUSED
+    n = P.shape[0]
     S = ws.S_acc[:m, :m]
     Ls = ws.Ls[:m, :m]
     if not cholesky_lower(S, Ls):
@@ -1379,7 +1402,7 @@ def _linear_correct(
 def _reset_group(x: np.ndarray, P: np.ndarray, i0: int, z: np.ndarray, cov: np.ndarray) -> None:
     """Hard reset of three states to a measurement: its value and covariance, no correlation
     with the other states."""
-    n = N_FUSED
+    n = P.shape[0]
     for b in range(3):
         i = i0 + b
         x[i] = z[b]
@@ -1451,7 +1474,7 @@ def _correct(
     the group (:func:`_correct_on_group`). The UKF's state deviations are the sigma points'
     steps ``ws.dev`` (:func:`_group_sigma_points`), its measurement deviations ``ws.zdev_acc``.
     Returns ``(status, nis)``; nothing changes unless the status is ``OK``."""
-    for j in range(N_FUSED):
+    for j in range(x.shape[0]):
         ws.d[j] = 0.0
     if kind == FUSED_UKF:
         st, nis = ukf_correct(

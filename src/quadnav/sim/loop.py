@@ -34,6 +34,7 @@ from .._jit import jit_nogil
 from ..control.pid import ControlConsts
 from ..frames import N_STATE
 from ..navigation.fused import (
+    N_FUSED,
     FusionConsts,
     FusionWorkspace,
     initial_fused_state,
@@ -41,6 +42,7 @@ from ..navigation.fused import (
 )
 from ..navigation.paper_ukf import STRATEGIES as ESTIMATION_STRATEGIES
 from ..navigation.paper_ukf import UKFConsts, UKFWorkspace, make_workspace
+from ..navigation.sources import plan_sources, sense_sources, source_streams
 from ..progress import RunProgress, StopOnInterrupt
 from ..sensors.basic import AccelConsts, accel_samples, gps_epochs, gyro_samples
 from ..sensors.gnss import GNSSConsts, gnss_noise, gnss_sky
@@ -97,7 +99,7 @@ from .tuning import (
 # Streams of the run's SeedSequence, in spawn order. Appending is safe; reordering changes runs.
 #: Random streams, one child of ``SeedSequence(seed)`` each; new ones go at the end, so the
 #: earlier streams (and every run flown before a stream was added) keep their numbers.
-STREAMS = ("gps", "gyro", "accelerometer", "imu", "gnss", "wind", "alignment")
+STREAMS = ("gps", "gyro", "accelerometer", "imu", "gnss", "wind", "alignment") + source_streams()
 
 __all__ = ["LogBuffers", "make_buffers", "make_clock", "prepare", "run_prepared", "simulate"]
 
@@ -159,6 +161,8 @@ def _make_kernel(FUSED: bool):
                 sense_gnss(k, t, rc, gc, inp, veh, sen)
             if due(ctl, C_GYRO, k, rc.gyro_div):
                 sense_gyro(k, t, rc, inp.gyro_noise, fl, veh, sen)
+            if FUSED:
+                sense_sources(k, inp.sources, veh.x)  # barometer, ... (navigation.sources)
             # 2. select mode
             if not FUSED and new_epoch:
                 select_mode_paper(t, rc, sen, nav, ev)
@@ -167,7 +171,7 @@ def _make_kernel(FUSED: bool):
             # 3. estimate
             if FUSED:
                 if due(ctl, C_FUS, k, rc.fus_div):
-                    estimate_fused(t, rc, fc, fws, veh, sen, nav, ev, fl)
+                    estimate_fused(t, rc, fc, fws, inp.sources, veh, sen, nav, ev, fl)
             elif rc.ukf_enabled:
                 if due(ctl, C_EST, k, rc.est_div):
                     # Sliced: a record's array fields are typed with their shape, and the
@@ -258,6 +262,24 @@ class PreparedRun(NamedTuple):
 _EMPTY2 = np.zeros((1, 1))
 
 
+def _with_aid_states(x: np.ndarray, n_aid: int) -> np.ndarray:
+    """The fused state with the sources' aid states appended, starting at zero."""
+    if n_aid == 0:
+        return x
+    return np.concatenate([x, np.zeros(n_aid)])
+
+
+def _with_aid_covariance(P: np.ndarray, std0: np.ndarray) -> np.ndarray:
+    """The initial covariance with the aid states' variances appended (uncorrelated)."""
+    if std0.shape[0] == 0:
+        return P
+    n = P.shape[0] + std0.shape[0]
+    out = np.zeros((n, n))
+    out[: P.shape[0], : P.shape[0]] = P
+    out[P.shape[0] :, P.shape[0] :] = np.diag(std0**2)
+    return out
+
+
 def prepare(scenario: Scenario, seed: int) -> PreparedRun:
     """Resolve a scenario and seed into compiled-code inputs, drawing all sensor noise.
 
@@ -344,6 +366,7 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
     imu_err, wind = apply_to_inputs(s, imu_err, div["imu"] * dt, wind, dt)
     knot_t, knot_p = s.trajectory.knots()
     fused_noise = fused_sensor_noise(s)
+    srcs = plan_sources(s, n_ticks, rng, N_FUSED)
     x0 = np.zeros(N_STATE)
     x0[0], x0[1] = s.trajectory.start_xy_m
     x0[5] = math.radians(s.trajectory.yaw_deg)
@@ -365,11 +388,15 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
         multipath,
         x0,
         s.estimator.initial_covariance(),
-        s.fusion.initial_estimate(
-            initial_fused_state(x0[0:3], x0[6:9], x0[3:6]), fused_noise, rng["alignment"]
+        _with_aid_states(
+            s.fusion.initial_estimate(
+                initial_fused_state(x0[0:3], x0[6:9], x0[3:6]), fused_noise, rng["alignment"]
+            ),
+            srcs.state_std0.shape[0],
         ),
-        s.fusion.initial_covariance(fused_noise),
+        _with_aid_covariance(s.fusion.initial_covariance(fused_noise), srcs.state_std0),
         fault_consts(s),
+        srcs.bank,
     )
     return PreparedRun(
         rc,
@@ -379,7 +406,7 @@ def prepare(scenario: Scenario, seed: int) -> PreparedRun:
         s.estimator.consts(paper_ukf_sensor_noise(s)),
         AccelConsts(s.accelerometer.model_code, bias),
         s.gnss.consts(),
-        s.fusion.consts(fused_noise),
+        s.fusion.consts(fused_noise, srcs.state_psd),
         still_air(s.drag),
         still_air(s.drag),
         inputs,
@@ -397,6 +424,9 @@ def run_prepared(
     control_steps)``.
     """
     st = make_states(pr.rc, pr.inputs, buf)
+    n_fused = pr.inputs.xf0.shape[0]
+    if fws.d.shape[0] != n_fused:  # aid states: work arrays of their size
+        fws = make_fusion_workspace(n_fused)
     run_kernel = kernel_for(pr.rc.strategy != STRATEGY_PAPER)
     run_kernel(
         pr.rc,

@@ -27,6 +27,7 @@ from ..control.reference import TrajectoryParams
 from ..navigation.fused import FusionParams
 from ..navigation.modes import ModeParams
 from ..navigation.paper_ukf import EstimatorParams
+from ..sensors.barometer import BarometerParams
 from ..sensors.basic import AccelerometerParams, DenialWindow, GPSParams, GyroParams, IMUParams
 from ..sensors.gnss import GNSSParams
 from ..sensors.world import WorldParams
@@ -47,7 +48,9 @@ def _no_drag() -> DragParams:
 MAX_MAGNITUDE = 1e100
 
 #: Sections with a ``rate_hz`` that must divide ``physics.rate_hz``.
-RATED_SECTIONS = ("control", "gps", "gyro", "accelerometer", "imu", "estimator", "fusion", "log")
+RATED_SECTIONS = (
+    "control", "gps", "gyro", "accelerometer", "imu", "estimator", "fusion", "log", "barometer",
+)  # fmt: skip
 
 #: Earlier dotted names of scenario fields, read for one more release with a
 #: :class:`DeprecatedFieldWarning`: ``modes.strategy`` became ``modes.selector`` so that
@@ -167,9 +170,9 @@ class Scenario:
     Sections (each a parameter object documented in its own class): ``physics``, ``vehicle``,
     ``drag`` (none by default, as in the paper), ``motors``, ``control``, ``gps`` (with
     ``gps.denial``), ``gnss`` (sky for ``gps.model = "geometry"``), ``world`` (obstacles),
-    ``gyro``, ``accelerometer``, ``imu``, ``wind``, ``modes``, ``estimator``, ``fusion``,
-    ``trajectory``, ``log``, ``safety``, ``faults`` (the fault schedule, all off by default:
-    :mod:`quadnav.sim.faults`); plus ``name``, ``description`` and ``seed``.
+    ``gyro``, ``accelerometer``, ``imu``, ``barometer``, ``wind``, ``modes``, ``estimator``,
+    ``fusion``, ``trajectory``, ``log``, ``safety``, ``faults`` (the fault schedule, all off by
+    default: :mod:`quadnav.sim.faults`); plus ``name``, ``description`` and ``seed``.
     """
 
     name: str = "custom"
@@ -186,6 +189,7 @@ class Scenario:
     gyro: GyroParams = field(default_factory=GyroParams)
     accelerometer: AccelerometerParams = field(default_factory=AccelerometerParams)
     imu: IMUParams = field(default_factory=IMUParams)
+    barometer: BarometerParams = field(default_factory=BarometerParams)
     wind: WindParams = field(default_factory=WindParams)
     modes: ModeParams = field(default_factory=ModeParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
@@ -206,6 +210,12 @@ class Scenario:
                 "estimator.strategy",
                 f"{self.estimator.strategy!r} is driven by an IMU: set imu.preset to one of "
                 "'icm42688p', 'mpu6000', 'adis16495'",
+            )
+        if self.barometer.enabled and not self.fused:
+            raise ScenarioError(
+                "barometer.preset",
+                "a barometer is fused by the fused strategies (estimator.strategy = "
+                "'fused-ekf' or 'fused-ukf'); the paper's switching does not use one",
             )
         d = self.gps.denial
         if d.duration_s > 0 and d.end_s > self.physics.duration_s:

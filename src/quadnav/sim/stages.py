@@ -65,6 +65,8 @@ from ..navigation.paper_ukf import (
     nav_ukf_predict_inertial,
     nav_ukf_update,
 )
+from ..navigation.sources import SourceBank, reset_bank
+from ..navigation.update import update_sources
 from ..sensors.basic import AccelConsts, accelerometer_world_accel
 from ..sensors.gnss import GNSSConsts, gnss_epoch
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, rk4_step, specific_force_body
@@ -161,9 +163,10 @@ class RunInputs(NamedTuple):
     multipath: np.ndarray  # (E, S) multipath errors [m]
     x0: np.ndarray  # (12,) initial true state
     P0: np.ndarray  # (12, 12) initial UKF covariance
-    xf0: np.ndarray  # (15,) initial fused state
-    Pf0: np.ndarray  # (15, 15) initial fused covariance
+    xf0: np.ndarray  # (n,) initial fused state: 15 core states, then the sources' aid states
+    Pf0: np.ndarray  # (n, n) initial fused covariance
     faults: FaultConsts  # the fault schedule (quadnav.sim.faults)
+    sources: SourceBank  # the measurement sources (quadnav.navigation.sources) and their noise
 
 
 class LogBuffers(NamedTuple):
@@ -181,10 +184,15 @@ class LogBuffers(NamedTuple):
     nis: np.ndarray
     nis_dof: np.ndarray
     nees: np.ndarray
+    aid_x: np.ndarray  # (N, MAX_AID) fused aid states (NaN where none)
+    aid_var: np.ndarray  # (N, MAX_AID) their variances
     ev_kind: np.ndarray
     ev_time: np.ndarray
     ev_value: np.ndarray
 
+
+#: Aid states logged per row (the sources' offsets and biases after the 15 core states).
+MAX_AID = 4
 
 #: Events kept per run. The rest are counted (``SimulationResult.events_dropped``), and the
 #: last slot is kept for the event that ends the run, so the end is never lost.
@@ -208,6 +216,8 @@ def make_buffers(n_log: int, n_events: int = EVENT_CAPACITY) -> LogBuffers:
         np.full(n_log, np.nan),
         np.zeros(n_log, dtype=np.int8),
         np.full((n_log, 3), np.nan),
+        np.full((n_log, MAX_AID), np.nan),
+        np.full((n_log, MAX_AID), np.nan),
         np.zeros(n_events, dtype=np.int16),
         np.zeros(n_events),
         np.zeros(n_events),
@@ -267,35 +277,49 @@ SENSOR_STATE = np.dtype(
     ],
     align=True,
 )
-#: What the flight computer believes.
-NAV_STATE = np.dtype(
-    [
-        ("nav", _F, N_STATE),  # what the controller acts on
-        ("mode", _I),  # MODE_GPS, MODE_ACCEL or MODE_FAILSAFE
-        ("x", _F, N_STATE),  # paper UKF state
-        ("P", _F, (N_STATE, N_STATE)),
-        ("xa", _F, N_AUG),  # paper UKF in accelerometer mode ("inertial"): + accel bias
-        ("Pa", _F, (N_AUG, N_AUG)),
-        ("inertial_active", _B),  # xa, Pa are the live filter
-        ("xf", _F, N_FUSED),  # fused state
-        ("Pf", _F, (N_FUSED, N_FUSED)),
-        ("mon", _F, MON_SIZE),  # fused filter monitor
-        ("w_mean", _F, 3),  # mean IMU rate of the last fusion period
-        ("u_sum", _F, 4),  # inputs sent since the last UKF step, summed
-        ("rotor_sum", _F),
-        ("n_u", _I),
-        ("dr_pos", _F, 3),  # dead-reckoned position [m]
-        ("dr_vel", _F, 3),
-        ("dr_fresh", _B),
-        ("hold", _F, 3),  # failsafe hold point [m]
-        ("t_failsafe", _F),  # [s]
-        ("nis", _F),  # NIS of the latest update
-        ("nis_dof", _I),  # its degrees of freedom
-        ("nees", _F, 3),  # NEES of position, velocity, attitude after the latest step
-        ("cov_fault_done", _B),  # faults.covariance has been injected
-    ],
-    align=True,
-)
+
+
+def nav_state_dtype(n_fused: int = N_FUSED) -> np.dtype:
+    """The navigation bundle for a fused state of ``n_fused`` entries (15 core states and the
+    aid states of the scenario's measurement sources). Its fields are typed with their shape,
+    so a run with aid states compiles its own variant of the loop and one without keeps the
+    15-state code (and its speed) exactly."""
+    return _nav_state_dtype(int(n_fused))
+
+
+def _nav_state_dtype(n_fused: int) -> np.dtype:
+    return np.dtype(
+        [
+            ("nav", _F, N_STATE),  # what the controller acts on
+            ("mode", _I),  # MODE_GPS, MODE_ACCEL or MODE_FAILSAFE
+            ("x", _F, N_STATE),  # paper UKF state
+            ("P", _F, (N_STATE, N_STATE)),
+            ("xa", _F, N_AUG),  # paper UKF in accelerometer mode ("inertial"): + accel bias
+            ("Pa", _F, (N_AUG, N_AUG)),
+            ("inertial_active", _B),  # xa, Pa are the live filter
+            ("xf", _F, n_fused),  # fused state
+            ("Pf", _F, (n_fused, n_fused)),
+            ("mon", _F, MON_SIZE),  # fused filter monitor
+            ("w_mean", _F, 3),  # mean IMU rate of the last fusion period
+            ("u_sum", _F, 4),  # inputs sent since the last UKF step, summed
+            ("rotor_sum", _F),
+            ("n_u", _I),
+            ("dr_pos", _F, 3),  # dead-reckoned position [m]
+            ("dr_vel", _F, 3),
+            ("dr_fresh", _B),
+            ("hold", _F, 3),  # failsafe hold point [m]
+            ("t_failsafe", _F),  # [s]
+            ("nis", _F),  # NIS of the latest update
+            ("nis_dof", _I),  # its degrees of freedom
+            ("nees", _F, 3),  # NEES of position, velocity, attitude after the latest step
+            ("cov_fault_done", _B),  # faults.covariance has been injected
+        ],
+        align=True,
+    )
+
+
+#: What the flight computer believes (15-state fused filter; see :func:`nav_state_dtype`).
+NAV_STATE = nav_state_dtype(N_FUSED)
 #: The controller.
 CTRL_STATE = np.dtype(
     [
@@ -354,8 +378,10 @@ def make_states(rc: RunConsts, inp: RunInputs, buf: LogBuffers) -> RunStates:
     s["cofactor"] = np.nan
     s["gyro_att"] = x0[3:6]
     s["gyro_rate"] = x0[9:12]
-    nav = np.zeros(1, NAV_STATE)
+    n_fused = inp.xf0.shape[0]
+    nav = np.zeros(1, NAV_STATE if n_fused == N_FUSED else nav_state_dtype(n_fused))
     n = nav[0]
+    reset_bank(inp.sources)
     n["nav"] = x0
     n["mode"] = MODE_GPS
     n["x"] = x0
@@ -771,13 +797,14 @@ def end_paper_ukf_step(t: float, veh, sen, nav, ev: EventLog) -> None:
 
 @jit
 def estimate_fused(
-    t: float, rc: RunConsts, fc: FusionConsts, fws: FusionWorkspace, veh,
+    t: float, rc: RunConsts, fc: FusionConsts, fws: FusionWorkspace, srcs: SourceBank, veh,
     sen, nav, ev: EventLog, fl: FaultConsts,
 ) -> None:  # fmt: skip
     """A fused GNSS/INS filter (``fused-ukf`` or ``fused-ekf``): predict with the period's mean
-    IMU readings, correct with a fix that passes the gate, declare the position invalid after
-    the dead-reckoning time-out (failsafe). ``faults.covariance`` (``fl``) corrupts the
-    covariance before the step it falls in."""
+    IMU readings, correct with a fix that passes the gate and with the fresh samples of the
+    scenario's measurement sources (``srcs``, :func:`quadnav.navigation.update.update_sources`),
+    declare the position invalid after the dead-reckoning time-out (failsafe).
+    ``faults.covariance`` (``fl``) corrupts the covariance before the step it falls in."""
     kind = FUSED_EKF if rc.strategy == STRATEGY_FUSED_EKF else FUSED_UKF
     dt_fus = rc.fus_div * rc.dt
     xf, Pf, mon = nav.xf, nav.Pf, nav.mon
@@ -807,6 +834,7 @@ def estimate_fused(
         nav.nis = mon[MON_NIS]
         nav.nis_dof = int(mon[MON_NIS_DOF])
     sen.gps_fresh = False
+    st |= update_sources(kind, xf, Pf, srcs, fc, fws)
     if st & REPAIRED:
         record(ev, EV_COV_REPAIRED, t, 2.0)
     if st & UPDATE_SKIPPED:
@@ -1009,6 +1037,9 @@ def log_row(
             buf.cov_diag[i, j] = P[I_POS + j, I_POS + j]
             buf.cov_diag[i, 6 + j] = P[I_VEL + j, I_VEL + j]
             buf.cov_diag[i, 3 + j] = P[I_ATT + j, I_ATT + j]
+        for a in range(min(P.shape[0] - N_FUSED, MAX_AID)):
+            buf.aid_x[i, a] = nav.xf[N_FUSED + a]
+            buf.aid_var[i, a] = P[N_FUSED + a, N_FUSED + a]
     elif rc.ukf_enabled:  # the paper's 12-state UKF: same state order
         for j in range(N_STATE):
             buf.cov_diag[i, j] = nav.P[j, j]
