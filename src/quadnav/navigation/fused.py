@@ -86,6 +86,14 @@ is rejected and counted. When no position fix has been accepted for longer than
 ``position_reset_timeout_s`` (PX4's hard-coded ``reset_timeout_max`` = 7 s in ``EKF/common.h``),
 a fix that fails the gate resets position (and velocity, if given) to the measurement instead.
 
+Further measurement sources (the barometer, and what issue 9 adds) are modules of
+:mod:`quadnav.navigation.sources`, fused by :func:`quadnav.navigation.update.update_sources`.
+A source may add aid states (the barometer's offset) after the 15 core states: ``x`` is then
+(n,) and ``P`` (n, n), the aid states constant in the model, random walks of the PSDs
+``FusionConsts.aid_psd`` in ``P`` (:func:`fused_predict`) and additive in the retraction and
+the transport. Every function here takes its size from ``x`` and ``P``; the workspace and the
+unscented weights are made for ``n`` (:func:`make_fusion_workspace`, :meth:`FusionParams.consts`).
+
 Two layers, as elsewhere in the package: compiled functions (:func:`fused_ukf_predict`,
 :func:`fused_ukf_update`, :func:`fused_ekf_predict`, :func:`fused_ekf_update`,
 :func:`fused_nav_state`, :func:`fused_nav_variance`, and the dispatchers :func:`fused_predict`

@@ -5,12 +5,15 @@ Order within each physics tick ``k`` (time ``t = k / physics.rate_hz``), written
 
 1. **sense** -- sensors whose rate divides the tick produce a sample: IMU
    (:func:`~quadnav.sim.stages.sense_imu`), GPS epoch (``gnss_fix_simple`` or
-   ``gnss_fix_geometry``), gyroscope (``sense_gyro``);
+   ``gnss_fix_geometry``), gyroscope (``sense_gyro``), and with a fused filter the
+   scenario's measurement sources, the barometer for one (``sense_sources``,
+   :mod:`quadnav.navigation.sources`);
 2. **select mode** -- on a GPS epoch the paper's selector picks GPS or accelerometer mode from
    the satellite count (``select_mode_paper``); each accelerometer sample advances dead
    reckoning (``accelerometer_sample``). The fused filters choose their mode themselves;
 3. **estimate** -- on an estimator tick the paper's UKF (``paper_ukf_step``) or a fused
-   filter (``estimate_fused``) predicts and corrects, and the NEES of its estimate is taken
+   filter (``estimate_fused``) predicts and corrects (GNSS, then the sources' fresh samples),
+   and the NEES of its estimate is taken
    against the truth; without the UKF the navigation state is the raw measurements
    (``estimate_raw``);
 4. **control** -- on a control tick the PI-D controller computes U1..U4 from the navigation
