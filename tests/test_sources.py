@@ -322,6 +322,10 @@ def test_barometer_is_fused_through_an_outage():
     dz = np.abs(buf.nav[:n, 2] - buf.state[:n, 2])
     assert np.max(dz[out]) < 0.5
     assert np.all(np.isfinite(buf.aid_x[:n, 0]))
+    r = quadnav.simulate(s, seed=0)  # the result carries the offset and its variance
+    np.testing.assert_array_equal(r.aid_states[:, 0], buf.aid_x[:n, 0])
+    np.testing.assert_array_equal(r.aid_variances[:, 0], buf.aid_var[:n, 0])
+    assert np.all(np.isnan(r.aid_states[:, 1:]))
 
 
 @pytest.mark.slow

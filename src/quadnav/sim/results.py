@@ -97,6 +97,10 @@ class SimulationResult:
     end_reason : ``"completed"`` or the terminal event's kind
     saturation_fraction : share of control steps in which a motor sat on a limit
     scenario, seed : what produced this result
+    aid_states, aid_variances : (N, 4) the fused filters' aid states after the 15 core ones
+        and their variances, in the order of the flown sources' ``STATE_NAMES``
+        (:mod:`quadnav.navigation.sources`; with a barometer, column 0 is its offset [m]); NaN
+        where there is none
     """
 
     time: np.ndarray
@@ -120,6 +124,8 @@ class SimulationResult:
     scenario: Scenario
     seed: int
     mode_names: tuple[str, ...] = field(default=MODE_NAMES)
+    aid_states: np.ndarray | None = None
+    aid_variances: np.ndarray | None = None
 
     @classmethod
     def from_buffers(
@@ -167,6 +173,8 @@ class SimulationResult:
             saturation_fraction=float(sat_steps) / max(int(ctrl_steps), 1),
             scenario=scenario,
             seed=int(seed),
+            aid_states=take(buf.aid_x),
+            aid_variances=take(buf.aid_var),
         )
 
     @property
