@@ -843,7 +843,9 @@ def _process_rot(
     out[3] = x[3] + ax * dt
     out[4] = x[4] + ay * dt
     out[5] = x[5] + az * dt
-    for j in range(9, x.shape[0]):  # biases and any aid states: constant
+    for j in range(9, N_FUSED):  # biases: constant (constant bounds keep the 15-state speed)
+        out[j] = x[j]
+    for j in range(N_FUSED, x.shape[0]):  # aid states: constant
         out[j] = x[j]
     return _mul(Rm, D)
 
@@ -907,9 +909,14 @@ def fused_process_jacobian(
     Gg = _mul(Rm, _skew_mul(fx, fy, fz, _so3_jac(h * wx, h * wy, h * wz, -1.0)))  # / (dt/2)
     Aee = _mul(E1i, E0)
     Aeg = _mul(E1i, _mul(R0, _so3_jac(dt * wx, dt * wy, dt * wz, 1.0)))  # / (-dt)
-    for i in range(F.shape[0]):  # 15 core states and any aid states (constant)
+    for i in range(15):
+        for j in range(15):
+            F[i, j] = 0.0
+        F[i, i] = 1.0
+    for i in range(15, F.shape[0]):  # aid states: constant, uncoupled
         for j in range(F.shape[0]):
             F[i, j] = 0.0
+            F[j, i] = 0.0
         F[i, i] = 1.0
     hdt2 = 0.5 * dt * dt
     for i in range(3):
@@ -1020,7 +1027,9 @@ def _retract(x: np.ndarray, R0: tuple, E0: tuple, d: np.ndarray, out: np.ndarray
     out[3], out[4], out[5] = _app(D, ux, uy, uz)
     for j in range(3):
         out[j] = x[j] + d[j]
-    for j in range(9, x.shape[0]):
+    for j in range(9, N_FUSED):
+        out[j] = x[j] + d[j]
+    for j in range(N_FUSED, x.shape[0]):  # aid states: additive
         out[j] = x[j] + d[j]
     return _mul(D, R0)
 
@@ -1044,7 +1053,9 @@ def _lift(
     out[6], out[7], out[8] = _app(Eci, cx, cy, cz)
     for j in range(3):
         out[j] = xi[j] - xc[j]
-    for j in range(9, xc.shape[0]):
+    for j in range(9, N_FUSED):
+        out[j] = xi[j] - xc[j]
+    for j in range(N_FUSED, xc.shape[0]):  # aid states: additive
         out[j] = xi[j] - xc[j]
 
 
@@ -1118,7 +1129,9 @@ def _group_sigma_points(x: np.ndarray, ws: FusionWorkspace) -> None:
     for j in range(9):
         ws.rot[0, j] = R0[j]
     for i in range(1, npts):
-        for j in range(n):
+        for j in range(N_FUSED):
+            ws.dev[i, j] = ws.chi[i, j] - x[j]
+        for j in range(N_FUSED, n):
             ws.dev[i, j] = ws.chi[i, j] - x[j]
         Ri = _retract(x, R0, E0, ws.dev[i], ws.chi[i])
         for j in range(9):
@@ -1201,15 +1214,26 @@ def fused_ukf_predict(
         for k in range(n):
             P[j, k] = 0.0
     Eci = _euler_jac_inv(x[7], x[8])
+    # The loops over the 15 core states keep constant bounds (the compiler unrolls and
+    # vectorises them: a run without aid states keeps its speed); aid states follow.
     for i in range(1, npts):
         d = ws.dev[i]
         _lift(x, Rc, Eci, _row(ws.rot[i]), ws.chi[i], d)
         w = fc.wc[i]
-        for a in range(n):
+        for a in range(N_FUSED):
+            wa = w * d[a]
+            for b in range(a, N_FUSED):
+                P[a, b] += wa * d[b]
+            for b in range(N_FUSED, n):
+                P[a, b] += wa * d[b]
+        for a in range(N_FUSED, n):
             wa = w * d[a]
             for b in range(a, n):
                 P[a, b] += wa * d[b]
-    for a in range(n):
+    for a in range(N_FUSED):
+        for b in range(a):
+            P[a, b] = P[b, a]
+    for a in range(N_FUSED, n):
         for b in range(a):
             P[a, b] = P[b, a]
     _add_process_noise(P, x, dt, fc)
@@ -1265,13 +1289,22 @@ def fused_ekf_predict(
     # F P F^T = F (F P)^T, two products by F done as row operations: F = I except in rows 0..8,
     # and those rows have at most 12 non-zeros, so each product touches 69 rows of 15.
     _rows_times(F, P, T)  # T = F P
+    # Constant bounds over the 15 core states (unrolled and vectorised), then the aid states.
+    for i in range(N_FUSED):
+        for j in range(i + 1, N_FUSED):
+            v = T[i, j]
+            T[i, j] = T[j, i]
+            T[j, i] = v
     for i in range(n):
-        for j in range(i + 1, n):
+        for j in range(max(i + 1, N_FUSED), n):
             v = T[i, j]
             T[i, j] = T[j, i]
             T[j, i] = v
     _rows_times(F, T, P)  # P = F (F P)^T
-    for i in range(n):
+    for i in range(N_FUSED):
+        for j in range(i):
+            P[i, j] = P[j, i]
+    for i in range(N_FUSED, n):
         for j in range(i):
             P[i, j] = P[j, i]
     _add_process_noise(P, ws.row, dt, fc)
