@@ -54,7 +54,7 @@ from quadnav.sensors.barometer import (
     isa_pressure,
     offset_altitude_m,
 )
-from quadnav.sim.loop import STREAMS, make_buffers, prepare, run_prepared
+from quadnav.sim.loop import STREAMS, make_buffers, make_clock, prepare, run_prepared
 from quadnav.validation import ScenarioError
 
 DATA = Path(__file__).parent / "data"
@@ -295,9 +295,7 @@ def test_runs_without_a_barometer_are_bit_identical_to_before():
 def _fly(s, seed):
     pr = prepare(s, seed)
     buf = make_buffers(pr.n_log)
-    out = run_prepared(
-        pr, buf, make_workspace(), make_fusion_workspace(), np.zeros(1, dtype=np.int64)
-    )
+    out = run_prepared(pr, buf, make_workspace(), make_fusion_workspace(), make_clock())
     return pr, buf, out[0]
 
 
