@@ -86,6 +86,14 @@ is rejected and counted. When no position fix has been accepted for longer than
 ``position_reset_timeout_s`` (PX4's hard-coded ``reset_timeout_max`` = 7 s in ``EKF/common.h``),
 a fix that fails the gate resets position (and velocity, if given) to the measurement instead.
 
+Further measurement sources (the barometer, and what issue 9 adds) are modules of
+:mod:`quadnav.navigation.sources`, fused by :func:`quadnav.navigation.update.update_sources`.
+A source may add aid states (the barometer's offset) after the 15 core states: ``x`` is then
+(n,) and ``P`` (n, n), the aid states constant in the model, random walks of the PSDs
+``FusionConsts.aid_psd`` in ``P`` (:func:`fused_predict`) and additive in the retraction and
+the transport. Every function here takes its size from ``x`` and ``P``; the workspace and the
+unscented weights are made for ``n`` (:func:`make_fusion_workspace`, :meth:`FusionParams.consts`).
+
 Two layers, as elsewhere in the package: compiled functions (:func:`fused_ukf_predict`,
 :func:`fused_ukf_update`, :func:`fused_ekf_predict`, :func:`fused_ekf_update`,
 :func:`fused_nav_state`, :func:`fused_nav_variance`, and the dispatchers :func:`fused_predict`
@@ -261,7 +269,8 @@ class FusionConsts(NamedTuple):
     gate_vel: float
     timeout_s: float
     reset_timeout_s: float
-    angle_mask: np.ndarray  # (15,) True for yaw, averaged and differenced wrapped
+    angle_mask: np.ndarray  # (n,) True for yaw, averaged and differenced wrapped
+    aid_psd: np.ndarray  # (n - 15,) random-walk PSD of each aid state [unit^2/s]
 
 
 class FusedSensorNoise(NamedTuple):
@@ -472,14 +481,22 @@ class FusionParams:
             x[I_YAW] = wrap_angle(float(x[I_YAW]))
         return x
 
-    def consts(self, sensor: FusedSensorNoise = DEFAULT_FUSED_NOISE) -> FusionConsts:
-        """Compiled-code view, with the figures of ``sensor`` wherever a field is ``None``."""
+    def consts(
+        self, sensor: FusedSensorNoise = DEFAULT_FUSED_NOISE, aid_psd: np.ndarray | None = None
+    ) -> FusionConsts:
+        """Compiled-code view, with the figures of ``sensor`` wherever a field is ``None``.
+
+        ``aid_psd``: random-walk PSDs of the measurement sources' aid states, which follow the
+        15 core states (:func:`quadnav.navigation.sources.plan_sources`); none by default.
+        """
         use = self.noise(sensor)
-        lam, wm, wc = unscented_weights(N_FUSED, self.alpha, self.beta, self.kappa)
-        mask = np.zeros(N_FUSED, dtype=np.bool_)
+        aid = np.zeros(0) if aid_psd is None else np.asarray(aid_psd, dtype=float).copy()
+        n = N_FUSED + aid.shape[0]
+        lam, wm, wc = unscented_weights(n, self.alpha, self.beta, self.kappa)
+        mask = np.zeros(n, dtype=np.bool_)
         mask[I_YAW] = True
         return FusionConsts(
-            N_FUSED,
+            n,
             float(lam),
             wm,
             wc,
@@ -493,6 +510,7 @@ class FusionParams:
             float(self.dead_reckoning_timeout_s),
             float(self.position_reset_timeout_s),
             mask,
+            aid,
         )
 
 
@@ -528,10 +546,12 @@ class FusionWorkspace(NamedTuple):
     y: np.ndarray  # (6,) triangular-solve temporary
     rot: np.ndarray  # (31, 9) rotation matrix of each sigma point (row-major)
     d: np.ndarray  # (15,) Kalman step in the error coordinates
+    H: np.ndarray  # (6, n) dense measurement Jacobian of a source (quadnav.navigation.update)
 
 
-def make_fusion_workspace() -> FusionWorkspace:
-    n, m = N_FUSED, 6
+def make_fusion_workspace(n: int = N_FUSED) -> FusionWorkspace:
+    """Work arrays for a fused state of ``n`` entries (15 core states and any aid states)."""
+    m = 6
     npts = 2 * n + 1
     return FusionWorkspace(
         np.zeros((n, n)),
@@ -563,6 +583,7 @@ def make_fusion_workspace() -> FusionWorkspace:
         np.zeros(m),
         np.zeros((npts, 9)),
         np.zeros(n),
+        np.zeros((m, n)),
     )
 
 
@@ -822,7 +843,9 @@ def _process_rot(
     out[3] = x[3] + ax * dt
     out[4] = x[4] + ay * dt
     out[5] = x[5] + az * dt
-    for j in range(9, 15):
+    for j in range(9, N_FUSED):  # biases: constant (constant bounds keep the 15-state speed)
+        out[j] = x[j]
+    for j in range(N_FUSED, x.shape[0]):  # aid states: constant
         out[j] = x[j]
     return _mul(Rm, D)
 
@@ -889,6 +912,11 @@ def fused_process_jacobian(
     for i in range(15):
         for j in range(15):
             F[i, j] = 0.0
+        F[i, i] = 1.0
+    for i in range(15, F.shape[0]):  # aid states: constant, uncoupled
+        for j in range(F.shape[0]):
+            F[i, j] = 0.0
+            F[j, i] = 0.0
         F[i, i] = 1.0
     hdt2 = 0.5 * dt * dt
     for i in range(3):
@@ -999,7 +1027,9 @@ def _retract(x: np.ndarray, R0: tuple, E0: tuple, d: np.ndarray, out: np.ndarray
     out[3], out[4], out[5] = _app(D, ux, uy, uz)
     for j in range(3):
         out[j] = x[j] + d[j]
-    for j in range(9, 15):
+    for j in range(9, N_FUSED):
+        out[j] = x[j] + d[j]
+    for j in range(N_FUSED, x.shape[0]):  # aid states: additive
         out[j] = x[j] + d[j]
     return _mul(D, R0)
 
@@ -1023,7 +1053,9 @@ def _lift(
     out[6], out[7], out[8] = _app(Eci, cx, cy, cz)
     for j in range(3):
         out[j] = xi[j] - xc[j]
-    for j in range(9, 15):
+    for j in range(9, N_FUSED):
+        out[j] = xi[j] - xc[j]
+    for j in range(N_FUSED, xc.shape[0]):  # aid states: additive
         out[j] = xi[j] - xc[j]
 
 
@@ -1042,7 +1074,7 @@ def _transport(
     A = _mul(_euler_jac_inv(xb[7], xb[8]), Ea)
     Bv = _skew_mul(xa[3] - xb[3], xa[4] - xb[4], xa[5] - xb[5], Ea)
     C = _mul_tn(Rb, Ra)
-    n = N_FUSED
+    n = P.shape[0]  # aid states (after the 15 core ones) are additive: M is 1 on them
     for j in range(n):  # P <- M P (rows)
         a0, a1, a2 = P[6, j], P[7, j], P[8, j]
         for i in range(3):
@@ -1076,7 +1108,7 @@ def _correct_on_group(x: np.ndarray, P: np.ndarray, d: np.ndarray, ws: FusionWor
     R1 = _retract(x, R0, E0, d, ws.row)
     ws.row[6], ws.row[7], ws.row[8] = _rot_angles(R1)
     _transport(P, x, ws.row, R0, R1, E0)
-    for j in range(N_FUSED):
+    for j in range(x.shape[0]):
         x[j] = ws.row[j]
 
 
@@ -1091,12 +1123,15 @@ def _group_sigma_points(x: np.ndarray, ws: FusionWorkspace) -> None:
     R0 = _rot_euler(x[6], x[7], x[8])
     E0 = _euler_jac(x[7], x[8])
     npts = ws.chi.shape[0]
-    for j in range(N_FUSED):
+    n = x.shape[0]
+    for j in range(n):
         ws.dev[0, j] = 0.0
     for j in range(9):
         ws.rot[0, j] = R0[j]
     for i in range(1, npts):
         for j in range(N_FUSED):
+            ws.dev[i, j] = ws.chi[i, j] - x[j]
+        for j in range(N_FUSED, n):
             ws.dev[i, j] = ws.chi[i, j] - x[j]
         Ri = _retract(x, R0, E0, ws.dev[i], ws.chi[i])
         for j in range(9):
@@ -1164,7 +1199,7 @@ def fused_ukf_predict(
     drift = _tilt_mean_drift(x, P, fc.gravity_mps2)
     _group_sigma_points(x, ws)
     npts = ws.chi.shape[0]
-    n = N_FUSED
+    n = x.shape[0]
     g = fc.gravity_mps2
     for i in range(1, npts):
         Ri = _process_rot(_row(ws.rot[i]), ws.chi[i], f_body, omega_body, dt, g, ws.row)
@@ -1179,15 +1214,26 @@ def fused_ukf_predict(
         for k in range(n):
             P[j, k] = 0.0
     Eci = _euler_jac_inv(x[7], x[8])
+    # The loops over the 15 core states keep constant bounds (the compiler unrolls and
+    # vectorises them: a run without aid states keeps its speed); aid states follow.
     for i in range(1, npts):
         d = ws.dev[i]
         _lift(x, Rc, Eci, _row(ws.rot[i]), ws.chi[i], d)
         w = fc.wc[i]
-        for a in range(n):
+        for a in range(N_FUSED):
+            wa = w * d[a]
+            for b in range(a, N_FUSED):
+                P[a, b] += wa * d[b]
+            for b in range(N_FUSED, n):
+                P[a, b] += wa * d[b]
+        for a in range(N_FUSED, n):
             wa = w * d[a]
             for b in range(a, n):
                 P[a, b] += wa * d[b]
-    for a in range(n):
+    for a in range(N_FUSED):
+        for b in range(a):
+            P[a, b] = P[b, a]
+    for a in range(N_FUSED, n):
         for b in range(a):
             P[a, b] = P[b, a]
     _add_process_noise(P, x, dt, fc)
@@ -1238,18 +1284,27 @@ def fused_ekf_predict(
     drift = _tilt_mean_drift(x, P, fc.gravity_mps2)
     fused_process_jacobian(x, f_body, omega_body, dt, fc.gravity_mps2, ws.row, ws.F)
     _add_mean_drift(ws.row, drift, dt)
-    n = N_FUSED
+    n = x.shape[0]
     F, T = ws.F, ws.FP
     # F P F^T = F (F P)^T, two products by F done as row operations: F = I except in rows 0..8,
     # and those rows have at most 12 non-zeros, so each product touches 69 rows of 15.
     _rows_times(F, P, T)  # T = F P
+    # Constant bounds over the 15 core states (unrolled and vectorised), then the aid states.
+    for i in range(N_FUSED):
+        for j in range(i + 1, N_FUSED):
+            v = T[i, j]
+            T[i, j] = T[j, i]
+            T[j, i] = v
     for i in range(n):
-        for j in range(i + 1, n):
+        for j in range(max(i + 1, N_FUSED), n):
             v = T[i, j]
             T[i, j] = T[j, i]
             T[j, i] = v
     _rows_times(F, T, P)  # P = F (F P)^T
-    for i in range(n):
+    for i in range(N_FUSED):
+        for j in range(i):
+            P[i, j] = P[j, i]
+    for i in range(N_FUSED, n):
         for j in range(i):
             P[i, j] = P[j, i]
     _add_process_noise(P, ws.row, dt, fc)
@@ -1270,10 +1325,19 @@ def fused_predict(
     fc: FusionConsts,
     ws: FusionWorkspace,
 ) -> int:
-    """:func:`fused_ukf_predict` or :func:`fused_ekf_predict` by ``kind`` (FUSED_UKF, FUSED_EKF)."""
+    """:func:`fused_ukf_predict` or :func:`fused_ekf_predict` by ``kind`` (FUSED_UKF, FUSED_EKF).
+
+    A state longer than the 15 core states carries the aid states of the measurement sources
+    (:mod:`quadnav.navigation.sources`) after them: constant in the model, random walks of the
+    densities ``fc.aid_psd`` (``P_aa += q_a dt``), uncorrelated with the core's process noise.
+    """
     if kind == FUSED_EKF:
-        return fused_ekf_predict(x, P, mon, f_body, omega_body, dt, fc, ws)
-    return fused_ukf_predict(x, P, mon, f_body, omega_body, dt, fc, ws)
+        st = fused_ekf_predict(x, P, mon, f_body, omega_body, dt, fc, ws)
+    else:
+        st = fused_ukf_predict(x, P, mon, f_body, omega_body, dt, fc, ws)
+    for a in range(N_FUSED, x.shape[0]):
+        P[a, a] += fc.aid_psd[a - N_FUSED] * dt
+    return st
 
 
 # --------------------------------------------------------------------------------------------
@@ -1307,7 +1371,7 @@ def _linear_correct(
     (``ws.R_acc``), then symmetrised.
     Returns ``(status, nis)``.
     """
-    n = N_FUSED
+    n = P.shape[0]
     S = ws.S_acc[:m, :m]
     Ls = ws.Ls[:m, :m]
     if not cholesky_lower(S, Ls):
@@ -1379,7 +1443,7 @@ def _linear_correct(
 def _reset_group(x: np.ndarray, P: np.ndarray, i0: int, z: np.ndarray, cov: np.ndarray) -> None:
     """Hard reset of three states to a measurement: its value and covariance, no correlation
     with the other states."""
-    n = N_FUSED
+    n = P.shape[0]
     for b in range(3):
         i = i0 + b
         x[i] = z[b]
@@ -1451,7 +1515,7 @@ def _correct(
     the group (:func:`_correct_on_group`). The UKF's state deviations are the sigma points'
     steps ``ws.dev`` (:func:`_group_sigma_points`), its measurement deviations ``ws.zdev_acc``.
     Returns ``(status, nis)``; nothing changes unless the status is ``OK``."""
-    for j in range(N_FUSED):
+    for j in range(x.shape[0]):
         ws.d[j] = 0.0
     if kind == FUSED_UKF:
         st, nis = ukf_correct(
