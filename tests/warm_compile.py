@@ -6,8 +6,9 @@ has to be. ``conftest.pytest_sessionstart`` starts one process per group before 
 runs, so both cores compile at once and the tests then load the cache. With a warm cache each
 process only imports and loads (a couple of seconds).
 
-Group ``paper``: the paper scenarios' loop, then the estimator-cost loops of ``quadnav
-compare``. Group ``fused``: the fused strategies' loop, then the fused filters' replay.
+Group ``paper``: the paper scenarios' loop, then the fused loop with a barometer (a source
+adds states, and so its own specialisation). Group ``fused``: the fused strategies' loop, the
+fused filters' replay, then the estimator-cost loops of ``quadnav compare``.
 """
 
 import sys
@@ -20,12 +21,9 @@ SHORT = {"physics.duration_s": 1.0}
 
 
 def paper() -> None:
-    from quadnav.analysis.compare import estimator_step_cost_us
-
-    sc = quadnav.load_scenario("fig7-gps", SHORT)
-    quadnav.simulate(sc)
-    for strategy in ("paper-switching", "fused-ekf"):
-        estimator_step_cost_us(sc, strategy, n_steps=10, repeats=1)
+    quadnav.simulate(quadnav.load_scenario("fig7-gps", SHORT))
+    baro = quadnav.load_scenario("outage-barometer", {**SHORT, "gps.denial.duration_s": 0.0})
+    quadnav.simulate(baro)
 
 
 def fused() -> None:
@@ -42,6 +40,11 @@ def fused() -> None:
     flags = np.zeros(10, dtype=np.int64)
     replay(params, "fused-ekf", x0, params.initial_covariance(), f, np.zeros((10, 3)), flags,
            np.zeros((10, 3)), np.ones((10, 3)))  # fmt: skip
+    from quadnav.analysis.compare import estimator_step_cost_us
+
+    sc = quadnav.load_scenario("fig7-gps", SHORT)
+    for strategy in ("paper-switching", "fused-ekf"):
+        estimator_step_cost_us(sc, strategy, n_steps=10, repeats=1)
 
 
 if __name__ == "__main__":
