@@ -13,8 +13,8 @@ from quadnav.navigation.fused import (
     GNSS_POS,
     GNSS_VEL,
     FusionParams,
+    draw_replay_start,
     imu_sensor_noise,
-    initial_fused_state,
     replay,
 )
 from quadnav.sensors.imu import icm42688p
@@ -28,12 +28,7 @@ def run(seed, DIV=10, dur=80.0):
     sn = imu_sensor_noise(c, True)
     params = FusionParams()
     n = int(dur * 100)
-    P0 = params.initial_covariance(sn)
-    sd0 = np.sqrt(np.diag(P0))
-    ba = rng.standard_normal(3) * sd0[9:12]
-    bg = rng.standard_normal(3) * sd0[12:15]
-    x0 = initial_fused_state(np.array([0, 0, 10.0]), np.zeros(3), np.zeros(3))
-    x0[0:9] += rng.standard_normal(9) * sd0[0:9]
+    x0, P0, ba, bg = draw_replay_start(params, sn, rng, [0.0, 0.0, 10.0])
     m = n * DIV
     f = np.zeros((m, 3))
     f[:, 2] = params.gravity_mps2

@@ -24,8 +24,8 @@ from quadnav.navigation.fused import (
     GNSS_POS,
     GNSS_VEL,
     FusionParams,
+    draw_replay_start,
     imu_sensor_noise,
-    initial_fused_state,
     replay,
 )
 from quadnav.sensors.imu import icm42688p
@@ -45,14 +45,10 @@ def hover_nees(seed: int, kind: str = "fused-ekf"):
     sn = imu_sensor_noise(c, gyro_turn_on_calibrated=True)
     params = FusionParams()
     n = int(DURATION_S * 100)
-    P0 = params.initial_covariance(sn)
-    sd0 = np.sqrt(np.diag(P0))
-    ba = rng.standard_normal(3) * sd0[9:12]
-    bg = rng.standard_normal(3) * sd0[12:15]
     x_true = np.zeros(15)
     x_true[2] = 10.0
-    x0 = initial_fused_state(x_true[0:3], x_true[3:6], x_true[6:9])
-    x0[0:9] += rng.standard_normal(9) * sd0[0:9]  # the filter's prior error is as it believes
+    # the filter's prior error is as it believes
+    x0, P0, ba, bg = draw_replay_start(params, sn, rng, x_true[0:3])
     # Hover at rest, attitude zero: the IMU reads gravity, its biases and white noise.
     m = n * DIV
     f = np.zeros((m, 3))

@@ -18,8 +18,8 @@ from quadnav.navigation.fused import (
     GNSS_VEL,
     FusedNavigator,
     FusionParams,
+    draw_replay_start,
     imu_sensor_noise,
-    initial_fused_state,
     replay,
 )
 from quadnav.sensors.imu import icm42688p
@@ -78,12 +78,7 @@ def _climb(seed, kind, duration_s=60.0):
     a = 1.0 * ((t0 >= 1.0) & (t0 < 2.0)) - 1.0 * ((t0 >= 10.0) & (t0 < 11.0))
     vz = np.cumsum(a) * dt
     z = 10.0 + np.cumsum((vz - a * dt) * dt + 0.5 * a * dt * dt)
-    P0 = params.initial_covariance(sn)
-    sd0 = np.sqrt(np.diag(P0))
-    ba = rng.standard_normal(3) * sd0[9:12]
-    bg = rng.standard_normal(3) * sd0[12:15]
-    x0 = initial_fused_state(np.array([0.0, 0.0, 10.0]), np.zeros(3), np.zeros(3))
-    x0[0:9] += rng.standard_normal(9) * sd0[0:9]
+    x0, P0, ba, bg = draw_replay_start(params, sn, rng, [0.0, 0.0, 10.0])
     f = np.zeros((n, 3))
     f[:, 2] = params.gravity_mps2 + a
     flags = np.zeros(n, dtype=np.int64)

@@ -1887,6 +1887,26 @@ def as_covariance(var, n_fixes: int | None = None) -> np.ndarray:
     return out
 
 
+def draw_replay_start(
+    params: FusionParams, sensor: FusedSensorNoise, rng: np.random.Generator,
+    pos_world: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """A :func:`replay` start as a consistent filter assumes it (for NEES studies): the IMU's
+    true biases drawn from the prior's bias standard deviations, and the filter's state at
+    rest at ``pos_world`` [m, world] (level, yaw 0, zero biases) plus an error drawn from its
+    prior (:meth:`FusionParams.initial_estimate`).
+
+    Returns ``(x0, P0, accel_bias_mps2, gyro_bias_radps)``; draws 3 + 3 + 9 normal numbers
+    from ``rng``, in that order.
+    """
+    P0 = params.initial_covariance(sensor)
+    sd0 = np.sqrt(np.diag(P0))
+    accel_bias = rng.standard_normal(3) * sd0[I_BA : I_BA + 3]
+    gyro_bias = rng.standard_normal(3) * sd0[I_BG : I_BG + 3]
+    at_rest = initial_fused_state(np.asarray(pos_world, dtype=float), np.zeros(3), np.zeros(3))
+    return params.initial_estimate(at_rest, sensor, rng), P0, accel_bias, gyro_bias
+
+
 def replay(
     params: FusionParams,
     kind: str | int,
