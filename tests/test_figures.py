@@ -12,8 +12,14 @@ from matplotlib.colors import to_hex
 from matplotlib.patches import Rectangle
 
 import quadnav
-from quadnav.analysis.plots import ACCEL_PATH_GID, plot_run, plot_side_top, plot_ukf_comparison
-from quadnav.analysis.style import BANDS
+from quadnav.analysis.plots import (
+    ACCEL_PATH_GID,
+    RAIM_GID,
+    plot_run,
+    plot_side_top,
+    plot_ukf_comparison,
+)
+from quadnav.analysis.style import BANDS, GNSS_BANDS, gnss_band_intervals
 from quadnav.campaigns.report import (
     _markdown,
     plot_escape_time,
@@ -32,7 +38,14 @@ def urban():
 
 
 @pytest.fixture(scope="module")
-def figures(paper_results, urban):
+def spoofed():
+    """The shipped spoofer against the fused EKF, which flags it (docs/threats.md)."""
+    over = {"physics.duration_s": 60.0, "estimator.strategy": "fused-ekf"}
+    return quadnav.simulate(quadnav.load_scenario("threat-spoofing", over))
+
+
+@pytest.fixture(scope="module")
+def figures(paper_results, urban, spoofed):
     r = paper_results
     return {
         "fig7": plot_run(r["fig7-gps"], "Fig. 7 - GPS mode"),
@@ -40,10 +53,11 @@ def figures(paper_results, urban):
         "fig9": plot_side_top(r["fig9-multimode"], "Fig. 9 - multimode"),
         "fig10": plot_ukf_comparison(r["fig10-ukf"], r["fig10-no-ukf"], "Fig. 10 - UKF"),
         "urban": plot_run(urban),
+        "spoofed": plot_run(spoofed),
     }
 
 
-NAMES = ("fig7", "fig8", "fig9", "fig10", "urban")
+NAMES = ("fig7", "fig8", "fig9", "fig10", "urban", "spoofed")
 
 
 @pytest.mark.slow  # draws each figure with a renderer: about 2 s apiece
@@ -75,11 +89,11 @@ def test_each_band_has_a_legend_entry(figures, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_band_colours_are_used_by_no_data_line(figures, name):
-    band_colors = {to_hex(c) for _, c in BANDS.values()}
+    band_colors = {to_hex(c) for _, c in (*BANDS.values(), *GNSS_BANDS.values())}
     for ax in figures[name].axes:
         for line in ax.get_lines():
-            if line.get_gid() == ACCEL_PATH_GID:
-                continue  # the path drawn in accelerometer mode: the band's own meaning
+            if line.get_gid() in (ACCEL_PATH_GID, RAIM_GID):
+                continue  # the accelerometer-mode path, the RAIM alarms: the bands' meaning
             assert to_hex(line.get_color()) not in band_colors, (ax.get_title(), line.get_label())
 
 
@@ -97,6 +111,24 @@ def test_bands_follow_the_run(figures):
                for lab in legend_labels(figures["fig9"]))  # fmt: skip
     assert all("none" in lab for lab in legend_labels(figures["fig7"])
                if any(lab.startswith(b) for b, _ in BANDS.values()))  # fmt: skip
+
+
+def test_gnss_threat_and_its_detection_are_drawn_and_named(figures, spoofed):
+    """The spoofer's window and the filter's flag are ribbons of their own, and the legend says
+    which threat and how long after its start the filter noticed; a paper figure has neither."""
+    spans = gnss_band_intervals(spoofed)
+    first_flag = next(e.time_s for e in spoofed.events if e.kind == "gnss_inconsistent")
+    assert spans["threat"] == [(40.0, float(spoofed.time[-1]))]
+    assert spans["flagged"][0][0] == first_flag > 40.0
+    labels = legend_labels(figures["spoofed"])
+    assert any(lab.startswith(GNSS_BANDS["threat"][0]) and "gnss_spoofing" in lab for lab in labels)
+    delay = f"first {first_flag - 40.0:.1f} s after the threat began"
+    assert any(lab.startswith(GNSS_BANDS["flagged"][0]) and delay in lab for lab in labels)
+    err = next(ax for ax in figures["spoofed"].axes if ax.get_title() == "errors")
+    drawn = {to_hex(p.get_facecolor()) for p in err.patches}
+    assert {to_hex(c) for _, c in GNSS_BANDS.values()} <= drawn
+    fig7 = legend_labels(figures["fig7"])
+    assert not any(lab.startswith(GNSS_BANDS["threat"][0]) for lab in fig7)
 
 
 def test_urban_obstacles_in_all_three_views(figures, urban):

@@ -43,6 +43,23 @@ def _legend_names(fig) -> set[str]:
     return names
 
 
+def test_timeline_draws_a_gnss_threat_and_its_flag_along_the_bottom(fig9):
+    """The spoofer's window and the fused EKF's flag as ribbons at the bottom of every panel, in
+    the legend and in the page's one-line summary; a run with neither (fig9) has no such entry."""
+    over = {"physics.duration_s": 50.0, "estimator.strategy": "fused-ekf"}
+    res = quadnav.simulate(quadnav.load_scenario("threat-spoofing", over))
+    fig = report.timeline_figure(res)
+    names = _legend_names(fig)
+    for key in ("threat", "flagged"):
+        assert any(n.startswith(report.GNSS_BANDS[key][0]) for n in names), key
+        ribbons = [s for s in fig.layout.shapes if s.legendgroup == key and s.x1 > s.x0]
+        assert len(ribbons) >= len(report.TIMELINE_PANELS)
+        assert all(s.y1 <= 2 * report.RIBBON_HEIGHT + 1e-12 for s in ribbons)
+    assert "GNSS threat acting: 40.0-50.0 s" in report.report_html(res)
+    plain = _legend_names(report.timeline_figure(fig9))
+    assert not any(n.startswith(report.GNSS_BANDS["threat"][0]) for n in plain)
+
+
 def test_path_figure_draws_each_obstacle_in_3d_top_and_side(urban):
     fig = report.path_figure(urban)
     n_obstacles = len(urban.scenario.world.buildings) + len(urban.scenario.world.bridges)

@@ -4,8 +4,9 @@ The figures follow the paper's Figures 7-10 and share one layout: a top row with
 (equal aspect), its top (x-y) and side (x-z) views, the world's buildings and bridge decks drawn
 in all three; a bottom row of panels over time. GPS outages are a light red span over a time
 panel's height, accelerometer mode and failsafe a ribbon along its top (colours in
-:mod:`quadnav.analysis.style`, used by no data line); one legend under the figure names the
-three bands.
+:mod:`quadnav.analysis.style`, used by no data line); a run with a GNSS threat or a filter's
+alarm also gets two ribbons along the bottom (the threat acting, the fixes flagged) and a
+marker at each RAIM alarm. One legend under the figure names the bands.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import MaxNLocator
 
@@ -22,13 +24,19 @@ from .metrics import distance_to_polyline, outage_windows
 from .style import (
     BANDS,
     ERROR_COLORS,
+    GNSS_BANDS,
+    GNSS_RIBBON_ALPHA,
     OBSTACLE_COLORS,
     OUTAGE_ALPHA,
+    RAIM_COLOR,
     RIBBON_ALPHA,
     RIBBON_HEIGHT,
     band_intervals,
     band_label,
+    gnss_band_intervals,
+    gnss_band_label,
     obstacles,
+    raim_alarm_times,
     satellite_bins,
 )
 
@@ -41,6 +49,8 @@ REF_STYLE = {"color": "k", "lw": 1.0, "ls": "--"}
 SATELLITE_COLOR = "#17becf"
 #: ``gid`` of the path lines drawn in accelerometer mode (in the band's colour, on purpose).
 ACCEL_PATH_GID = "accelerometer-mode-path"
+#: ``gid`` of the RAIM alarm markers.
+RAIM_GID = "raim-alarm"
 #: Default size [in] of the four-panel flight figures (fig7-fig10, flight.png).
 FIGSIZE = (13.0, 8.5)
 
@@ -48,6 +58,7 @@ FIGSIZE = (13.0, 8.5)
 def _shade(ax, res: SimulationResult) -> None:
     """Outages as a light red span over the panel's height, accelerometer mode and failsafe as
     a ribbon along its top (labelled ``_nolegend_``: :func:`_figure_legend` names them once)."""
+    _shade_gnss(ax, res)
     for key, spans in band_intervals(res).items():
         color = BANDS[key][1]
         for start, end in spans:
@@ -66,13 +77,44 @@ def _shade(ax, res: SimulationResult) -> None:
                 )
 
 
-def band_handles(*runs: SimulationResult) -> list[Patch]:
-    """Legend handles of the three bands over ``runs`` (label says "none" when absent)."""
+def _shade_gnss(ax, res: SimulationResult) -> None:
+    """The GNSS ribbons along the bottom of the panel, under the data lines: the threat at the
+    very bottom, the filter's flags above it, and a marker at each RAIM alarm's onset."""
+    for i, (key, spans) in enumerate(gnss_band_intervals(res).items()):
+        for start, end in spans:
+            ax.axvspan(
+                start,
+                end,
+                ymin=i * RIBBON_HEIGHT,
+                ymax=(i + 1) * RIBBON_HEIGHT,
+                color=GNSS_BANDS[key][1],
+                alpha=GNSS_RIBBON_ALPHA,
+                lw=0,
+                zorder=0.5,
+                label="_nolegend_",
+            )
+    times = raim_alarm_times(res)
+    if times:
+        ax.plot(
+            times,
+            [2.5 * RIBBON_HEIGHT] * len(times),
+            "v",
+            color=RAIM_COLOR,
+            ms=5,
+            transform=ax.get_xaxis_transform(),
+            label="_nolegend_",
+            gid=RAIM_GID,
+        )
+
+
+def band_handles(*runs: SimulationResult) -> list:
+    """Legend handles of the three bands over ``runs`` (label says "none" when absent), then
+    of the GNSS ribbons and RAIM markers for a single run that has them."""
     spans: dict[str, list] = {k: [] for k in BANDS}
     for r in runs:
         for key, v in band_intervals(r).items():
             spans[key] += v
-    return [
+    handles = [
         Patch(
             facecolor=BANDS[key][1],
             alpha=OUTAGE_ALPHA * 2.5 if key == "outage" else RIBBON_ALPHA,
@@ -80,6 +122,23 @@ def band_handles(*runs: SimulationResult) -> list[Patch]:
         )
         for key, v in spans.items()
     ]
+    if len(runs) == 1 and gnss_band_intervals(runs[0]):
+        res = runs[0]
+        handles += [
+            Patch(
+                facecolor=GNSS_BANDS[key][1],
+                alpha=GNSS_RIBBON_ALPHA,
+                label=gnss_band_label(key, res) + " (ribbon at the bottom)",
+            )
+            for key in GNSS_BANDS
+        ]
+        n = len(raim_alarm_times(res))
+        if n:
+            handles.append(
+                Line2D([], [], ls="", marker="v", ms=5, color=RAIM_COLOR,
+                       label=f"RAIM alarm ({n}, first at {raim_alarm_times(res)[0]:.1f} s)")
+            )  # fmt: skip
+    return handles
 
 
 def _figure_legend(fig: Figure, path_axes, *runs: SimulationResult) -> None:
@@ -96,7 +155,8 @@ def _figure_legend(fig: Figure, path_axes, *runs: SimulationResult) -> None:
         handles=handles + bands,
         labels=labels + [b.get_label() for b in bands],
         loc="outside lower center",
-        ncols=4,
+        # The GNSS ribbons' labels are long: three columns then, so that none is cut off.
+        ncols=3 if len(bands) > len(BANDS) else 4,
         fontsize=8,
         frameon=False,
     )
@@ -193,7 +253,10 @@ def _equal_3d(ax, points: np.ndarray, zoom: float = 0.9) -> None:
     ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
     ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
     ax.set_zlim(mid[2] - span[2] / 2, mid[2] + span[2] / 2)
-    ax.set_box_aspect(tuple(span), zoom=zoom)
+    # A box much taller than wide (a climb-away, a long descent) reaches the panel's top, where
+    # its x-axis label would run into the title: shrink it by as much as it is too tall.
+    tall = float(span[2] / max(span[0], span[1]))
+    ax.set_box_aspect(tuple(span), zoom=zoom * min(1.0, 1.3 / tall))
 
 
 def _box_faces(x0, x1, y0, y1, z0, z1) -> list[np.ndarray]:
@@ -272,8 +335,9 @@ def _path_row(fig: Figure, gs_row, runs, res_world: SimulationResult, desired: n
     top.set_aspect("equal", adjustable="datalim")
     side.set_xlabel("x east [m]")
     side.set_ylabel("z up [m]")
-    for ax, t in zip((ax3, top, side), titles, strict=True):
-        ax.set_title(t, fontsize=10)
+    # The 3-D title higher: the x label on the box's back edge can reach the panel's top.
+    for ax, t, pad in zip((ax3, top, side), titles, (16.0, 6.0, 6.0), strict=True):
+        ax.set_title(t, fontsize=10, pad=pad)
     return ax3, top, side
 
 
@@ -316,7 +380,9 @@ def _satellite_panel(ax, res: SimulationResult) -> None:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("satellites in view [count]")
     ax.set_title("satellites", fontsize=10)
-    ax.legend(fontsize=7, loc="lower left")
+    # Above the GNSS ribbons along the bottom (a run with a threat), where it hides none.
+    lift = 2.0 * RIBBON_HEIGHT + 0.01 if gnss_band_intervals(res) else 0.0
+    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, lift))
 
 
 def _error_panel(err, res: SimulationResult) -> None:

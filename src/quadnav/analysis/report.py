@@ -7,7 +7,8 @@ opens offline from disk with no server. Its parts:
 * the timeline, one figure whose panels share the time axis (zooming one zooms all): position
   errors with the filter's +-3 sigma, satellites and DOP, NEES and NIS against chi-square
   bounds, motor speeds with their limits and saturation, and the events; the GPS outages, the
-  accelerometer mode and the failsafe are shaded bands, each with a legend entry;
+  accelerometer mode and the failsafe are shaded bands, each with a legend entry, and a GNSS
+  threat and the filter's flags on the fixes are ribbons along the bottom (``docs/threats.md``);
 * the events as a table, the metrics, and the scenario as run (its resolved TOML).
 
 :func:`write_index` writes an ``index.html`` linking several reports (``quadnav reproduce``).
@@ -30,12 +31,16 @@ from .metrics import distance_to_polyline
 from .style import (
     BANDS,
     ERROR_COLORS,
+    GNSS_BANDS,
+    GNSS_RIBBON_ALPHA,
     OBSTACLE_COLORS,
     OUTAGE_ALPHA,
     RIBBON_ALPHA,
     RIBBON_HEIGHT,
     band_intervals,
     band_label,
+    gnss_band_intervals,
+    gnss_band_label,
     obstacles,
     satellite_bins,
 )
@@ -258,13 +263,21 @@ def _axis_refs(fig, row: int) -> tuple[str, str]:
 
 def _add_bands(fig, res: SimulationResult, n_rows: int) -> None:
     """Outage spans (full height) and mode ribbons (along the top) on every timeline panel,
-    one legend entry each (also for a band the run never entered: its label says "none")."""
-    for key, spans in band_intervals(res).items():
-        name, color = BANDS[key]
-        name = band_label(key, spans)
-        y0, opacity = (
-            (0.0, OUTAGE_ALPHA) if key == "outage" else (1.0 - RIBBON_HEIGHT, RIBBON_ALPHA)
-        )
+    one legend entry each (also for a band the run never entered: its label says "none");
+    for a run with a GNSS threat or a filter's alarm, the threat and the flagged fixes as
+    ribbons along the bottom (:func:`~quadnav.analysis.style.gnss_band_intervals`)."""
+    top = (1.0 - RIBBON_HEIGHT, 1.0, RIBBON_ALPHA)
+    bands = [
+        (key, spans, band_label(key, spans), BANDS[key][1])
+        + ((0.0, 1.0, OUTAGE_ALPHA) if key == "outage" else top)
+        for key, spans in band_intervals(res).items()
+    ]
+    bands += [
+        (key, spans, gnss_band_label(key, res), GNSS_BANDS[key][1],
+         i * RIBBON_HEIGHT, (i + 1) * RIBBON_HEIGHT, GNSS_RIBBON_ALPHA)
+        for i, (key, spans) in enumerate(gnss_band_intervals(res).items())
+    ]  # fmt: skip
+    for key, spans, name, color, y0, y1, opacity in bands:
         first = True
         for row in range(1, n_rows + 1):
             xref, yref = _axis_refs(fig, row)
@@ -274,7 +287,7 @@ def _add_bands(fig, res: SimulationResult, n_rows: int) -> None:
                     x0=start,
                     x1=end,
                     y0=y0,
-                    y1=1.0,
+                    y1=y1,
                     xref=xref,
                     yref=f"{yref} domain",
                     fillcolor=color,
@@ -660,11 +673,10 @@ def report_html(res: SimulationResult, title: str | None = None) -> str:
     k = _stride(len(res.time))
     m = res.metrics()
     status = "completed" if res.completed else f"ended early: {res.end_reason}"
-    intervals = band_intervals(res)
+    names = {key: label.split(" (")[0] for key, (label, _) in {**BANDS, **GNSS_BANDS}.items()}
     spans = "; ".join(
-        f"{BANDS[key][0].split(' (')[0]}: "
-        + (", ".join(f"{a:.1f}-{b:.1f} s" for a, b in v) if v else "none")
-        for key, v in intervals.items()
+        f"{names[key]}: " + (", ".join(f"{a:.1f}-{b:.1f} s" for a, b in v) if v else "none")
+        for key, v in {**band_intervals(res), **gnss_band_intervals(res)}.items()
     )
     body = f"""
 <h1>{html.escape(title)}</h1>

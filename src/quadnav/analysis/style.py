@@ -24,6 +24,18 @@ BANDS = {
     "accel": ("accelerometer mode (dead reckoning)", "#e6ab02"),
     "failsafe": ("failsafe (position declared invalid)", "#3b3b3b"),
 }
+#: ``key -> (legend label, colour)`` of the GNSS-integrity ribbons along the bottom of a time
+#: panel: when a scenario's GNSS threat (``[faults]``, ``docs/threats.md``) acts, the truth,
+#: and when the fused filter's consistency test flags the fixes, what the filter noticed.
+#: Drawn only for a run that has either (:func:`gnss_band_intervals`).
+GNSS_BANDS = {
+    "threat": ("GNSS threat acting", "#e377c2"),
+    "flagged": ("fixes flagged by the filter's NIS test", "#5e3c99"),
+}
+#: Opacity of the GNSS ribbons: they lie under the data lines at the bottom of a panel.
+GNSS_RIBBON_ALPHA = 0.5
+#: Colour of the RAIM alarm markers (an alarm's onset: the residual test has no end event).
+RAIM_COLOR = "#5e3c99"
 #: Opacity of the outage span and of the mode ribbons.
 OUTAGE_ALPHA = 0.14
 RIBBON_ALPHA = 0.85
@@ -49,6 +61,57 @@ def band_intervals(res: SimulationResult) -> dict[str, list[tuple[float, float]]
             (float(t[a]), float(t[min(b, len(t) - 1)])) for a, b in segments(res.mode == mode)
         ]
     return out
+
+
+def gnss_band_intervals(res: SimulationResult) -> dict[str, list[tuple[float, float]]]:
+    """``{"threat": [...], "flagged": [...]}`` [s]: the windows of the scenario's GNSS threats
+    (one that lasts ``duration_s = 0`` runs to the end of the log) and the filter's alarms,
+    from each ``gnss_inconsistent`` event to the next ``gnss_consistent`` (or the end); ``{}``
+    for a run with neither."""
+    t_end = float(res.time[-1])
+    faults = res.scenario.faults
+    threat = []
+    for name in faults.threats():
+        f = getattr(faults, name)
+        end = t_end if f.duration_s <= 0.0 else min(f.start_s + f.duration_s, t_end)
+        threat.append((float(f.start_s), float(end)))
+    flagged, start = [], None
+    for e in res.events:
+        if e.kind == "gnss_inconsistent" and start is None:
+            start = e.time_s
+        elif e.kind == "gnss_consistent" and start is not None:
+            flagged.append((start, e.time_s))
+            start = None
+    if start is not None:
+        flagged.append((start, t_end))
+    return {"threat": sorted(threat), "flagged": flagged} if threat or flagged else {}
+
+
+def gnss_band_label(key: str, res: SimulationResult) -> str:
+    """Legend label of GNSS ribbon ``key``: the threats by name; for the flags, how long after
+    the first threat began the first came (``threat_detection_delay_s`` of the metrics)."""
+    name = GNSS_BANDS[key][0]
+    faults = res.scenario.faults
+    spans = gnss_band_intervals(res).get(key, [])
+    if key == "threat":
+        threats = ", ".join(faults.threats())
+        return f"{name} ({threats})" if threats else f"{name}: none"
+    if not res.scenario.fused:
+        return f"{name}: none (paper switching runs no consistency test)"
+    if not spans:
+        return f"{name}: none"
+    starts = [getattr(faults, n).start_s for n in faults.threats()]
+    if not starts:
+        return f"{name}: first at {spans[0][0]:.1f} s (no threat: false alarm)"
+    after = [a for a, _ in spans if a >= min(starts)]
+    if not after:
+        return f"{name}: none after the threat began"
+    return f"{name}: first {after[0] - min(starts):.1f} s after the threat began"
+
+
+def raim_alarm_times(res: SimulationResult) -> list[float]:
+    """Times [s] of the RAIM alarms' onsets (``raim_alarm`` events)."""
+    return [e.time_s for e in res.events if e.kind == "raim_alarm"]
 
 
 def band_label(key: str, spans: list) -> str:
