@@ -1,5 +1,5 @@
 """The table of docs/threats.md: each GNSS threat flown by the paper's switching and by the
-fused EKF over a few seeds, with the worst deviation from the path, the detection delay and
+fused EKF and UKF over a few seeds, with the worst deviation from the path, the detection delay and
 the events.
 
     PYTHONPATH=src nice -n 5 python benchmarks/threat_table.py [--seeds 5] [--duration 120]
@@ -47,7 +47,11 @@ THREATS = {
         {**OFF_SPOOF, "faults.gnss_2d.start_s": 40.0, "faults.gnss_2d.duration_s": 20.0},
     ),
 }
-STRATEGIES = {"paper switching": "paper-switching", "fused EKF": "fused-ekf"}
+STRATEGIES = {
+    "paper switching": "paper-switching",
+    "fused EKF": "fused-ekf",
+    "fused UKF": "fused-ukf",
+}
 SHOWN = ("gnss_inconsistent", "raim_alarm", "gnss_rejected", "position_invalid", "mode_switch")
 
 
