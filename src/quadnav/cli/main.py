@@ -54,6 +54,10 @@ TIMESERIES_FORMATS = ("csv", "parquet", "none")
 #: filters).
 STRATEGY_NAMES = ("paper-switching", "fused-ukf", "fused-ekf")
 
+#: Seeds per cell of ``reproduce``'s Table 2 (as ``quadnav.analysis.table2.REPRODUCE_SEEDS``;
+#: kept here so that the parser does not import the analysis).
+REPRODUCE_TABLE2_SEEDS = 3
+
 #: ``reproduce``'s extra run: Fig. 9 with ``estimator.accelerometer_update = "paper"``.
 FIG9_PAPER_UPDATE = "fig9-multimode-paper-update"
 
@@ -249,6 +253,23 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
+    from ..analysis import table2
+
+    only = args.only or ("paper", "table2")
+    t2_seeds = args.table2_seeds
+    camp = None
+    if "table2" in only:
+        camp = table2.load_table2_campaign()
+        if t2_seeds > camp.seeds_per_point:
+            raise UsageError(
+                f"--table2-seeds {t2_seeds}: the table2 campaign has {camp.seeds_per_point} "
+                "seeds per grid point; give at most that many"
+            )
+    if "paper" not in only:
+        with _staged(args, "reproduce") as tmp:
+            names = _reproduce_table2(args, tmp, camp, t2_seeds)
+        print(f"wrote {args.out}/" + ", ".join(names))
+        return 0
     from ..analysis.plots import (
         plot_accel_formulations,
         plot_run,
@@ -307,6 +328,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             }
         for fname, fig in figs.items():
             fig.savefig(tmp / fname, dpi=110)
+        t2_names = _reproduce_table2(args, tmp, camp, t2_seeds) if camp is not None else []
+        if "table2.png" in t2_names:
+            figs["table2.png"] = None
         summary = {name: r.metrics() for name, r in results.items()}
         _write_json(tmp / "summary.json", summary)
         descriptions = {n: r.scenario.description for n, r in results.items()}
@@ -315,9 +339,35 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         f"wrote {out}/summary.json"
         + ("" if args.no_plots else ", fig7.png ... fig10.png, fig9-formulations.png")
         + ("" if index is None else ", index.html")
+        + (", table2.md, table2.json" if camp is not None else "")
+        + (", table2.png" if camp is not None and not args.no_plots else "")
         + " and one folder per experiment"
     )
     return 0
+
+
+def _reproduce_table2(args: argparse.Namespace, tmp: Path, camp, seeds: int) -> list[str]:
+    """Fly the paper's Table 2 (the ``table2`` campaign's first ``seeds`` seeds of each grid
+    point) and write table2.md, table2.json and table2.png into ``tmp``; the names written."""
+    from ..analysis import table2
+
+    tick = None
+    if show_progress(args):
+
+        def tick(done: int, total: int, label: str) -> None:
+            if done == 1 or done % 24 == 0 or done == total:
+                print(f"[table2 {done}/{total}] {label}", file=sys.stderr)
+
+    rows = table2.fly_table2(seeds, campaign=camp, progress=tick)
+    names = table2.write_table2(tmp, rows, seeds, plots=not args.no_plots)
+    data = table2.load_table2(tmp / "table2.json")
+    for c in data["claims"]:
+        print(
+            f"table2 {c['method']}: works in {', '.join(c['environments_measured']) or 'none'}"
+            f" (paper: {c['environments_claim'] or '-'}), in the open up to "
+            f"{c['distance_measured_m']:g} m (paper: {c['distance_claim'] or '-'})"
+        )
+    return names
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -530,16 +580,42 @@ def _add_reproduce(sub) -> None:
     s = _command(
         sub,
         "reproduce",
-        "run the paper's five experiments, write fig7-fig10",
+        "run the paper's experiments, write fig7-fig10 and Table 2 measured",
         "Fly the paper's experiments (Figs. 7-10, and Fig. 9 with the paper's literal "
         "accelerometer update) and write, into --out, the figures, summary.json, one folder "
-        "per experiment and index.html linking their flight reviews.",
+        "per experiment and index.html linking their flight reviews; then fly the paper's "
+        "Table 2 (every method, three environments, 50 m to 2 km; docs/table2.md) and write "
+        "table2.md, table2.json and table2.png.",
     )
     add_out(s, "output folder")
-    s.add_argument("--seed", type=_seed, default=None, help="seed (default: each scenario's)")
+    s.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        help="seed of the paper's figures (default: each scenario's; Table 2 flies the "
+        "table2 campaign's own seeds)",
+    )
+    s.add_argument(
+        "--only",
+        choices=("paper", "table2"),
+        action="append",
+        default=None,
+        help="reproduce only this part, repeatable: 'paper' (Figs. 7-10) or 'table2' (the "
+        "paper's Table 2 measured: table2.md, table2.json, table2.png); default: both",
+    )
+    s.add_argument(
+        "--table2-seeds",
+        type=_positive_int,
+        default=REPRODUCE_TABLE2_SEEDS,
+        metavar="N",
+        help=f"seeds per Table 2 cell, the first N of the table2 campaign's (default "
+        f"{REPRODUCE_TABLE2_SEEDS}; the campaign has 20)",
+    )
     s.add_argument("--no-report", action="store_true", help="skip report.html and index.html")
     add_output_flags(
-        s, "fig7.png ... fig10.png and fig9-formulations.png", "the progress line of each run"
+        s,
+        "fig7.png ... fig10.png, fig9-formulations.png and table2.png",
+        "the progress line of each run",
     )
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_reproduce)
