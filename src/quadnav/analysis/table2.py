@@ -85,6 +85,8 @@ OPEN_LEG_MIN_M = 20.0
 ZONE_START_M = 8.0
 #: Hover over the destination after the reference arrives [s] (lowering a parcel on a tether).
 DWELL_S = 15.0
+#: The run lasts this much longer than the judgement [s] (see :attr:`Route.duration_s`).
+END_MARGIN_S = 1.0
 #: Success: the vehicle ends within this distance [m] (3-D) of its hover point over the
 #: destination...
 SUCCESS_RADIUS_M = 5.0
@@ -248,8 +250,15 @@ class Route:
         return self.takeoff_end_s + self.distance_m / SPEED_MPS
 
     @property
-    def duration_s(self) -> float:
+    def judge_s(self) -> float:
+        """When the delivery is judged [s]: ``DWELL_S`` after the reference arrived."""
         return round(self.arrival_s + DWELL_S, 3)
+
+    @property
+    def duration_s(self) -> float:
+        """The run goes on ``END_MARGIN_S`` past the judgement: the open field's scheduled
+        denial must end inside the run, and GNSS comes back at its end."""
+        return round(self.judge_s + END_MARGIN_S, 3)
 
 
 def environment_overrides(env: str, route: Route) -> dict[str, Any]:
@@ -338,8 +347,9 @@ _HEADER = """\
 #
 # Route of distance D: take off at the depot (0, 0) to {alt:g} m, fly east at {v:g} m/s, turn
 # north into the final leg of L = min({lmax:g}, D - {lopen:g}) m, stop over the destination and
-# hover {dwell:g} s (the run ends then). GNSS is lost on the final leg from {zone:g} m after the
-# corner to the end:
+# hover {dwell:g} s; the delivery is judged then (the run goes on {margin:g} s more, so that
+# the open field's denial, which must end inside the run, ends after it). GNSS is lost on the
+# final leg from {zone:g} m after the corner to the end:
 #   open    a scheduled denial (a jammer switched on); nothing blocks the radio
 #   canyon  {h:g} m buildings either side of a {street:g} m street, closed 20 m past the
 #           destination; the west block hides the depot's antennas and searchlights
@@ -391,6 +401,7 @@ def campaign_toml() -> str:
         lmax=FINAL_LEG_MAX_M,
         lopen=OPEN_LEG_MIN_M,
         dwell=DWELL_S,
+        margin=END_MARGIN_S,
         zone=ZONE_START_M,
         h=BUILDING_HEIGHT_M,
         street=2 * STREET_HALF_WIDTH_M,
@@ -438,19 +449,22 @@ def table2_row(res, method: str, env: str, distance_m: float) -> dict[str, Any]:
     sc = res.scenario
     route = Route(distance_m)
     knot_t, knot_p = sc.trajectory.knots()
-    after = res.time >= sc.trajectory.takeoff_end_s
-    pos = res.state[:, 0:2]
+    upto = res.time <= route.judge_s + 1e-9  # everything is judged at judge_s
+    after = (res.time >= sc.trajectory.takeoff_end_s)[upto]
+    time = res.time[upto]
+    pos = res.state[upto, 0:2]
     dist = path_distance_h(pos, knot_p[:, 0:2])
-    windows = outage_windows(res.time, res.satellites, sc.modes.min_satellites)
+    windows = outage_windows(time, res.satellites[upto], sc.modes.min_satellites)
     loss_s = windows[0][0] if windows else math.nan
-    escape = corridor_exit_time(res.time, dist, 2.0 * ESCAPE_M, loss_s) if windows else math.nan
+    escape = corridor_exit_time(time, dist, 2.0 * ESCAPE_M, loss_s) if windows else math.nan
     hover = np.array([*route.destination_m, ALTITUDE_M])
-    final = res.state[-1, 0:3] if pos.size else np.full(3, math.nan)
+    final = res.state[np.flatnonzero(upto)[-1], 0:3] if pos.size else np.full(3, math.nan)
     final_err = float(np.linalg.norm(final - hover))
     outcome = outcome_of(res.end_reason)
     inside = bool(not np.any(dist > 0.5 * CORRIDOR_WIDTH_M))
-    invalid = [e.time_s for e in res.events if e.kind == "position_invalid"]
-    validity = [e.kind for e in res.events if e.kind in ("position_invalid", "position_valid")]
+    events = [e for e in res.events if e.time_s <= route.judge_s + 1e-9]
+    invalid = [e.time_s for e in events if e.kind == "position_invalid"]
+    validity = [e.kind for e in events if e.kind in ("position_invalid", "position_valid")]
     gave_up = bool(validity) and validity[-1] == "position_invalid"
     success = outcome == "completed" and inside and not gave_up and final_err <= SUCCESS_RADIUS_M
     return {
