@@ -122,6 +122,10 @@ def test_reproduce_writes_the_four_figures_and_summary(tmp_path):
         assert summary[name]["rms_path_distance_accel_m"] > 0.0
     for name in summary:
         assert (out / name / "metrics.json").exists()
+    # and the paper's Table 2 flown (docs/table2.md), 3 seeds per cell
+    t2 = json.loads((out / "table2.json").read_text())
+    assert len(t2["cells"]) == 72 and t2["seeds_per_cell"] == 3
+    assert (out / "table2.png").read_bytes()[:4] == b"\x89PNG" and (out / "table2.md").exists()
 
 
 def test_every_metric_is_documented(paper_results):
