@@ -767,7 +767,7 @@ def plot_table2(cells):
                     ha="center",
                     va="center",
                     fontsize=8,
-                    color="k",
+                    color="w" if c["success_rate"] > 0.6 else "k",  # readable on dark green
                 )
         image = ax.imshow(grid, cmap=cmap, vmin=0, vmax=100, aspect="auto")
         ax.set_xticks(range(len(dists)), [f"{d:g}" for d in dists])
