@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import quadnav
+from quadnav.analysis import table2
 from quadnav.cli.main import main
 
 SHORT = "[physics]\nduration_s = 30.0\n[gps.denial]\nstart_s = 22.0\nduration_s = 3.0\n"
@@ -97,7 +98,8 @@ def test_reproduce_writes_the_four_figures_and_summary(tmp_path):
     (old / "flight.png").write_text("stale")
     files = ["fig9-multimode/metrics.json", "fig9-multimode/flight.png"]
     (out / ".quadnav-output.json").write_text(json.dumps({"command": "reproduce", "files": files}))
-    assert main(["reproduce", "--out", str(out)]) == 0
+    # Both parts, as the README's command runs them; Table 2 on one seed per cell here.
+    assert main(["reproduce", "--out", str(out), "--table2-seeds", "1"]) == 0
     assert json.loads((old / "metrics.json").read_text())["seed"] != 999
     assert not (old / "flight.png").exists() and not (old / "fig9-multimode").exists()
     for name in ("fig7.png", "fig8.png", "fig9.png", "fig10.png", "fig9-formulations.png"):
@@ -122,10 +124,13 @@ def test_reproduce_writes_the_four_figures_and_summary(tmp_path):
         assert summary[name]["rms_path_distance_accel_m"] > 0.0
     for name in summary:
         assert (out / name / "metrics.json").exists()
-    # and the paper's Table 2 flown (docs/table2.md), 3 seeds per cell
+    # and the paper's Table 2 flown (docs/table2.md): every cell, each method's claims judged
     t2 = json.loads((out / "table2.json").read_text())
-    assert len(t2["cells"]) == 72 and t2["seeds_per_cell"] == 3
+    assert len(t2["cells"]) == 72 and t2["seeds_per_cell"] == 1
+    assert all(c["runs"] == 1 for c in t2["cells"])
+    assert len(t2["claims"]) == len(table2.METHODS)
     assert (out / "table2.png").read_bytes()[:4] == b"\x89PNG" and (out / "table2.md").exists()
+    assert "table2.png" in (out / "index.html").read_text()
 
 
 def test_every_metric_is_documented(paper_results):

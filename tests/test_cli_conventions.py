@@ -396,7 +396,8 @@ def test_old_field_name_on_the_command_line_is_one_warning_line(tmp_path, capsys
 @pytest.mark.slow
 def test_reproduce_no_plots_no_report_quiet(tmp_path, capsys):
     out = tmp_path / "paper"
-    assert main(["reproduce", "-o", str(out), "--no-plots", "--no-report", "--quiet"]) == 0
+    argv = ["reproduce", "-o", str(out), "--only", "paper", "--no-plots", "--no-report", "--quiet"]
+    assert main(argv) == 0
     assert capsys.readouterr().out == ""
     assert (out / "summary.json").exists() and (out / "fig9-multimode" / "metrics.json").exists()
     assert not list(out.rglob("*.png")) and not list(out.rglob("*.html"))

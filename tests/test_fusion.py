@@ -438,12 +438,12 @@ def test_linear_case_equals_exact_kalman_filter(kind):
     keep = np.r_[0:6, 9:12]
     I3, Z3 = np.eye(3), np.zeros((3, 3))
     F = np.block([[I3, DT * I3, -0.5 * DT**2 * I3], [Z3, I3, -DT * I3], [Z3, Z3, I3]])
-    qa = p.noise().accel_noise_density**2
+    qa = p.noise().accel_noise_density ** 2
     Q = np.block(
         [
             [0.25 * qa * DT**3 * I3, 0.5 * qa * DT**2 * I3, Z3],
             [0.5 * qa * DT**2 * I3, qa * DT * I3, Z3],
-            [Z3, Z3, p.noise().accel_bias_random_walk**2 * DT * I3],
+            [Z3, Z3, p.noise().accel_bias_random_walk ** 2 * DT * I3],
         ]
     )
     g_vec = np.array([0.0, 0.0, -G])
@@ -579,7 +579,7 @@ def test_nav_state_mapping():
     P = np.diag(np.arange(1.0, 16.0))
     var = np.empty(12)
     fused_nav_variance(P, 0.01, p.consts(), var)
-    rate_var = 13.0 + np.arange(3) + p.noise().gyro_noise_density**2 / 0.01
+    rate_var = 13.0 + np.arange(3) + p.noise().gyro_noise_density ** 2 / 0.01
     np.testing.assert_allclose(var, np.r_[1, 2, 3, 7, 8, 9, 4, 5, 6, rate_var])
 
 

@@ -183,13 +183,3 @@ def test_claims_are_judged_from_the_cells():
     mm = claims["multimode"]
     assert mm["environments_agree"] and mm["distance_agrees"]
     assert mm["distance_measured_m"] == 2000.0
-
-
-@pytest.mark.slow
-def test_reproduce_only_table2_writes_every_cell(tmp_path, capsys):
-    out = tmp_path / "t2"
-    assert main(["reproduce", "--only", "table2", "--table2-seeds", "1", "-o", str(out), "-q"]) == 0
-    assert {p.name for p in out.iterdir()} >= {"table2.md", "table2.json", "table2.png"}
-    data = _strict_json((out / "table2.json").read_text(encoding="utf-8"))
-    assert len(data["cells"]) == 72 and all(c["runs"] == 1 for c in data["cells"])
-    assert len(data["claims"]) == len(table2.METHODS)

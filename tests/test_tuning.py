@@ -88,7 +88,7 @@ def test_an_override_is_used_recorded_and_flagged():
 
 def test_validate_reports_the_noise_and_the_oracle(tmp_path, capsys):
     p = tmp_path / "s.toml"
-    p.write_text('[estimator]\ngps_position_std_m = 0.2\n[gps.denial]\nduration_s = 5.0\n')
+    p.write_text("[estimator]\ngps_position_std_m = 0.2\n[gps.denial]\nduration_s = 5.0\n")
     assert main(["validate", str(p)]) == 0
     out = capsys.readouterr().out
     assert "estimator.gps_position_std_m = 0.2" in out and "MISMATCH" in out

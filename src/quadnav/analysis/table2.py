@@ -48,7 +48,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -494,13 +496,15 @@ def fly_table2(
     environments: Iterable[str] | None = None,
     distances_m: Iterable[float] | None = None,
     progress: Callable[[int, int, str], None] | None = None,
+    workers: int | None = None,
 ) -> list[dict[str, Any]]:
     """Fly the first ``seeds`` seeds of every grid point of the ``table2`` campaign.
 
     The seed of seed index ``k`` of point ``p`` is the campaign's
     (``campaign.seed_of(p * seeds_per_point + k)``), so these are the campaign's own runs.
     ``methods``, ``environments`` and ``distances_m`` select a subset (tests); ``progress`` is
-    called after each run with ``(done, total, label)``.
+    called after each run with ``(done, total, label)``; ``workers`` threads fly the runs (default:
+    one per core).
     """
     from ..sim.loop import simulate
 
@@ -519,15 +523,21 @@ def fly_table2(
         if (keep_m is None or m in keep_m) and (keep_e is None or e in keep_e):
             if keep_d is None or d in keep_d:
                 todo.append((point, m, e, d))
+    runs = [(point, m, e, d, k) for point, m, e, d in todo for k in range(seeds)]
+
+    def fly(run) -> dict[str, Any]:
+        point, m, e, d, k = run
+        res = simulate(point.scenario, camp.seed_of(point.index * camp.seeds_per_point + k))
+        return {**table2_row(res, m, e, d), "seed_index": k}
+
+    # The loop releases the GIL: the runs share the cores as threads. Each run depends on its
+    # scenario and seed only, and the rows come back in the order of ``runs``.
     rows = []
-    total = len(todo) * seeds
-    for point, m, e, d in todo:
-        for k in range(seeds):
-            seed = camp.seed_of(point.index * camp.seeds_per_point + k)
-            res = simulate(point.scenario, seed)
-            rows.append({**table2_row(res, m, e, d), "seed_index": k})
+    with ThreadPoolExecutor(max_workers=max(1, workers or os.cpu_count() or 1)) as pool:
+        for run, row in zip(runs, pool.map(fly, runs), strict=True):
+            rows.append(row)
             if progress is not None:
-                progress(len(rows), total, point.case)
+                progress(len(rows), len(runs), run[0].case)
     return rows
 
 

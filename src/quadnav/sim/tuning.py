@@ -47,9 +47,7 @@ def paper_ukf_sensor_noise(s: Scenario) -> SensorNoise:
     if source == "imu":
         c = s.imu.spec().consts()
         density = (c.accel_noise_density_mps2_rthz,) * 3
-        bias = tuple(
-            math.hypot(float(b), c.accel_bias_std_mps2) for b in c.accel_turn_on_std_mps2
-        )
+        bias = tuple(math.hypot(float(b), c.accel_bias_std_mps2) for b in c.accel_turn_on_std_mps2)
         walk = math.sqrt(2.0 * c.accel_bias_std_mps2**2 / c.accel_bias_correlation_time_s)
     elif source == "strapdown":
         density = (acc.noise_mps2 / math.sqrt(acc.rate_hz),) * 3
