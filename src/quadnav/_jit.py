@@ -142,6 +142,12 @@ jit_nogil = njit(cache=True, error_model="numpy", nogil=True)
 #: (measured: 25 RK4 steps 5.7 -> 1.9 us).
 jit_inline = njit(cache=True, error_model="numpy", inline="always")
 
+#: For a stage the loop calls from one place: inlined into the loop at the IR level. Each
+#: separately compiled function is optimised and turned into machine code once on its own and
+#: once more inside every caller (LLVM links its IR into the caller's module), so a stage of its
+#: own only adds compile time; inlined, its code is compiled once, as part of the loop.
+jit_stage_once = njit(cache=True, error_model="numpy", inline="always")
+
 #: For reductions (sums over sigma points): lets LLVM reassociate the additions so that they
 #: vectorise. Only ``reassoc`` and ``contract``: NaN and infinity keep their IEEE meaning, so
 #: the loop's checks for them still hold. Results stay bit-for-bit reproducible on a machine.

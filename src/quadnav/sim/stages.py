@@ -29,7 +29,7 @@ from numba import literally
 from numba.core import types
 from numba.extending import overload
 
-from .._jit import jit, jit_inline, jit_stage
+from .._jit import jit, jit_inline, jit_stage, jit_stage_once
 from ..control.pid import ControlConsts, controller_update
 from ..control.reference import reference_at
 from ..frames import N_STATE, rotation_body_to_world, wrap_angle
@@ -819,7 +819,7 @@ def sense_gnss(
     gnss_threats(k // rc.gps_div, t, fl, sen)
 
 
-@jit_stage
+@jit_stage_once
 def sense_gyro(
     k: int, t: float, rc: RunConsts, gyro_noise: np.ndarray, fl: FaultConsts, veh, sen
 ) -> None:
@@ -841,7 +841,7 @@ def sense_gyro(
 # 2. select mode (the paper's switching) and accelerometer-mode dead reckoning
 
 
-@jit_stage
+@jit_stage_once
 def select_mode_paper(t: float, rc: RunConsts, sen, nav, ev: EventLog):
     """On a GPS epoch, GPS or accelerometer mode from the satellite count (paper section 3).
 
@@ -862,7 +862,7 @@ def select_mode_paper(t: float, rc: RunConsts, sen, nav, ev: EventLog):
         record(ev, EV_MODE_SWITCH, t, float(new))
 
 
-@jit_stage
+@jit_stage_once
 def accelerometer_sample(
     k: int, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, ac: AccelConsts,
     inertial: bool, acc_noise: np.ndarray, veh, sen, nav,
@@ -1010,7 +1010,7 @@ def _paper_sources_step_choice(x, P, t, srcs, uc, ws, ev, fuse_sources):
     return lambda x, P, t, srcs, uc, ws, ev, fuse_sources: None
 
 
-@jit_stage
+@jit_stage_once
 def begin_paper_ukf_step(uc: UKFConsts, nav) -> bool:
     """Which filter the paper UKF's step runs on; True: the 15-state accelerometer-mode one.
 
@@ -1026,7 +1026,7 @@ def begin_paper_ukf_step(uc: UKFConsts, nav) -> bool:
     return inertial
 
 
-@jit_stage
+@jit_stage_once
 def end_paper_ukf_step(t: float, veh, sen, nav, ev: EventLog) -> None:
     """After a paper UKF step: back to the vehicle's 12 states, clear what was consumed, check
     the estimate and take its NEES against the truth."""
@@ -1079,7 +1079,7 @@ def gnss_checks_fused(
     return st
 
 
-@jit_stage
+@jit_stage_once
 def estimate_fused(
     t: float, rc: RunConsts, fc: FusionConsts, fws: FusionWorkspace, srcs: SourceBank, veh,
     sen, nav, ev: EventLog, fl: FaultConsts,
@@ -1150,7 +1150,7 @@ def estimate_fused(
     nav.nees[2] = nees3(xf, Pf, I_ATT, x_true, 3, True)
 
 
-@jit_stage
+@jit_stage_once
 def estimate_raw(sen, nav) -> None:
     """Without the UKF the controller acts on the raw measurements of the active mode."""
     gps = nav.mode == MODE_GPS
@@ -1200,7 +1200,7 @@ def _failsafe_emulation(t, dt, fs, nav, veh, ctl, ev, ref, emulate):
     return lambda t, dt, fs, nav, veh, ctl, ev, ref, emulate: False
 
 
-@jit_stage
+@jit_stage_once
 def control_step(
     t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: ControlConsts,
     knot_t: np.ndarray, knot_p: np.ndarray, nav, ctl, veh, ev: EventLog, emulate: bool,
@@ -1240,7 +1240,7 @@ def control_step(
         ctl.steps_saturated += 1
 
 
-@jit_stage
+@jit_stage_once
 def actuate(
     t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, fl: FaultConsts, veh
 ) -> None:
