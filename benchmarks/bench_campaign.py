@@ -46,13 +46,13 @@ def campaign_text(n_runs: int, name: str) -> str:
     )
 
 
-def per_run_breakdown(n: int = 8) -> dict[str, float]:
+def per_run_breakdown(n: int = 8, scenario: str = "fig9-multimode") -> dict[str, float]:
     from quadnav.campaigns.runner import escape_times, warm_up
     from quadnav.sim.loop import prepare, simulate
     from quadnav.sim.scenarios import load_scenario
 
     warm_up()
-    sc = load_scenario("fig9-multimode")
+    sc = load_scenario(scenario)
     t = {"prepare_s": 0.0, "simulate_s": 0.0, "metrics_s": 0.0, "escape_s": 0.0}
     for seed in range(n):
         t0 = time.perf_counter()
@@ -141,11 +141,16 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
     ap.add_argument("--breakdown-only", action="store_true", help="only the per-run figures")
     ap.add_argument("--lean-runs", type=int, default=10, help="runs of each log in the lean test")
+    ap.add_argument(
+        "--scenario", default="fig9-multimode", help="scenario of the per-run figures (1 and 2)"
+    )
     args = ap.parse_args()
 
     figures: dict = {"cpus": os.cpu_count(), "load_before": load()}
     print(f"machine: {os.cpu_count()} cores, load average {figures['load_before']}")
-    b = per_run_breakdown()
+    figures["scenario"] = args.scenario
+    print(f"per-run figures of {args.scenario}")
+    b = per_run_breakdown(scenario=args.scenario)
     figures["per_run"] = b
     print(
         "per run, one process: "
@@ -153,7 +158,7 @@ def main() -> int:
         f"metrics {b['metrics_s'] * 1e3:.1f} ms, escape times {b['escape_s'] * 1e3:.1f} ms "
         f"-> {b['total_s'] * 1e3:.0f} ms ({1 / b['total_s']:.2f} runs/s per core)"
     )
-    lf = lean_vs_full(args.lean_runs)
+    lf = lean_vs_full(args.lean_runs, args.scenario)
     figures["lean_vs_full"] = lf
     for name, v in lf.items():
         print(

@@ -21,6 +21,7 @@ from quadnav.sensors.imu import (
     allan_deviation,
     gauss_markov_allan_deviation,
     icm42688p,
+    imu_error_rows,
     imu_errors,
     imu_sample,
     mpu6000,
@@ -190,6 +191,26 @@ def test_seeding():
     np.testing.assert_array_equal(a.gyro_radps, b.gyro_radps)
     assert not np.allclose(a.accel_mps2, c.accel_mps2)
     assert not np.allclose(a.gyro_radps, c.gyro_radps)
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+@pytest.mark.parametrize("calibrated", [False, True])
+@pytest.mark.parametrize("n", [0, 1, 2, 5000])
+def test_loop_rows_are_imu_errors_bit_for_bit(preset, calibrated, n):
+    # The loop's compiled path (issue 8, item 5) must give every seed the errors it had.
+    spec = PRESETS[preset]()
+    e = imu_errors(spec, n, np.random.default_rng(n + 17), rate_hz=500.0)
+    gyro = e.gyro_radps - e.gyro_turn_on_radps if calibrated else e.gyro_radps
+    want = np.hstack([e.accel_mps2, gyro])
+    rng = np.random.default_rng(n + 17)
+    got = imu_error_rows(spec, n, rng, 500.0, calibrated)
+    assert got.shape == (n, 6) and got.flags.c_contiguous
+    np.testing.assert_array_equal(got, want)
+    assert np.array_equal(np.signbit(got), np.signbit(want))
+    # and the stream is left where imu_errors leaves it
+    after = np.random.default_rng(n + 17)
+    imu_errors(spec, n, after, rate_hz=500.0)
+    assert rng.standard_normal() == after.standard_normal()
 
 
 def test_changing_gyro_figures_leaves_accel_draws_alone():

@@ -19,6 +19,7 @@ from quadnav.vehicle.wind import (
     dryden_low_altitude,
     dryden_psd,
     dryden_turbulence,
+    rotate_rows,
     wind_axes_to_world,
     wind_sequence,
 )
@@ -112,6 +113,20 @@ def test_wind_sequence_is_seeded_and_aligned_with_the_mean_wind():
     R = wind_axes_to_world((1.0, 1.0, 0.0))
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)
     np.testing.assert_allclose(R[:, 0], [math.sqrt(0.5), math.sqrt(0.5), 0.0])
+
+
+@pytest.mark.parametrize("n", [2, 16384, 16385, 32769, 180001])
+def test_blocked_rotation_is_the_full_product_bit_for_bit(n):
+    # rotate_rows splits the BLAS product to keep it single-threaded; the wind of every seed
+    # must stay what the one product gave (issue 8, item 5).
+    rng = np.random.default_rng(n)
+    v = rng.standard_normal((n, 3)) * 1.7
+    for mean in ((-2.0, 1.0, 0.0), (0.3, -4.0, 0.5), (0.0, 0.0, 0.0)):
+        R = wind_axes_to_world(mean)
+        full = v @ R.T
+        got = rotate_rows(v, R)
+        np.testing.assert_array_equal(got, full)
+        assert np.array_equal(np.signbit(got), np.signbit(full))
 
 
 def test_wind_params_validate():

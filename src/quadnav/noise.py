@@ -11,6 +11,16 @@ import math
 import numpy as np
 
 
+def gauss_markov_coefficients(
+    sigma: float, correlation_time_s: float, rate_hz: float
+) -> tuple[float, float]:
+    """``(phi, q)`` of :func:`gauss_markov_sequence`: ``phi = exp(-1 / (rate_hz T_c))`` and
+    ``q = sigma sqrt(1 - phi^2)`` (through ``expm1``, accurate for ``rate_hz T_c >> 1``)."""
+    phi = math.exp(-1.0 / (rate_hz * correlation_time_s))
+    q = sigma * math.sqrt(-math.expm1(-2.0 / (rate_hz * correlation_time_s)))  # sqrt(1 - phi^2)
+    return phi, q
+
+
 def gauss_markov_sequence(
     sigma: float, correlation_time_s: float, rate_hz: float, z: np.ndarray
 ) -> np.ndarray:
@@ -25,8 +35,7 @@ def gauss_markov_sequence(
     z = np.asarray(z, dtype=float)
     if z.shape[0] == 0:
         return z.copy()
-    phi = math.exp(-1.0 / (rate_hz * correlation_time_s))
-    q = sigma * math.sqrt(-math.expm1(-2.0 / (rate_hz * correlation_time_s)))  # sqrt(1 - phi^2)
+    phi, q = gauss_markov_coefficients(sigma, correlation_time_s, rate_hz)
     out = np.empty_like(z)
     out[0] = sigma * z[0]
     if z.shape[0] > 1:

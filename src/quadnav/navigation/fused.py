@@ -107,6 +107,7 @@ bits and never raise.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -573,11 +574,18 @@ class FusionParams:
 def chi2_thresholds(false_alarm: float) -> np.ndarray:
     """``(MAX_CHI2_DOF + 1,)``: the chi-square quantile ``1 - false_alarm`` of each number of
     degrees of freedom (entry 0 is ``inf``: no test)."""
+    return np.array(_chi2_thresholds(float(false_alarm)))
+
+
+@functools.lru_cache(maxsize=16)
+def _chi2_thresholds(false_alarm: float) -> tuple:
+    # Once per false-alarm rate: scipy's quantiles cost a few ms, and prepare() asks for them
+    # on every run of a campaign (issue 8, item 5).
     from scipy.stats import chi2  # on use: scipy.stats takes a while to import
 
     out = np.full(MAX_CHI2_DOF + 1, np.inf)
     out[1:] = chi2.isf(false_alarm, np.arange(1, MAX_CHI2_DOF + 1))
-    return out
+    return tuple(out.tolist())
 
 
 class FusionWorkspace(NamedTuple):

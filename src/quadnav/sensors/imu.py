@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit
-from ..noise import gauss_markov_sequence
+from ..noise import gauss_markov_coefficients, gauss_markov_sequence
 from ..validation import (
     ScenarioError,
     check_int_range,
@@ -377,6 +377,63 @@ def imu_errors(
     acc = acc_b + rng.standard_normal((n, 3)) * (c.accel_noise_density_mps2_rthz * sq)
     gyr = gyr_b + rng.standard_normal((n, 3)) * (c.gyro_noise_density_radps_rthz * sq)
     return IMUErrors(spec, rate, acc, gyr, acc_b, gyr_b, acc_on, gyr_on)
+
+
+def imu_error_rows(
+    spec: IMUSpec,
+    n: int,
+    rng: np.random.Generator,
+    rate_hz: float | None = None,
+    gyro_turn_on_calibrated: bool = False,
+) -> np.ndarray:
+    """The loop's IMU input, ``(n, 6)``: :func:`imu_errors`' ``accel_mps2`` [m/s^2] and
+    ``gyro_radps`` [rad/s] side by side (body frame), the gyro's turn-on offset taken out if
+    ``gyro_turn_on_calibrated`` (a gyro zeroed at rest before take-off).
+
+    The same draws from ``rng`` in the same order, and the same arithmetic element by element,
+    as :func:`imu_errors` followed by ``hstack`` (bit-identical, ``tests/test_imu.py``), but in
+    one compiled pass over the normals (:func:`_imu_rows`) instead of a dozen whole-array
+    NumPy steps: for a 180 s run at 1 kHz, 2.2 million normals, whose drawing is then most of
+    the cost. Campaign runs (issue 8, item 5) need only this, not the bias sequences.
+    """
+    check_int_range("n", n, 0, 2**40)
+    rate = spec.rate_hz if rate_hz is None else float(rate_hz)
+    check_range("rate_hz", rate, 1e-6, 1e6)
+    c = spec.consts()
+    sq = math.sqrt(rate)
+    acc_on = rng.standard_normal(3) * c.accel_turn_on_std_mps2
+    gyr_on = rng.standard_normal(3) * c.gyro_turn_on_std_radps
+    z = np.empty((4, n, 3))  # accel bias, gyro bias, accel white, gyro white: imu_errors' order
+    for block in z:
+        rng.standard_normal(out=block)
+    out = np.empty((n, 6))
+    if n == 0:
+        return out
+    pa, qa = gauss_markov_coefficients(c.accel_bias_std_mps2, c.accel_bias_correlation_time_s, rate)
+    pg, qg = gauss_markov_coefficients(c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate)
+    ka = c.accel_noise_density_mps2_rthz * sq
+    kg = c.gyro_noise_density_radps_rthz * sq
+    _imu_rows(z[0], z[2], c.accel_bias_std_mps2, pa, qa, acc_on, ka, False, out[:, 0:3])
+    _imu_rows(z[1], z[3], c.gyro_bias_std_radps, pg, qg, gyr_on, kg, gyro_turn_on_calibrated,
+              out[:, 3:6])  # fmt: skip
+    return out
+
+
+@jit
+def _imu_rows(z_bias: np.ndarray, z_white: np.ndarray, sigma: float, phi: float, q: float,
+              on: np.ndarray, k_white: float, remove_on: bool,
+              out: np.ndarray) -> None:  # fmt: skip
+    """One sensor's error rows from standard normals ``z_bias``, ``z_white`` (n, 3), as
+    :func:`imu_errors` computes them: the Gauss-Markov bias ``b_0 = sigma z_0``,
+    ``b_k = q z_k + phi b_{k-1}`` (the recursion of ``scipy.signal.lfilter`` in
+    :func:`quadnav.noise.gauss_markov_sequence`, same operations), then
+    ``(b_k + on) + z_white_k k_white`` and, if ``remove_on``, ``- on``."""
+    b = np.empty(3)
+    for k in range(out.shape[0]):
+        for j in range(3):
+            b[j] = sigma * z_bias[0, j] if k == 0 else q * z_bias[k, j] + phi * b[j]
+            v = (b[j] + on[j]) + z_white[k, j] * k_white
+            out[k, j] = v - on[j] if remove_on else v
 
 
 @jit

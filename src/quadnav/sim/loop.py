@@ -30,6 +30,7 @@ Order within each physics tick ``k`` (time ``t = k / physics.rate_hz``), written
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 from typing import NamedTuple
 
@@ -51,7 +52,7 @@ from ..navigation.sources import plan_sources, sense_sources, source_streams
 from ..progress import RunProgress, StopOnInterrupt
 from ..sensors.basic import AccelConsts, accel_samples, gps_epochs, gyro_samples
 from ..sensors.gnss import GNSSConsts, gnss_noise, gnss_sky
-from ..sensors.imu import imu_errors
+from ..sensors.imu import imu_error_rows
 from ..validation import ScenarioError
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
@@ -384,6 +385,15 @@ def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> 
     )
 
 
+@functools.lru_cache(maxsize=4)
+def _sky(params, n_epochs: int, rate_hz: float):
+    """:func:`~quadnav.sensors.gnss.gnss_sky`, computed once per receiver set-up and length:
+    the sky does not depend on the seed, and a campaign flies many seeds of one grid point
+    (it was 14 % of an urban-delivery run). The arrays are shared between runs; the loop only
+    reads them."""
+    return gnss_sky(params, n_epochs, rate_hz)
+
+
 def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     """Resolve a scenario and seed into compiled-code inputs, drawing all sensor noise.
 
@@ -412,15 +422,14 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         s.accelerometer, n_ticks // div["accelerometer"] + 1, rng["accelerometer"]
     )
     if s.imu.enabled:
-        err = imu_errors(s.imu.spec(), n_ticks // div["imu"] + 1, rng["imu"], rate_hz=s.imu.rate_hz)
-        gyro_err = err.gyro_radps
-        if s.imu.gyro_turn_on_calibrated:
-            gyro_err = gyro_err - err.gyro_turn_on_radps
-        imu_err = np.hstack([err.accel_mps2, gyro_err])
+        imu_err = imu_error_rows(
+            s.imu.spec(), n_ticks // div["imu"] + 1, rng["imu"], s.imu.rate_hz,
+            s.imu.gyro_turn_on_calibrated,
+        )  # fmt: skip
     else:
         imu_err = np.zeros((1, 6))
     if geometry:
-        sky = gnss_sky(s.gnss, n_gps, 1.0 / gps_period)
+        sky = _sky(s.gnss, n_gps, 1.0 / gps_period)
         noise = gnss_noise(s.gnss, n_gps, sky.az_rad.shape[1], 1.0 / gps_period, rng["gnss"])
         sky_az, sky_el = sky.az_rad, sky.el_rad
         range_err, rate_err, multipath = noise.range_m, noise.range_rate_mps, noise.multipath_m

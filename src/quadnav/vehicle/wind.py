@@ -40,6 +40,7 @@ air-relative velocity ``R^T (v_world - wind_world)``, then ``F_world = R F_body`
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -121,6 +122,17 @@ def _dryden_vw(sigma: float, length_m: float, airspeed: float, dt: float, z: np.
     n = z.shape[0]
     if sigma == 0.0 or n == 0:
         return np.zeros(n)
+    Phi, lq, C, lp = _dryden_vw_filter(float(sigma), float(length_m), float(airspeed), float(dt))
+    out = np.empty(n)
+    _second_order_run(Phi, lq, C, lp @ z[0], z, out)
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _dryden_vw_filter(sigma: float, length_m: float, airspeed: float, dt: float) -> tuple:
+    """``(Phi, L_Q, C, L_P)`` of :func:`_dryden_vw`'s exact discretisation: the same for every
+    seed, so computed once per set of scales (``expm`` and the Lyapunov solve cost a few ms a
+    run). The arrays are shared: read, never written."""
     t = length_m / airspeed
     A = np.array([[0.0, 1.0], [-1.0 / t**2, -2.0 / t]])
     B = np.array([[0.0], [1.0]])
@@ -130,11 +142,7 @@ def _dryden_vw(sigma: float, length_m: float, airspeed: float, dt: float, z: np.
     Phi = expm(A * dt)
     Q = P - Phi @ P @ Phi.T
     Q = 0.5 * (Q + Q.T)
-    lp = cholesky(P, lower=True)
-    lq = cholesky(Q, lower=True)
-    out = np.empty(n)
-    _second_order_run(Phi, lq, C, lp @ z[0], z, out)
-    return out
+    return Phi, cholesky(Q, lower=True), C, cholesky(P, lower=True)
 
 
 def dryden_turbulence(
@@ -227,7 +235,34 @@ def wind_sequence(params: WindParams, n: int, rate_hz: float, rng: np.random.Gen
     out = np.empty((n, 3))
     out[:] = np.asarray(params.mean_world_mps, dtype=float)
     if params.turbulence == "dryden":
-        out += turb @ wind_axes_to_world(params.mean_world_mps).T
+        out += rotate_rows(turb, wind_axes_to_world(params.mean_world_mps))
+    return out
+
+
+#: Rows per block of :func:`rotate_rows`: below OpenBLAS's threading threshold for a
+#: (rows, 3) x (3, 3) product (m n k <= 262,144, so m <= 29,127).
+ROTATE_BLOCK_ROWS = 16384
+
+
+def rotate_rows(v: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``v @ R.T`` for ``v`` (n, 3): every row turned by the 3x3 rotation ``R``.
+
+    Computed by the same BLAS product in blocks of about :data:`ROTATE_BLOCK_ROWS` rows, so
+    each block stays below OpenBLAS's threading threshold: threaded, the (180001, 3) x (3, 3)
+    product of a 180 s run at 1 kHz took 26-70 ms on a busy 2-core machine, against 3 ms in one
+    thread. Each element is the same length-3 dot product by the same kernel whatever the
+    block, so the result is bit-identical to ``v @ R.T`` (``tests/test_wind.py``). The blocks
+    are of nearly equal size (none of a single row, which NumPy would not hand to the matrix
+    kernel).
+    """
+    n = v.shape[0]
+    n_blocks = max(1, -(-n // ROTATE_BLOCK_ROWS))
+    if n_blocks == 1:
+        return v @ R.T
+    out = np.empty((n, 3))
+    edges = np.linspace(0, n, n_blocks + 1).astype(np.int64)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        np.matmul(v[a:b], R.T, out=out[a:b])
     return out
 
 
