@@ -658,7 +658,7 @@ def test_monitor_and_workspace_shapes():
     mon = make_monitor()
     assert mon[MON_POS_VALID] == 1.0 and mon[MON_T_SINCE_POS_S] == 0.0
     ws = make_fusion_workspace()
-    assert ws.chi.shape == (31, 15) and ws.idx.dtype == np.int64
+    assert ws.chi.shape == (31, 15) and ws.hnz.dtype == np.int64
 
 
 @pytest.mark.parametrize(

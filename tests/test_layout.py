@@ -77,9 +77,7 @@ def test_imports_point_down_the_diagram():
 
 #: Functions still over the limit, each with the issue that shortens it. A new long function
 #: fails the test below; shortening one of these makes it fail too, until it leaves the list.
-LONG_FUNCTIONS = {
-    "navigation/fused.py:_fused_update": "issue 8: the GNSS update becomes a measurement source",
-}
+LONG_FUNCTIONS: dict[str, str] = {}
 MAX_FUNCTION_LINES = 120
 
 

@@ -2,8 +2,10 @@
 
 * the source interface, for every registered source: its Jacobian against finite differences
   of its ``h`` through the filters' retraction; the UKF's prediction of it (``h`` on sigma
-  points) against the EKF's (``h`` and ``H P H^T + R``) for the linear barometer; the shared
-  dense-``H`` correction against the GNSS selection-matrix one;
+  points) against the EKF's (``h`` and ``H P H^T + R``) for the linear barometer; GNSS as a
+  source of the one update path (its ``h`` and ``H`` select position and velocity; the EKF's
+  correction equals the textbook Joseph form; a group dropped by the gate is the update
+  without its rows);
 * the barometer's error model: white noise, Gauss-Markov drift (std and correlation), turn-on
   offset, fixed draw order; the ISA conversions;
 * the scenario table's validation;
@@ -26,24 +28,29 @@ from quadnav.navigation.consistency import chi2_bounds
 from quadnav.navigation.fused import (
     FUSED_EKF,
     FUSED_UKF,
+    I_POS,
+    I_VEL,
     N_FUSED,
     _euler_jac,
-    _linear_correct,
     _retract,
     _rot_angles,
     _rot_euler,
+    dense_linear_correct,
+    fuse_rows,
     make_fusion_workspace,
+    predict_measurement,
 )
 from quadnav.navigation.paper_ukf import make_workspace
 from quadnav.navigation.sources import (
     MAX_DIM,
     REGISTRY,
     SMON_N_ACCEPTED,
+    SRC_GNSS,
     plan_sources,
     source_h,
     source_jacobian,
 )
-from quadnav.navigation.update import _ekf_prediction, _ukf_prediction, dense_linear_correct
+from quadnav.navigation.sources import gnss as gnss_source
 from quadnav.sensors.barometer import (
     PA_PER_M,
     BarometerParams,
@@ -134,10 +141,8 @@ def test_ukf_prediction_of_a_linear_source_equals_the_ekf_one():
     for kind in (FUSED_EKF, FUSED_UKF):
         ws = make_fusion_workspace(n)
         ws.R[0, 0] = 0.04
-        if kind == FUSED_UKF:
-            _ukf_prediction(bank, 0, x, P.copy(), 1, fc, ws)
-        else:
-            _ekf_prediction(bank, 0, x, P.copy(), 1, ws)
+        code, par, a0 = bank.code[0], bank.par[0], bank.aid0[0]
+        predict_measurement(kind, x, P.copy(), code, par, a0, 1, fc, ws)
         out.append((ws.zpred[0], ws.S[0, 0]))
     (z_e, s_e), (z_u, s_u) = out
     assert z_u == pytest.approx(z_e, abs=1e-9)
@@ -148,37 +153,79 @@ def test_ukf_prediction_of_a_linear_source_equals_the_ekf_one():
     assert s_e == pytest.approx(P[2, 2] + 2 * P[2, a0] + P[a0, a0] + 0.04)
 
 
-def test_dense_correction_equals_the_gnss_selection_correction():
+def _gnss_sample(ws, x, rng, use_pos=True, use_vel=True):
+    pos_cov = np.diag(rng.uniform(0.05, 0.5, 3))
+    vel_cov = np.diag(rng.uniform(0.01, 0.05, 3))
+    pos = x[0:3] + rng.standard_normal(3) * 0.3
+    vel = x[3:6] + rng.standard_normal(3) * 0.1
+    return gnss_source.rows(pos, pos_cov, use_pos, vel, vel_cov, use_vel, ws.z, ws.R, ws.par)
+
+
+def test_gnss_h_and_jacobian_select_position_and_velocity():
+    _, _, x, _ = _bank_and_state()
+    n = x.shape[0]
+    assert (gnss_source.I_POS, gnss_source.I_VEL) == (I_POS, I_VEL)
+    rot = np.array(_rot_euler(x[6], x[7], x[8]))
+    for use_pos, use_vel, want in [(True, True, [0, 1, 2, 3, 4, 5]), (False, True, [3, 4, 5]),
+                                   (True, False, [0, 1, 2])]:  # fmt: skip
+        ws = make_fusion_workspace(n)
+        m = _gnss_sample(ws, x, np.random.default_rng(1), use_pos, use_vel)
+        assert m == len(want)
+        out, H = np.zeros(MAX_DIM), np.zeros((MAX_DIM, n))
+        source_h(SRC_GNSS, ws.par, 0, x, rot, out)
+        source_jacobian(SRC_GNSS, ws.par, 0, x, rot, H)
+        np.testing.assert_array_equal(out[:m], x[want])
+        sel = np.zeros((m, n))
+        sel[np.arange(m), want] = 1.0
+        np.testing.assert_array_equal(H[:m], sel)
+
+
+def test_gnss_ekf_correction_is_the_joseph_form():
     _, _, x, P = _bank_and_state()
     n = x.shape[0]
-    rng = np.random.default_rng(5)
-    idx = np.array([0, 1, 2, 3, 4, 5])
-    R = np.diag(rng.uniform(0.05, 0.5, 6))
-    nu = rng.standard_normal(6) * 0.3
-    # GNSS path: selection indices.
-    ws1 = make_fusion_workspace(n)
-    P1 = P.copy()
-    d1 = np.zeros(n)
-    ws1.idx_acc[:] = idx
-    ws1.innov_acc[:] = nu
-    ws1.S_acc[:] = P[np.ix_(idx, idx)] + R
-    ws1.R_acc[:] = R
-    st1, nis1 = _linear_correct(d1, P1, 6, ws1)
-    # Source path: the same rows as a dense H.
-    ws2 = make_fusion_workspace(n)
-    P2 = P.copy()
+    s = baro_scenario()
+    fc = s.fusion.consts(aid_psd=np.zeros(n - N_FUSED))
+    ws = make_fusion_workspace(n)
+    m = _gnss_sample(ws, x, np.random.default_rng(5))
+    predict_measurement(FUSED_EKF, x, P, SRC_GNSS, ws.par, 0, m, fc, ws)
     H = np.zeros((6, n))
-    H[np.arange(6), idx] = 1.0
-    ws2.H[:] = H
-    ws2.HP[:] = H @ P
-    ws2.S[:] = H @ P @ H.T + R
-    ws2.R[:] = R
-    ws2.innov[:] = nu
-    st2, nis2 = dense_linear_correct(P2, 6, ws2)
-    assert st1 == st2 == 0
-    np.testing.assert_allclose(ws2.d, d1, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(P2, P1, rtol=1e-12, atol=1e-14)
-    assert nis2 == pytest.approx(nis1, rel=1e-12)
+    H[np.arange(6), np.arange(6)] = 1.0
+    R = ws.R.copy()
+    S = H @ P @ H.T + R
+    np.testing.assert_array_equal(ws.S, S)  # a selecting row copies: exact
+    nu = ws.innov.copy()
+    P2 = P.copy()
+    st, nis = dense_linear_correct(P2, m, ws)
+    K = P @ H.T @ np.linalg.inv(S)
+    IKH = np.eye(n) - K @ H
+    assert st == 0
+    np.testing.assert_allclose(ws.d, K @ nu, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(P2, IKH @ P @ IKH.T + K @ R @ K.T, rtol=1e-10, atol=1e-14)
+    assert nis == pytest.approx(nu @ np.linalg.solve(S, nu), rel=1e-10)
+
+
+@pytest.mark.parametrize("kind", [FUSED_EKF, FUSED_UKF])
+def test_a_group_the_gate_drops_is_the_update_without_its_rows(kind):
+    # fuse_rows compacts the kept rows in place; fusing the velocity of a 6-row fix must be
+    # fusing a velocity-only fix.
+    _, _, x, P = _bank_and_state()
+    n = x.shape[0]
+    fc = baro_scenario().fusion.consts(aid_psd=np.zeros(n - N_FUSED))
+    out = []
+    for use_pos in (True, False):
+        ws = make_fusion_workspace(n)
+        xx, PP = x.copy(), P.copy()
+        m = _gnss_sample(ws, x, np.random.default_rng(9), use_pos, True)
+        predict_measurement(kind, xx, PP, SRC_GNSS, ws.par, 0, m, fc, ws)
+        ws.keep[:m] = False
+        ws.keep[m - 3 : m] = True
+        st, nis, ma = fuse_rows(kind, xx, PP, m, fc, ws)
+        assert st == 0 and ma == 3
+        out.append((xx, PP, nis))
+    (x6, P6, n6), (x3, P3, n3) = out
+    np.testing.assert_allclose(x6, x3, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(P6, P3, rtol=1e-12, atol=1e-15)
+    assert n6 == pytest.approx(n3, rel=1e-12)
 
 
 def test_plan_without_sources_keeps_the_15_state_filter():

@@ -86,8 +86,13 @@ is rejected and counted. When no position fix has been accepted for longer than
 ``position_reset_timeout_s`` (PX4's hard-coded ``reset_timeout_max`` = 7 s in ``EKF/common.h``),
 a fix that fails the gate resets position (and velocity, if given) to the measurement instead.
 
-Further measurement sources (the barometer, and what issue 9 adds) are modules of
-:mod:`quadnav.navigation.sources`, fused by :func:`quadnav.navigation.update.update_sources`.
+Every measurement, GNSS included, goes through one update path for both kinds
+(:func:`predict_measurement`, :func:`gate_ratio`, :func:`fuse_rows`; "Measurement update"
+below): a source of :mod:`quadnav.navigation.sources` describes its ``h`` and Jacobian once
+(GNSS's are in :mod:`quadnav.navigation.sources.gnss`), the EKF linearises it, the UKF puts it
+through sigma points on the group. The GNSS update (:func:`fused_update`) adds its gate groups,
+resets, clock and consistency tests; the bank's sources (the barometer, and what issue 9 adds)
+are fused by :func:`quadnav.navigation.update.update_sources`.
 A source may add aid states (the barometer's offset) after the 15 core states: ``x`` is then
 (n,) and ``P`` (n, n), the aid states constant in the model, random walks of the PSDs
 ``FusionConsts.aid_psd`` in ``P`` (:func:`fused_predict`) and additive in the retraction and
@@ -135,6 +140,26 @@ from .paper_ukf import (
     unscented_moments,
     unscented_weights,
 )
+from .rotations import (
+    _app,
+    _app_t,
+    _euler_jac,
+    _euler_jac_inv,
+    _mul,
+    _mul_nt,
+    _mul_tn,
+    _rot_angles,
+    _rot_euler,
+    _rot_exp,
+    _rot_log,
+    _row,
+    _skew_mul,
+    _so3_jac,
+)
+from .sources import SRC_GNSS, source_h, source_jacobian
+from .sources.gnss import PAR_SIZE as GNSS_PAR_SIZE
+from .sources.gnss import rows as gnss_rows
+from .sources.gnss import valid_fix as gnss_valid_fix
 
 N_FUSED = 15
 #: Index of the first element of each state group.
@@ -589,38 +614,39 @@ def _chi2_thresholds(false_alarm: float) -> tuple:
 
 
 class FusionWorkspace(NamedTuple):
-    """Work arrays of the fused filters, so that the steps allocate (almost) nothing."""
+    """Work arrays of the fused filters, so that the steps allocate (almost) nothing.
 
-    L: np.ndarray  # (15, 15) Cholesky factor of P
-    chi: np.ndarray  # (31, 15) sigma points
-    dev: np.ndarray  # (31, 15) their deviations from the mean
-    row: np.ndarray  # (15,) propagated state
-    qdiag: np.ndarray  # (15,) process-noise variances of this step
-    zchi: np.ndarray  # (31, 6) measurement sigma points
-    zdev: np.ndarray  # (31, 6)
-    zdev_acc: np.ndarray  # (31, 6) columns of the accepted measurements
+    Shapes for ``n`` states (15 and any aid states) and measurements of up to ``m = 6`` rows.
+    """
+
+    L: np.ndarray  # (n, n) Cholesky factor of P
+    chi: np.ndarray  # (2n+1, n) sigma points
+    dev: np.ndarray  # (2n+1, n) their steps from the mean (error coordinates)
+    row: np.ndarray  # (n,) propagated state
+    qdiag: np.ndarray  # (n,) process-noise variances of this step
+    zchi: np.ndarray  # (2n+1, 6) measurement sigma points
+    zdev: np.ndarray  # (2n+1, 6) their deviations from the predicted measurement
     z: np.ndarray  # (6,) measurement
     R: np.ndarray  # (6, 6) its covariance
-    zpred: np.ndarray  # (6,)
-    innov: np.ndarray  # (6,)
-    innov_acc: np.ndarray  # (6,)
-    R_acc: np.ndarray  # (6, 6) covariance of the accepted rows
+    zpred: np.ndarray  # (6,) predicted measurement
+    innov: np.ndarray  # (6,) innovation z - zpred
     S: np.ndarray  # (6, 6) innovation covariance
-    S_acc: np.ndarray  # (6, 6)
-    Ls: np.ndarray  # (6, 6)
-    idx: np.ndarray  # (6,) int64 state index of each measurement
-    idx_acc: np.ndarray  # (6,) int64
+    Ls: np.ndarray  # (6, 6) its Cholesky factor
+    keep: np.ndarray  # (6,) bool: rows the gate kept
     zmask: np.ndarray  # (6,) bool, all False: no measured angle
-    F: np.ndarray  # (15, 15) EKF transition Jacobian
-    FP: np.ndarray  # (15, 15)
-    Kt: np.ndarray  # (6, 15) EKF gain, transposed
-    M: np.ndarray  # (15, 15) Joseph-form temporary
-    HP: np.ndarray  # (6, 15) H P
-    Et: np.ndarray  # (6, 15) Joseph-form temporary, transposed
+    F: np.ndarray  # (n, n) EKF transition Jacobian
+    FP: np.ndarray  # (n, n)
+    Kt: np.ndarray  # (6, n) EKF gain, transposed
+    M: np.ndarray  # (n, n) Joseph-form temporary
+    HP: np.ndarray  # (6, n) H P
+    Et: np.ndarray  # (6, n) Joseph-form temporary, transposed
     y: np.ndarray  # (6,) triangular-solve temporary
-    rot: np.ndarray  # (31, 9) rotation matrix of each sigma point (row-major)
-    d: np.ndarray  # (15,) Kalman step in the error coordinates
-    H: np.ndarray  # (6, n) dense measurement Jacobian of a source (quadnav.navigation.update)
+    rot: np.ndarray  # (2n+1, 9) rotation matrix of each sigma point (row-major)
+    d: np.ndarray  # (n,) Kalman step in the error coordinates
+    H: np.ndarray  # (6, n) measurement Jacobian (EKF)
+    hnz: np.ndarray  # (6, n) int64: the columns where each row of H is not zero, ascending
+    hcount: np.ndarray  # (6,) int64: how many
+    par: np.ndarray  # (2,) constants of a GNSS fix's rows (quadnav.navigation.sources.gnss)
 
 
 def make_fusion_workspace(n: int = N_FUSED) -> FusionWorkspace:
@@ -635,18 +661,13 @@ def make_fusion_workspace(n: int = N_FUSED) -> FusionWorkspace:
         np.zeros(n),
         np.zeros((npts, m)),
         np.zeros((npts, m)),
-        np.zeros((npts, m)),
         np.zeros(m),
         np.zeros((m, m)),
         np.zeros(m),
         np.zeros(m),
-        np.zeros(m),
         np.zeros((m, m)),
         np.zeros((m, m)),
-        np.zeros((m, m)),
-        np.zeros((m, m)),
-        np.zeros(m, dtype=np.int64),
-        np.zeros(m, dtype=np.int64),
+        np.zeros(m, dtype=np.bool_),
         np.zeros(m, dtype=np.bool_),
         np.zeros((n, n)),
         np.zeros((n, n)),
@@ -658,6 +679,9 @@ def make_fusion_workspace(n: int = N_FUSED) -> FusionWorkspace:
         np.zeros((npts, 9)),
         np.zeros(n),
         np.zeros((m, n)),
+        np.zeros((m, n), dtype=np.int64),
+        np.zeros(m, dtype=np.int64),
+        np.zeros(GNSS_PAR_SIZE),
     )
 
 
@@ -678,211 +702,6 @@ def make_monitor() -> np.ndarray:
     mon = np.zeros(MON_SIZE)
     mon[MON_POS_VALID] = 1.0
     return mon
-
-
-# --------------------------------------------------------------------------------------------
-# Rotations as row-major 9-tuples (no allocation in compiled code)
-# --------------------------------------------------------------------------------------------
-
-
-@jit
-def _rot_euler(phi: float, theta: float, psi: float) -> tuple:
-    """``R = Rz(psi) Ry(theta) Rx(phi)`` (body to world, ZYX) as a row-major 9-tuple."""
-    cph, sph = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
-    return (
-        cps * cth,
-        cps * sth * sph - sps * cph,
-        cps * sth * cph + sps * sph,
-        sps * cth,
-        sps * sth * sph + cps * cph,
-        sps * sth * cph - cps * sph,
-        -sth,
-        cth * sph,
-        cth * cph,
-    )
-
-
-@jit
-def _rot_angles(R: tuple) -> tuple:
-    """ZYX Euler angles ``(roll, pitch, yaw)`` [rad] of a rotation; yaw wrapped to [-pi, pi).
-
-    ``roll = atan2(R21, R22)``, ``pitch = -asin(R20)``, ``yaw = atan2(R10, R00)``.
-    """
-    s = -R[6]
-    s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
-    return math.atan2(R[7], R[8]), math.asin(s), wrap_angle(math.atan2(R[3], R[0]))
-
-
-@jit
-def _rot_exp(wx: float, wy: float, wz: float) -> tuple:
-    """``Exp(w) = I + a [w]x + b [w]x^2`` (Rodrigues), ``a = sin t / t``, ``b = (1 - cos t) / t^2``,
-    ``t = |w|`` [rad]; series below ``t = 1e-4``. ``[w]x^2 = w w^T - t^2 I``."""
-    t2 = wx * wx + wy * wy + wz * wz
-    if t2 < 1e-8:
-        a = 1.0 - t2 / 6.0
-        b = 0.5 - t2 / 24.0
-    else:
-        t = math.sqrt(t2)
-        a = math.sin(t) / t
-        b = (1.0 - math.cos(t)) / t2
-    return (
-        1.0 + b * (wx * wx - t2),
-        -a * wz + b * wx * wy,
-        a * wy + b * wx * wz,
-        a * wz + b * wx * wy,
-        1.0 + b * (wy * wy - t2),
-        -a * wx + b * wy * wz,
-        -a * wy + b * wx * wz,
-        a * wx + b * wy * wz,
-        1.0 + b * (wz * wz - t2),
-    )
-
-
-@jit
-def _rot_log(R: tuple) -> tuple:
-    """Rotation vector ``w`` with ``Exp(w) = R`` [rad] (angle below pi):
-    ``t = acos((tr R - 1) / 2)``, ``w = t / (2 sin t) vee(R - R^T)``."""
-    c = 0.5 * (R[0] + R[4] + R[8] - 1.0)
-    c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
-    t = math.acos(c)
-    k = 0.5 + t * t / 12.0 if t < 1e-4 else 0.5 * t / math.sin(t)
-    return k * (R[7] - R[5]), k * (R[2] - R[6]), k * (R[3] - R[1])
-
-
-@jit
-def _so3_jac(wx: float, wy: float, wz: float, sgn: float) -> tuple:
-    """SO(3) Jacobian ``I + sgn a [w]x + b [w]x^2``, ``a = (1 - cos t) / t^2``,
-    ``b = (t - sin t) / t^3``: the left Jacobian for ``sgn = 1``, the right one for ``-1``.
-    ``Exp(w + e) = Exp(J_l(w) e) Exp(w) = Exp(w) Exp(J_r(w) e)`` to first order in ``e``."""
-    t2 = wx * wx + wy * wy + wz * wz
-    if t2 < 1e-8:
-        a = 0.5 - t2 / 24.0
-        b = 1.0 / 6.0 - t2 / 120.0
-    else:
-        t = math.sqrt(t2)
-        a = (1.0 - math.cos(t)) / t2
-        b = (t - math.sin(t)) / (t2 * t)
-    a *= sgn
-    return (
-        1.0 + b * (wx * wx - t2),
-        -a * wz + b * wx * wy,
-        a * wy + b * wx * wz,
-        a * wz + b * wx * wy,
-        1.0 + b * (wy * wy - t2),
-        -a * wx + b * wy * wz,
-        -a * wy + b * wx * wz,
-        a * wx + b * wy * wz,
-        1.0 + b * (wz * wz - t2),
-    )
-
-
-@jit
-def _mul(A: tuple, B: tuple) -> tuple:
-    """``A B`` of two 3x3 row-major 9-tuples."""
-    return (
-        A[0] * B[0] + A[1] * B[3] + A[2] * B[6],
-        A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
-        A[0] * B[2] + A[1] * B[5] + A[2] * B[8],
-        A[3] * B[0] + A[4] * B[3] + A[5] * B[6],
-        A[3] * B[1] + A[4] * B[4] + A[5] * B[7],
-        A[3] * B[2] + A[4] * B[5] + A[5] * B[8],
-        A[6] * B[0] + A[7] * B[3] + A[8] * B[6],
-        A[6] * B[1] + A[7] * B[4] + A[8] * B[7],
-        A[6] * B[2] + A[7] * B[5] + A[8] * B[8],
-    )
-
-
-@jit
-def _mul_tn(A: tuple, B: tuple) -> tuple:
-    """``A^T B`` of two 3x3 row-major 9-tuples."""
-    return (
-        A[0] * B[0] + A[3] * B[3] + A[6] * B[6],
-        A[0] * B[1] + A[3] * B[4] + A[6] * B[7],
-        A[0] * B[2] + A[3] * B[5] + A[6] * B[8],
-        A[1] * B[0] + A[4] * B[3] + A[7] * B[6],
-        A[1] * B[1] + A[4] * B[4] + A[7] * B[7],
-        A[1] * B[2] + A[4] * B[5] + A[7] * B[8],
-        A[2] * B[0] + A[5] * B[3] + A[8] * B[6],
-        A[2] * B[1] + A[5] * B[4] + A[8] * B[7],
-        A[2] * B[2] + A[5] * B[5] + A[8] * B[8],
-    )
-
-
-@jit
-def _mul_nt(A: tuple, B: tuple) -> tuple:
-    """``A B^T`` of two 3x3 row-major 9-tuples."""
-    return (
-        A[0] * B[0] + A[1] * B[1] + A[2] * B[2],
-        A[0] * B[3] + A[1] * B[4] + A[2] * B[5],
-        A[0] * B[6] + A[1] * B[7] + A[2] * B[8],
-        A[3] * B[0] + A[4] * B[1] + A[5] * B[2],
-        A[3] * B[3] + A[4] * B[4] + A[5] * B[5],
-        A[3] * B[6] + A[4] * B[7] + A[5] * B[8],
-        A[6] * B[0] + A[7] * B[1] + A[8] * B[2],
-        A[6] * B[3] + A[7] * B[4] + A[8] * B[5],
-        A[6] * B[6] + A[7] * B[7] + A[8] * B[8],
-    )
-
-
-@jit
-def _app(A: tuple, x: float, y: float, z: float) -> tuple:
-    """``A (x, y, z)`` for a 3x3 row-major 9-tuple."""
-    return (
-        A[0] * x + A[1] * y + A[2] * z,
-        A[3] * x + A[4] * y + A[5] * z,
-        A[6] * x + A[7] * y + A[8] * z,
-    )
-
-
-@jit
-def _app_t(A: tuple, x: float, y: float, z: float) -> tuple:
-    """``A^T (x, y, z)`` for a 3x3 row-major 9-tuple."""
-    return (
-        A[0] * x + A[3] * y + A[6] * z,
-        A[1] * x + A[4] * y + A[7] * z,
-        A[2] * x + A[5] * y + A[8] * z,
-    )
-
-
-@jit
-def _skew_mul(ax: float, ay: float, az: float, B: tuple) -> tuple:
-    """``[a]x B`` for a vector ``a`` and a 3x3 row-major 9-tuple ``B``."""
-    return (
-        -az * B[3] + ay * B[6],
-        -az * B[4] + ay * B[7],
-        -az * B[5] + ay * B[8],
-        az * B[0] - ax * B[6],
-        az * B[1] - ax * B[7],
-        az * B[2] - ax * B[8],
-        -ay * B[0] + ax * B[3],
-        -ay * B[1] + ax * B[4],
-        -ay * B[2] + ax * B[5],
-    )
-
-
-@jit
-def _euler_jac(theta: float, psi: float) -> tuple:
-    """``E(eta)``: the world-frame rotation vector of a small change of the ZYX angles,
-    ``xi = E d_eta``, columns ``Rz Ry e_x``, ``Rz e_y``, ``e_z`` (``dR R^T = [E d_eta]x``)."""
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
-    return (cps * cth, -sps, 0.0, sps * cth, cps, 0.0, -sth, 0.0, 1.0)
-
-
-@jit
-def _euler_jac_inv(theta: float, psi: float) -> tuple:
-    """``E(eta)^-1`` (:func:`_euler_jac`); singular at ``cos(theta) = 0`` (pitch +-90 deg)."""
-    cth, sth = math.cos(theta), math.sin(theta)
-    cps, sps = math.cos(psi), math.sin(psi)
-    return (cps / cth, sps / cth, 0.0, -sps, cps, 0.0, cps * sth / cth, sps * sth / cth, 1.0)
-
-
-@jit
-def _row(a: np.ndarray) -> tuple:
-    """A 9-tuple from the first nine entries of a 1-D array."""
-    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8])
 
 
 # --------------------------------------------------------------------------------------------
@@ -1415,50 +1234,193 @@ def fused_predict(
 
 
 # --------------------------------------------------------------------------------------------
-# Measurement update
+# Measurement update: one path for GNSS and every measurement source
 # --------------------------------------------------------------------------------------------
+#
+# A measurement is a source of quadnav.navigation.sources (GNSS is SRC_GNSS) with its
+# constants ``par`` and first aid state ``a0``, and a sample ws.z[:m], ws.R[:m, :m]. Both kinds
+# take the same three steps: predict_measurement (EKF: h and its Jacobian at the estimate;
+# UKF: h on sigma points drawn on the group), the caller's gate (gate_ratio, per row group),
+# and fuse_rows (the Kalman step with the rows kept, applied on the group).
 
 
 @jit
-def _valid_fix(z: np.ndarray, cov: np.ndarray) -> bool:
-    """A usable fix: finite, with a finite covariance of positive variances."""
-    if not _finite3(z):
-        return False
-    for i in range(3):
-        if not _finite3(cov[i]) or not cov[i, i] > 0.0:
-            return False
-    return True
+def predict_measurement(kind: int, x: np.ndarray, P: np.ndarray, code: int, par: np.ndarray,
+                        a0: int, m: int, fc: FusionConsts, ws: FusionWorkspace) -> int:  # fmt: skip
+    """Predicted measurement of source ``code`` and its innovation statistics, for the sample
+    in ``ws.z[:m]`` with covariance ``ws.R[:m, :m]``.
+
+    EKF: ``ws.zpred = h(x)``, the Jacobian ``ws.H`` (m, n) w.r.t. the error coordinates
+    (:func:`_linearise`), ``ws.HP = H P`` and ``ws.S = H P H^T + R``. UKF: sigma points on the
+    group (:func:`_group_sigma_points`; their steps in ``ws.dev``), ``h`` on each point with
+    its own rotation, their weighted mean ``ws.zpred``, deviations ``ws.zdev`` and covariance
+    plus ``R`` in ``ws.S``. Then the innovation ``ws.innov = z - zpred`` for both. Returns the
+    sigma points' status bits (``REPAIRED``; always ``OK`` for the EKF).
+    """
+    if kind != FUSED_UKF:
+        _linearise(code, par, a0, x, P, m, ws)
+        st = OK
+    else:
+        st = sigma_points(x, P, fc.lam, ws.L, ws.chi)
+        _group_sigma_points(x, ws)
+        for i in range(ws.chi.shape[0]):
+            source_h(code, par, a0, ws.chi[i], ws.rot[i], ws.zchi[i])
+        ws.innov[:m] = 0.0  # as the moments' diagonal noise: the full R is added below
+        unscented_moments(
+            ws.zchi[:, :m], fc.wm, fc.wc, ws.zmask[:m], ws.innov[:m], ws.zpred[:m],
+            ws.S[:m, :m], ws.zdev[:, :m],
+        )  # fmt: skip
+        for b in range(m):
+            for c in range(m):
+                ws.S[b, c] += ws.R[b, c]
+    for b in range(m):
+        ws.innov[b] = ws.z[b] - ws.zpred[b]
+    return st
 
 
 @jit
-def _linear_correct(
-    x: np.ndarray,
-    P: np.ndarray,
-    m: int,
-    ws: FusionWorkspace,
-) -> tuple:
-    """EKF correction with the accepted rows (``ws.idx_acc``, ``ws.innov_acc``, ``ws.S_acc``):
-    ``x += K nu`` (the filters pass a zero vector and get the Kalman step ``K nu``).
+def _linearise(code: int, par: np.ndarray, a0: int, x: np.ndarray, P: np.ndarray, m: int,
+               ws: FusionWorkspace) -> None:  # fmt: skip
+    """The EKF's prediction: ``ws.zpred = h(x)``, ``ws.H`` with the columns where each row is
+    not zero (``ws.hnz[b, :ws.hcount[b]]``, ascending: a measurement sees a few states, GNSS
+    one per row), ``ws.HP = H P`` and ``ws.S = H P H^T + R``. The sums run over those columns
+    only and start from their first term, so a row that selects a state copies it exactly."""
+    n = x.shape[0]
+    R0 = _rot_euler(x[6], x[7], x[8])
+    rot = ws.rot[0]
+    for j in range(9):
+        rot[j] = R0[j]
+    source_h(code, par, a0, x, rot, ws.zpred)
+    H = ws.H
+    for b in range(m):
+        for j in range(n):
+            H[b, j] = 0.0
+    source_jacobian(code, par, a0, x, rot, H)
+    for b in range(m):
+        c = 0
+        for j in range(n):
+            if H[b, j] != 0.0:  # NaN too: it must reach S
+                ws.hnz[b, c] = j
+                c += 1
+        ws.hcount[b] = c
+    for b in range(m):
+        for j in range(n):
+            ws.HP[b, j] = 0.0
+        for t in range(ws.hcount[b]):
+            k = ws.hnz[b, t]
+            hbk = H[b, k]
+            for j in range(n):
+                v = hbk * P[k, j]
+                ws.HP[b, j] = v if t == 0 else ws.HP[b, j] + v
+    for b in range(m):
+        for c in range(m):
+            s_bc = ws.R[b, c]
+            for t in range(ws.hcount[c]):
+                k = ws.hnz[c, t]
+                s_bc += ws.HP[b, k] * H[c, k]
+            ws.S[b, c] = s_bc
 
-    ``H`` selects states, so ``P H^T`` is columns of P. Gain from Cholesky solves of ``S``;
-    covariance in Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` with the full ``R``
-    (``ws.R_acc``), then symmetrised.
-    Returns ``(status, nis)``.
+
+@jit
+def _worse_ratio(ratio: float, nu: float, bound: float) -> float:
+    """The larger of ``ratio`` and ``nu^2 / bound``; NaN sticks, a non-positive bound fails."""
+    r = nu * nu / bound if bound > 0.0 else np.inf
+    if r > ratio or r != r:
+        return r
+    return ratio
+
+
+@jit
+def gate_ratio(ws: FusionWorkspace, r0: int, r1: int, gate_sigma: float) -> float:
+    """PX4's innovation test of rows ``r0 .. r1 - 1``: the largest ``nu_i^2 / (gate^2 S_ii)``
+    (``ws.innov``, ``ws.S``). The rows pass together if it is <= 1; NaN fails."""
+    ratio = 0.0
+    g2 = gate_sigma * gate_sigma
+    for b in range(r0, r1):
+        ratio = _worse_ratio(ratio, ws.innov[b], g2 * ws.S[b, b])
+    return ratio
+
+
+@jit
+def fuse_rows(kind: int, x: np.ndarray, P: np.ndarray, m: int, fc: FusionConsts,
+              ws: FusionWorkspace) -> tuple:  # fmt: skip
+    """The Kalman step with the rows ``b < m`` the gate kept (``ws.keep[b]``), after
+    :func:`predict_measurement`, in the error coordinates at ``x`` and applied on the group
+    (:func:`_correct_on_group`).
+
+    EKF: :func:`dense_linear_correct` (Cholesky solves, Joseph form). UKF:
+    :func:`quadnav.navigation.paper_ukf.ukf_correct` with the sigma points' state steps
+    ``ws.dev`` and measurement deviations ``ws.zdev``. Returns ``(status, nis, rows fused)``;
+    nothing changes unless the status is ``OK`` and a row was kept.
+    """
+    ma = _keep_rows(kind, m, x.shape[0], ws)
+    if ma == 0:
+        return OK, np.nan, 0
+    for j in range(x.shape[0]):
+        ws.d[j] = 0.0
+    if kind == FUSED_UKF:
+        st, nis = ukf_correct(
+            ws.d, P, ws.dev, ws.zpred[:ma], ws.S[:ma, :ma], ws.zdev[:, :ma], fc.wc,
+            ws.innov[:ma], ws.Ls[:ma, :ma],
+        )  # fmt: skip
+        symmetrize(P)
+    else:
+        st, nis = dense_linear_correct(P, ma, ws)
+    if st == OK:
+        _correct_on_group(x, P, ws.d, ws)
+    return st, nis, ma
+
+
+@jit
+def _keep_rows(kind: int, m: int, n: int, ws: FusionWorkspace) -> int:
+    """Move the rows with ``ws.keep`` to the front, in order (in place: a row only moves up):
+    innovation, prediction, ``R`` and ``S`` (rows and columns), and the EKF's ``H``, ``H P``
+    and non-zero columns or the UKF's measurement deviations. Returns how many."""
+    ma = 0
+    for b in range(m):
+        if not ws.keep[b]:
+            continue
+        if ma != b:
+            ws.innov[ma] = ws.innov[b]
+            ws.zpred[ma] = ws.zpred[b]
+            if kind == FUSED_UKF:
+                for i in range(ws.zdev.shape[0]):
+                    ws.zdev[i, ma] = ws.zdev[i, b]
+            else:
+                for j in range(n):
+                    ws.H[ma, j] = ws.H[b, j]
+                    ws.HP[ma, j] = ws.HP[b, j]
+                for t in range(ws.hcount[b]):
+                    ws.hnz[ma, t] = ws.hnz[b, t]
+                ws.hcount[ma] = ws.hcount[b]
+        kc = 0
+        for c in range(m):
+            if ws.keep[c]:
+                ws.S[ma, kc] = ws.S[b, c]
+                ws.R[ma, kc] = ws.R[b, c]
+                kc += 1
+        ma += 1
+    return ma
+
+
+@jit
+def dense_linear_correct(P: np.ndarray, m: int, ws: FusionWorkspace) -> tuple:
+    """EKF correction with ``H = ws.H[:m]`` (non-zero columns ``ws.hnz``), innovation
+    ``ws.innov[:m]``, ``S = ws.S[:m, :m]`` (``R`` included), ``R = ws.R[:m, :m]`` and
+    ``ws.HP = H P``.
+
+    The gain ``K`` from Cholesky solves of ``S K^T = H P`` (no inverse); writes the Kalman step
+    ``K nu`` into ``ws.d`` and the Joseph-form posterior ``(I - K H) P (I - K H)^T + K R K^T``
+    (as ``M + E K^T`` with ``M = P - K H P``, ``E = K R - M H^T``) into ``P``, symmetric.
+    Returns ``(status, nis)``, ``nis = nu^T S^-1 nu``.
     """
     n = P.shape[0]
-    S = ws.S_acc[:m, :m]
+    S = ws.S[:m, :m]
     Ls = ws.Ls[:m, :m]
     if not cholesky_lower(S, Ls):
         return UPDATE_SKIPPED, np.nan
-    idx = ws.idx_acc
-    # Transposed (m, n) work arrays keep the long inner loops contiguous.
-    Bt = ws.HP  # H P = (P H^T)^T: rows of P
-    for b in range(m):
-        for j in range(n):
-            Bt[b, j] = P[idx[b], j]
-    Kt = ws.Kt  # K^T from S K^T = H P, one column of K^T at a time
-    y = ws.y
-    for a in range(n):
+    H, Bt, Kt, y = ws.H, ws.HP, ws.Kt, ws.y
+    for a in range(n):  # S K^T = H P, column a of K^T (transposed (m, n) arrays: contiguous)
         for b in range(m):
             s = Bt[b, a]
             for c in range(b):
@@ -1471,17 +1433,18 @@ def _linear_correct(
             Kt[b, a] = s / Ls[b, b]
     nis = 0.0
     for b in range(m):
-        s = ws.innov_acc[b]
+        s = ws.innov[b]
         for c in range(b):
             s -= Ls[b, c] * y[c]
         y[b] = s / Ls[b, b]
         nis += y[b] * y[b]
+    for a in range(n):
+        ws.d[a] = 0.0
     for b in range(m):
-        nu = ws.innov_acc[b]
+        nu = ws.innov[b]
         for a in range(n):
-            x[a] += Kt[b, a] * nu
-    # M = (I - K H) P = P - K (H P).
-    M = ws.M
+            ws.d[a] += Kt[b, a] * nu
+    M = ws.M  # M = P - K (H P)
     for a in range(n):
         for j in range(n):
             M[a, j] = P[a, j]
@@ -1490,14 +1453,16 @@ def _linear_correct(
             kab = Kt[b, a]
             for j in range(n):
                 M[a, j] -= kab * Bt[b, j]
-    # P = M (I - K H)^T + K R K^T = M + E K^T with E = K R - M H^T (E stored transposed).
-    Et = ws.Et
-    R = ws.R_acc
+    Et = ws.Et  # E = K R - M H^T, so that P = M + E K^T (stored transposed)
     for b in range(m):
         for a in range(n):
-            s = -M[a, idx[b]]
+            s = 0.0  # - M H^T first, from its first term (a GNSS row: exactly -M[a, j])
+            for t in range(ws.hcount[b]):
+                j = ws.hnz[b, t]
+                v = M[a, j] * H[b, j]
+                s = -v if t == 0 else s - v
             for c in range(m):
-                s += R[b, c] * Kt[c, a]
+                s += ws.R[b, c] * Kt[c, a]
             Et[b, a] = s
     for a in range(n):
         for j in range(n):
@@ -1511,6 +1476,10 @@ def _linear_correct(
         for j in range(a):
             P[a, j] = P[j, a]
     return OK, nis
+
+
+# --------------------------------------------------------------------------------------------
+# GNSS: its gate groups, its reset and its consistency tests, over the one path
 
 
 @jit
@@ -1527,88 +1496,6 @@ def _reset_group(x: np.ndarray, P: np.ndarray, i0: int, z: np.ndarray, cov: np.n
     for b in range(3):
         for c in range(3):
             P[i0 + b, i0 + c] = cov[b, c]
-
-
-@jit
-def _worse_ratio(ratio: float, nu: float, bound: float) -> float:
-    """The larger of ``ratio`` and ``nu^2 / bound``; NaN sticks, a non-positive bound fails."""
-    r = nu * nu / bound if bound > 0.0 else np.inf
-    if r > ratio or r != r:
-        return r
-    return ratio
-
-
-@jit
-def _predict_measurement(
-    kind: int, x: np.ndarray, P: np.ndarray, mon: np.ndarray, m: int, fc: FusionConsts,
-    ws: FusionWorkspace,
-) -> int:  # fmt: skip
-    """Predicted measurement ``ws.zpred`` and innovation covariance ``ws.S`` (``R`` included) of
-    the ``m`` rows in ``ws.idx``. The UKF draws sigma points on the group
-    (:func:`_group_sigma_points`) and keeps their measurement deviations in ``ws.zdev``; the EKF
-    reads the selected states (``H`` selects them). Returns the sigma points' status bits."""
-    status = OK
-    if kind == FUSED_UKF:
-        st = sigma_points(x, P, fc.lam, ws.L, ws.chi)
-        if st & REPAIRED:
-            mon[MON_N_REPAIRS] += 1.0
-        status |= st
-        _group_sigma_points(x, ws)
-        npts = ws.chi.shape[0]
-        zchi = ws.zchi[:, :m]
-        for b in range(m):
-            for i in range(npts):
-                zchi[i, b] = ws.chi[i, ws.idx[b]]
-        ws.innov[:m] = 0.0  # as the moments' diagonal noise: the full R is added below
-        unscented_moments(
-            zchi,
-            fc.wm,
-            fc.wc,
-            ws.zmask[:m],
-            ws.innov[:m],
-            ws.zpred[:m],
-            ws.S[:m, :m],
-            ws.zdev[:, :m],
-        )
-        for b in range(m):
-            for c in range(m):
-                ws.S[b, c] += ws.R[b, c]
-    else:
-        for b in range(m):
-            ws.zpred[b] = x[ws.idx[b]]
-            for c in range(m):
-                ws.S[b, c] = P[ws.idx[b], ws.idx[c]] + ws.R[b, c]
-    return status
-
-
-@jit
-def _correct(
-    kind: int, x: np.ndarray, P: np.ndarray, ma: int, fc: FusionConsts, ws: FusionWorkspace
-) -> tuple:
-    """Kalman step with the ``ma`` accepted rows, in the error coordinates at ``x``, applied on
-    the group (:func:`_correct_on_group`). The UKF's state deviations are the sigma points'
-    steps ``ws.dev`` (:func:`_group_sigma_points`), its measurement deviations ``ws.zdev_acc``.
-    Returns ``(status, nis)``; nothing changes unless the status is ``OK``."""
-    for j in range(x.shape[0]):
-        ws.d[j] = 0.0
-    if kind == FUSED_UKF:
-        st, nis = ukf_correct(
-            ws.d,
-            P,
-            ws.dev,
-            ws.zpred[:ma],
-            ws.S_acc[:ma, :ma],
-            ws.zdev_acc[:, :ma],
-            fc.wc,
-            ws.innov_acc[:ma],
-            ws.Ls[:ma, :ma],
-        )
-        symmetrize(P)
-    else:
-        st, nis = _linear_correct(ws.d, P, ma, ws)
-    if st == OK:
-        _correct_on_group(x, P, ws.d, ws)
-    return st, nis
 
 
 @jit
@@ -1690,6 +1577,51 @@ def raim_test(mon: np.ndarray, ss: float, dof: int, fc: FusionConsts) -> bool:
 
 
 @jit
+def _gnss_gate(use_pos: bool, use_vel: bool, mon: np.ndarray, fc: FusionConsts,
+               ws: FusionWorkspace) -> tuple:  # fmt: skip
+    """PX4's per-axis innovation test of each group of a GNSS fix (position rows first, then
+    velocity; gates ``fc.gate_pos``, ``fc.gate_vel``): each group is kept or dropped whole
+    (``ws.keep``) and its test ratio goes to the monitor. Returns ``(pos_ok, vel_ok)``."""
+    pos_ok = False
+    vel_ok = False
+    off = 0
+    if use_pos:
+        ratio = gate_ratio(ws, 0, 3, fc.gate_pos)
+        mon[MON_POS_TEST_RATIO] = ratio
+        pos_ok = ratio <= 1.0  # False for NaN
+        off = 3
+    if use_vel:
+        ratio = gate_ratio(ws, off, off + 3, fc.gate_vel)
+        mon[MON_VEL_TEST_RATIO] = ratio
+        vel_ok = ratio <= 1.0
+    for b in range(off):
+        ws.keep[b] = pos_ok
+    for b in range(off, off + 3):
+        ws.keep[b] = vel_ok
+    return pos_ok, vel_ok
+
+
+@jit
+def _reset_to_fix(x: np.ndarray, P: np.ndarray, mon: np.ndarray, pos_world: np.ndarray,
+                  pos_cov: np.ndarray, use_vel: bool, vel_world: np.ndarray,
+                  vel_cov: np.ndarray) -> None:  # fmt: skip
+    """Position (and velocity, if the fix has one) reset to the fix (PX4's reset when GNSS is
+    taken back); the dead-reckoning clock restarts."""
+    _reset_group(x, P, I_POS, pos_world, pos_cov)
+    if use_vel:
+        _reset_group(x, P, I_VEL, vel_world, vel_cov)
+    mon[MON_N_RESETS] += 1.0
+    mon[MON_T_SINCE_POS_S] = 0.0
+    mon[MON_POS_VALID] = 1.0
+
+
+@jit
+def _invalid_bit(mon: np.ndarray) -> int:
+    """``POSITION_INVALID`` while the dead-reckoning time-out is exceeded, else ``OK``."""
+    return POSITION_INVALID if mon[MON_POS_VALID] == 0.0 else OK
+
+
+@jit
 def _fused_update(
     kind: int,
     x: np.ndarray,
@@ -1704,125 +1636,54 @@ def _fused_update(
     fc: FusionConsts,
     ws: FusionWorkspace,
 ) -> int:
+    """One GNSS fix through the measurement-update path of every source (the section above;
+    the fix's rows, ``h`` and ``H`` from :mod:`quadnav.navigation.sources.gnss`), with what is
+    GNSS's own: an unusable group refused (``BAD_INPUT``); the consistency tests on the whole
+    innovation before the gate (``fc.cons_action``: report, or reject the fix); position and
+    velocity gated as separate groups; a rejected position after the reset time-out taken as
+    a reset instead; the dead-reckoning clock restarted by an accepted position. Arguments
+    and status bits as :func:`fused_ukf_update`."""
     status = OK
-    if use_pos and not _valid_fix(pos_world, pos_cov):
+    if use_pos and not gnss_valid_fix(pos_world, pos_cov):
         use_pos = False
         status |= BAD_INPUT
-    if use_vel and not _valid_fix(vel_world, vel_cov):
+    if use_vel and not gnss_valid_fix(vel_world, vel_cov):
         use_vel = False
         status |= BAD_INPUT
-    m = 0
-    for b in range(6):
-        for c in range(6):
-            ws.R[b, c] = 0.0
-    if use_pos:
-        for b in range(3):
-            ws.idx[m] = I_POS + b
-            ws.z[m] = pos_world[b]
-            for c in range(3):
-                ws.R[m, c] = pos_cov[b, c]
-            m += 1
-    if use_vel:
-        off = m
-        for b in range(3):
-            ws.idx[m] = I_VEL + b
-            ws.z[m] = vel_world[b]
-            for c in range(3):
-                ws.R[m, off + c] = vel_cov[b, c]
-            m += 1
+    m = gnss_rows(pos_world, pos_cov, use_pos, vel_world, vel_cov, use_vel, ws.z, ws.R, ws.par)
     if m == 0:
-        if mon[MON_POS_VALID] == 0.0:
-            status |= POSITION_INVALID
-        return status
-    status |= _predict_measurement(kind, x, P, mon, m, fc, ws)
-    for b in range(m):
-        ws.innov[b] = ws.z[b] - ws.zpred[b]
+        return status | _invalid_bit(mon)
+    st = predict_measurement(kind, x, P, SRC_GNSS, ws.par, 0, m, fc, ws)
+    if st & REPAIRED:
+        mon[MON_N_REPAIRS] += 1.0
+    status |= st
     if fc.cons_action != CONS_OFF:
         alarm = consistency_test(mon, _innovation_nis(ws.S, ws.innov, m), m, fc)
         if fc.cons_action == CONS_REJECT and (alarm or mon[MON_RAIM_ALARM] != 0.0):
             # Detected: nothing of this fix is fused; the filter keeps dead-reckoning.
-            if mon[MON_POS_VALID] == 0.0:
-                status |= POSITION_INVALID
-            return status | GNSS_INCONSISTENT
-    # PX4-style per-axis innovation test of each group.
-    pos_ok = False
-    vel_ok = False
-    off = 0
-    if use_pos:
-        ratio = 0.0
-        g2 = fc.gate_pos * fc.gate_pos
-        for b in range(3):
-            ratio = _worse_ratio(ratio, ws.innov[b], g2 * ws.S[b, b])
-        mon[MON_POS_TEST_RATIO] = ratio
-        pos_ok = ratio <= 1.0  # False for NaN
-        off = 3
-    if use_vel:
-        ratio = 0.0
-        g2 = fc.gate_vel * fc.gate_vel
-        for b in range(off, off + 3):
-            ratio = _worse_ratio(ratio, ws.innov[b], g2 * ws.S[b, b])
-        mon[MON_VEL_TEST_RATIO] = ratio
-        vel_ok = ratio <= 1.0
+            return status | GNSS_INCONSISTENT | _invalid_bit(mon)
+    pos_ok, vel_ok = _gnss_gate(use_pos, use_vel, mon, fc, ws)
     if use_pos and not pos_ok:
         if mon[MON_T_SINCE_POS_S] > fc.reset_timeout_s + CLOCK_TOLERANCE_S:
             # Dead reckoning has run too long for the gate to be trusted: take the fix.
-            _reset_group(x, P, I_POS, pos_world, pos_cov)
-            if use_vel:
-                _reset_group(x, P, I_VEL, vel_world, vel_cov)
-            mon[MON_N_RESETS] += 1.0
-            mon[MON_T_SINCE_POS_S] = 0.0
-            mon[MON_POS_VALID] = 1.0
+            _reset_to_fix(x, P, mon, pos_world, pos_cov, use_vel, vel_world, vel_cov)
             return status | POS_RESET
         status |= POS_REJECTED
         mon[MON_N_POS_REJECTED] += 1.0
     if use_vel and not vel_ok:
         status |= VEL_REJECTED
         mon[MON_N_VEL_REJECTED] += 1.0
-    # Compact the accepted rows.
-    ma = 0
-    for b in range(m):
-        keep = pos_ok if ws.idx[b] < I_VEL else vel_ok
-        if keep:
-            ws.idx_acc[ma] = ws.idx[b]
-            ws.innov_acc[ma] = ws.innov[b]
-            ma += 1
-    if ma == 0:
-        if mon[MON_POS_VALID] == 0.0:
-            status |= POSITION_INVALID
-        return status
-    ka = 0
-    for b in range(m):
-        keep = pos_ok if ws.idx[b] < I_VEL else vel_ok
-        if not keep:
-            continue
-        kc = 0
-        for c in range(m):
-            keepc = pos_ok if ws.idx[c] < I_VEL else vel_ok
-            if keepc:
-                ws.S_acc[ka, kc] = ws.S[b, c]
-                ws.R_acc[ka, kc] = ws.R[b, c]
-                kc += 1
-        if kind == FUSED_UKF:
-            for i in range(ws.zdev.shape[0]):
-                ws.zdev_acc[i, ka] = ws.zdev[i, b]
-        ka += 1
-    st, nis = _correct(kind, x, P, ma, fc, ws)
-    if st != OK:
-        status |= st
-        if mon[MON_POS_VALID] == 0.0:
-            status |= POSITION_INVALID
-        return status
-    mon[MON_NIS] = nis
-    mon[MON_NIS_DOF] = float(ma)
-    if pos_ok:
-        mon[MON_N_POS_ACCEPTED] += 1.0
-        mon[MON_T_SINCE_POS_S] = 0.0
-        mon[MON_POS_VALID] = 1.0
-    if vel_ok:
-        mon[MON_N_VEL_ACCEPTED] += 1.0
-    if mon[MON_POS_VALID] == 0.0:
-        status |= POSITION_INVALID
-    return status
+    st, nis, ma = fuse_rows(kind, x, P, m, fc, ws)
+    if ma > 0 and st == OK:
+        mon[MON_NIS] = nis
+        mon[MON_NIS_DOF] = float(ma)
+        if pos_ok:
+            mon[MON_N_POS_ACCEPTED] += 1.0
+            mon[MON_T_SINCE_POS_S] = 0.0
+            mon[MON_POS_VALID] = 1.0
+        if vel_ok:
+            mon[MON_N_VEL_ACCEPTED] += 1.0
+    return status | st | _invalid_bit(mon)
 
 
 @jit

@@ -1,26 +1,29 @@
-"""The Kalman correction of the fused filters by a measurement source (issue 8, item 2).
+"""The fused filters' measurement sources, and the paper UKF's (issue 8, item 2).
 
-One path for every source of :mod:`quadnav.navigation.sources` and both filter kinds:
+The correction itself is one path for GNSS and every source of
+:mod:`quadnav.navigation.sources`, in :mod:`quadnav.navigation.fused` ("Measurement update"):
 
-1. the source's sample ``z`` (m,) and ``R`` (m, m), from its sensor side;
-2. the prediction: the EKF evaluates ``h(x)`` and the Jacobian ``H`` (m, n) w.r.t. the error
-   coordinates and forms ``S = H P H^T + R``; the UKF draws sigma points on the group
-   (:func:`quadnav.navigation.fused._group_sigma_points`), evaluates ``h`` on each and takes
-   their moments, ``S = P_zz + R``;
-3. the gate: PX4's per-row innovation test ``nu_i^2 / (gate^2 S_ii) <= 1`` for every row, the
-   sample is fused whole or rejected whole (and counted);
-4. the Kalman step ``d`` in the error coordinates -- EKF: gain from Cholesky solves of ``S``,
-   covariance in Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` with a dense ``H``; UKF: the
-   cross covariance of the sigma points (:func:`quadnav.navigation.paper_ukf.ukf_correct`) --
-   applied on the group with the covariance transport
-   (:func:`quadnav.navigation.fused._correct_on_group`).
+1. the sample ``z`` (m,) and ``R`` (m, m), from its sensor side;
+2. :func:`~quadnav.navigation.fused.predict_measurement`: the EKF evaluates ``h(x)`` and the
+   Jacobian ``H`` (m, n) w.r.t. the error coordinates and forms ``S = H P H^T + R``; the UKF
+   draws sigma points on the group, evaluates ``h`` on each and takes their moments,
+   ``S = P_zz + R``;
+3. the gate (:func:`~quadnav.navigation.fused.gate_ratio`): PX4's per-row innovation test
+   ``nu_i^2 / (gate^2 S_ii) <= 1``, here for every row of the sample, which is fused whole or
+   rejected whole (and counted); GNSS gates its position and velocity as two groups;
+4. :func:`~quadnav.navigation.fused.fuse_rows`: the Kalman step ``d`` in the error coordinates
+   -- EKF: gain from Cholesky solves of ``S``, covariance in Joseph form
+   ``(I - K H) P (I - K H)^T + K R K^T``; UKF: the cross covariance of the sigma points
+   (:func:`quadnav.navigation.paper_ukf.ukf_correct`) -- applied on the group with the
+   covariance transport.
 
-The GNSS position and velocity update (:func:`quadnav.navigation.fused.fused_update`) keeps its
-own selection-matrix path, with its resets and dead-reckoning clock; its results are unchanged.
-An accepted sample of a source that fixes the position (:func:`source_fixes_position`: the
-ranging stations and the beacons) restarts that clock as an accepted GNSS fix does (PX4 counts
-every aiding source that constrains the horizontal position against ``EKF2_NOAID_TOUT``), so
-the position stays valid through a GNSS outage while they are seen.
+This module runs it for the bank's fresh samples (:func:`update_sources`, each source with its
+monitor row and its event runs, :func:`note_gate`). An accepted sample of a source that fixes
+the position (:func:`source_fixes_position`: the ranging stations and the beacons) restarts the
+dead-reckoning clock as an accepted GNSS fix does (PX4 counts every aiding source that
+constrains the horizontal position against ``EKF2_NOAID_TOUT``), so the position stays valid
+through a GNSS outage while they are seen. The paper's UKF consumes the same sources with its
+own state layout (:func:`paper_update_sources`).
 """
 
 from __future__ import annotations
@@ -29,31 +32,30 @@ import numpy as np
 
 from .._jit import jit
 from ..frames import wrap_angle
+from .fused import I_ATT as I_ATT_F
+from .fused import I_POS as I_POS_F
+from .fused import I_VEL as I_VEL_F
 from .fused import (
-    FUSED_UKF,
     MON_POS_VALID,
     MON_T_SINCE_POS_S,
     OK,
     FusionConsts,
     FusionWorkspace,
-    _correct_on_group,
-    _group_sigma_points,
-    _rot_euler,
+    fuse_rows,
+    gate_ratio,
+    predict_measurement,
 )
-from .fused import I_ATT as I_ATT_F
-from .fused import I_POS as I_POS_F
-from .fused import I_VEL as I_VEL_F
 from .paper_ukf import (
     REPAIRED,
     UPDATE_SKIPPED,
     UKFConsts,
     UKFWorkspace,
-    cholesky_lower,
     sigma_points,
     symmetrize,
     ukf_correct,
     unscented_moments,
 )
+from .rotations import _rot_euler
 from .sources import (
     SEV_REJECTED,
     SEV_RESUMED,
@@ -70,137 +72,9 @@ from .sources import (
     SourceBank,
     source_fixes_position,
     source_h,
-    source_jacobian,
 )
 
 SOURCE_REJECTED = 128  #: a source's sample failed its innovation gate and was not fused
-
-
-@jit
-def dense_linear_correct(P: np.ndarray, m: int, ws: FusionWorkspace) -> tuple:
-    """EKF correction with a dense ``H`` (``ws.H[:m]``), innovation ``ws.innov[:m]``,
-    ``S = ws.S[:m, :m]`` (``R`` included) and ``R = ws.R[:m, :m]``.
-
-    Writes the Kalman step ``K nu`` into ``ws.d`` and the Joseph-form posterior
-    ``(I - K H) P (I - K H)^T + K R K^T`` into ``P``. ``ws.HP`` must hold ``H P``.
-    Returns ``(status, nis)``.
-    """
-    n = P.shape[0]
-    S = ws.S[:m, :m]
-    Ls = ws.Ls[:m, :m]
-    if not cholesky_lower(S, Ls):
-        return UPDATE_SKIPPED, np.nan
-    H, Bt, Kt, y = ws.H, ws.HP, ws.Kt, ws.y
-    for a in range(n):  # S K^T = H P, column a of K^T
-        for b in range(m):
-            s = Bt[b, a]
-            for c in range(b):
-                s -= Ls[b, c] * y[c]
-            y[b] = s / Ls[b, b]
-        for b in range(m - 1, -1, -1):
-            s = y[b]
-            for c in range(b + 1, m):
-                s -= Ls[c, b] * Kt[c, a]
-            Kt[b, a] = s / Ls[b, b]
-    nis = 0.0
-    for b in range(m):
-        s = ws.innov[b]
-        for c in range(b):
-            s -= Ls[b, c] * y[c]
-        y[b] = s / Ls[b, b]
-        nis += y[b] * y[b]
-    for a in range(n):
-        ws.d[a] = 0.0
-    for b in range(m):
-        nu = ws.innov[b]
-        for a in range(n):
-            ws.d[a] += Kt[b, a] * nu
-    M = ws.M  # M = P - K (H P)
-    for a in range(n):
-        for j in range(n):
-            M[a, j] = P[a, j]
-    for b in range(m):
-        for a in range(n):
-            kab = Kt[b, a]
-            for j in range(n):
-                M[a, j] -= kab * Bt[b, j]
-    Et = ws.Et  # E = K R - M H^T, so that P = M + E K^T
-    for b in range(m):
-        for a in range(n):
-            s = 0.0
-            for c in range(m):
-                s += ws.R[b, c] * Kt[c, a]
-            for j in range(n):
-                hbj = H[b, j]
-                if hbj != 0.0:
-                    s -= M[a, j] * hbj
-            Et[b, a] = s
-    for a in range(n):
-        for j in range(n):
-            P[a, j] = M[a, j]
-    for b in range(m):
-        for a in range(n):
-            eab = Et[b, a]
-            for j in range(a, n):
-                P[a, j] += eab * Kt[b, j]
-    for a in range(n):
-        for j in range(a):
-            P[a, j] = P[j, a]
-    return OK, nis
-
-
-@jit
-def _ekf_prediction(bank: SourceBank, s: int, x: np.ndarray, P: np.ndarray, m: int,
-                    ws: FusionWorkspace) -> None:  # fmt: skip
-    """``ws.zpred = h(x)``, ``ws.H``, ``ws.HP = H P`` and ``ws.S = H P H^T + R``."""
-    n = x.shape[0]
-    R0 = _rot_euler(x[6], x[7], x[8])
-    rot = ws.rot[0]
-    for j in range(9):
-        rot[j] = R0[j]
-    code, par, a0 = bank.code[s], bank.par[s], bank.aid0[s]
-    source_h(code, par, a0, x, rot, ws.zpred)
-    H = ws.H
-    for b in range(m):
-        for j in range(n):
-            H[b, j] = 0.0
-    source_jacobian(code, par, a0, x, rot, H)
-    for b in range(m):
-        for j in range(n):
-            ws.HP[b, j] = 0.0
-        for k in range(n):
-            hbk = H[b, k]
-            if hbk != 0.0:
-                for j in range(n):
-                    ws.HP[b, j] += hbk * P[k, j]
-    for b in range(m):
-        for c in range(m):
-            s_bc = ws.R[b, c]
-            for k in range(n):
-                hck = H[c, k]
-                if hck != 0.0:
-                    s_bc += ws.HP[b, k] * hck
-            ws.S[b, c] = s_bc
-
-
-@jit
-def _ukf_prediction(bank: SourceBank, s: int, x: np.ndarray, P: np.ndarray, m: int,
-                    fc: FusionConsts, ws: FusionWorkspace) -> int:  # fmt: skip
-    """Sigma points on the group, ``h`` on each: ``ws.zpred``, ``ws.zdev``, ``ws.S`` (R added)."""
-    st = sigma_points(x, P, fc.lam, ws.L, ws.chi)
-    _group_sigma_points(x, ws)
-    code, par, a0 = bank.code[s], bank.par[s], bank.aid0[s]
-    for i in range(ws.chi.shape[0]):
-        source_h(code, par, a0, ws.chi[i], ws.rot[i], ws.zchi[i])
-    ws.innov[:m] = 0.0  # as the moments' diagonal noise: the full R is added below
-    unscented_moments(
-        ws.zchi[:, :m], fc.wm, fc.wc, ws.zmask[:m], ws.innov[:m], ws.zpred[:m],
-        ws.S[:m, :m], ws.zdev[:, :m],
-    )  # fmt: skip
-    for b in range(m):
-        for c in range(m):
-            ws.S[b, c] += ws.R[b, c]
-    return st
 
 
 @jit
@@ -241,36 +115,16 @@ def source_update(kind: int, x: np.ndarray, P: np.ndarray, bank: SourceBank, s: 
         ws.z[b] = bank.z[s, b]
         for c in range(m):
             ws.R[b, c] = bank.R[s, b, c]
-    status = OK
-    if kind == FUSED_UKF:
-        status |= _ukf_prediction(bank, s, x, P, m, fc, ws) & REPAIRED
-    else:
-        _ekf_prediction(bank, s, x, P, m, ws)
-    ratio = 0.0
-    g2 = bank.gate[s] * bank.gate[s]
-    for b in range(m):
-        nu = ws.z[b] - ws.zpred[b]
-        ws.innov[b] = nu
-        bound = g2 * ws.S[b, b]
-        r = nu * nu / bound if bound > 0.0 else np.inf
-        if r > ratio or r != r:
-            ratio = r
+    code, par, a0 = bank.code[s], bank.par[s], bank.aid0[s]
+    status = predict_measurement(kind, x, P, code, par, a0, m, fc, ws) & REPAIRED
+    ratio = gate_ratio(ws, 0, m, bank.gate[s])  # one group: the sample is fused whole or not
     bank.mon[s, SMON_TEST_RATIO] = ratio
     if note_gate(bank, s, ratio):
         return status | SOURCE_REJECTED
-    if kind == FUSED_UKF:
-        for j in range(x.shape[0]):
-            ws.d[j] = 0.0
-        st, nis = ukf_correct(
-            ws.d, P, ws.dev, ws.zpred[:m], ws.S[:m, :m], ws.zdev[:, :m], fc.wc,
-            ws.innov[:m], ws.Ls[:m, :m],
-        )  # fmt: skip
-        symmetrize(P)
-    else:
-        st, nis = dense_linear_correct(P, m, ws)
+    ws.keep[:m] = True
+    st, nis, _ = fuse_rows(kind, x, P, m, fc, ws)
     if st != OK:
         return status | st
-    _correct_on_group(x, P, ws.d, ws)
     bank.mon[s, SMON_N_ACCEPTED] += 1.0
     bank.mon[s, SMON_NIS] = nis
     return status

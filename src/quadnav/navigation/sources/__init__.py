@@ -30,6 +30,12 @@ stream, so new sources go at the end) and one branch per source in :func:`source
 :func:`source_h` and :func:`source_jacobian` (Numba cannot call through a list of different
 functions). The loop body does not change: it calls :func:`sense_sources` each tick and the
 fused filters call :func:`quadnav.navigation.update.update_sources` with what is fresh.
+
+GNSS (:mod:`.gnss`) is described the same way on the filter side (``h``, ``jacobian``) and
+fused through the same measurement-update path
+(:func:`quadnav.navigation.fused.predict_measurement`, :func:`~quadnav.navigation.fused.fuse_rows`),
+but its sensor side is the loop's receiver stage, so it has the code :data:`SRC_GNSS` outside
+the registry and no bank entry.
 """
 
 from __future__ import annotations
@@ -135,6 +141,9 @@ SRC_RANGING = np.int64(1)
 SRC_BEACONS = np.int64(2)
 SRC_MAP = np.int64(3)
 SRC_MAGNETOMETER = np.int64(4)
+#: GNSS position and velocity (:mod:`.gnss`): fused through the same path, but not a bank
+#: entry (the loop's receiver stage senses it), so outside the registry's codes.
+SRC_GNSS = np.int64(-1)
 
 
 def source_streams() -> tuple[str, ...]:
@@ -242,6 +251,7 @@ def reset_bank(bank: SourceBank) -> None:
 
 from . import barometer as _baro  # noqa: E402  (the modules import SourceSetup from here)
 from . import beacons as _beacons  # noqa: E402
+from . import gnss as _gnss  # noqa: E402
 from . import magnetometer as _mag  # noqa: E402
 from . import map_aid as _map  # noqa: E402
 from . import ranging as _ranging  # noqa: E402
@@ -269,7 +279,9 @@ def source_h(
     code: int, par: np.ndarray, a0: int, x: np.ndarray, rot: np.ndarray, out: np.ndarray
 ) -> None:
     """The filter side of source ``code``: its predicted measurement of the state ``x``."""
-    if code == SRC_BAROMETER:
+    if code == SRC_GNSS:
+        _gnss.h(par, a0, x, rot, out)
+    elif code == SRC_BAROMETER:
         _baro.h(par, a0, x, rot, out)
     elif code == SRC_RANGING:
         _ranging.h(par, a0, x, rot, out)
@@ -286,7 +298,9 @@ def source_jacobian(
     code: int, par: np.ndarray, a0: int, x: np.ndarray, rot: np.ndarray, H: np.ndarray
 ) -> None:
     """``d h / d (error)`` of source ``code`` into a zeroed ``H`` (DIM, n)."""
-    if code == SRC_BAROMETER:
+    if code == SRC_GNSS:
+        _gnss.jacobian(par, a0, x, rot, H)
+    elif code == SRC_BAROMETER:
         _baro.jacobian(par, a0, x, rot, H)
     elif code == SRC_RANGING:
         _ranging.jacobian(par, a0, x, rot, H)

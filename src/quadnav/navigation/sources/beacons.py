@@ -29,7 +29,7 @@ import numpy as np
 from ..._jit import jit
 from ...sensors.beacons import beacon_noise
 from ...sensors.ranging import segment_blocked
-from ..fused import _euler_jac, _rot_euler
+from ..rotations import _euler_jac, _rot_euler
 from . import SourceSetup, landmark_setups
 
 NAME = "beacons"

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..._jit import jit
 from ...sensors.magnetometer import magnetometer_noise
-from ..fused import _euler_jac, _rot_euler
+from ..rotations import _euler_jac, _rot_euler
 from . import SourceSetup
 from .beacons import rotated_skew_rows
 
