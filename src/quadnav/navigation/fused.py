@@ -1250,75 +1250,80 @@ def predict_measurement(kind: int, x: np.ndarray, P: np.ndarray, code: int, par:
     """Predicted measurement of source ``code`` and its innovation statistics, for the sample
     in ``ws.z[:m]`` with covariance ``ws.R[:m, :m]``.
 
-    EKF: ``ws.zpred = h(x)``, the Jacobian ``ws.H`` (m, n) w.r.t. the error coordinates
-    (:func:`_linearise`), ``ws.HP = H P`` and ``ws.S = H P H^T + R``. UKF: sigma points on the
-    group (:func:`_group_sigma_points`; their steps in ``ws.dev``), ``h`` on each point with
-    its own rotation, their weighted mean ``ws.zpred``, deviations ``ws.zdev`` and covariance
-    plus ``R`` in ``ws.S``. Then the innovation ``ws.innov = z - zpred`` for both. Returns the
+    EKF: ``ws.zpred = h(x)``, the Jacobian ``ws.H`` (m, n) w.r.t. the error coordinates,
+    ``ws.HP = H P`` and ``ws.S = H P H^T + R``. UKF: sigma points on the group
+    (:func:`_group_sigma_points`; their steps in ``ws.dev``), ``h`` on each point with its own
+    rotation, their weighted mean ``ws.zpred``, deviations ``ws.zdev`` and covariance plus
+    ``R`` in ``ws.S``. Then the innovation ``ws.innov = z - zpred`` for both. Returns the
     sigma points' status bits (``REPAIRED``; always ``OK`` for the EKF).
+
+    The EKF's ``H`` is kept with the columns where each row is not zero
+    (``ws.hnz[b, :ws.hcount[b]]``, ascending: a measurement sees a few states, GNSS one per
+    row); the sums run over those columns only and start from their first term, so a row that
+    selects a state copies it exactly.
     """
+    # The workspace's arrays are bound to locals once, and the EKF's linearisation is written
+    # out here rather than in a helper: inside loops every ``ws.<field>`` costs Numba reference
+    # counting, and so does every call that is handed the whole workspace (28 arrays; about
+    # 0.7 us each, measured on the GNSS update).
+    z, zpred, innov, R, S = ws.z, ws.zpred, ws.innov, ws.R, ws.S
     if kind != FUSED_UKF:
-        _linearise(code, par, a0, x, P, m, ws)
         st = OK
+        n = x.shape[0]
+        H, HP, hnz, hcount = ws.H, ws.HP, ws.hnz, ws.hcount
+        R0 = _rot_euler(x[6], x[7], x[8])
+        rot0 = ws.rot[0]
+        for j in range(9):
+            rot0[j] = R0[j]
+        source_h(code, par, a0, x, rot0, zpred)
+        for b in range(m):
+            for j in range(n):
+                H[b, j] = 0.0
+        source_jacobian(code, par, a0, x, rot0, H)
+        for b in range(m):
+            c = 0
+            for j in range(n):
+                if H[b, j] != 0.0:  # NaN too: it must reach S
+                    hnz[b, c] = j
+                    c += 1
+            hcount[b] = c
+        for b in range(m):
+            if hcount[b] == 0:
+                for j in range(n):
+                    HP[b, j] = 0.0
+            for t in range(hcount[b]):
+                k = hnz[b, t]
+                hbk = H[b, k]
+                if t == 0:
+                    for j in range(n):
+                        HP[b, j] = hbk * P[k, j]
+                else:
+                    for j in range(n):
+                        HP[b, j] += hbk * P[k, j]
+        for b in range(m):
+            for c in range(m):
+                s_bc = R[b, c]
+                for t in range(hcount[c]):
+                    k = hnz[c, t]
+                    s_bc += HP[b, k] * H[c, k]
+                S[b, c] = s_bc
     else:
         st = sigma_points(x, P, fc.lam, ws.L, ws.chi)
         _group_sigma_points(x, ws)
-        for i in range(ws.chi.shape[0]):
-            source_h(code, par, a0, ws.chi[i], ws.rot[i], ws.zchi[i])
-        ws.innov[:m] = 0.0  # as the moments' diagonal noise: the full R is added below
+        chi, rot, zchi = ws.chi, ws.rot, ws.zchi
+        for i in range(chi.shape[0]):
+            source_h(code, par, a0, chi[i], rot[i], zchi[i])
+        innov[:m] = 0.0  # as the moments' diagonal noise: the full R is added below
         unscented_moments(
-            ws.zchi[:, :m], fc.wm, fc.wc, ws.zmask[:m], ws.innov[:m], ws.zpred[:m],
-            ws.S[:m, :m], ws.zdev[:, :m],
+            zchi[:, :m], fc.wm, fc.wc, ws.zmask[:m], innov[:m], zpred[:m], S[:m, :m],
+            ws.zdev[:, :m],
         )  # fmt: skip
         for b in range(m):
             for c in range(m):
-                ws.S[b, c] += ws.R[b, c]
+                S[b, c] += R[b, c]
     for b in range(m):
-        ws.innov[b] = ws.z[b] - ws.zpred[b]
+        innov[b] = z[b] - zpred[b]
     return st
-
-
-@jit
-def _linearise(code: int, par: np.ndarray, a0: int, x: np.ndarray, P: np.ndarray, m: int,
-               ws: FusionWorkspace) -> None:  # fmt: skip
-    """The EKF's prediction: ``ws.zpred = h(x)``, ``ws.H`` with the columns where each row is
-    not zero (``ws.hnz[b, :ws.hcount[b]]``, ascending: a measurement sees a few states, GNSS
-    one per row), ``ws.HP = H P`` and ``ws.S = H P H^T + R``. The sums run over those columns
-    only and start from their first term, so a row that selects a state copies it exactly."""
-    n = x.shape[0]
-    R0 = _rot_euler(x[6], x[7], x[8])
-    rot = ws.rot[0]
-    for j in range(9):
-        rot[j] = R0[j]
-    source_h(code, par, a0, x, rot, ws.zpred)
-    H = ws.H
-    for b in range(m):
-        for j in range(n):
-            H[b, j] = 0.0
-    source_jacobian(code, par, a0, x, rot, H)
-    for b in range(m):
-        c = 0
-        for j in range(n):
-            if H[b, j] != 0.0:  # NaN too: it must reach S
-                ws.hnz[b, c] = j
-                c += 1
-        ws.hcount[b] = c
-    for b in range(m):
-        for j in range(n):
-            ws.HP[b, j] = 0.0
-        for t in range(ws.hcount[b]):
-            k = ws.hnz[b, t]
-            hbk = H[b, k]
-            for j in range(n):
-                v = hbk * P[k, j]
-                ws.HP[b, j] = v if t == 0 else ws.HP[b, j] + v
-    for b in range(m):
-        for c in range(m):
-            s_bc = ws.R[b, c]
-            for t in range(ws.hcount[c]):
-                k = ws.hnz[c, t]
-                s_bc += ws.HP[b, k] * H[c, k]
-            ws.S[b, c] = s_bc
 
 
 @jit
@@ -1331,13 +1336,14 @@ def _worse_ratio(ratio: float, nu: float, bound: float) -> float:
 
 
 @jit
-def gate_ratio(ws: FusionWorkspace, r0: int, r1: int, gate_sigma: float) -> float:
+def gate_ratio(innov: np.ndarray, S: np.ndarray, r0: int, r1: int, gate_sigma: float) -> float:
     """PX4's innovation test of rows ``r0 .. r1 - 1``: the largest ``nu_i^2 / (gate^2 S_ii)``
-    (``ws.innov``, ``ws.S``). The rows pass together if it is <= 1; NaN fails."""
+    (innovation ``innov``, its covariance ``S``: ``ws.innov``, ``ws.S`` after
+    :func:`predict_measurement`). The rows pass together if it is <= 1; NaN fails."""
     ratio = 0.0
     g2 = gate_sigma * gate_sigma
     for b in range(r0, r1):
-        ratio = _worse_ratio(ratio, ws.innov[b], g2 * ws.S[b, b])
+        ratio = _worse_ratio(ratio, innov[b], g2 * S[b, b])
     return ratio
 
 
@@ -1353,11 +1359,18 @@ def fuse_rows(kind: int, x: np.ndarray, P: np.ndarray, m: int, fc: FusionConsts,
     ``ws.dev`` and measurement deviations ``ws.zdev``. Returns ``(status, nis, rows fused)``;
     nothing changes unless the status is ``OK`` and a row was kept.
     """
-    ma = _keep_rows(kind, m, x.shape[0], ws)
+    keep = ws.keep
+    ma = 0
+    for b in range(m):
+        if keep[b]:
+            ma += 1
+    if ma < m:  # a group was dropped: move the others up (a call, so only then)
+        ma = _keep_rows(kind, m, x.shape[0], ws)
     if ma == 0:
         return OK, np.nan, 0
+    d = ws.d
     for j in range(x.shape[0]):
-        ws.d[j] = 0.0
+        d[j] = 0.0
     if kind == FUSED_UKF:
         st, nis = ukf_correct(
             ws.d, P, ws.dev, ws.zpred[:ma], ws.S[:ma, :ma], ws.zdev[:, :ma], fc.wc,
@@ -1376,28 +1389,31 @@ def _keep_rows(kind: int, m: int, n: int, ws: FusionWorkspace) -> int:
     """Move the rows with ``ws.keep`` to the front, in order (in place: a row only moves up):
     innovation, prediction, ``R`` and ``S`` (rows and columns), and the EKF's ``H``, ``H P``
     and non-zero columns or the UKF's measurement deviations. Returns how many."""
+    keep, innov, zpred, S, R = ws.keep, ws.innov, ws.zpred, ws.S, ws.R
     ma = 0
     for b in range(m):
-        if not ws.keep[b]:
+        if not keep[b]:
             continue
         if ma != b:
-            ws.innov[ma] = ws.innov[b]
-            ws.zpred[ma] = ws.zpred[b]
+            innov[ma] = innov[b]
+            zpred[ma] = zpred[b]
             if kind == FUSED_UKF:
-                for i in range(ws.zdev.shape[0]):
-                    ws.zdev[i, ma] = ws.zdev[i, b]
+                zdev = ws.zdev
+                for i in range(zdev.shape[0]):
+                    zdev[i, ma] = zdev[i, b]
             else:
+                H, HP, hnz, hcount = ws.H, ws.HP, ws.hnz, ws.hcount
                 for j in range(n):
-                    ws.H[ma, j] = ws.H[b, j]
-                    ws.HP[ma, j] = ws.HP[b, j]
-                for t in range(ws.hcount[b]):
-                    ws.hnz[ma, t] = ws.hnz[b, t]
-                ws.hcount[ma] = ws.hcount[b]
+                    H[ma, j] = H[b, j]
+                    HP[ma, j] = HP[b, j]
+                for t in range(hcount[b]):
+                    hnz[ma, t] = hnz[b, t]
+                hcount[ma] = hcount[b]
         kc = 0
         for c in range(m):
-            if ws.keep[c]:
-                ws.S[ma, kc] = ws.S[b, c]
-                ws.R[ma, kc] = ws.R[b, c]
+            if keep[c]:
+                S[ma, kc] = S[b, c]
+                R[ma, kc] = R[b, c]
                 kc += 1
         ma += 1
     return ma
@@ -1419,7 +1435,8 @@ def dense_linear_correct(P: np.ndarray, m: int, ws: FusionWorkspace) -> tuple:
     Ls = ws.Ls[:m, :m]
     if not cholesky_lower(S, Ls):
         return UPDATE_SKIPPED, np.nan
-    H, Bt, Kt, y = ws.H, ws.HP, ws.Kt, ws.y
+    H, Bt, Kt, y, d, R, nu = ws.H, ws.HP, ws.Kt, ws.y, ws.d, ws.R, ws.innov
+    hnz, hcount = ws.hnz, ws.hcount
     for a in range(n):  # S K^T = H P, column a of K^T (transposed (m, n) arrays: contiguous)
         for b in range(m):
             s = Bt[b, a]
@@ -1433,17 +1450,17 @@ def dense_linear_correct(P: np.ndarray, m: int, ws: FusionWorkspace) -> tuple:
             Kt[b, a] = s / Ls[b, b]
     nis = 0.0
     for b in range(m):
-        s = ws.innov[b]
+        s = nu[b]
         for c in range(b):
             s -= Ls[b, c] * y[c]
         y[b] = s / Ls[b, b]
         nis += y[b] * y[b]
     for a in range(n):
-        ws.d[a] = 0.0
+        d[a] = 0.0
     for b in range(m):
-        nu = ws.innov[b]
+        nub = nu[b]
         for a in range(n):
-            ws.d[a] += Kt[b, a] * nu
+            d[a] += Kt[b, a] * nub
     M = ws.M  # M = P - K (H P)
     for a in range(n):
         for j in range(n):
@@ -1457,12 +1474,12 @@ def dense_linear_correct(P: np.ndarray, m: int, ws: FusionWorkspace) -> tuple:
     for b in range(m):
         for a in range(n):
             s = 0.0  # - M H^T first, from its first term (a GNSS row: exactly -M[a, j])
-            for t in range(ws.hcount[b]):
-                j = ws.hnz[b, t]
+            for t in range(hcount[b]):
+                j = hnz[b, t]
                 v = M[a, j] * H[b, j]
                 s = -v if t == 0 else s - v
             for c in range(m):
-                s += ws.R[b, c] * Kt[c, a]
+                s += R[b, c] * Kt[c, a]
             Et[b, a] = s
     for a in range(n):
         for j in range(n):
@@ -1499,10 +1516,10 @@ def _reset_group(x: np.ndarray, P: np.ndarray, i0: int, z: np.ndarray, cov: np.n
 
 
 @jit
-def _innovation_nis(S: np.ndarray, nu: np.ndarray, m: int) -> float:
+def _innovation_nis(S: np.ndarray, nu: np.ndarray, m: int, L: np.ndarray, y: np.ndarray) -> float:
     """``nu^T S^-1 nu`` of the first ``m`` rows by a Cholesky solve (NaN if ``S`` is not
-    positive definite)."""
-    L = np.zeros((6, 6))
+    positive definite); ``L`` (>= m, m) and ``y`` (>= m,) are work arrays (only the entries
+    this call writes are read)."""
     for j in range(m):
         d = S[j, j]
         for c in range(j):
@@ -1515,7 +1532,6 @@ def _innovation_nis(S: np.ndarray, nu: np.ndarray, m: int) -> float:
             for c in range(j):
                 v -= L[i, c] * L[j, c]
             L[i, j] = v / L[j, j]
-    y = np.zeros(6)
     nis = 0.0
     for i in range(m):
         v = nu[i]
@@ -1586,18 +1602,19 @@ def _gnss_gate(use_pos: bool, use_vel: bool, mon: np.ndarray, fc: FusionConsts,
     vel_ok = False
     off = 0
     if use_pos:
-        ratio = gate_ratio(ws, 0, 3, fc.gate_pos)
+        ratio = gate_ratio(ws.innov, ws.S, 0, 3, fc.gate_pos)
         mon[MON_POS_TEST_RATIO] = ratio
         pos_ok = ratio <= 1.0  # False for NaN
         off = 3
     if use_vel:
-        ratio = gate_ratio(ws, off, off + 3, fc.gate_vel)
+        ratio = gate_ratio(ws.innov, ws.S, off, off + 3, fc.gate_vel)
         mon[MON_VEL_TEST_RATIO] = ratio
         vel_ok = ratio <= 1.0
+    keep = ws.keep
     for b in range(off):
-        ws.keep[b] = pos_ok
+        keep[b] = pos_ok
     for b in range(off, off + 3):
-        ws.keep[b] = vel_ok
+        keep[b] = vel_ok
     return pos_ok, vel_ok
 
 
@@ -1658,7 +1675,8 @@ def _fused_update(
         mon[MON_N_REPAIRS] += 1.0
     status |= st
     if fc.cons_action != CONS_OFF:
-        alarm = consistency_test(mon, _innovation_nis(ws.S, ws.innov, m), m, fc)
+        nis_all = _innovation_nis(ws.S, ws.innov, m, ws.Ls, ws.y)
+        alarm = consistency_test(mon, nis_all, m, fc)
         if fc.cons_action == CONS_REJECT and (alarm or mon[MON_RAIM_ALARM] != 0.0):
             # Detected: nothing of this fix is fused; the filter keeps dead-reckoning.
             return status | GNSS_INCONSISTENT | _invalid_bit(mon)

@@ -111,13 +111,14 @@ def source_update(kind: int, x: np.ndarray, P: np.ndarray, bank: SourceBank, s: 
     NIS.
     """
     m = bank.dim[s]
+    z, R = ws.z, ws.R
     for b in range(m):
-        ws.z[b] = bank.z[s, b]
+        z[b] = bank.z[s, b]
         for c in range(m):
-            ws.R[b, c] = bank.R[s, b, c]
+            R[b, c] = bank.R[s, b, c]
     code, par, a0 = bank.code[s], bank.par[s], bank.aid0[s]
     status = predict_measurement(kind, x, P, code, par, a0, m, fc, ws) & REPAIRED
-    ratio = gate_ratio(ws, 0, m, bank.gate[s])  # one group: the sample is fused whole or not
+    ratio = gate_ratio(ws.innov, ws.S, 0, m, bank.gate[s])  # one group: fused whole or not
     bank.mon[s, SMON_TEST_RATIO] = ratio
     if note_gate(bank, s, ratio):
         return status | SOURCE_REJECTED
