@@ -460,7 +460,12 @@ def test_campaign_over_tls_from_the_api_and_from_dask_config(
 
     c = load_campaign(campaign_file)
     sec = tls_security(pki / "ca.pem", pki / "client.pem", pki / "client.key")
-    run = run_campaign(c, tmp_path / "api", scheduler=tls_cluster, security=sec, progress=False)
+    # A real scheduler on a machine busy with the rest of the suite can take longer than the
+    # 5 s default to answer (seen once: "did not answer ... within 5 s"); give it 30 s.
+    wait = {"connect_timeout_s": 30.0}
+    run = run_campaign(
+        c, tmp_path / "api", scheduler=tls_cluster, security=sec, progress=False, **wait
+    )
     assert run.complete and run.computed == 2
     conf = {
         "distributed.comm.tls.ca-file": str(pki / "ca.pem"),
@@ -468,7 +473,7 @@ def test_campaign_over_tls_from_the_api_and_from_dask_config(
         "distributed.comm.tls.client.key": str(pki / "client.key"),
     }
     with dask.config.set(conf):
-        run = run_campaign(c, tmp_path / "conf", scheduler=tls_cluster, progress=False)
+        run = run_campaign(c, tmp_path / "conf", scheduler=tls_cluster, progress=False, **wait)
     assert run.complete and run.computed == 2
     api = pq.read_table(tmp_path / "api" / "runs.parquet").to_pylist()
     assert repr(api) == repr(pq.read_table(tmp_path / "conf" / "runs.parquet").to_pylist())
