@@ -10,10 +10,11 @@ The loop is compiled per :class:`quadnav.sim.loop.KernelKey` (the stages a scena
 each group flies one short run of every variant the tests meet. Group ``paper``: the paper
 scenarios' loop, with a strapdown IMU, with GNSS geometry and an IMU (``urban-delivery``), the
 paper UKF fusing a barometer; then the fused loop with a barometer (a source adds states, and
-so its own specialisation), the paper loop with a failsafe, the fused loop with a
-magnetometer. Group ``fused``: the fused strategies' loop, with GNSS geometry, the fused
-filters' replay, the fused loop with a failsafe, then the estimator-cost loops of ``quadnav
-compare``.
+so its own specialisation), the fused loop with a magnetometer. Group ``fused``: the fused
+strategies' loop, with GNSS geometry, the fused filters' replay, the fused and the paper loop
+with a failsafe, then the estimator-cost loops of ``quadnav compare``. Measured from an empty
+cache on a quiet 2-core machine: 5 min 50 s and 4 min 12 s with the paper loop's failsafe
+in group ``paper``, which is why it moved.
 """
 
 import sys
@@ -42,9 +43,7 @@ def paper() -> None:
         )
     )
     quadnav.simulate(baro)
-    # A paper flight with an autopilot failsafe emulated (KernelKey.failsafe); the fused loop
-    # with a magnetometer (its hard-iron states: a fused state of its own size).
-    quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "failsafe.kind": "px4"}))
+    # The fused loop with a magnetometer (its hard-iron states: a fused state of its own size).
     quadnav.simulate(quadnav.load_scenario("outage-magnetometer", {**SHORT, **NO_DENIAL}))
 
 
@@ -65,8 +64,10 @@ def fused() -> None:
     flags = np.zeros(10, dtype=np.int64)
     replay(params, "fused-ekf", x0, params.initial_covariance(), f, np.zeros((10, 3)), flags,
            np.zeros((10, 3)), np.ones((10, 3)))  # fmt: skip
-    # The fused loop with the failsafe emulation (tests/test_failsafe.py).
+    # The fused and the paper loop with the failsafe emulation (tests/test_failsafe.py; the
+    # paper one here for the balance of the two groups).
     quadnav.simulate(quadnav.load_scenario("failsafe-px4", {**SHORT, **NO_DENIAL}))
+    quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "failsafe.kind": "px4"}))
     from quadnav.analysis.compare import estimator_step_cost_us
 
     sc = quadnav.load_scenario("fig7-gps", SHORT)
