@@ -143,6 +143,7 @@ def test_jamming_closed_forms():
     assert gnss.dll_sigma_m(25.0, 1.0, 0.5) / gnss.dll_sigma_m(35.0, 1.0, 0.5) > math.sqrt(10)
 
 
+@pytest.mark.slow  # about 10 s of flights: a clean and a late receiver compared
 def test_latency_reports_the_solution_of_latency_s_before():
     lat = {"faults.gnss_latency.start_s": 5.0, "faults.gnss_latency.latency_s": 0.5}
     clean = Receiver("fig9-multimode", {})

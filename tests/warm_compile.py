@@ -10,11 +10,13 @@ The loop is compiled per :class:`quadnav.sim.loop.KernelKey` (the stages a scena
 each group flies one short run of every variant the tests meet. Group ``paper``: the paper
 scenarios' loop, with a strapdown IMU, with GNSS geometry and an IMU (``urban-delivery``), the
 paper UKF fusing a barometer; then the fused loop with a barometer (a source adds states, and
-so its own specialisation), the fused loop with a magnetometer. Group ``fused``: the fused
-strategies' loop, with GNSS geometry, the fused filters' replay, the fused and the paper loop
-with a failsafe, then the estimator-cost loops of ``quadnav compare``. Measured from an empty
-cache on a quiet 2-core machine: 5 min 50 s and 4 min 12 s with the paper loop's failsafe
-in group ``paper``, which is why it moved.
+so its own specialisation), the paper loop with a failsafe, the fused loop with a
+magnetometer. Group ``fused``: the fused strategies' loop, with GNSS geometry, the fused
+filters' replay, the fused loop with a failsafe, then the estimator-cost loops of ``quadnav
+compare``. From an empty cache on a quiet 2-core machine: 5 min 50 s and 4 min 12 s. (Split
+by filter family instead, 5 min 53 s and 7 min 41 s: a fused state of each size compiles the
+fused filters again, so that group grew; with the paper loop's failsafe moved to group
+``fused`` the clean-clone CI's warm-up took about 9 min.)
 """
 
 import sys
@@ -43,7 +45,9 @@ def paper() -> None:
         )
     )
     quadnav.simulate(baro)
-    # The fused loop with a magnetometer (its hard-iron states: a fused state of its own size).
+    # A paper flight with an autopilot failsafe emulated (KernelKey.failsafe); the fused loop
+    # with a magnetometer (its hard-iron states: a fused state of its own size).
+    quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "failsafe.kind": "px4"}))
     quadnav.simulate(quadnav.load_scenario("outage-magnetometer", {**SHORT, **NO_DENIAL}))
 
 
@@ -64,10 +68,8 @@ def fused() -> None:
     flags = np.zeros(10, dtype=np.int64)
     replay(params, "fused-ekf", x0, params.initial_covariance(), f, np.zeros((10, 3)), flags,
            np.zeros((10, 3)), np.ones((10, 3)))  # fmt: skip
-    # The fused and the paper loop with the failsafe emulation (tests/test_failsafe.py; the
-    # paper one here for the balance of the two groups).
+    # The fused loop with the failsafe emulation (tests/test_failsafe.py).
     quadnav.simulate(quadnav.load_scenario("failsafe-px4", {**SHORT, **NO_DENIAL}))
-    quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "failsafe.kind": "px4"}))
     from quadnav.analysis.compare import estimator_step_cost_us
 
     sc = quadnav.load_scenario("fig7-gps", SHORT)

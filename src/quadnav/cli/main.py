@@ -255,6 +255,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     from ..analysis import table2
 
+    _staged(args, "reproduce").check()  # a bad --out fails before the campaign is loaded
     only = args.only or ("paper", "table2")
     t2_seeds = args.table2_seeds
     camp = None
