@@ -7,16 +7,15 @@ runs, so both cores compile at once and the tests then load the cache. With a wa
 process only imports and loads (a couple of seconds).
 
 The loop is compiled per :class:`quadnav.sim.loop.KernelKey` (the stages a scenario uses), so
-each group flies one short run of every variant the tests meet. Group ``paper``: the paper
-scenarios' loop, with a strapdown IMU, with GNSS geometry and an IMU (``urban-delivery``), the
-paper UKF fusing a barometer; then the fused loop with a barometer (a source adds states, and
-so its own specialisation), the paper loop with a failsafe, the fused loop with a
-magnetometer. Group ``fused``: the fused strategies' loop, with GNSS geometry, the fused
-filters' replay, the fused loop with a failsafe, then the estimator-cost loops of ``quadnav
-compare``. From an empty cache on a quiet 2-core machine: 5 min 50 s and 4 min 12 s. (Split
-by filter family instead, 5 min 53 s and 7 min 41 s: a fused state of each size compiles the
-fused filters again, so that group grew; with the paper loop's failsafe moved to group
-``fused`` the clean-clone CI's warm-up took about 9 min.)
+each group flies one short run of every variant the tests meet. The groups are the two filter
+families, so that each family's filter (the paper UKF; the fused filters, whose functions
+every size of the fused state shares) compiles in one process only. Group ``paper``: the
+paper scenarios' loop, with a strapdown IMU, with GNSS geometry and an IMU
+(``urban-delivery``), the paper UKF fusing a barometer, the paper loop with a failsafe, and
+the estimator-cost loop of ``quadnav compare``. Group ``fused``: the fused strategies' loop,
+with GNSS geometry, the fused filters' replay, the fused loop with a failsafe, with a
+barometer and with a magnetometer (a source adds states: a loop of its own), and the fused
+estimator-cost loop.
 """
 
 import sys
@@ -31,10 +30,12 @@ NO_DENIAL = {"gps.denial.duration_s": 0.0}
 
 
 def paper() -> None:
+    from quadnav.analysis.compare import estimator_step_cost_us
+
     quadnav.simulate(quadnav.load_scenario("fig7-gps", SHORT))
     quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "imu.preset": "icm42688p"}))
     quadnav.simulate(quadnav.load_scenario("urban-delivery", SHORT))
-    baro = quadnav.load_scenario("outage-barometer", {**SHORT, "gps.denial.duration_s": 0.0})
+    baro = quadnav.load_scenario("outage-barometer", {**SHORT, **NO_DENIAL})
     quadnav.simulate(
         baro.with_overrides(
             {
@@ -44,14 +45,15 @@ def paper() -> None:
             }
         )
     )
-    quadnav.simulate(baro)
-    # A paper flight with an autopilot failsafe emulated (KernelKey.failsafe); the fused loop
-    # with a magnetometer (its hard-iron states: a fused state of its own size).
+    # A paper flight with an autopilot failsafe emulated (KernelKey.failsafe).
     quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "failsafe.kind": "px4"}))
-    quadnav.simulate(quadnav.load_scenario("outage-magnetometer", {**SHORT, **NO_DENIAL}))
+    estimator_step_cost_us(
+        quadnav.load_scenario("fig7-gps", SHORT), "paper-switching", n_steps=10, repeats=1
+    )
 
 
 def fused() -> None:
+    from quadnav.analysis.compare import estimator_step_cost_us
     from quadnav.navigation.fused import FusionParams, initial_fused_state, replay
 
     quadnav.simulate(
@@ -68,13 +70,14 @@ def fused() -> None:
     flags = np.zeros(10, dtype=np.int64)
     replay(params, "fused-ekf", x0, params.initial_covariance(), f, np.zeros((10, 3)), flags,
            np.zeros((10, 3)), np.ones((10, 3)))  # fmt: skip
-    # The fused loop with the failsafe emulation (tests/test_failsafe.py).
+    # The fused loop with the failsafe emulation (tests/test_failsafe.py), with a barometer
+    # and with a magnetometer (their aid states: fused states of their own sizes).
     quadnav.simulate(quadnav.load_scenario("failsafe-px4", {**SHORT, **NO_DENIAL}))
-    from quadnav.analysis.compare import estimator_step_cost_us
-
-    sc = quadnav.load_scenario("fig7-gps", SHORT)
-    for strategy in ("paper-switching", "fused-ekf"):
-        estimator_step_cost_us(sc, strategy, n_steps=10, repeats=1)
+    quadnav.simulate(quadnav.load_scenario("outage-barometer", {**SHORT, **NO_DENIAL}))
+    quadnav.simulate(quadnav.load_scenario("outage-magnetometer", {**SHORT, **NO_DENIAL}))
+    estimator_step_cost_us(
+        quadnav.load_scenario("fig7-gps", SHORT), "fused-ekf", n_steps=10, repeats=1
+    )
 
 
 if __name__ == "__main__":

@@ -277,28 +277,24 @@ def _add_bands(fig, res: SimulationResult, n_rows: int) -> None:
          i * RIBBON_HEIGHT, (i + 1) * RIBBON_HEIGHT, GNSS_RIBBON_ALPHA)
         for i, (key, spans) in enumerate(gnss_band_intervals(res).items())
     ]  # fmt: skip
+    refs = [_axis_refs(fig, row) for row in range(1, n_rows + 1)]
+    shapes = []
     for key, spans, name, color, y0, y1, opacity in bands:
         first = True
-        for row in range(1, n_rows + 1):
-            xref, yref = _axis_refs(fig, row)
+        for xref, yref in refs:
             for start, end in spans or [(0.0, 0.0)]:  # an empty rect keeps the legend entry
-                fig.add_shape(
-                    type="rect",
-                    x0=start,
-                    x1=end,
-                    y0=y0,
-                    y1=y1,
-                    xref=xref,
-                    yref=f"{yref} domain",
-                    fillcolor=color,
-                    opacity=opacity,
-                    line_width=0,
-                    layer="below",
-                    name=name,
-                    legendgroup=key,
-                    showlegend=first,
-                )
+                shapes.append(
+                    dict(
+                        type="rect", x0=start, x1=end, y0=y0, y1=y1, xref=xref,
+                        yref=f"{yref} domain", fillcolor=color, opacity=opacity,
+                        line_width=0, layer="below", name=name, legendgroup=key,
+                        showlegend=first,
+                    )
+                )  # fmt: skip
                 first = False
+    # Set at once: Plotly's add_shape validates every shape already there on each call, so a
+    # run switching modes a few dozen times took 40 s to draw (295 shapes) one by one.
+    fig.update_layout(shapes=list(fig.layout.shapes) + shapes)
 
 
 def timeline_figure(res: SimulationResult):

@@ -1065,8 +1065,8 @@ def gnss_checks_fused(
     if rc.gnss_geometry and fc.cons_action != CONS_OFF:
         if raim_test(mon, sen.raim_ss, sen.raim_dof, fc) and not was_raim:
             record(ev, EV_RAIM_ALARM, t, mon[MON_RAIM_RATIO])
-    st = fused_update(
-        kind, nav.xf, nav.Pf, mon, sen.gps_pos, sen.gps_cov, True, sen.gps_vel,
+    st = fused_update(  # sliced, as in estimate_fused
+        kind, nav.xf[:], nav.Pf[:], mon, sen.gps_pos, sen.gps_cov, True, sen.gps_vel,
         sen.gps_vel_cov, True, fc, fws,
     )  # fmt: skip
     alarm = mon[MON_CONS_ALARM] != 0.0
@@ -1091,7 +1091,9 @@ def estimate_fused(
     ``faults.covariance`` (``fl``) corrupts the covariance before the step it falls in."""
     kind = FUSED_EKF if rc.strategy == STRATEGY_FUSED_EKF else FUSED_UKF
     dt_fus = rc.fus_div * rc.dt
-    xf, Pf, mon = nav.xf, nav.Pf, nav.mon
+    # Sliced: a record's array fields are typed with their shape, and each size of the fused
+    # state (the sources' aid states) would otherwise compile the whole filter again.
+    xf, Pf, mon = nav.xf[:], nav.Pf[:], nav.mon
     if not nav.cov_fault_done and t >= fl.cov_from:
         inject_covariance_fault(Pf, fl.cov_kind, nav)
     st = 0
