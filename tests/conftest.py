@@ -2,6 +2,7 @@ import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import signal  # noqa: E402
 import socket  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -11,6 +12,15 @@ from contextlib import contextmanager  # noqa: E402
 import pytest  # noqa: E402
 
 import quadnav  # noqa: E402
+
+
+def pytest_configure(config):
+    """Ctrl-C raises KeyboardInterrupt in the suite and in the processes it starts, also when
+    the suite itself was started as a background job (``pytest &`` in a script), which starts
+    with SIGINT ignored, as would every process it started: the interrupt tests would then
+    see nothing."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_sessionstart(session):
