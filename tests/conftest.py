@@ -1,6 +1,10 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The suite compiles on both cores already (warm_compile.py's two groups, then the workers):
+# a first compile's helper process (quadnav.sim.compiling) would only crowd them.
+# tests/test_compiling.py sets it where it tests that helper.
+os.environ.setdefault("QUADNAV_COMPILE_JOBS", "1")
 
 import signal  # noqa: E402
 import socket  # noqa: E402

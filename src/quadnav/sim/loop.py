@@ -11,7 +11,7 @@ Order within each physics tick ``k`` (time ``t = k / physics.rate_hz``), written
 2. **select mode** -- on a GPS epoch the paper's selector picks GPS or accelerometer mode from
    the satellite count (``select_mode_paper``); each accelerometer sample advances dead
    reckoning (``accelerometer_sample``). The fused filters choose their mode themselves;
-3. **estimate** -- on an estimator tick the paper's UKF (``paper_ukf_step``) or a fused
+3. **estimate** -- on an estimator tick the paper's UKF (``estimate_paper``) or a fused
    filter (``estimate_fused``) predicts and corrects (GNSS, then the sources' fresh samples,
    whose gate rejections become events: ``source_events``), and the NEES of its estimate is
    taken
@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit_nogil
+from .._jit import jit_nogil, jit_stage_once
 from ..control.pid import ControlConsts
 from ..frames import N_STATE
 from ..navigation.fused import (
@@ -58,6 +58,7 @@ from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
 from ..vehicle.wind import wind_sequence
+from .compiling import compile_kernel, type_only, typing_only
 from .faults import apply_to_inputs, fault_consts, gnss_drop_epochs
 from .results import SimulationResult
 from .scenarios import RATED_SECTIONS, Scenario, load_scenario
@@ -78,18 +79,16 @@ from .stages import (
     RunInputs,
     accelerometer_sample,
     actuate,
-    begin_paper_ukf_step,
     control_step,
     due,
-    end_paper_ukf_step,
     end_run,
     estimate_fused,
+    estimate_paper,
     estimate_raw,
     integrate,
     log_row,
     make_buffers,
     make_states,
-    paper_ukf_step,
     select_mode_paper,
     sense_gnss,
     sense_gyro,
@@ -163,11 +162,16 @@ def kernel_key(rc: RunConsts) -> KernelKey:
     )
 
 
-def _make_kernel(FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool):
+def _make_kernel(
+    FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
+    decorate=jit_nogil,
+):  # fmt: skip
     """The loop body, compiled for the stages a scenario uses (:class:`KernelKey`, whose
-    fields are these closure constants: only what can run is compiled)."""
+    fields are these closure constants: only what can run is compiled; a closure constant
+    that is not a plain value would keep the loop out of the cache). ``decorate``: see
+    :func:`type_stages`."""
 
-    @jit_nogil
+    @decorate
     def run_kernel(
         rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: ControlConsts, uc: UKFConsts,
         ac: AccelConsts, gc: GNSSConsts, fc: FusionConsts, air0: AeroConsts,
@@ -224,25 +228,12 @@ def _make_kernel(FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FA
             if FUSED:
                 if due(ctl, C_FUS, k, rc.fus_div):
                     estimate_fused(t, rc, fc, fws, inp.sources, veh, sen, nav, ev, fl)
-            elif rc.ukf_enabled:
-                if due(ctl, C_EST, k, rc.est_div):
-                    # Sliced: a record's array fields are typed with their shape, and the
-                    # 12- and 15-state filters would otherwise compile the whole UKF twice
-                    # (as a literal True or False would: ``inertial`` is a run-time bool).
-                    inertial = begin_paper_ukf_step(uc, nav)
-                    if inertial:
-                        paper_ukf_step(
-                            nav.xa[:], nav.Pa[:], t, rc, vp, air_model, uc, ws, sen, nav, ev,
-                            inertial, fl, inp.sources, PAPER_SOURCES,
-                        )  # fmt: skip
-                    else:
-                        paper_ukf_step(
-                            nav.x[:], nav.P[:], t, rc, vp, air_model, uc, ws, sen, nav, ev,
-                            inertial, fl, inp.sources, PAPER_SOURCES,
-                        )  # fmt: skip
-                    end_paper_ukf_step(t, veh, sen, nav, ev)
-            else:
+            elif not rc.ukf_enabled:
                 estimate_raw(sen, nav)
+            elif due(ctl, C_EST, k, rc.est_div):
+                estimate_paper(
+                    t, rc, vp, air_model, uc, ws, fl, inp.sources, veh, sen, nav, ev, PAPER_SOURCES
+                )  # fmt: skip
             # 4. control, 5. actuate
             if due(ctl, C_CTRL, k, rc.ctrl_div) and ev.count[2] == 0:
                 control_step(t, rc, vp, mc, cc, inp.knot_t, inp.knot_p, nav, ctl, veh, ev, FAILSAFE)
@@ -274,6 +265,53 @@ def _make_kernel(FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FA
         return ran
 
     return run_kernel
+
+
+@jit_stage_once
+def _no_fused_estimate(t, rc, fc, fws, srcs, veh, sen, nav, ev, fl) -> None:
+    """Stand-in for :func:`~quadnav.sim.stages.estimate_fused` (:func:`type_stages`)."""
+
+
+@jit_stage_once
+def _no_paper_estimate(t, rc, vp, air_model, uc, ws, fl, srcs, veh, sen, nav, ev, sources):
+    """Stand-in for :func:`~quadnav.sim.stages.estimate_paper` (:func:`type_stages`)."""
+
+
+def type_stages(key: tuple, sig: tuple) -> None:
+    """Type the loop of variant ``key`` for the argument types ``sig`` with the estimator
+    left out (stand-ins for its stages), which compiles and caches every other stage's
+    callees (:mod:`quadnav.sim.compiling`). The stand-ins take the stages' names only while
+    that loop is typed (Numba reads a function's globals when it compiles it)."""
+    global estimate_fused, estimate_paper  # noqa: PLW0603
+    stages = estimate_fused, estimate_paper
+    estimate_fused, estimate_paper = _no_fused_estimate, _no_paper_estimate
+    try:
+        type_only(_make_kernel(*key, decorate=typing_only), sig)
+    finally:
+        estimate_fused, estimate_paper = stages
+
+
+def estimator_typing(FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool):
+    """The loop's estimate stage of variant ``key`` alone, called as the loop calls it (the
+    same arguments from the same expressions), to be typed only (:mod:`quadnav.sim.compiling`):
+    typing it compiles the estimator's callees with the loop's argument types."""
+
+    @typing_only
+    def estimate_only(
+        rc, vp, mc, cc, uc, ac, gc, fc, air0, air_model, ws, fws, inp, buf, vehicle, sensors,
+        navigation, control, ev, clock, n_steps,
+    ) -> None:  # fmt: skip
+        veh, sen, nav = vehicle[0], sensors[0], navigation[0]
+        fl = inp.faults
+        t = clock[CLOCK_TICK] * rc.dt
+        if FUSED:
+            estimate_fused(t, rc, fc, fws, inp.sources, veh, sen, nav, ev, fl)
+        else:
+            estimate_paper(
+                t, rc, vp, air_model, uc, ws, fl, inp.sources, veh, sen, nav, ev, PAPER_SOURCES
+            )  # fmt: skip
+
+    return estimate_only
 
 
 _KERNELS: dict = {}
@@ -499,6 +537,26 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     )
 
 
+def kernel_call(
+    pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
+) -> tuple:
+    """The loop a prepared run needs (:func:`kernel_for`), the arguments to call it with, and
+    the run's state bundles among them (:func:`~quadnav.sim.stages.make_states`)."""
+    if (buf.cov_diag.shape[0] != buf.time.shape[0]) != pr.rc.lean_log:
+        raise ValueError("lean log buffers need a lean run and the other way round")
+    st = make_states(pr.rc, pr.inputs, buf)
+    n_fused = pr.inputs.xf0.shape[0]
+    if fws.d.shape[0] != n_fused:  # aid states: work arrays of their size
+        fws = make_fusion_workspace(n_fused)
+    ws, fws = family_workspaces(pr.rc, ws, fws)
+    p = pr
+    args = (
+        p.rc, p.vp, p.mc, p.cc, p.uc, p.ac, p.gc, p.fc, p.air, p.air_model, ws, fws, p.inputs,
+        buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events, clock, p.rc.n_ticks + 1,
+    )  # fmt: skip
+    return kernel_for(pr.rc), args, st
+
+
 def run_prepared(
     pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
 ) -> tuple:
@@ -508,37 +566,9 @@ def run_prepared(
     Returns ``(n_logged, n_events_stored, n_events_happened, end_code, saturated_steps,
     control_steps)``.
     """
-    if (buf.cov_diag.shape[0] != buf.time.shape[0]) != pr.rc.lean_log:
-        raise ValueError("lean log buffers need a lean run and the other way round")
-    st = make_states(pr.rc, pr.inputs, buf)
-    n_fused = pr.inputs.xf0.shape[0]
-    if fws.d.shape[0] != n_fused:  # aid states: work arrays of their size
-        fws = make_fusion_workspace(n_fused)
-    run_kernel = kernel_for(pr.rc)
-    ws, fws = family_workspaces(pr.rc, ws, fws)
-    run_kernel(
-        pr.rc,
-        pr.vp,
-        pr.mc,
-        pr.cc,
-        pr.uc,
-        pr.ac,
-        pr.gc,
-        pr.fc,
-        pr.air,
-        pr.air_model,
-        ws,
-        fws,
-        pr.inputs,
-        buf,
-        st.vehicle,
-        st.sensors,
-        st.nav,
-        st.ctrl,
-        st.events,
-        clock,
-        pr.rc.n_ticks + 1,
-    )
+    run_kernel, args, st = kernel_call(pr, buf, ws, fws, clock)
+    compile_kernel(run_kernel, kernel_key(pr.rc), args)  # a first run: on two cores
+    run_kernel(*args)
     n_log = int(clock[CLOCK_LOGGED])
     ctl = st.ctrl[0]
     n_ev, n_happened, end_code = (int(c) for c in st.events.count)

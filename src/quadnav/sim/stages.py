@@ -1016,8 +1016,8 @@ def begin_paper_ukf_step(uc: UKFConsts, nav) -> bool:
 
     Accelerometer mode with the ``inertial`` formulation: at the switch the accelerometer bias
     joins the state with its datasheet prior (``nav.xa``, ``nav.Pa``). The step itself is
-    :func:`paper_ukf_step` and :func:`end_paper_ukf_step` closes it; the loop calls the three
-    in turn (one call level less for the filter's tuples than a wrapper would cost).
+    :func:`paper_ukf_step` and :func:`end_paper_ukf_step` closes it; the estimate stage calls the
+    three in turn (:func:`estimate_paper`, inlined: no call level more for the filter's tuples).
     """
     inertial = uc.inertial and nav.mode == MODE_ACCEL
     if inertial and not nav.inertial_active:
@@ -1161,6 +1161,33 @@ def estimate_raw(sen, nav) -> None:
         nav.nav[3 + j] = sen.gyro_att[j]
         nav.nav[6 + j] = sen.gps_vel[j] if gps else nav.dr_vel[j]
         nav.nav[9 + j] = sen.gyro_rate[j]
+
+
+@jit_stage_once
+def estimate_paper(
+    t: float, rc: RunConsts, vp: VehicleConsts, air_model: AeroConsts, uc: UKFConsts,
+    ws: UKFWorkspace, fl: FaultConsts, srcs: SourceBank, veh, sen, nav, ev: EventLog,
+    sources: bool,
+) -> None:  # fmt: skip
+    """3. estimate, the paper's way, on an estimator tick: the UKF step (eqs. 32-47) between
+    :func:`begin_paper_ukf_step` and :func:`end_paper_ukf_step`; ``sources``, a constant of
+    the loop's variant, fuses the measurement sources too. Called on estimator ticks only:
+    each call of an inlined stage counts a reference to every array it is given."""
+    # Sliced: a record's array fields are typed with their shape, and the 12- and 15-state
+    # filters would otherwise compile the whole UKF twice (as a literal True or False would:
+    # ``inertial`` is a run-time bool).
+    inertial = begin_paper_ukf_step(uc, nav)
+    if inertial:
+        paper_ukf_step(
+            nav.xa[:], nav.Pa[:], t, rc, vp, air_model, uc, ws, sen, nav, ev, inertial, fl,
+            srcs, sources,
+        )  # fmt: skip
+    else:
+        paper_ukf_step(
+            nav.x[:], nav.P[:], t, rc, vp, air_model, uc, ws, sen, nav, ev, inertial, fl,
+            srcs, sources,
+        )  # fmt: skip
+    end_paper_ukf_step(t, veh, sen, nav, ev)
 
 
 # --------------------------------------------------------------------------------------------
