@@ -53,6 +53,7 @@ def per_run_breakdown(n: int = 8, scenario: str = "fig9-multimode") -> dict[str,
 
     warm_up()
     sc = load_scenario(scenario)
+    simulate(sc, 0)  # the scenario's own loop variant, if warm_up's was another
     t = {"prepare_s": 0.0, "simulate_s": 0.0, "metrics_s": 0.0, "escape_s": 0.0}
     for seed in range(n):
         t0 = time.perf_counter()

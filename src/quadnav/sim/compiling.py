@@ -4,8 +4,9 @@ Numba compiles on one core. A first run spends most of its time compiling the lo
 (the stages' functions, each compiled and cached on its own), and the loop's own code only at
 the end (``benchmarks/bench_compile.py``). So when the loop a run needs is neither compiled in
 this process nor cached, and a second core is there, a helper process compiles the callees of
-every stage but the estimator, while this process compiles the estimator's (the paper UKF or a
-fused filter: the larger half); the loop then compiles here, its callees loaded from the cache.
+every stage but the estimator (and a fused filter's updates with the measurement sources),
+while this process compiles the estimator's (the paper UKF or a fused filter: the larger
+half); the loop then compiles here, its callees loaded from the cache.
 
 Each side *types* a function that makes the same calls as the loop (typing a call compiles
 and caches the callee with exactly the argument types the loop will pass), with Numba's

@@ -85,6 +85,7 @@ from .stages import (
     estimate_fused,
     estimate_paper,
     estimate_raw,
+    fused_source_updates,
     integrate,
     log_row,
     make_buffers,
@@ -269,7 +270,9 @@ def _make_kernel(
 
 @jit_stage_once
 def _no_fused_estimate(t, rc, fc, fws, srcs, veh, sen, nav, ev, fl) -> None:
-    """Stand-in for :func:`~quadnav.sim.stages.estimate_fused` (:func:`type_stages`)."""
+    """Stand-in for :func:`~quadnav.sim.stages.estimate_fused` (:func:`type_stages`): its
+    source updates only, the part the estimator's own typing reaches last."""
+    fused_source_updates(rc, fc, fws, srcs, nav)
 
 
 @jit_stage_once

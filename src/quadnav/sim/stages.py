@@ -1080,6 +1080,18 @@ def gnss_checks_fused(
 
 
 @jit_stage_once
+def fused_source_updates(
+    rc: RunConsts, fc: FusionConsts, fws: FusionWorkspace, srcs: SourceBank, nav
+) -> int:  # fmt: skip
+    """A fused filter's updates with the fresh samples of the measurement sources
+    (:func:`quadnav.navigation.update.update_sources`); returns their status bits. A stage of
+    its own so that a first compile can compile it on the other core
+    (:mod:`quadnav.sim.compiling`)."""
+    kind = FUSED_EKF if rc.strategy == STRATEGY_FUSED_EKF else FUSED_UKF
+    return update_sources(kind, nav.xf[:], nav.Pf[:], srcs, fc, fws, nav.mon)
+
+
+@jit_stage_once
 def estimate_fused(
     t: float, rc: RunConsts, fc: FusionConsts, fws: FusionWorkspace, srcs: SourceBank, veh,
     sen, nav, ev: EventLog, fl: FaultConsts,
@@ -1116,7 +1128,7 @@ def estimate_fused(
     if sen.gps_fresh and sen.gps_fix and sen.fix_type >= 3:
         st |= gnss_checks_fused(t, rc, fc, fws, sen, nav, ev)
     sen.gps_fresh = False
-    st |= update_sources(kind, xf, Pf, srcs, fc, fws, mon)
+    st |= fused_source_updates(rc, fc, fws, srcs, nav)
     source_events(t, srcs, ev)
     if st & REPAIRED:
         record(ev, EV_COV_REPAIRED, t, 2.0)
