@@ -126,17 +126,28 @@ def _on_compile(dispatcher, action):
         event.unregister("numba:compile", listener)
 
 
-def compile_kernel(kernel, key: tuple, args: tuple) -> None:
+#: ``(kernel, layout)`` pairs made ready in this process (:func:`compile_kernel`).
+_READY: set = set()
+
+
+def compile_kernel(kernel, key: tuple, args: tuple, layout: tuple) -> None:
     """Make ``kernel`` ready for ``args``: compiled already, loaded from the cache, or
-    compiled, its callees on two cores when :func:`jobs` allows (module docstring)."""
+    compiled, its callees on two cores when :func:`jobs` allows (module docstring).
+
+    ``layout`` (hashable: the state bundles' record dtypes) stands for the argument types, so
+    that a run whose loop is ready costs a set lookup: typing the arguments themselves takes
+    about 5 ms, 2-3 % of a campaign run. Where ``layout`` would miss a change of type, the
+    loop's own call compiles what it needs, in this process."""
+    if (kernel, layout) in _READY:
+        return
     sig = tuple(numba.typeof(a) for a in args)
-    if sig in kernel.overloads:
-        return
-    if jobs() < 2:
-        kernel.compile(sig)
-        return
-    with _on_compile(kernel, lambda: _compile_callees(key, sig)):
-        kernel.compile(sig)
+    if sig not in kernel.overloads:
+        if jobs() < 2:
+            kernel.compile(sig)
+        else:
+            with _on_compile(kernel, lambda: _compile_callees(key, sig)):
+                kernel.compile(sig)
+    _READY.add((kernel, layout))
 
 
 def _compile_callees(key: tuple, sig: tuple) -> None:

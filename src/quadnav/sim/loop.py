@@ -570,7 +570,8 @@ def run_prepared(
     control_steps)``.
     """
     run_kernel, args, st = kernel_call(pr, buf, ws, fws, clock)
-    compile_kernel(run_kernel, kernel_key(pr.rc), args)  # a first run: on two cores
+    layout = tuple(a.dtype for a in (st.vehicle, st.sensors, st.nav, st.ctrl))
+    compile_kernel(run_kernel, kernel_key(pr.rc), args, layout)  # a first run: on two cores
     run_kernel(*args)
     n_log = int(clock[CLOCK_LOGGED])
     ctl = st.ctrl[0]
