@@ -552,10 +552,10 @@ def kernel_call(
     if fws.d.shape[0] != n_fused:  # aid states: work arrays of their size
         fws = make_fusion_workspace(n_fused)
     ws, fws = family_workspaces(pr.rc, ws, fws)
-    p = pr
     args = (
-        p.rc, p.vp, p.mc, p.cc, p.uc, p.ac, p.gc, p.fc, p.air, p.air_model, ws, fws, p.inputs,
-        buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events, clock, p.rc.n_ticks + 1,
+        pr.rc, pr.vp, pr.mc, pr.cc, pr.uc, pr.ac, pr.gc, pr.fc, pr.air, pr.air_model, ws, fws,
+        pr.inputs, buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events, clock,
+        pr.rc.n_ticks + 1,
     )  # fmt: skip
     return kernel_for(pr.rc), args, st
 

@@ -1181,7 +1181,7 @@ def estimate_paper(
     ws: UKFWorkspace, fl: FaultConsts, srcs: SourceBank, veh, sen, nav, ev: EventLog,
     sources: bool,
 ) -> None:  # fmt: skip
-    """3. estimate, the paper's way, on an estimator tick: the UKF step (eqs. 32-47) between
+    """3. estimate, the paper's way, on an estimator tick: the UKF step (eqs. 32-34) between
     :func:`begin_paper_ukf_step` and :func:`end_paper_ukf_step`; ``sources``, a constant of
     the loop's variant, fuses the measurement sources too. Called on estimator ticks only:
     each call of an inlined stage counts a reference to every array it is given."""
