@@ -56,6 +56,26 @@ def test_both_halves_type_as_the_loop_calls(name, overrides):
     assert loop.estimate_fused is stages.estimate_fused
 
 
+def test_what_the_helper_compiles_after_the_loop_is_what_the_run_calls():
+    """Each function of AFTER_THE_LOOP is called with its listed types only, whatever the
+    arrays it is given (read-only, strided, integer): else the helper's work would be lost."""
+    import importlib
+
+    import numpy as np
+
+    from quadnav.analysis.metrics import distance_to_polyline
+    from quadnav.sim.compiling import AFTER_THE_LOOP
+
+    path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    path.flags.writeable = False
+    points = np.arange(24, dtype=np.int64).reshape(6, 4)[:, 1:3]  # strided, integer
+    expected = [2.0, 5.0, 1.0, 5.0, math.sqrt(113.0), math.sqrt(265.0)]
+    assert distance_to_polyline(points, path) == pytest.approx(expected, rel=1e-12)
+    for module, name, arg_types in AFTER_THE_LOOP:
+        fn = getattr(importlib.import_module(module), name)
+        assert [tuple(s) for s in fn.signatures] == [tuple(arg_types)], name
+
+
 def test_jobs_follows_the_environment_and_the_thread(monkeypatch):
     monkeypatch.setenv("QUADNAV_COMPILE_JOBS", "1")
     assert jobs() == 1

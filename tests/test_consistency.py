@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import quadnav
-from quadnav.navigation.consistency import chi2_bounds, nees3
+from quadnav.navigation.consistency import NEES_GROUPS, TRUTH_INDEX, chi2_bounds, nees3, nees_groups
 
 N_SEEDS = 20
 LO, HI = chi2_bounds(3, N_SEEDS)
@@ -55,6 +55,22 @@ def test_nees3_is_the_quadratic_form_of_the_block():
     assert nees3(x, P, 6, truth, 3, True) == pytest.approx(expected, rel=1e-12)
     P[6, 6] = -1.0
     assert np.isnan(nees3(x, P, 6, truth, 3, True))
+
+
+def test_nees_groups_are_position_velocity_attitude():
+    """The loop's one call gives each group's NEES, only the attitude's yaw wrapped."""
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(15, 15))
+    P = A @ A.T + 15 * np.eye(15)
+    x, truth = rng.normal(size=15) * 4.0, rng.normal(size=12) * 4.0
+    starts = (0, 3, 6)  # a fused filter's layout: position, velocity, attitude
+    out = np.empty(3)
+    nees_groups(x, P, starts, truth, out)
+    for g, (i_est, i_true) in enumerate(zip(starts, TRUTH_INDEX)):
+        e = x[i_est : i_est + 3] - truth[i_true : i_true + 3]
+        if NEES_GROUPS[g] == "attitude":
+            e[2] = (e[2] + np.pi) % (2 * np.pi) - np.pi
+        assert out[g] == pytest.approx(e @ np.linalg.solve(P[i_est : i_est + 3, i_est : i_est + 3], e), rel=1e-12)
 
 
 @pytest.mark.slow

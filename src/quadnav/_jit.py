@@ -135,17 +135,23 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 jit = njit(cache=True, error_model="numpy")
 
 #: For the whole-run kernel: releases the GIL so a progress thread (or a thread pool) can run.
-jit_nogil = njit(cache=True, error_model="numpy", nogil=True)
+#: Python calls it, so it has a CPython wrapper, but no C-callable one (nothing calls it through
+#: a C function pointer, and that wrapper is 5 % of the code the loop's own compile makes).
+jit_nogil = njit(cache=True, error_model="numpy", nogil=True, no_cfunc_wrapper=True)
 
 #: For small functions called in the innermost loops (the dynamics inside RK4 inside the UKF):
 #: inlined into the caller at the IR level, so the call and argument passing disappear
 #: (measured: 25 RK4 steps 5.7 -> 1.9 us).
 jit_inline = njit(cache=True, error_model="numpy", inline="always")
 
-#: For a stage the loop calls from one place: inlined into the loop at the IR level. Each
-#: separately compiled function is optimised and turned into machine code once on its own and
-#: once more inside every caller (LLVM links its IR into the caller's module), so a stage of its
-#: own only adds compile time; inlined, its code is compiled once, as part of the loop.
+#: For a stage the loop calls every tick (actuate, integrate, the IMU), or a thin one around
+#: separately compiled filter code (the estimate stages): inlined into the loop at the IR
+#: level, so the call and its argument passing disappear. Its code is then compiled as part of
+#: the loop's own, which on a first run is serial: it starts once both cores are done with the
+#: callees (:mod:`quadnav.sim.compiling`). A stage called at a sensor's or the controller's
+#: rate is a function of its own (:data:`jit_stage`) instead: it compiles on the helper's core,
+#: and every variant of the loop links it instead of compiling it again (measured: the loop's
+#: own compile 15-17 s -> 8-10 s, the run 1 % slower).
 jit_stage_once = njit(cache=True, error_model="numpy", inline="always")
 
 #: For reductions (sums over sigma points): lets LLVM reassociate the additions so that they

@@ -26,9 +26,20 @@ FLUCTUATION_WINDOW_S = 2.0
 ESCAPE_THRESHOLD_M = 5.0
 
 
-@jit
 def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     """Shortest distance [m] from each of ``points`` (N, d) to the polyline ``vertices`` (K, d)."""
+    return _distance_to_polyline(_c_float64(points), _c_float64(vertices))
+
+
+def _c_float64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a writable C-contiguous float64 array (a copy only if it is not one), so that
+    :func:`_distance_to_polyline` has one signature: the one a first run's helper compiles
+    (:data:`quadnav.sim.compiling.AFTER_THE_LOOP`)."""
+    return np.require(a, dtype=np.float64, requirements=("C", "W"))
+
+
+@jit
+def _distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     n, dim = points.shape
     out = np.empty(n)
     for i in range(n):

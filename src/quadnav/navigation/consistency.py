@@ -7,7 +7,7 @@ runs, times N, is chi-square with N d degrees of freedom (Bar-Shalom, Li and Kir
 *Estimation with Applications to Tracking and Navigation*, 2001, section 5.4.2). The same holds
 for the normalised innovation squared (NIS) of each update with the measurement's dimension.
 
-:func:`nees3` is compiled and runs inside the loop on every estimator step, from the full 3x3
+:func:`nees3` (by way of :func:`nees_groups`) is compiled and runs inside the loop on every estimator step, from the full 3x3
 block of the covariance (not its diagonal), for position, velocity and attitude.
 """
 
@@ -60,6 +60,20 @@ def nees3(
     y1 = (e1 - l10 * y0) / l11
     y2 = (e2 - l20 * y0 - l21 * y1) / l22
     return y0 * y0 + y1 * y1 + y2 * y2
+
+
+@jit
+def nees_groups(
+    x_est: np.ndarray, P: np.ndarray, starts: tuple, truth: np.ndarray, out: np.ndarray
+) -> None:
+    """The NEES (:func:`nees3`) of the position, velocity and attitude groups
+    (:data:`NEES_GROUPS`) into ``out`` (3,): the estimate's groups start at ``starts`` (three
+    indices into ``x_est``), the truth's at :data:`TRUTH_INDEX`; the attitude's yaw is wrapped.
+
+    One loop over the groups, so :func:`nees3` compiles once: called with three constant
+    offsets it would compile three times (a constant argument is typed by its value)."""
+    for g in range(3):
+        out[g] = nees3(x_est, P, starts[g], truth, TRUTH_INDEX[g], g == 2)
 
 
 def chi2_bounds(dof: int, n_runs: int = 1, confidence: float = 0.95) -> tuple[float, float]:

@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit, jit_reduce
+from .._jit import jit, jit_inline, jit_reduce
 from ..frames import N_STATE, rotation_body_to_world, wrap_angle
 from ..validation import (
     check_choice,
@@ -591,7 +591,7 @@ def propagate_points(rows, u, rotor, vp, aero, dt, substeps, midpoint, out, scra
                 row[j] = out[j]
 
 
-@jit
+@jit_inline
 def nav_ukf_predict(
     x: np.ndarray,
     P: np.ndarray,
@@ -607,6 +607,10 @@ def nav_ukf_predict(
 
     ``aero`` is the filter's model of the air: the airframe's drag in still air (the filter
     does not know the wind).
+
+    Both predictions are inlined into their caller (the loop's UKF step): they only call the
+    compiled steps of the filter, and a level of their own would optimise and turn all of
+    those into machine code once more (about 2 s of a first compile each).
     """
     status = sigma_points(x, P, uc.lam, ws.L, ws.chi)
     propagate_points(ws.chi, u, rotor, vp, aero, dt, uc.substeps, uc.midpoint, ws.tmp, ws.rk4)
@@ -615,7 +619,7 @@ def nav_ukf_predict(
     return status
 
 
-@jit
+@jit_inline
 def nav_ukf_predict_inertial(
     x: np.ndarray,
     P: np.ndarray,

@@ -20,6 +20,7 @@ costs only time: this process then compiles whatever is missing itself.
 
 from __future__ import annotations
 
+import importlib
 import os
 import pickle
 import subprocess
@@ -29,7 +30,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numba
-from numba import njit
+from numba import njit, types
 from numba.core import event
 from numba.core.compiler import CompilerBase, DefaultPassBuilder
 from numba.core.compiler_machinery import FunctionPass, PassManager, register_pass
@@ -37,6 +38,14 @@ from numba.core.typed_passes import NopythonTypeInference
 
 #: The helper is left behind (and this process compiles the rest) after this long [s].
 HELPER_TIMEOUT_S = 600.0
+
+#: Compiled functions a run calls after the loop (its metrics and plots), as ``(module, name,
+#: argument types)``: the helper compiles them once the stages are done, while this process is
+#: still compiling the estimator. Each must be called with exactly these types
+#: (``tests/test_compiling.py`` checks it).
+AFTER_THE_LOOP = (
+    ("quadnav.analysis.metrics", "_distance_to_polyline", (types.float64[:, ::1],) * 2),
+)
 
 
 class Typed(Exception):  # noqa: N818 -- a signal, not an error
@@ -183,9 +192,12 @@ def _compile_callees(key: tuple, sig: tuple) -> None:
 
 
 def helper_main() -> int:
-    """The helper: types the loop with the estimator left out (:func:`loop.type_stages`)."""
+    """The helper: types the loop with the estimator left out (:func:`loop.type_stages`),
+    then compiles what the run calls after the loop (:data:`AFTER_THE_LOOP`)."""
     key, sig = pickle.loads(sys.stdin.buffer.read())
     from .loop import type_stages
 
     type_stages(key, sig)
+    for module, name, arg_types in AFTER_THE_LOOP:
+        getattr(importlib.import_module(module), name).compile(arg_types)
     return 0

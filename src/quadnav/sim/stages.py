@@ -33,7 +33,7 @@ from .._jit import jit, jit_inline, jit_stage, jit_stage_once
 from ..control.pid import ControlConsts, controller_update
 from ..control.reference import reference_at
 from ..frames import N_STATE, rotation_body_to_world, wrap_angle
-from ..navigation.consistency import nees3
+from ..navigation.consistency import TRUTH_INDEX, nees_groups
 from ..navigation.fused import (
     CONS_OFF,
     FUSED_EKF,
@@ -102,6 +102,9 @@ from .failsafe import STATE_FIELDS as FAILSAFE_FIELDS
 from .failsafe import FailsafeConsts, failsafe_step
 from .faults import LATENCY_SLOTS, FaultConsts
 from .results import EVENT_CODES, SOURCE_EVENT_BASE
+
+#: Where the fused state's position, velocity and attitude groups start (NEES_GROUPS order).
+FUSED_NEES_INDEX = (I_POS, I_VEL, I_ATT)
 
 # np.int64, not int: Numba types a global Python int as a literal, and a callee taking it
 # (record, end_run, due) would then compile once per distinct code.
@@ -819,7 +822,7 @@ def sense_gnss(
     gnss_threats(k // rc.gps_div, t, fl, sen)
 
 
-@jit_stage_once
+@jit_stage
 def sense_gyro(
     k: int, t: float, rc: RunConsts, gyro_noise: np.ndarray, fl: FaultConsts, veh, sen
 ) -> None:
@@ -841,7 +844,7 @@ def sense_gyro(
 # 2. select mode (the paper's switching) and accelerometer-mode dead reckoning
 
 
-@jit_stage_once
+@jit_stage
 def select_mode_paper(t: float, rc: RunConsts, sen, nav, ev: EventLog):
     """On a GPS epoch, GPS or accelerometer mode from the satellite count (paper section 3).
 
@@ -862,7 +865,7 @@ def select_mode_paper(t: float, rc: RunConsts, sen, nav, ev: EventLog):
         record(ev, EV_MODE_SWITCH, t, float(new))
 
 
-@jit_stage_once
+@jit_stage
 def accelerometer_sample(
     k: int, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, ac: AccelConsts,
     inertial: bool, acc_noise: np.ndarray, veh, sen, nav,
@@ -1044,10 +1047,7 @@ def end_paper_ukf_step(t: float, veh, sen, nav, ev: EventLog) -> None:
     if not _all_finite(nav.x) and ev.count[2] == 0:
         end_run(ev, EV_ESTIMATOR_DIVERGED, t, 0.0)
     copy_into(nav.nav, nav.x)
-    x_true = veh.x
-    nav.nees[0] = nees3(nav.x, nav.P, 0, x_true, 0, False)
-    nav.nees[1] = nees3(nav.x, nav.P, 6, x_true, 6, False)
-    nav.nees[2] = nees3(nav.x, nav.P, 3, x_true, 3, True)
+    nees_groups(nav.x, nav.P, TRUTH_INDEX, veh.x, nav.nees)
 
 
 @jit_stage
@@ -1158,10 +1158,7 @@ def estimate_fused(
         record(ev, EV_MODE_SWITCH, t, float(new))
     if not _all_finite(xf) and ev.count[2] == 0:
         end_run(ev, EV_ESTIMATOR_DIVERGED, t, 0.0)
-    x_true = veh.x
-    nav.nees[0] = nees3(xf, Pf, I_POS, x_true, 0, False)
-    nav.nees[1] = nees3(xf, Pf, I_VEL, x_true, 6, False)
-    nav.nees[2] = nees3(xf, Pf, I_ATT, x_true, 3, True)
+    nees_groups(xf, Pf, FUSED_NEES_INDEX, veh.x, nav.nees)
 
 
 @jit_stage_once
@@ -1241,7 +1238,7 @@ def _failsafe_emulation(t, dt, fs, nav, veh, ctl, ev, ref, emulate):
     return lambda t, dt, fs, nav, veh, ctl, ev, ref, emulate: False
 
 
-@jit_stage_once
+@jit_stage
 def control_step(
     t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: ControlConsts,
     knot_t: np.ndarray, knot_p: np.ndarray, nav, ctl, veh, ev: EventLog, emulate: bool,
@@ -1315,6 +1312,19 @@ def motor_fault(vp: VehicleConsts, m: int, efficiency: float, speed_factor: floa
 # 6. integrate and 7. log
 
 
+@jit_stage
+def step_true_dynamics(vp: VehicleConsts, air: AeroConsts, dt: float, veh) -> None:
+    """``veh.nxt``: the true state ``veh.x`` a time step ``dt`` [s] on, by one RK4 step of the
+    dynamics (eqs. 1-9, :func:`~quadnav.vehicle.dynamics.rk4_step`) with the motors' delivered
+    inputs ``veh.u_del`` held and the air ``air`` (drag and the tick's wind).
+
+    A function of its own although the loop calls it every tick: RK4 inlines the dynamics
+    four times, and inlined into the loop that code would be compiled as part of the loop's
+    own, the one compile of a first run that no second core can share
+    (:mod:`quadnav.sim.compiling`). Called, it costs about 1 % of a run."""
+    rk4_step(veh.x, veh.u_del, veh.rotor, vp, air, dt, veh.nxt, veh.scratch)
+
+
 @jit_inline
 def integrate(
     rc: RunConsts, vp: VehicleConsts, air: AeroConsts, obstacles: np.ndarray, x0: np.ndarray,
@@ -1325,7 +1335,7 @@ def integrate(
     Returns ``(end_code, value)``: 0 while the flight goes on, else the event that ends it.
     """
     x = veh.x
-    rk4_step(x, veh.u_del, veh.rotor, vp, air, rc.dt, veh.nxt, veh.scratch)
+    step_true_dynamics(vp, air, rc.dt, veh)
     copy_into(x, veh.nxt)
     for j in range(4):
         nav.u_sum[j] += veh.u_mix[j]
