@@ -43,6 +43,17 @@ def test_chi2_bounds_known_values():
         chi2_bounds(0, 5)
 
 
+@pytest.mark.parametrize("dof, n_runs, confidence", [(3, 1, 0.95), (3, 20, 0.95), (6, 50, 0.99), (1, 7, 0.5)])
+def test_chi2_bounds_are_scipy_stats_quantiles_to_the_bit(dof, n_runs, confidence):
+    from scipy.stats import chi2
+
+    k, tail = n_runs * dof, 0.5 * (1.0 - confidence)
+    assert chi2_bounds(dof, n_runs, confidence) == (
+        float(chi2.ppf(tail, k) / n_runs),
+        float(chi2.ppf(1.0 - tail, k) / n_runs),
+    )
+
+
 def test_nees3_is_the_quadratic_form_of_the_block():
     rng = np.random.default_rng(4)
     A = rng.normal(size=(15, 15))

@@ -734,3 +734,15 @@ def test_params_defaults_and_noise_density():
     np.testing.assert_allclose(np.diag(p.initial_covariance())[:3], 0.25)
     with pytest.raises(TypeError):
         FusionParams(dead_reckoning_timeout=5.0)  # misspelt keyword
+
+
+@pytest.mark.parametrize("false_alarm", [1e-4, 2.7e-3, 0.01, 0.05])
+def test_chi2_thresholds_are_scipy_stats_quantiles_to_the_bit(false_alarm):
+    """The gates' thresholds, computed without importing scipy.stats, are its quantiles."""
+    from scipy.stats import chi2
+
+    from quadnav.navigation.fused import MAX_CHI2_DOF, chi2_thresholds
+
+    got = chi2_thresholds(false_alarm)
+    assert got[0] == np.inf
+    assert np.array_equal(got[1:], chi2.isf(false_alarm, np.arange(1, MAX_CHI2_DOF + 1)))

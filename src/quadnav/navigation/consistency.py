@@ -83,7 +83,12 @@ def chi2_bounds(dof: int, n_runs: int = 1, confidence: float = 0.95) -> tuple[fl
     consistent, so the bounds are ``chi2.ppf((1 -/+ confidence) / 2, n_runs dof) / n_runs``
     (e.g. 3 dof, 20 runs, 95 %: 2.02 and 4.16).
     """
-    from scipy.stats import chi2  # imported on use: scipy.stats takes a while to load
+    # What scipy.stats.chi2.ppf evaluates, to the bit (tests/test_consistency.py), without
+    # importing scipy.stats (1.1-1.7 s, for a run's report).
+    from scipy.special import gammaincinv
+
+    def ppf(q: float, k: int) -> float:
+        return 2.0 * gammaincinv(0.5 * k, q)
 
     if dof < 1 or n_runs < 1:
         raise ValueError(f"dof and n_runs must be at least 1, got {dof}, {n_runs}")
@@ -91,4 +96,4 @@ def chi2_bounds(dof: int, n_runs: int = 1, confidence: float = 0.95) -> tuple[fl
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
     k = n_runs * dof
     tail = 0.5 * (1.0 - confidence)
-    return float(chi2.ppf(tail, k) / n_runs), float(chi2.ppf(1.0 - tail, k) / n_runs)
+    return float(ppf(tail, k) / n_runs), float(ppf(1.0 - tail, k) / n_runs)

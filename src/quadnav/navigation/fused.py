@@ -605,11 +605,13 @@ def chi2_thresholds(false_alarm: float) -> np.ndarray:
 @functools.lru_cache(maxsize=16)
 def _chi2_thresholds(false_alarm: float) -> tuple:
     # Once per false-alarm rate: scipy's quantiles cost a few ms, and prepare() asks for them
-    # on every run of a campaign (issue 8, item 5).
-    from scipy.stats import chi2  # on use: scipy.stats takes a while to import
+    # on every run of a campaign (issue 8, item 5). chdtri is what scipy.stats.chi2.isf
+    # evaluates, to the bit (tests/test_fusion.py), without importing scipy.stats: 1.7 s of
+    # every run's start, against 0.3 s for scipy.special.
+    from scipy.special import chdtri
 
     out = np.full(MAX_CHI2_DOF + 1, np.inf)
-    out[1:] = chi2.isf(false_alarm, np.arange(1, MAX_CHI2_DOF + 1))
+    out[1:] = chdtri(np.arange(1, MAX_CHI2_DOF + 1), false_alarm)
     return tuple(out.tolist())
 
 
