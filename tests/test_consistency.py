@@ -43,7 +43,9 @@ def test_chi2_bounds_known_values():
         chi2_bounds(0, 5)
 
 
-@pytest.mark.parametrize("dof, n_runs, confidence", [(3, 1, 0.95), (3, 20, 0.95), (6, 50, 0.99), (1, 7, 0.5)])
+@pytest.mark.parametrize(
+    "dof, n_runs, confidence", [(3, 1, 0.95), (3, 20, 0.95), (6, 50, 0.99), (1, 7, 0.5)]
+)
 def test_chi2_bounds_are_scipy_stats_quantiles_to_the_bit(dof, n_runs, confidence):
     from scipy.stats import chi2
 
@@ -77,11 +79,12 @@ def test_nees_groups_are_position_velocity_attitude():
     starts = (0, 3, 6)  # a fused filter's layout: position, velocity, attitude
     out = np.empty(3)
     nees_groups(x, P, starts, truth, out)
-    for g, (i_est, i_true) in enumerate(zip(starts, TRUTH_INDEX)):
+    for g, (i_est, i_true) in enumerate(zip(starts, TRUTH_INDEX, strict=True)):
         e = x[i_est : i_est + 3] - truth[i_true : i_true + 3]
         if NEES_GROUPS[g] == "attitude":
             e[2] = (e[2] + np.pi) % (2 * np.pi) - np.pi
-        assert out[g] == pytest.approx(e @ np.linalg.solve(P[i_est : i_est + 3, i_est : i_est + 3], e), rel=1e-12)
+        block = P[i_est : i_est + 3, i_est : i_est + 3]
+        assert out[g] == pytest.approx(e @ np.linalg.solve(block, e), rel=1e-12)
 
 
 @pytest.mark.slow

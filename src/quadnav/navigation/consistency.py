@@ -7,8 +7,9 @@ runs, times N, is chi-square with N d degrees of freedom (Bar-Shalom, Li and Kir
 *Estimation with Applications to Tracking and Navigation*, 2001, section 5.4.2). The same holds
 for the normalised innovation squared (NIS) of each update with the measurement's dimension.
 
-:func:`nees3` (by way of :func:`nees_groups`) is compiled and runs inside the loop on every estimator step, from the full 3x3
-block of the covariance (not its diagonal), for position, velocity and attitude.
+:func:`nees3` (by way of :func:`nees_groups`) is compiled and runs inside the loop on every
+estimator step, from the full 3x3 block of the covariance (not its diagonal), for position,
+velocity and attitude.
 """
 
 from __future__ import annotations
