@@ -89,6 +89,19 @@ def test_jobs_follows_the_environment_and_the_thread(monkeypatch):
     assert seen == [1]  # a campaign's worker thread compiles on its own core
 
 
+@pytest.mark.parametrize("value", ["two", "0", "-1", "1.5", "\u00b2"])
+def test_a_bad_job_count_is_named_in_one_line(monkeypatch, value):
+    monkeypatch.setenv("QUADNAV_COMPILE_JOBS", value)
+    with pytest.raises(ValueError, match="QUADNAV_COMPILE_JOBS=.*whole number"):
+        jobs()
+    env = dict(os.environ, QUADNAV_COMPILE_JOBS=value)
+    done = subprocess.run(
+        [sys.executable, "-m", "quadnav", "scenarios"], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.count("\n") == 1 and "QUADNAV_COMPILE_JOBS=" in done.stderr, done.stderr
+
+
 @pytest.mark.slow
 def test_a_first_run_on_two_cores_caches_everything_and_flies_the_same(tmp_path):
     """With an empty cache: the helper compiles the other stages' callees into the cache,

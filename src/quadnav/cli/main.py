@@ -744,6 +744,7 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        _check_environment()
         if not getattr(args, "quiet", False):
             return int(args.func(args) or 0)
         # --quiet: no progress, and nothing on standard output (stderr keeps warnings, errors)
@@ -766,6 +767,16 @@ def _main(argv: list[str] | None) -> int:
         where = f" ({err.filename})" if getattr(err, "filename", None) else ""
         print(f"quadnav: error: {one_line(f'{err.strerror or err}{where}')}", file=sys.stderr)
         return 1
+
+
+def _check_environment() -> None:
+    """The environment variables quadnav reads, checked before any work starts."""
+    from ..sim.compiling import jobs
+
+    try:
+        jobs()
+    except ValueError as err:
+        raise UsageError(one_line(err)) from None
 
 
 #: Characters str.splitlines() breaks at: an echoed key or value holding one would split the

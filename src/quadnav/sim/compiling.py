@@ -95,11 +95,21 @@ def type_only(dispatcher, sig: tuple) -> None:
     raise RuntimeError(f"{dispatcher.py_func.__qualname__}: the typing-only pipeline ran through")
 
 
+#: The environment variable that sets :func:`jobs`.
+JOBS_VARIABLE = "QUADNAV_COMPILE_JOBS"
+
+
 def jobs() -> int:
     """Processes a first compile may use: ``QUADNAV_COMPILE_JOBS``, else 2 with two cores
-    free to use, in the main thread only (a campaign's worker threads compile one each)."""
-    text = os.environ.get("QUADNAV_COMPILE_JOBS", "").strip()
-    if text.isdigit():
+    free to use, in the main thread only (a campaign's worker threads compile one each).
+    A value that is not a whole number of at least 1 is a ``ValueError`` naming it."""
+    text = os.environ.get(JOBS_VARIABLE, "").strip()
+    if text:
+        if not (text.isascii() and text.isdigit()) or int(text) < 1:
+            raise ValueError(
+                f"{JOBS_VARIABLE}={text!r}: give a whole number of processes, 1 or more "
+                "(1 compiles in this process only)"
+            )
         return int(text)
     if threading.current_thread() is not threading.main_thread():
         return 1
