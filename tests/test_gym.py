@@ -3,6 +3,7 @@ observation, and a path-following baseline that beats a random policy."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
@@ -55,6 +56,18 @@ def test_passes_gymnasiums_env_checker():
 
 
 @pytest.mark.slow
+def test_reset_makes_the_loop_ready_for_the_steps():
+    """reset() compiles (or loads) the loop for the episode's arguments, so the first step
+    is a step like any other; the compile itself may use two cores, as quadnav.simulate's."""
+    env = gym.make(ENV_ID, scenario=short("fig9-multimode"))
+    env.reset(seed=3)
+    run = env.unwrapped._run
+    before = dict(run.kernel.overloads)
+    assert tuple(numba.typeof(a) for a in (*run.args, 10)) in before
+    env.step(env.action_space.sample())
+    assert dict(run.kernel.overloads) == before  # nothing more compiled
+
+
 def test_reset_seed_is_deterministic_and_seeds_differ():
     env = gym.make(ENV_ID, scenario=short("fig9-multimode"))
     rng = np.random.default_rng(0)

@@ -44,14 +44,13 @@ from ..sim.loop import (
     CLOCK_DONE,
     CLOCK_LOGGED,
     CLOCK_TICK,
-    family_workspaces,
-    kernel_for,
     make_clock,
     prepare,
+    ready_kernel_call,
 )
 from ..sim.results import EVENT_NAMES, SimulationResult
 from ..sim.scenarios import Scenario, load_scenario
-from ..sim.stages import STRATEGY_PAPER, make_buffers, make_states
+from ..sim.stages import STRATEGY_PAPER, make_buffers
 from ..validation import ScenarioError
 
 #: The observation's entries, in order (units in the names; positions and velocities in the
@@ -168,24 +167,18 @@ class GNSSDeniedEnv(gym.Env):
         sim_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
         pr = prepare(self.scenario, sim_seed)
         buf = make_buffers(pr.n_log)
-        st = make_states(pr.rc, pr.inputs, buf)
+        # The loop is made ready here (on a first run: compiled, on two cores where there are
+        # two), so the first step costs what every step does.
+        kernel, args, st = ready_kernel_call(
+            pr, buf, make_workspace(), make_fusion_workspace(), make_clock()
+        )
         if not self.autopilot:  # the reference starts where the vehicle stands
             ctl = st.ctrl[0]
             ctl["ref"][0:3] = pr.inputs.x0[0:3]
             ctl["agent"] = True
             ctl["max_lead_m"] = self.max_lead_m
-        n_fused = pr.inputs.xf0.shape[0]
-        ws, fws = family_workspaces(pr.rc, make_workspace(), make_fusion_workspace(n_fused))
-        self._run = _Run(
-            seed=sim_seed,
-            pr=pr,
-            buf=buf,
-            st=st,
-            ws=ws,
-            fws=fws,
-            clock=make_clock(),
-            kernel=kernel_for(pr.rc),
-        )
+        # All the loop's arguments but the last (the ticks to run), which each step gives.
+        self._run = _Run(seed=sim_seed, pr=pr, buf=buf, st=st, kernel=kernel, args=args[:-1])
         return self._observation(), self._info()
 
     def step(self, action):
@@ -200,11 +193,7 @@ class GNSSDeniedEnv(gym.Env):
         n = self.ticks_per_step
         if r.clock[CLOCK_TICK] + n == pr.rc.n_ticks:
             n += 1  # the last tick only senses and logs (t = duration): it ends the last step
-        ran = r.kernel(
-            pr.rc, pr.vp, pr.mc, pr.cc, pr.uc, pr.ac, pr.gc, pr.fc, pr.air, pr.air_model,
-            r.ws, r.fws, pr.inputs, r.buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events,
-            r.clock, n,
-        )  # fmt: skip
+        ran = r.kernel(*r.args, n)
         dt = min(ran, self.ticks_per_step) * pr.rc.dt
         reward = -min(self._distance(), self.distance_cap_m) * dt
         end = EVENT_NAMES.get(int(st.events.count[2]))
@@ -320,7 +309,12 @@ class GNSSDeniedEnv(gym.Env):
 class _Run:
     """The state of one episode (prepared inputs, state bundles, log, clock)."""
 
-    __slots__ = ("seed", "pr", "buf", "st", "ws", "fws", "clock", "kernel")
+    __slots__ = ("seed", "pr", "buf", "st", "kernel", "args")
+
+    @property
+    def clock(self) -> np.ndarray:
+        """The loop's ``clock`` (:func:`quadnav.sim.loop.make_clock`), one of its arguments."""
+        return self.args[-1]
 
     def __init__(self, **kw) -> None:
         for k, v in kw.items():

@@ -560,6 +560,17 @@ def kernel_call(
     return kernel_for(pr.rc), args, st
 
 
+def ready_kernel_call(
+    pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
+) -> tuple:
+    """:func:`kernel_call`, the loop made ready for those arguments: compiled already, loaded
+    from the cache, or compiled now (a first run: on two cores, :func:`compile_kernel`)."""
+    run_kernel, args, st = kernel_call(pr, buf, ws, fws, clock)
+    layout = tuple(a.dtype for a in (st.vehicle, st.sensors, st.nav, st.ctrl))
+    compile_kernel(run_kernel, kernel_key(pr.rc), args, layout)
+    return run_kernel, args, st
+
+
 def run_prepared(
     pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
 ) -> tuple:
@@ -569,9 +580,7 @@ def run_prepared(
     Returns ``(n_logged, n_events_stored, n_events_happened, end_code, saturated_steps,
     control_steps)``.
     """
-    run_kernel, args, st = kernel_call(pr, buf, ws, fws, clock)
-    layout = tuple(a.dtype for a in (st.vehicle, st.sensors, st.nav, st.ctrl))
-    compile_kernel(run_kernel, kernel_key(pr.rc), args, layout)  # a first run: on two cores
+    run_kernel, args, st = ready_kernel_call(pr, buf, ws, fws, clock)
     run_kernel(*args)
     n_log = int(clock[CLOCK_LOGGED])
     ctl = st.ctrl[0]
