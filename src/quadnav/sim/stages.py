@@ -919,28 +919,25 @@ def accelerometer_sample(
 
 @jit_stage
 def paper_ukf_step(
-    x, P, t: float, rc: RunConsts, vp: VehicleConsts, air_model: AeroConsts, uc: UKFConsts,
-    ws: UKFWorkspace, sen, nav, ev: EventLog, inertial: bool, fl: FaultConsts, srcs: SourceBank,
-    fuse_sources: bool,
+    x, P, t: float, dt_est: float, accel_in_world: bool, gps_cov_from_epoch: bool,
+    vp: VehicleConsts, air_model: AeroConsts, uc: UKFConsts, ws: UKFWorkspace, sen, nav,
+    ev: EventLog, inertial: bool,
 ) -> None:  # fmt: skip
-    """The paper's UKF (eqs. 32-34) on ``(x, P)``: predict with the inputs sent since its last
-    step, correct with the position of the active mode and the gyro's attitude.
-
-    ``faults.covariance`` (``fl``) corrupts ``P`` before the
-    step it falls in; the
-    prediction's Cholesky check then repairs it (``covariance_repaired``).
+    """The paper's UKF (eqs. 32-34) on ``(x, P)``: predict ``dt_est`` [s] with the inputs sent
+    since its last step, correct with the position of the active mode and the gyro's attitude
+    (the epoch's own covariance with ``gps_cov_from_epoch``, else the configured one).
 
     ``(x, P)`` is the 12-state filter, or in accelerometer mode with the ``inertial``
     formulation the 15-state one (``nav.xa``, ``nav.Pa``): then the accelerometer drives the
-    translational prediction and only the attitude corrects it. With the ``paper``
-    formulation the dead-reckoned position is fused as a fix (``docs/consistency.md`` explains
-    why that is overconfident). With ``estimator.fuse_sources`` (``rc.paper_sources``) the
-    fresh samples of the measurement sources ``srcs`` follow
-    (:func:`quadnav.navigation.update.paper_update_sources`).
+    translational prediction (its mean reading a world-frame acceleration with
+    ``accel_in_world``) and only the attitude corrects it. With the ``paper`` formulation the
+    dead-reckoned position is fused as a fix (``docs/consistency.md`` explains why that is
+    overconfident).
+
+    It takes what it uses, not the run's constant tuples; the estimate stage around it
+    (:func:`estimate_paper`) applies the fault schedule before it and the measurement sources
+    after it.
     """
-    dt_est = rc.est_div * rc.dt
-    if not nav.cov_fault_done and t >= fl.cov_from:
-        inject_covariance_fault(P, fl.cov_kind, nav)
     n_u = nav.n_u
     if n_u > 0:
         for j in range(4):
@@ -949,9 +946,8 @@ def paper_ukf_step(
         if inertial and sen.n_sum > 0:
             for j in range(3):
                 sen.f_sum[j] /= sen.n_sum
-            in_world = rc.accel_source == ACCEL_FROM_ORACLE
             st = nav_ukf_predict_inertial(
-                x, P, nav.u_sum, rotor, sen.f_sum, in_world, dt_est, vp, air_model, uc, ws
+                x, P, nav.u_sum, rotor, sen.f_sum, accel_in_world, dt_est, vp, air_model, uc, ws
             )
         else:
             st = nav_ukf_predict(x, P, nav.u_sum, rotor, dt_est, vp, air_model, uc, ws)
@@ -962,7 +958,7 @@ def paper_ukf_step(
         # Every fresh epoch, as the paper's GPS mode does: with strategy "gps_only" and no
         # fix this is the receiver's near-zero output, which is how Fig. 8 flies away.
         use_pos = sen.gps_fresh
-        if rc.gps_cov_from_epoch:
+        if gps_cov_from_epoch:
             st, nis = nav_ukf_update(
                 x, P, sen.gps_pos, use_pos, sen.gps_cov[:], sen.gyro_att, use_att, uc.r_att, uc, ws
             )
@@ -981,7 +977,6 @@ def paper_ukf_step(
         record(ev, EV_COV_REPAIRED, t, 1.0)
     if st & UPDATE_SKIPPED:
         record(ev, EV_UPDATE_SKIPPED, t, 0.0)
-    paper_sources_step(x, P, t, srcs, uc, ws, ev, fuse_sources)
 
 
 @jit_stage
@@ -1187,15 +1182,20 @@ def estimate_paper(
     # ``inertial`` is a run-time bool).
     inertial = begin_paper_ukf_step(uc, nav)
     if inertial:
-        paper_ukf_step(
-            nav.xa[:], nav.Pa[:], t, rc, vp, air_model, uc, ws, sen, nav, ev, inertial, fl,
-            srcs, sources,
-        )  # fmt: skip
+        x, P = nav.xa[:], nav.Pa[:]
     else:
-        paper_ukf_step(
-            nav.x[:], nav.P[:], t, rc, vp, air_model, uc, ws, sen, nav, ev, inertial, fl,
-            srcs, sources,
-        )  # fmt: skip
+        x, P = nav.x[:], nav.P[:]
+    if not nav.cov_fault_done and t >= fl.cov_from:
+        # faults.covariance corrupts P before the step it falls in; the prediction's Cholesky
+        # check then repairs it (covariance_repaired).
+        inject_covariance_fault(P, fl.cov_kind, nav)
+    paper_ukf_step(
+        x, P, t, rc.est_div * rc.dt, rc.accel_source == ACCEL_FROM_ORACLE, rc.gps_cov_from_epoch,
+        vp, air_model, uc, ws, sen, nav, ev, inertial,
+    )  # fmt: skip
+    # With estimator.fuse_sources (rc.paper_sources, the constant ``sources``) the fresh
+    # samples of the measurement sources follow (quadnav.navigation.update).
+    paper_sources_step(x, P, t, srcs, uc, ws, ev, sources)
     end_paper_ukf_step(t, veh, sen, nav, ev)
 
 
