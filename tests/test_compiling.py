@@ -1,6 +1,7 @@
 """A first run's compile on two cores (quadnav.sim.compiling): the two halves type exactly what
 the loop calls, the helper's half reaches the cache, and the results do not change."""
 
+import importlib
 import json
 import math
 import os
@@ -10,12 +11,14 @@ import threading
 from pathlib import Path
 
 import numba
+import numpy as np
 import pytest
 
 import quadnav
+from quadnav.analysis.metrics import distance_to_polyline
 from quadnav.navigation.fused import make_fusion_workspace
 from quadnav.navigation.paper_ukf import make_workspace
-from quadnav.sim.compiling import jobs, type_only
+from quadnav.sim.compiling import AFTER_THE_LOOP, jobs, type_only
 from quadnav.sim.loop import (
     estimator_typing,
     kernel_call,
@@ -59,13 +62,6 @@ def test_both_halves_type_as_the_loop_calls(name, overrides):
 def test_what_the_helper_compiles_after_the_loop_is_what_the_run_calls():
     """Each function of AFTER_THE_LOOP is called with its listed types only, whatever the
     arrays it is given (read-only, strided, integer): else the helper's work would be lost."""
-    import importlib
-
-    import numpy as np
-
-    from quadnav.analysis.metrics import distance_to_polyline
-    from quadnav.sim.compiling import AFTER_THE_LOOP
-
     path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
     path.flags.writeable = False
     points = np.arange(24, dtype=np.int64).reshape(6, 4)[:, 1:3]  # strided, integer
