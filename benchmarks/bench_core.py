@@ -26,7 +26,7 @@ from quadnav.vehicle.dynamics import still_air
 def _ukf_steps(x, P, u, dt, pos, att, vp, aero, uc, ws):
     for i in range(pos.shape[0]):
         nav_ukf_predict(x, P, u, 0.0, dt, vp, aero, uc, ws)
-        nav_ukf_update(x, P, pos[i], True, uc.r_pos_gps, att[i], True, uc.r_att, uc, ws)
+        nav_ukf_update(x, P, pos[i], True, uc.r_pos_gps[:], att[i], True, uc.r_att[:], uc, ws)
 
 
 def best_of(fn, repeats: int) -> float:

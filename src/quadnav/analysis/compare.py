@@ -68,7 +68,7 @@ def _paper_loop(x, P, u, dt, pos, att, pos_every, vp, aero, uc, ws):
     for k in range(pos.shape[0]):
         nav_ukf_predict(x, P, u, 0.0, dt, vp, aero, uc, ws)
         use_pos = (k + 1) % pos_every == 0
-        nav_ukf_update(x, P, pos[k], use_pos, uc.r_pos_gps, att[k], True, uc.r_att, uc, ws)
+        nav_ukf_update(x, P, pos[k], use_pos, uc.r_pos_gps[:], att[k], True, uc.r_att[:], uc, ws)
 
 
 @jit

@@ -21,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit, jit_inline, jit_reduce
+from ..bundles import as_record
 from ..frames import N_STATE, rotation_body_to_world, wrap_angle
 from ..validation import (
     check_choice,
@@ -49,6 +50,9 @@ N_AUG = N_STATE + 3
 
 
 class UKFConsts(NamedTuple):
+    """The paper UKF's constants (:meth:`EstimatorParams.consts`). Compiled code gets them as
+    one record (:func:`quadnav.bundles.as_record`): a pointer per call, no reference counts."""
+
     n: int
     lam: float
     wm: np.ndarray  # (2n+1,)
@@ -259,8 +263,9 @@ class EstimatorParams:
             sensor.accel_bias_random_walk,
         )
 
-    def consts(self, sensor: SensorNoise = DEFAULT_SENSOR_NOISE) -> UKFConsts:
-        """Compiled-code view, with the noise of ``sensor`` wherever a field is ``None``."""
+    def consts(self, sensor: SensorNoise = DEFAULT_SENSOR_NOISE) -> np.record:
+        """Compiled-code view: a record with :class:`UKFConsts`' fields, with the noise of
+        ``sensor`` wherever a field of these parameters is ``None``."""
         use = self.noise(sensor)
         n = N_STATE
         lam, wm, wc = unscented_weights(n, self.alpha, self.beta, self.kappa)
@@ -288,7 +293,7 @@ class EstimatorParams:
         q_aug = np.concatenate(
             [na2 * dt * dt / 3.0, q[3:6], na2, q[9:12], np.full(3, use.accel_bias_random_walk**2)]
         )
-        return UKFConsts(
+        consts = UKFConsts(
             n,
             float(lam),
             wm,
@@ -307,6 +312,7 @@ class EstimatorParams:
             q_aug,
             np.asarray(use.accel_bias_std_mps2, dtype=float) ** 2,
         )
+        return as_record(consts)
 
 
 @jit
@@ -534,6 +540,9 @@ def kalman_correct(
 
 
 class UKFWorkspace(NamedTuple):
+    """Scratch arrays of the paper UKF (:func:`make_workspace`), handed to compiled code as one
+    record (:func:`quadnav.bundles.as_record`)."""
+
     L: np.ndarray
     chi: np.ndarray
     dev: np.ndarray
@@ -549,10 +558,11 @@ class UKFWorkspace(NamedTuple):
     ends: np.ndarray  # (31, 12) the accelerometer-mode sigma points' vehicle states, propagated
 
 
-def make_workspace(n: int = N_STATE, m_max: int = 6) -> UKFWorkspace:
+def make_workspace(n: int = N_STATE, m_max: int = 6) -> np.record:
+    """The paper UKF's scratch arrays, a record with :class:`UKFWorkspace`' fields."""
     npts = 2 * n + 1
     na = n + 3
-    return UKFWorkspace(
+    ws = UKFWorkspace(
         np.zeros((n, n)),
         np.zeros((npts, n)),
         np.zeros((npts, n)),
@@ -567,6 +577,7 @@ def make_workspace(n: int = N_STATE, m_max: int = 6) -> UKFWorkspace:
         np.zeros((2 * na + 1, na)),
         np.zeros((2 * na + 1, n)),
     )
+    return as_record(ws)
 
 
 @jit
@@ -612,10 +623,12 @@ def nav_ukf_predict(
     compiled steps of the filter, and a level of their own would optimise and turn all of
     those into machine code once more (about 2 s of a first compile each).
     """
-    status = sigma_points(x, P, uc.lam, ws.L, ws.chi)
-    propagate_points(ws.chi, u, rotor, vp, aero, dt, uc.substeps, uc.midpoint, ws.tmp, ws.rk4)
-    q = uc.q_diag * dt
-    unscented_moments(ws.chi, uc.wm, uc.wc, uc.angle_mask, q, x, P, ws.dev)
+    chi = ws.chi[:]
+    status = sigma_points(x, P, uc.lam, ws.L[:], chi)
+    propagate_points(chi, u, rotor, vp, aero, dt, uc.substeps, uc.midpoint, ws.tmp[:], ws.rk4[:])
+    q = uc.q_diag[:] * dt
+    mask = uc.angle_mask[:].view(np.bool_)
+    unscented_moments(chi, uc.wm[:], uc.wc[:], mask, q, x, P, ws.dev[:])
     return status
 
 
@@ -649,16 +662,17 @@ def nav_ukf_predict_inertial(
     that needs no rotation and has no bias). The noise ``uc.q_aug`` comes from the sensor's
     density, so the covariance grows as the inertial error does.
     """
-    status = sigma_points(x, P, uc.lam_aug, ws.L_aug, ws.chi_aug)
-    npts = ws.chi_aug.shape[0]
+    chi_aug = ws.chi_aug[:]
+    status = sigma_points(x, P, uc.lam_aug, ws.L_aug[:], chi_aug)
+    npts = chi_aug.shape[0]
     g = vp.gravity_mps2
-    ends = ws.ends
+    ends = ws.ends[:]
     for i in range(npts):
         for j in range(N_STATE):
-            ends[i, j] = ws.chi_aug[i, j]
-    propagate_points(ends, u, rotor, vp, aero, dt, uc.substeps, uc.midpoint, ws.tmp, ws.rk4)
+            ends[i, j] = chi_aug[i, j]
+    propagate_points(ends, u, rotor, vp, aero, dt, uc.substeps, uc.midpoint, ws.tmp[:], ws.rk4[:])
     for i in range(npts):
-        chi = ws.chi_aug[i]
+        chi = chi_aug[i]
         end = ends[i]
         if accel_in_world:
             ax, ay, az = accel[0], accel[1], accel[2]
@@ -677,8 +691,9 @@ def nav_ukf_predict_inertial(
         dead_reckon(chi[0:3], chi[6:9], ax, ay, az, dt)
         for j in (3, 4, 5, 9, 10, 11):
             chi[j] = end[j]
-    q = uc.q_aug * dt
-    unscented_moments(ws.chi_aug, uc.wm_aug, uc.wc_aug, uc.angle_mask, q, x, P, ws.dev_aug)
+    q = uc.q_aug[:] * dt
+    mask = uc.angle_mask[:].view(np.bool_)
+    unscented_moments(chi_aug, uc.wm_aug[:], uc.wc_aug[:], mask, q, x, P, ws.dev_aug[:])
     return status
 
 
@@ -816,8 +831,9 @@ def nav_ukf_update_unscented(
     m = _select_measurement(pos_meas, use_pos, pos_cov, att_meas, use_att, att_var, idx, zmeas, R)
     if m == 0:
         return OK, np.nan
-    status = sigma_points(x, P, uc.lam, ws.L, ws.chi)
-    npts = ws.chi.shape[0]
+    chi, dev = ws.chi[:], ws.dev[:]
+    status = sigma_points(x, P, uc.lam, ws.L[:], chi)
+    npts = chi.shape[0]
     n = x.shape[0]
     zchi = ws.zchi[:, :m]
     zdev = ws.zdev[:, :m]
@@ -825,25 +841,25 @@ def nav_ukf_update_unscented(
     for b in range(m):
         zmask[b] = uc.angle_mask[idx[b]]
         for i in range(npts):
-            zchi[i, b] = ws.chi[i, idx[b]]
+            zchi[i, b] = chi[i, idx[b]]
     z_pred = np.empty(m)
     S = np.empty((m, m))
-    unscented_moments(zchi, uc.wm, uc.wc, zmask, np.zeros(m), z_pred, S, zdev)
+    unscented_moments(zchi, uc.wm[:], uc.wc[:], zmask, np.zeros(m), z_pred, S, zdev)
     for a in range(m):
         for b in range(m):
             S[a, b] += R[a, b]
     # State deviations of the re-drawn points from their mean, which is x itself.
     for i in range(npts):
         for j in range(n):
-            d = ws.chi[i, j] - x[j]
+            d = chi[i, j] - x[j]
             if uc.angle_mask[j]:
                 d = wrap_angle(d)
-            ws.dev[i, j] = d
+            dev[i, j] = d
     innov = np.empty(m)
     for b in range(m):
         d = zmeas[b] - z_pred[b]
         innov[b] = wrap_angle(d) if zmask[b] else d
-    st, nis = ukf_correct(x, P, ws.dev, z_pred, S, zdev, uc.wc, innov, ws.Ls[:m, :m])
+    st, nis = ukf_correct(x, P, dev, z_pred, S, zdev, uc.wc[:], innov, ws.Ls[:m, :m])
     for j in range(n):
         if uc.angle_mask[j]:
             x[j] = wrap_angle(x[j])

@@ -258,16 +258,18 @@ def paper_update_sources(x: np.ndarray, P: np.ndarray, t: float, bank: SourceBan
     accelerometer mode with the inertial formulation, its 15-state one."""
     status = OK
     aug = x.shape[0] != uc.n
+    mask = uc.angle_mask[:].view(np.bool_)
     for s in range(bank.code.shape[0]):
         if bank.fresh[s]:
             bank.fresh[s] = False
             if aug:
                 status |= paper_source_update(
-                    x, P, t, bank, s, uc.lam_aug, uc.wm_aug, uc.wc_aug, uc.angle_mask,
-                    ws.L_aug, ws.chi_aug, ws.dev_aug,
+                    x, P, t, bank, s, uc.lam_aug, uc.wm_aug[:], uc.wc_aug[:], mask,
+                    ws.L_aug[:], ws.chi_aug[:], ws.dev_aug[:],
                 )  # fmt: skip
             else:
                 status |= paper_source_update(
-                    x, P, t, bank, s, uc.lam, uc.wm, uc.wc, uc.angle_mask, ws.L, ws.chi, ws.dev
-                )
+                    x, P, t, bank, s, uc.lam, uc.wm[:], uc.wc[:], mask, ws.L[:], ws.chi[:],
+                    ws.dev[:],
+                )  # fmt: skip
     return status

@@ -959,17 +959,16 @@ def paper_ukf_step(
         # fix this is the receiver's near-zero output, which is how Fig. 8 flies away.
         use_pos = sen.gps_fresh
         if gps_cov_from_epoch:
-            st, nis = nav_ukf_update(
-                x, P, sen.gps_pos, use_pos, sen.gps_cov[:], sen.gyro_att, use_att, uc.r_att, uc, ws
-            )
+            pos_cov = sen.gps_cov[:]
         else:
-            st, nis = nav_ukf_update(
-                x, P, sen.gps_pos, use_pos, uc.r_pos_gps, sen.gyro_att, use_att, uc.r_att, uc, ws
-            )
+            pos_cov = uc.r_pos_gps[:]
+        st, nis = nav_ukf_update(
+            x, P, sen.gps_pos, use_pos, pos_cov, sen.gyro_att, use_att, uc.r_att[:], uc, ws
+        )
     else:
         use_pos = nav.dr_fresh and not inertial  # the paper's dead-reckoned "fix"
         st, nis = nav_ukf_update(
-            x, P, nav.dr_pos, use_pos, uc.r_pos_dr, sen.gyro_att, use_att, uc.r_att, uc, ws
+            x, P, nav.dr_pos, use_pos, uc.r_pos_dr[:], sen.gyro_att, use_att, uc.r_att[:], uc, ws
         )
     nav.nis = nis  # NaN when nothing was new
     nav.nis_dof = 3 * (int(use_pos) + int(use_att))
@@ -1019,7 +1018,7 @@ def begin_paper_ukf_step(uc: UKFConsts, nav) -> bool:
     """
     inertial = uc.inertial and nav.mode == MODE_ACCEL
     if inertial and not nav.inertial_active:
-        augment_with_accel_bias(nav.x, nav.P, uc.accel_bias_var, nav.xa, nav.Pa)
+        augment_with_accel_bias(nav.x, nav.P, uc.accel_bias_var[:], nav.xa, nav.Pa)
     nav.inertial_active = inertial
     return inertial
 
