@@ -197,8 +197,16 @@ def _make_kernel(
         if clock[CLOCK_DONE] != 0:
             return 0
         fl = inp.faults
+        # The run's input arrays, taken out of their tuple once: read inside the tick loop,
+        # each would be reference-counted at every read (two atomic operations a tick).
+        wind, obstacles, x0, imu_err = inp.wind, inp.obstacles, inp.x0, inp.imu_err
+        gyro_noise, acc_noise = inp.gyro_noise, inp.acc_noise
+        knot_t, knot_p, srcs = inp.knot_t, inp.knot_p, inp.sources
+        # The paper UKF without estimator.fuse_sources gets no sources (a constant None): a
+        # bank passed on is 15 arrays counted at every estimator step.
+        paper_srcs = inp.sources if PAPER_SOURCES else None
         n_log = clock[CLOCK_LOGGED]
-        n_wind = inp.wind.shape[0]
+        n_wind = wind.shape[0]
         k0 = clock[CLOCK_TICK]
         k = k0
         for k in range(k0, min(k0 + n_steps, rc.n_ticks + 1)):
@@ -209,35 +217,35 @@ def _make_kernel(
                     end_run(ev, EV_INTERRUPTED, t, 0.0)
                     break
             iw = min(k, n_wind - 1)  # scalars, not a row view: a view costs a reference count
-            air = with_wind(air0, inp.wind[iw, 0], inp.wind[iw, 1], inp.wind[iw, 2])
+            air = with_wind(air0, wind[iw, 0], wind[iw, 1], wind[iw, 2])
             # 1. sense
             if IMU and due(ctl, C_IMU, k, rc.imu_div):
-                sense_imu(k, t, rc, vp, air, inp.imu_err, fl, veh, sen)
+                sense_imu(k, t, rc, vp, air, imu_err, fl, veh, sen)
             new_epoch = due(ctl, C_GPS, k, rc.gps_div)
             if new_epoch:
                 sense_gnss(k, t, rc, gc, inp, veh, sen, GEOMETRY)
             if due(ctl, C_GYRO, k, rc.gyro_div):
-                sense_gyro(k, t, rc, inp.gyro_noise, fl, veh, sen)
+                sense_gyro(k, t, rc, gyro_noise, fl, veh, sen)
             if FUSED or PAPER_SOURCES:
-                sense_sources(k, inp.sources, veh.x, inp.obstacles)  # navigation.sources
+                sense_sources(k, srcs, veh.x, obstacles)  # navigation.sources
             # 2. select mode
             if not FUSED and new_epoch:
                 select_mode_paper(t, rc, sen, nav, ev)
             if not FUSED and due(ctl, C_ACC, k, rc.acc_div):
-                accelerometer_sample(k, rc, vp, air, ac, uc.inertial, inp.acc_noise, veh, sen, nav)
+                accelerometer_sample(k, rc, vp, air, ac, uc.inertial, acc_noise, veh, sen, nav)
             # 3. estimate
             if FUSED:
                 if due(ctl, C_FUS, k, rc.fus_div):
-                    estimate_fused(t, rc, fc, fws, inp.sources, veh, sen, nav, ev, fl)
+                    estimate_fused(t, rc, fc, fws, srcs, veh, sen, nav, ev, fl)
             elif not rc.ukf_enabled:
                 estimate_raw(sen, nav)
             elif due(ctl, C_EST, k, rc.est_div):
                 estimate_paper(
-                    t, rc, vp, air_model, uc, ws, fl, inp.sources, veh, sen, nav, ev, PAPER_SOURCES
+                    t, rc, vp, air_model, uc, ws, fl, paper_srcs, veh, sen, nav, ev, PAPER_SOURCES
                 )  # fmt: skip
             # 4. control, 5. actuate
             if due(ctl, C_CTRL, k, rc.ctrl_div) and ev.count[2] == 0:
-                control_step(t, rc, vp, mc, cc, inp.knot_t, inp.knot_p, nav, ctl, veh, ev, FAILSAFE)
+                control_step(t, rc, vp, mc, cc, knot_t, knot_p, nav, ctl, veh, ev, FAILSAFE)
             actuate(t, rc, vp, mc, fl, veh)
             # 6. log
             if due(ctl, C_LOG, k, rc.log_div) and n_log < buf.time.shape[0]:
@@ -247,7 +255,7 @@ def _make_kernel(
                 clock[CLOCK_DONE] = 1
                 break
             # 7. integrate
-            code, value = integrate(rc, vp, air, inp.obstacles, inp.x0, veh, nav)
+            code, value = integrate(rc, vp, air, obstacles, x0, veh, nav)
             if code != 0:
                 end_run(ev, code, t + rc.dt, value)
                 # Record the final state so the end of the flight is visible in the log.
@@ -310,8 +318,9 @@ def estimator_typing(FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool
         if FUSED:
             estimate_fused(t, rc, fc, fws, inp.sources, veh, sen, nav, ev, fl)
         else:
+            paper_srcs = inp.sources if PAPER_SOURCES else None
             estimate_paper(
-                t, rc, vp, air_model, uc, ws, fl, inp.sources, veh, sen, nav, ev, PAPER_SOURCES
+                t, rc, vp, air_model, uc, ws, fl, paper_srcs, veh, sen, nav, ev, PAPER_SOURCES
             )  # fmt: skip
 
     return estimate_only
