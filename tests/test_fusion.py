@@ -32,6 +32,7 @@ from quadnav.navigation.fused import (
     POS_REJECTED,
     POS_RESET,
     POSITION_INVALID,
+    STATUS_BITS,
     FusedNavigator,
     FusionParams,
     decode_status,
@@ -317,6 +318,16 @@ def test_glitch_is_rejected_and_does_not_move_the_estimate(kind):
     np.testing.assert_array_equal(glitched.P[k], without.P[k])
     e = _errors(glitched, d)[k, :3]
     assert np.all(np.abs(e) < 4 * _sd(glitched)[k, :3])
+
+
+def test_every_status_bit_is_its_own():
+    """The steps' status words are OR-ed together in the loop (GNSS and the sources' updates in
+    one word), so two flags that shared a bit would read as each other."""
+    bits = [*STATUS_BITS.values(), 1, 2]  # REPAIRED, UPDATE_SKIPPED of the paper UKF
+    assert all(b > 0 and b & (b - 1) == 0 for b in bits), STATUS_BITS
+    assert len(set(bits)) == len(bits) - 2  # repaired and update_skipped are named there too
+    assert decode_status(STATUS_BITS["source_rejected"]) == ("source_rejected",)
+    assert decode_status(STATUS_BITS["gnss_inconsistent"]) == ("gnss_inconsistent",)
 
 
 @pytest.mark.parametrize("kind", KINDS, ids=IDS)

@@ -224,6 +224,9 @@ POS_RESET = 16  #: position (and velocity) reset to the fix after a long run of 
 POSITION_INVALID = 32  #: dead-reckoning time-out exceeded: the position must not be trusted
 BAD_INPUT = 64  #: a non-finite IMU sample or GNSS fix, or a non-positive variance, was ignored
 GNSS_INCONSISTENT = 128  #: the consistency test is in alarm and the fix was not fused ("reject")
+#: a measurement source's sample failed its innovation gate and was not fused
+#: (:func:`quadnav.navigation.update.update_sources`)
+SOURCE_REJECTED = 256
 
 STATUS_BITS = {
     "repaired": REPAIRED,
@@ -234,6 +237,7 @@ STATUS_BITS = {
     "position_invalid": POSITION_INVALID,
     "bad_input": BAD_INPUT,
     "gnss_inconsistent": GNSS_INCONSISTENT,
+    "source_rejected": SOURCE_REJECTED,
 }
 
 # Layout of the monitor array (float64) that carries the aiding bookkeeping between steps.

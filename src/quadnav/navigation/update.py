@@ -39,6 +39,7 @@ from .fused import (
     MON_POS_VALID,
     MON_T_SINCE_POS_S,
     OK,
+    SOURCE_REJECTED,
     FusionConsts,
     FusionWorkspace,
     fuse_rows,
@@ -73,8 +74,6 @@ from .sources import (
     source_fixes_position,
     source_h,
 )
-
-SOURCE_REJECTED = 128  #: a source's sample failed its innovation gate and was not fused
 
 
 @jit
