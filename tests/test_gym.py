@@ -92,7 +92,8 @@ def test_reset_seed_is_deterministic_and_seeds_differ():
     "name, fields",
     [
         ("fig9-multimode", {"gps.denial.start_s": 25.0}),  # the paper's switching UKF
-        ("urban-delivery", {"estimator.strategy": "fused-ekf"}),  # IMU, buildings, wind
+        # IMU, buildings, wind, and a barometer whose samples fall across the steps' boundaries
+        ("urban-delivery", {"estimator.strategy": "fused-ekf", "barometer.preset": "bmp388"}),
     ],
 )
 def test_autopilot_reproduces_simulate_bit_for_bit(name, fields):

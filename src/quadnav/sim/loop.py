@@ -207,6 +207,7 @@ def _make_kernel(
         paper_srcs = inp.sources if PAPER_SOURCES else None
         n_log = clock[CLOCK_LOGGED]
         n_wind = wind.shape[0]
+        src_due = clock[CLOCK_TICK]  # the first tick asks the sources when they are due
         k0 = clock[CLOCK_TICK]
         k = k0
         for k in range(k0, min(k0 + n_steps, rc.n_ticks + 1)):
@@ -226,8 +227,8 @@ def _make_kernel(
                 sense_gnss(k, t, rc, gc, inp, veh, sen, GEOMETRY)
             if due(ctl, C_GYRO, k, rc.gyro_div):
                 sense_gyro(k, t, rc, gyro_noise, fl, veh, sen)
-            if FUSED or PAPER_SOURCES:
-                sense_sources(k, srcs, veh.x, obstacles)  # navigation.sources
+            if (FUSED or PAPER_SOURCES) and k >= src_due:
+                src_due = sense_sources(k, srcs, veh.x, obstacles)  # navigation.sources
             # 2. select mode
             if not FUSED and new_epoch:
                 select_mode_paper(t, rc, sen, nav, ev)

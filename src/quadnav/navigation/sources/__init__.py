@@ -28,8 +28,9 @@ A source is described once, in its own module, by:
 The registration is :data:`REGISTRY` (the order gives each source its code and its random
 stream, so new sources go at the end) and one branch per source in :func:`source_measure`,
 :func:`source_h` and :func:`source_jacobian` (Numba cannot call through a list of different
-functions). The loop body does not change: it calls :func:`sense_sources` each tick and the
-fused filters call :func:`quadnav.navigation.update.update_sources` with what is fresh.
+functions). The loop body does not change: it calls :func:`sense_sources` on the ticks a source
+is due and the fused filters call :func:`quadnav.navigation.update.update_sources` with what is
+fresh.
 
 GNSS (:mod:`.gnss`) is described the same way on the filter side (``h``, ``jacobian``) and
 fused through the same measurement-update path
@@ -46,6 +47,8 @@ import numpy as np
 
 from ..._jit import jit
 
+#: "No source is due": the tick :func:`sense_sources` returns for a bank without sources.
+NEVER = np.int64(2**62)
 #: Largest measurement of a source (rows), largest ``par`` and noise row.
 MAX_DIM = 6
 PAR_WIDTH = 24
@@ -322,10 +325,14 @@ def source_fixes_position(code: int) -> bool:
 
 
 @jit
-def sense_sources(k: int, bank: SourceBank, x_true: np.ndarray, world: np.ndarray) -> None:
+def sense_sources(k: int, bank: SourceBank, x_true: np.ndarray, world: np.ndarray) -> int:
     """The sensor side of every source due at tick ``k``: its sample ``k // div`` from the truth
     ``x_true`` (12,) among the obstacles ``world`` (m, 7) into ``bank.z``, ``bank.R``;
-    ``bank.fresh`` says whether there is one."""
+    ``bank.fresh`` says whether there is one.
+
+    Returns the next tick at which a source is due (:data:`NEVER` for none): the loop calls
+    again only then, as each call counts the bank's 15 arrays up and down."""
+    nxt = NEVER
     for s in range(bank.code.shape[0]):
         if k == bank.nxt[s]:
             bank.nxt[s] += bank.div[s]
@@ -333,3 +340,5 @@ def sense_sources(k: int, bank: SourceBank, x_true: np.ndarray, world: np.ndarra
             bank.fresh[s] = source_measure(
                 bank.code[s], bank.par[s], bank.noise[i], x_true, world, bank.z[s], bank.R[s]
             )
+        nxt = min(nxt, bank.nxt[s])
+    return nxt
