@@ -56,17 +56,30 @@ def test_run_writes_metrics_timeseries_and_plot(short_file, tmp_path, capsys):
     ],
 )
 @pytest.mark.parametrize("command", ["validate", "run"])
-def test_bad_file_one_line_exit_2_nothing_written(tmp_path, text, field, command):
+def test_bad_file_one_line_exit_2_nothing_written(tmp_path, text, field, command, capsys):
+    """In this process: an exception escaping ``main`` fails the test (a fresh process's stderr:
+    the test below)."""
     bad = tmp_path / "bad.toml"
     bad.write_text(text)
     out = tmp_path / "out"
-    args = [sys.executable, "-m", "quadnav", command, str(bad)]
-    if command == "run":
-        args += ["--out", str(out)]
+    args = [command, str(bad)] + (["--out", str(out)] if command == "run" else [])
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in captured.err
+    assert captured.out == ""
+    assert not out.exists() and not list(tmp_path.glob(".quadnav-*"))
+
+
+def test_bad_file_in_a_fresh_process_is_one_line_and_writes_nothing(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[gps]\nrate_hz = 3\n")
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "quadnav", "run", str(bad), "--out", str(out)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
+    assert proc.returncode == 2 and proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in proc.stderr
+    assert len(lines) == 1 and "gps.rate_hz" in lines[0] and "Traceback" not in proc.stderr
     assert not out.exists() and not list(tmp_path.glob(".quadnav-*"))
 
 

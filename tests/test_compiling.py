@@ -86,11 +86,15 @@ def test_jobs_follows_the_environment_and_the_thread(monkeypatch):
 
 
 @pytest.mark.parametrize("value", ["two", "0", "-1", "1.5", "\u00b2"])
-def test_a_bad_job_count_is_named_in_one_line(monkeypatch, value):
+def test_a_bad_job_count_is_refused(monkeypatch, value):
     monkeypatch.setenv("QUADNAV_COMPILE_JOBS", value)
     with pytest.raises(ValueError, match="QUADNAV_COMPILE_JOBS=.*whole number"):
         jobs()
-    env = dict(os.environ, QUADNAV_COMPILE_JOBS=value)
+
+
+def test_a_bad_job_count_is_named_in_one_line():
+    """The command line says so in one line (a non-ASCII value, the hardest to print)."""
+    env = dict(os.environ, QUADNAV_COMPILE_JOBS="\u00b2")
     done = subprocess.run(
         [sys.executable, "-m", "quadnav", "scenarios"], env=env, capture_output=True, text=True
     )
