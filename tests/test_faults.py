@@ -173,6 +173,28 @@ def test_the_stop_flag_ends_the_run_with_an_interrupted_event():
     assert buf.ev_kind[n_ev - 1] == end and buf.ev_time[n_ev - 1] == 0.0
 
 
+def test_events_past_the_buffer_are_counted_and_the_end_is_kept():
+    """A buffer of two events (one slot, one kept for the end): of fig9's two mode switches
+    the second does not fit and is counted, and the motor loss that ends the run is kept."""
+    sc = load_scenario(
+        "fig9-multimode",
+        {"physics.duration_s": 100.0, "faults.motor.start_s": 90.0, "faults.motor.efficiency": 0.0},
+    )
+    pr = prepare(sc, 0)
+    whole = quadnav.simulate(sc, seed=0)
+    assert whole.events_dropped == 0 and whole.end_reason == "loss_of_control"
+    kinds = [e.kind for e in whole.events]
+    assert kinds == ["mode_switch", "mode_switch", "loss_of_control"]
+    buf = make_buffers(pr.n_log, n_events=2)
+    n_log, n_ev, n_happened, end, sat, ctrl = run_prepared(
+        pr, buf, make_workspace(), make_fusion_workspace(), make_clock()
+    )
+    res = quadnav.SimulationResult.from_buffers(sc, 0, buf, n_log, n_ev, n_happened, end, sat, ctrl)
+    assert res.events == [whole.events[0], whole.events[-1]]
+    assert res.events_dropped == 1 and res.end_reason == "loss_of_control"
+    assert res.metrics()["events_dropped"] == 1
+
+
 # --------------------------------------------------------------------------------------------
 # the matrix: quick cases
 
