@@ -25,11 +25,12 @@ def short(name: str, **extra):
 
 
 def fly(env, policy, seed: int, n_max: int = 10**6):
-    """(observations, rewards, last info) of one episode."""
+    """(observations, rewards, last info) of one episode; every observation is in the space."""
     obs, info = env.reset(seed=seed)
     observations, rewards = [obs], []
     for _ in range(n_max):
         obs, reward, terminated, truncated, info = env.step(policy(obs))
+        assert env.observation_space.contains(obs), obs
         observations.append(obs)
         rewards.append(reward)
         if terminated or truncated:
@@ -48,11 +49,29 @@ def test_registered_and_validated():
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("error::UserWarning")  # the checker's advice is a failure here
 def test_passes_gymnasiums_env_checker():
     from gymnasium.utils.env_checker import check_env
 
     env = gym.make(ENV_ID, scenario=short("fig9-multimode"))
     check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_observation_bounds_are_finite_and_true_of_a_diverged_estimate():
+    """Flags in [0, 1], counts, standard deviations and time from their least value, the time
+    to the run's end; an estimate beyond float32 is clipped into the space, not inf."""
+    env = GNSSDeniedEnv(short("fig7-gps"))
+    space = env.observation_space
+    assert np.isfinite(space.low).all() and np.isfinite(space.high).all()
+    i = {name: j for j, name in enumerate(OBS_NAMES)}
+    assert space.low[i["mode_gps"]] == 0.0 and space.high[i["mode_failsafe"]] == 1.0
+    assert space.low[i["std_x_m"]] == -1.0 and space.low[i["satellites"]] == 0.0
+    assert 40.0 <= space.high[i["time_s"]] < 40.0001
+    env.reset(seed=0)
+    env.unwrapped._run.st.nav[0]["nav"][0] = 1e300  # as a diverged filter would leave it
+    env.unwrapped._run.st.nav[0]["nav"][1] = np.nan
+    obs = env.unwrapped._observation()
+    assert space.contains(obs) and obs[0] == np.float32(3e38) and obs[1] == 0.0
 
 
 @pytest.mark.slow

@@ -11,7 +11,8 @@ describes it for users. In short:
   of flight, run by one call of the simulation's own compiled loop over those physics ticks
   (:func:`quadnav.sim.loop.kernel_for`; the same function :func:`quadnav.simulate` calls once
   for the whole flight).
-* **Observation** (``Box(float32, (29,))``, layout :data:`OBS_NAMES`): what the flight
+* **Observation** (``Box(float32, (29,))``, layout :data:`OBS_NAMES`, bounds
+  :func:`observation_bounds`): what the flight
   computer knows -- the navigation estimate (position, velocity, attitude, rates), the
   mission's reference relative to the estimate and its velocity, the navigation mode, the
   receiver's satellite count, the estimator's standard deviations, the time. Never the truth.
@@ -89,6 +90,26 @@ OBS_NAMES = (
 N_OBS = len(OBS_NAMES)
 #: Standard deviation reported where the estimator gives none (raw measurements, no filter).
 NO_STD = -1.0
+#: Magnitude an observation is clipped to (within float32): a diverged estimate is reported as
+#: it is up to this, so the space's bounds are finite and true.
+OBS_LIMIT = 3e38
+
+
+def observation_bounds(duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bound of each :data:`OBS_NAMES` entry, float32: the mode flags in
+    [0, 1], the satellite count and the time from 0 (the time up to ``duration_s`` [s]), the
+    standard deviations from :data:`NO_STD`; estimates and the reference within
+    +/- :data:`OBS_LIMIT`, as nothing bounds an estimate."""
+    low = np.full(N_OBS, -OBS_LIMIT)
+    high = np.full(N_OBS, OBS_LIMIT)
+    i = {name: j for j, name in enumerate(OBS_NAMES)}
+    modes = [i["mode_gps"], i["mode_accelerometer"], i["mode_failsafe"]]
+    low[modes], high[modes] = 0.0, 1.0
+    low[i["satellites"]] = 0.0
+    low[i["std_x_m"] : i["std_vz_mps"] + 1] = NO_STD
+    low[i["time_s"]] = 0.0
+    high[i["time_s"]] = np.nextafter(np.float32(duration_s), np.float32(np.inf))
+    return low.astype(np.float32), high.astype(np.float32)
 
 
 class GNSSDeniedEnv(gym.Env):
@@ -156,7 +177,10 @@ class GNSSDeniedEnv(gym.Env):
         self.distance_cap_m = float(distance_cap_m)
         self.autopilot = bool(autopilot)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(N_OBS,), dtype=np.float32)
+        # The last tick's time, as the loop computes it (k dt), bounds the observed time.
+        last_tick_s = round(self.scenario.physics.duration_s * rate) * (1.0 / rate)
+        low, high = observation_bounds(last_tick_s)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._run = None
 
     # -------------------------------------------------------------------------------- API
@@ -255,8 +279,9 @@ class GNSSDeniedEnv(gym.Env):
         obs[21] = r.st.sensors[0]["sats"]
         obs[22:28] = self._stds()
         obs[28] = t
-        # A diverged estimate is reported as it is, but within float32.
-        return np.nan_to_num(obs, nan=0.0, posinf=3e38, neginf=-3e38).astype(np.float32)
+        # A diverged estimate is reported as it is, but within float32 (observation_bounds).
+        obs = np.clip(np.nan_to_num(obs, nan=0.0), -OBS_LIMIT, OBS_LIMIT)
+        return obs.astype(np.float32)
 
     def _stds(self) -> np.ndarray:
         """Position and velocity standard deviations of the estimator [m, m/s]."""
