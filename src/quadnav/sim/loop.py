@@ -207,8 +207,8 @@ def _make_kernel(
         paper_srcs = inp.sources if PAPER_SOURCES else None
         n_log = clock[CLOCK_LOGGED]
         n_wind = wind.shape[0]
-        src_due = clock[CLOCK_TICK]  # the first tick asks the sources when they are due
         k0 = clock[CLOCK_TICK]
+        src_due = k0  # the first tick asks the sources when they are due
         k = k0
         for k in range(k0, min(k0 + n_steps, rc.n_ticks + 1)):
             t = k * rc.dt
