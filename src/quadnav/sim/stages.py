@@ -1320,7 +1320,8 @@ def step_true_dynamics(vp: VehicleConsts, air: AeroConsts, dt: float, veh) -> No
     A function of its own although the loop calls it every tick: RK4 inlines the dynamics
     four times, and inlined into the loop that code would be compiled as part of the loop's
     own, the one compile of a first run that no second core can share
-    (:mod:`quadnav.sim.compiling`). Called, it costs about 1 % of a run."""
+    (:mod:`quadnav.sim.compiling`). Called, it cost fig9 no measurable time (0.261-0.264 s
+    before, 0.262 s after); a loop without the UKF pays more of it (README, Speed)."""
     rk4_step(veh.x, veh.u_del, veh.rotor, vp, air, dt, veh.nxt, veh.scratch)
 
 
