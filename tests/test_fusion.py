@@ -323,9 +323,11 @@ def test_glitch_is_rejected_and_does_not_move_the_estimate(kind):
 def test_every_status_bit_is_its_own():
     """The steps' status words are OR-ed together in the loop (GNSS and the sources' updates in
     one word), so two flags that shared a bit would read as each other."""
-    bits = [*STATUS_BITS.values(), 1, 2]  # REPAIRED, UPDATE_SKIPPED of the paper UKF
-    assert all(b > 0 and b & (b - 1) == 0 for b in bits), STATUS_BITS
-    assert len(set(bits)) == len(bits) - 2  # repaired and update_skipped are named there too
+    bits = list(STATUS_BITS.values())
+    assert all(b > 0 and b & (b - 1) == 0 for b in bits), STATUS_BITS  # one bit each
+    assert len(set(bits)) == len(bits), STATUS_BITS  # no two the same
+    # the paper UKF's own bits, which its steps share with the fused filters', are named there
+    assert STATUS_BITS["repaired"] == REPAIRED and STATUS_BITS["update_skipped"] == UPDATE_SKIPPED
     assert decode_status(STATUS_BITS["source_rejected"]) == ("source_rejected",)
     assert decode_status(STATUS_BITS["gnss_inconsistent"]) == ("gnss_inconsistent",)
 
