@@ -302,6 +302,17 @@ class SimulationResult:
 
         return write_tlog(self, path, home=home, **kwargs)
 
+    def to_ulog(self, path: str | Path, home=None) -> Path:
+        """Write the run as a PX4 ULog (``.ulg``, needs ``quadnav[logs]``) for PX4 Flight
+        Review and PlotJuggler: the estimate under PX4's topics (``vehicle_attitude``,
+        ``vehicle_local_position``, ...), the truth as PX4 SITL's ``*_groundtruth``, an ideal
+        IMU from the truth as ``sensor_combined``, the receiver's status as
+        ``vehicle_gps_position``, events as logged texts. ``home``: as :meth:`to_tlog`. The
+        topics and their sources: :func:`quadnav.logs.ulog.write`."""
+        from ..logs.ulog import write
+
+        return write(self, path, home=home)
+
     def to_dataframe(self):
         """The time series as a :class:`pandas.DataFrame` (needs ``quadnav[pandas]``)."""
         try:
