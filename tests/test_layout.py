@@ -21,9 +21,33 @@ ALLOWED = {
     "sim": {"vehicle", "sensors", "control", "navigation"},
     "analysis": {"vehicle", "sensors", "control", "navigation", "sim"},
     "campaigns": {"vehicle", "sensors", "control", "navigation", "sim", "analysis"},
-    "cli": {"vehicle", "sensors", "control", "navigation", "sim", "analysis", "campaigns"},
+    "cli": {
+        "vehicle",
+        "sensors",
+        "control",
+        "navigation",
+        "sim",
+        "analysis",
+        "campaigns",
+        "logs",
+        "playback",
+        "telemetry",
+    },
     "gym": {"vehicle", "sensors", "control", "navigation", "sim"},
     "telemetry": {"vehicle", "sensors", "control", "navigation", "sim"},
+    # flight logs in (readers) and out (the ULog writer)
+    "logs": {"vehicle", "sensors", "control", "navigation", "sim", "telemetry"},
+    # the estimators run open loop on a log's sensors
+    "playback": {
+        "vehicle",
+        "sensors",
+        "control",
+        "navigation",
+        "sim",
+        "analysis",
+        "logs",
+        "telemetry",
+    },
 }
 
 

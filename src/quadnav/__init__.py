@@ -12,6 +12,8 @@ Typical use::
     print(res.metrics()["max_deviation_denial_m"])
 """
 
+from .logs import read_log
+from .playback import replay
 from .sim.loop import simulate
 from .sim.results import Event, SimulationResult
 from .sim.scenarios import Scenario, builtin_scenarios, load_scenario
@@ -27,5 +29,7 @@ __all__ = [
     "__version__",
     "builtin_scenarios",
     "load_scenario",
+    "read_log",
+    "replay",
     "simulate",
 ]

@@ -231,6 +231,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     sc = _scenario(args)
     if args.log_rate is not None:  # validated like the file's field (it must divide the physics)
         sc = sc.with_overrides({"log.rate_hz": args.log_rate})
+    if args.ulog:  # without pyulog: one line, exit 2, before anything is flown or written
+        from ..logs.ulog import require_pyulog
+
+        require_pyulog("run --ulog")
     with _staged(args, "run") as tmp:
         res = simulate(sc, seed=args.seed, progress=show_progress(args))
         res.save(tmp, plots=not args.no_plots, timeseries=args.timeseries)
@@ -238,6 +242,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         report = None if args.no_report else write_run_report(res, tmp / "report.html")
         if args.tlog:
             res.to_tlog(tmp / "flight.tlog")
+        if args.ulog:
+            res.to_ulog(tmp / "flight.ulg")
     _print_metrics(sc.name, res.metrics())
     series = "" if args.timeseries == "none" else f", timeseries.{args.timeseries}"
     print(
@@ -245,6 +251,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         + ("" if args.no_plots else ", flight.png")
         + ("" if report is None else ", report.html")
         + (", flight.tlog" if args.tlog else "")
+        + (", flight.ulg" if args.ulog else "")
     )
     return 0
 
@@ -490,6 +497,10 @@ from .campaign import register as _register_campaigns  # noqa: E402
 
 _register_campaigns(EXTRA_COMMANDS)
 
+from .replay import register as _register_replay  # noqa: E402
+
+_register_replay(EXTRA_COMMANDS)
+
 
 def _seed_options(p: argparse.ArgumentParser, default_count: int) -> None:
     """``--seeds N --seed-start S``, and the earlier ``--seed N`` (which argparse took as an
@@ -571,6 +582,12 @@ def _add_run(sub) -> None:
         "--tlog",
         action="store_true",
         help="also write flight.tlog, a MAVLink telemetry log (needs quadnav[mavlink])",
+    )
+    s.add_argument(
+        "--ulog",
+        action="store_true",
+        help="also write flight.ulg, a PX4 ULog for Flight Review and PlotJuggler (needs "
+        "quadnav[logs])",
     )
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_run)

@@ -1,0 +1,859 @@
+"""The flight review of a replay: one self-contained HTML page (``report.html``), with Plotly.
+
+Plotly is optional (``pip install "quadnav[report]"``): without it :func:`write_report`
+writes nothing and returns ``None``. The page embeds plotly.js once and opens offline from
+disk; it uses the page shell of :mod:`quadnav.analysis.report` (style sheet, and the
+JavaScript error trap that shows any error in ``#qn-errors``). Its parts:
+
+* **What happened**, at the top: the log (format, duration, IMU rate, its streams), the
+  replay (start, grid, reference, where the fix covariances came from, whether the fixes were
+  synthetic), each denial with each strategy's horizontal and vertical error at its end and
+  its 3 sigma, the GNSS NIS summary per strategy, the IMU noise figures with their sources,
+  the drift sweep's summary;
+* **the timeline**: panels on one linked time axis [s, the log's clock] (zooming one zooms
+  all; spike lines and a unified hover per panel): east, north and up position of each
+  strategy against the reference and the autopilot's estimate; horizontal and vertical
+  error with the 3 sigma band (the filter's with the reference's, as in
+  :mod:`quadnav.playback.figures`); the NIS per fix against the chi-square 95 % band; roll,
+  pitch and yaw of each fused strategy against the autopilot's attitude [deg]; the
+  estimated accelerometer and gyro biases with 1 sigma; the raw IMU. The denials are shaded
+  in every panel, and every panel has its own legend beside it;
+* **the path** (east-north, equal aspect) and, with a sweep, **the drift curve**.
+
+Every y range is the data's, except where a few samples (a crash at the end of a log) lie far
+beyond the 0.5-99.5 percentiles: it is then clipped to them and the axis title says so. Every
+text that comes from the log is escaped (:func:`html.escape`).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..analysis.report import MAX_POINTS, _axis_refs, _stride, page, report_available
+from .figures import (
+    AUTOPILOT_COLOR,
+    AXIS_COLORS,
+    DENIED_COLOR,
+    DENIED_LABEL,
+    ERROR_FLOOR_M,
+    REFERENCE_COLOR,
+    chi2_band_per_dof,
+    nis_per_dof,
+    reference_samples,
+    robust_limits,
+    strategy_color,
+    strategy_errors,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .result import ReplayResult
+
+#: Element ids of the page's figures (a browser test looks them up).
+TIMELINE_DIV = "qn-replay-timeline"
+PATH_DIV = "qn-replay-path"
+DRIFT_DIV = "qn-replay-drift"
+#: Timeline panels, top to bottom: ``(key, title, y-axis title)``.
+PANELS = (
+    ("east", "east position", "east [m]"),
+    ("north", "north position", "north [m]"),
+    ("up", "up position", "up [m]"),
+    ("err_h", "horizontal error against the reference, 3\u03c3 band", "horizontal [m]"),
+    ("err_v", "vertical error against the reference, 3\u03c3 band", "vertical [m]"),
+    ("nis", "GNSS NIS per fix / dof, 95 % \u03c7\u00b2 band", "NIS / dof"),
+    ("roll", "roll", "roll [deg]"),
+    ("pitch", "pitch", "pitch [deg]"),
+    ("yaw", "yaw (from east, anticlockwise)", "yaw [deg]"),
+    ("accel_bias", "estimated accelerometer bias \u00b11\u03c3 (body FLU)", "bias [m/s\u00b2]"),
+    ("gyro_bias", "estimated gyro bias \u00b11\u03c3 (body FLU)", "bias [rad/s]"),
+    ("imu_accel", "raw specific force (body FLU)", "f [m/s\u00b2]"),
+    ("imu_gyro", "raw angular rate (body FLU)", "\u03c9 [rad/s]"),
+)
+#: Panels drawn on a log y axis.
+LOG_PANELS = ("err_h", "err_v", "nis")
+#: Height of one timeline panel [px], and the gap between two (tick labels, next title).
+PANEL_PX = 215
+GAP_PX = 52
+#: Panels taller than the others (relative height): the biases' legends have up to 12 lines.
+TALL_PANELS = {"accel_bias": 1.35, "gyro_bias": 1.15}
+#: Dash of each strategy's line where colour tells the axis (biases).
+STRATEGY_DASH = ("solid", "dash", "dot", "dashdot")
+#: Fill opacity of the sigma bands.
+BAND_OPACITY = 0.13
+#: The denial shading's opacity (the outage span of :mod:`quadnav.analysis.style`, a little
+#: darker: Plotly draws it under the grid).
+DENIED_OPACITY = 0.16
+
+
+def _row(key: str) -> int:
+    return 1 + [p[0] for p in PANELS].index(key)
+
+
+def _f32(a) -> np.ndarray:
+    """As float32 (half the page's size; 1e-7 relative is far below what is drawn)."""
+    return np.asarray(a, dtype=np.float32)
+
+
+def _rgba(hex_color: str, alpha: float) -> str:
+    h = hex_color.lstrip("#")
+    r, g, b = (int(h[i : i + 2], 16) for i in (0, 2, 4))
+    return f"rgba({r},{g},{b},{alpha})"
+
+
+def _wrap_deg(a_rad: np.ndarray) -> np.ndarray:
+    """Angles [rad] as degrees in [-180, 180), NaN at each wrap (no line across the panel)."""
+    d = np.degrees(np.mod(np.asarray(a_rad, dtype=float) + math.pi, 2 * math.pi) - math.pi)
+    jump = np.zeros(d.shape, dtype=bool)
+    jump[1:] = np.abs(np.diff(d)) > 180.0
+    return np.where(jump, np.nan, d)
+
+
+class _Timeline:
+    """The timeline figure under construction: adds traces to a panel with that panel's own
+    legend, and remembers each panel's values for its y range."""
+
+    def __init__(self, go, fig, result: ReplayResult):
+        self.go, self.fig, self.result = go, fig, result
+        self.values: dict[str, list] = {p[0]: [] for p in PANELS}
+        n = result.time_s.size
+        self.k = _stride(n, MAX_POINTS)
+        self.t = _f32(result.time_s[:: self.k])
+
+    def legend(self, key: str) -> str:
+        i = _row(key)
+        return "legend" if i == 1 else f"legend{i}"
+
+    def add(self, key: str, x, y, name: str, keep: bool = True, **kw) -> None:
+        """A line (or ``mode=...``) on panel ``key``; ``keep``: its values count for the y
+        range."""
+        kw.setdefault("mode", "lines")
+        tr = self.go.Scatter(x=_f32(x), y=_f32(y), name=name, legend=self.legend(key), **kw)
+        self.fig.add_trace(tr, row=_row(key), col=1)
+        if keep:
+            self.values[key].append(np.asarray(y, dtype=float))
+
+    def band(self, key: str, x, lo, hi, name: str, color: str, group: str, **kw) -> None:
+        """A filled band between ``lo`` and ``hi`` on panel ``key``, toggled with ``group``.
+        ``legend`` (default True): its own legend entry; ``edge``: the upper edge drawn
+        dashed in ``color``; ``opacity`` of the fill; ``visible`` (True or "legendonly")."""
+        visible = kw.get("visible", True)
+        self.add(
+            key,
+            x,
+            lo,
+            name,
+            keep=False,
+            line={"width": 0},
+            showlegend=False,
+            hoverinfo="skip",
+            legendgroup=group,
+            visible=visible,
+        )
+        line = {"color": color, "width": 1, "dash": "dash"} if kw.get("edge") else {"width": 0}
+        self.add(
+            key,
+            x,
+            hi,
+            name,
+            keep=False,
+            line=line,
+            fill="tonexty",
+            fillcolor=_rgba(color, kw.get("opacity", BAND_OPACITY)),
+            hoverinfo="skip",
+            legendgroup=group,
+            showlegend=kw.get("legend", True),
+            visible=visible,
+        )
+
+
+# ------------------------------------------------------------------------------ the panels
+def _panel_positions(tl: _Timeline) -> None:
+    """East, north, up [m] of each strategy, the reference and the autopilot's estimate."""
+    r = tl.result
+    t_ref, rp, _, ref_name = reference_samples(r)
+    ks = _stride(t_ref.size, MAX_POINTS)
+    est = r.log.estimate
+    for j, key in enumerate(("east", "north", "up")):
+        fixes = ref_name == "GNSS"
+        tl.add(
+            key,
+            t_ref[::ks],
+            rp[::ks, j],
+            html.escape(f"reference ({ref_name})"),
+            mode="markers" if fixes else "lines",
+            marker={"size": 3, "color": REFERENCE_COLOR},
+            line={"color": REFERENCE_COLOR, "width": 1},
+        )
+        if est is not None and np.isfinite(est.pos_world_m[:, j]).any():
+            ke = _stride(est.time_s.size, MAX_POINTS)
+            tl.add(
+                key,
+                est.time_s[::ke],
+                est.pos_world_m[::ke, j],
+                html.escape(f"autopilot ({est.name})"),
+                line={"color": AUTOPILOT_COLOR, "width": 1.2, "dash": "dash"},
+            )
+        for i, (name, tr) in enumerate(r.tracks.items()):
+            tl.add(
+                key,
+                tl.t,
+                tr.pos[:: tl.k, j],
+                name,
+                line={"color": strategy_color(name, i), "width": 1.3},
+            )
+
+
+def _panel_errors(tl: _Timeline) -> None:
+    """Horizontal and vertical error magnitudes [m] with the 3 sigma band from the floor."""
+    for i, (name, e) in enumerate(strategy_errors(tl.result).items()):
+        c = strategy_color(name, i)
+        ks = _stride(e["time_s"].size, MAX_POINTS)
+        t = e["time_s"][::ks]
+        for key, part in (("err_h", "h"), ("err_v", "v")):
+            s3 = e[f"sigma3_{part}"][::ks]
+            floor = np.full(t.size, ERROR_FLOOR_M)
+            group = f"{key}-{name}-sigma"
+            tl.band(key, t, floor, s3, f"{name}: 3\u03c3", c, group, edge=True, opacity=0.06)
+            tl.values[key].append(s3)
+            tl.add(key, t, e[part][::ks], f"{name}: |error|", line={"color": c, "width": 1.2})
+
+
+def _panel_nis(tl: _Timeline) -> None:
+    """NIS / dof per fix of every fused strategy (rejected fixes as crosses), the band."""
+    r = tl.result
+    t_all, d_all = [], []
+    for i, name in enumerate(r.tracks):
+        t, v, dof, rej = nis_per_dof(r, name)
+        if t.size == 0:
+            continue
+        c = strategy_color(name, i)
+        tl.add(
+            "nis",
+            t[~rej],
+            v[~rej],
+            f"{name}: NIS / dof",
+            mode="markers",
+            marker={"size": 4, "color": c},
+        )
+        if rej.any():
+            tl.add(
+                "nis",
+                t[rej],
+                v[rej],
+                f"{name}: rejected ({int(rej.sum())})",
+                mode="markers",
+                marker={"size": 7, "color": c, "symbol": "x"},
+            )
+        t_all.append(t)
+        d_all.append(dof)
+    if not t_all:
+        return
+    t = np.concatenate(t_all)
+    order = np.argsort(t, kind="stable")
+    lo, hi = chi2_band_per_dof(np.concatenate(d_all)[order])
+    tl.band("nis", t[order], lo, hi, "95 % \u03c7\u00b2 band of one fix", "#7f7f7f", "nis-band")
+    tl.values["nis"] += [lo, hi]
+
+
+def _panel_attitude(tl: _Timeline) -> None:
+    """Roll, pitch, yaw [deg] of each fused strategy and the autopilot's attitude."""
+    r = tl.result
+    att = r.log.attitude
+    for j, key in enumerate(("roll", "pitch", "yaw")):
+        if att is not None and np.isfinite(att.euler_rad[:, j]).any():
+            ka = _stride(att.time_s.size, MAX_POINTS)
+            tl.add(
+                key,
+                att.time_s[::ka],
+                _wrap_deg(att.euler_rad[::ka, j]),
+                html.escape(f"autopilot ({att.name})"),
+                line={"color": AUTOPILOT_COLOR, "width": 1.2, "dash": "dash"},
+            )
+        for i, (name, tr) in enumerate(r.tracks.items()):
+            if name == "paper-switching" or not np.isfinite(tr.euler[:, j]).any():
+                continue  # it flies the autopilot's attitude (its AHRS)
+            tl.add(
+                key,
+                tl.t,
+                _wrap_deg(tr.euler[:: tl.k, j]),
+                name,
+                line={"color": strategy_color(name, i), "width": 1.3},
+            )
+
+
+def _panel_biases(tl: _Timeline) -> None:
+    """Each strategy's accelerometer and gyro bias per body axis [m/s^2, rad/s]: colour the
+    axis, dash the strategy; its 1 sigma bands one legend entry per strategy, shown for the
+    first strategy and a click away for the others (overlaid they hide the lines)."""
+    r = tl.result
+    for key, field in (("accel_bias", "accel_bias"), ("gyro_bias", "gyro_bias")):
+        shown = False
+        for i, (name, tr) in enumerate(r.tracks.items()):
+            b, sd = getattr(tr, field)[:: tl.k], getattr(tr, f"{field}_std")[:: tl.k]
+            if not np.isfinite(b).any():
+                continue
+            dash = STRATEGY_DASH[i % len(STRATEGY_DASH)]
+            bands = f"{key}-{name}-bands"
+            has_sd = np.isfinite(sd).any()
+            for j, axis in enumerate("xyz"):
+                c = AXIS_COLORS[j]
+                if has_sd:
+                    tl.band(
+                        key,
+                        tl.t,
+                        b[:, j] - sd[:, j],
+                        b[:, j] + sd[:, j],
+                        f"{name}: \u00b11\u03c3 bands",
+                        c,
+                        bands,
+                        legend=j == 0,
+                        visible=True if not shown else "legendonly",
+                    )
+                tl.add(
+                    key,
+                    tl.t,
+                    b[:, j],
+                    f"{name} {axis}",
+                    line={"color": c, "width": 1.2, "dash": dash},
+                )
+            shown = shown or has_sd
+
+
+def _panel_imu(tl: _Timeline) -> None:
+    """The primary IMU's raw readings (every k-th sample)."""
+    imu = tl.result.log.primary_imu
+    ki = _stride(imu.time_s.size, MAX_POINTS)
+    t = imu.time_s[::ki]
+    for key, sig in (("imu_accel", imu.accel_body_mps2), ("imu_gyro", imu.gyro_body_radps)):
+        for j, axis in enumerate(("x forward", "y left", "z up")):
+            tl.add(key, t, sig[::ki, j], axis, line={"color": AXIS_COLORS[j], "width": 0.8})
+
+
+# ------------------------------------------------------------------------------ the figure
+def _shade(fig, result: ReplayResult) -> None:
+    """The denials as spans over every panel; one legend entry, in the first panel's
+    legend."""
+    shapes = []
+    deny = result.options.deny
+    for row in range(1, len(PANELS) + 1):
+        xref, yref = _axis_refs(fig, row)
+        for i, (s, d) in enumerate(deny):
+            shapes.append(
+                dict(
+                    type="rect",
+                    x0=s,
+                    x1=s + d,
+                    y0=0,
+                    y1=1,
+                    xref=xref,
+                    yref=f"{yref} domain",
+                    fillcolor=DENIED_COLOR,
+                    opacity=DENIED_OPACITY,
+                    line_width=0,
+                    layer="below",
+                    name=DENIED_LABEL,
+                    legendgroup="denied",
+                    legend="legend",
+                    showlegend=row == 1 and i == 0,
+                )
+            )
+    fig.update_layout(shapes=list(fig.layout.shapes) + shapes)
+
+
+def _ranges(fig, tl: _Timeline) -> None:
+    """Each panel's y range from its values (:func:`quadnav.playback.figures.robust_limits`),
+    the axis title saying when it clips; log axes for errors and NIS."""
+    for key, _, ytitle in PANELS:
+        row = _row(key)
+        log = key in LOG_PANELS
+        vals = [v.ravel() for v in tl.values[key] if np.size(v)]
+        lim = robust_limits(np.concatenate(vals), log=log) if vals else None
+        title = ytitle
+        kw: dict = {"type": "log"} if log else {}
+        if lim is not None:
+            lo, hi = lim.lo, lim.hi
+            floored = key.startswith("err") and lo < ERROR_FLOOR_M < hi
+            if floored:
+                lo = ERROR_FLOOR_M
+            note = lim.note(low=not floored)
+            if note:
+                title += f"<br>({note})"
+            kw["range"] = [math.log10(lo), math.log10(hi)] if log else [lo, hi]
+            if log and math.log10(hi / lo) > 2.0:
+                kw["dtick"] = 1  # decades only: no "2" and "5" between them
+        fig.update_yaxes(title_text=title, exponentformat="power", row=row, col=1, **kw)
+
+
+def _legends(fig) -> None:
+    """One legend per panel, beside its top."""
+    layout = {}
+    for key, _, _ in PANELS:
+        row = _row(key)
+        dom = fig.get_subplot(row, 1).yaxis.domain
+        name = "legend" if row == 1 else f"legend{row}"
+        layout[name] = {
+            "x": 1.01,
+            "xanchor": "left",
+            "y": dom[1],
+            "yanchor": "top",
+            "yref": "paper",
+            "font": {"size": 10},
+            "tracegroupgap": 0,
+            "bgcolor": "rgba(255,255,255,0.8)",
+            "groupclick": "togglegroup",
+        }
+    fig.update_layout(**layout)
+
+
+def timeline_figure(result: ReplayResult):
+    """The linked-time-axis panels of :data:`PANELS` (module docstring). Returns a Plotly
+    figure."""
+    go, make_subplots = _plotly()
+    n = len(PANELS)
+    notes = {"roll": "fused strategies (paper-switching flies the autopilot's attitude)"}
+    titles = [t + (f": {notes[k]}" if k in notes else "") for k, t, _ in PANELS]
+    rel = [TALL_PANELS.get(k, 1.0) for k, _, _ in PANELS]
+    height = int(PANEL_PX * sum(rel) + GAP_PX * (n - 1) + 120)
+    fig = make_subplots(
+        rows=n,
+        cols=1,
+        shared_xaxes=True,
+        vertical_spacing=GAP_PX / height,
+        subplot_titles=titles,
+        row_heights=rel,
+    )
+    tl = _Timeline(go, fig, result)
+    for panel in (
+        _panel_positions,
+        _panel_errors,
+        _panel_nis,
+        _panel_attitude,
+        _panel_biases,
+        _panel_imu,
+    ):
+        panel(tl)
+    _ranges(fig, tl)
+    _shade(fig, result)
+    _legends(fig)
+    inp = result.prepared.inputs
+    fig.update_xaxes(
+        range=[inp.t0_s, float(inp.time_s[-1])],
+        showspikes=True,
+        spikemode="across",
+        spikesnap="cursor",
+        spikethickness=1,
+        spikecolor="#555",
+        spikedash="dot",
+    )
+    for row in range(1, n + 1):
+        fig.update_xaxes(showticklabels=True, row=row, col=1)
+    fig.update_xaxes(title_text="time [s, log clock]", row=n, col=1)
+    for a in fig.layout.annotations:  # the panel titles: left, small, clear of the ticks
+        a.update(x=0.0, xanchor="left", font={"size": 12}, yshift=6)
+    fig.update_layout(
+        height=height,
+        template="plotly_white",
+        hovermode="x unified",
+        margin={"l": 70, "r": 250, "t": 30, "b": 40},
+    )
+    return fig
+
+
+def _plotly():
+    from ..analysis.report import _plotly as load
+
+    return load()
+
+
+def path_figure(result: ReplayResult):
+    """East-north path [m]: each strategy, the reference, the autopilot's estimate, the
+    reference inside the denials and each strategy's position at a denial's end; equal
+    aspect. Returns a Plotly figure."""
+    go, _ = _plotly()
+    from .metrics import at_times
+
+    fig = go.Figure()
+    t_ref, rp, _, ref_name = reference_samples(result)
+    fixes = ref_name == "GNSS"
+    ks = _stride(t_ref.size, MAX_POINTS)
+
+    def add(x, y, name, **kw):
+        kw.setdefault("mode", "lines")
+        fig.add_trace(go.Scatter(x=_f32(x), y=_f32(y), name=name, **kw))
+
+    add(
+        rp[::ks, 0],
+        rp[::ks, 1],
+        html.escape(f"reference ({ref_name})"),
+        mode="markers" if fixes else "lines",
+        marker={"size": 3, "color": REFERENCE_COLOR},
+        line={"color": REFERENCE_COLOR, "width": 1},
+    )
+    deny = result.options.deny
+    for k, (s, d) in enumerate(deny):
+        m = (t_ref >= s) & (t_ref <= s + d)
+        add(
+            rp[m, 0],
+            rp[m, 1],
+            f"reference while {DENIED_LABEL}",
+            mode="markers",
+            marker={"size": 9, "color": _rgba(DENIED_COLOR, 0.35)},
+            legendgroup="denied",
+            showlegend=k == 0,
+        )
+    est = result.log.estimate
+    if est is not None and np.isfinite(est.pos_world_m).any():
+        ke = _stride(est.time_s.size, MAX_POINTS)
+        add(
+            est.pos_world_m[::ke, 0],
+            est.pos_world_m[::ke, 1],
+            html.escape(f"autopilot ({est.name})"),
+            line={"color": AUTOPILOT_COLOR, "width": 1.2, "dash": "dash"},
+        )
+    grid = result.time_s
+    k = _stride(grid.size, MAX_POINTS)
+    for i, (name, tr) in enumerate(result.tracks.items()):
+        c = strategy_color(name, i)
+        add(
+            tr.pos[::k, 0],
+            tr.pos[::k, 1],
+            name,
+            line={"color": c, "width": 1.4},
+            legendgroup=name,
+            text=[f"{v:.1f} s" for v in grid[::k]],
+            hovertemplate="%{text}: %{x:.1f} E, %{y:.1f} N m",
+        )
+        if deny:
+            ends = np.array([s + d for s, d in deny])
+            p = at_times(grid, tr.pos, ends)
+            add(
+                p[:, 0],
+                p[:, 1],
+                f"{name}: at a denial's end",
+                mode="markers",
+                marker={
+                    "size": 11,
+                    "color": c,
+                    "symbol": "x",
+                    "line": {"width": 1, "color": "white"},
+                },
+                legendgroup=name,
+                text=[f"end of {s:g}+{d:g} s" for s, d in deny],
+                hoverinfo="text+x+y",
+            )
+    fig.update_xaxes(title_text="east [m]")
+    fig.update_yaxes(title_text="north [m]", scaleanchor="x", scaleratio=1)
+    fig.update_layout(
+        height=720,
+        template="plotly_white",
+        margin={"l": 70, "r": 20, "t": 30, "b": 50},
+        legend={"x": 1.01, "xanchor": "left", "y": 1.0},
+        hovermode="closest",
+    )
+    return fig
+
+
+def drift_figure(result: ReplayResult):
+    """The sweep's drift curve (``None`` without one): horizontal error at the end of a cut
+    [m] against its length [s], median and 90th percentile per strategy, each cut a faint
+    point (hover: its start); log y when the values span more than two decades."""
+    sw = result.sweep
+    if sw is None or not sw.rows:
+        return None
+    go, _ = _plotly()
+    fig = go.Figure()
+    summ = sw.summary()
+    lengths = np.array(sw.lengths_s, dtype=float)
+    step = float(np.min(np.diff(lengths))) if lengths.size > 1 else max(float(lengths[0]), 1.0)
+    allv = []
+    for i, name in enumerate(summ):
+        c = strategy_color(name, i)
+        off = (i - (len(summ) - 1) / 2) * 0.06 * step
+        rows = [r for r in sw.rows if r["strategy"] == name]
+        y = np.array([r["horizontal_error_m"] for r in rows])
+        fig.add_trace(
+            go.Scatter(
+                x=np.array([r["duration_s"] for r in rows]) + off,
+                y=y,
+                mode="markers",
+                marker={"size": 5, "color": _rgba(c, 0.3)},
+                name=f"{name}: one cut",
+                legendgroup=name,
+                text=[f"start {r['start_s']:.1f} s" for r in rows],
+            )
+        )
+        med = [summ[name][f"{d:g}"]["horizontal_median_m"] for d in lengths]
+        p90 = [summ[name][f"{d:g}"]["horizontal_p90_m"] for d in lengths]
+        fig.add_trace(
+            go.Scatter(
+                x=lengths + off,
+                y=med,
+                name=f"{name}: median",
+                mode="lines+markers",
+                line={"color": c, "width": 2},
+                legendgroup=name,
+            )
+        )
+        fig.add_trace(
+            go.Scatter(
+                x=lengths + off,
+                y=p90,
+                name=f"{name}: 90th percentile",
+                mode="lines+markers",
+                legendgroup=name,
+                line={"color": c, "width": 1.5, "dash": "dash"},
+            )
+        )
+        allv += [y, med, p90]
+    v = np.concatenate([np.asarray(a, dtype=float) for a in allv])
+    v = v[np.isfinite(v) & (v > 0)]
+    log = v.size > 1 and float(v.max() / v.min()) > 100.0
+    fig.update_yaxes(
+        title_text="horizontal error at the end of the cut [m]",
+        type="log" if log else "linear",
+        rangemode="normal" if log else "tozero",
+        exponentformat="power",
+    )
+    fig.update_xaxes(
+        title_text="length of the GNSS cut [s]",
+        tickvals=list(lengths),
+        range=[lengths[0] - 0.5 * step, lengths[-1] + 0.5 * step],
+    )
+    fig.update_layout(
+        height=480,
+        template="plotly_white",
+        margin={"l": 70, "r": 20, "t": 30, "b": 50},
+        legend={"x": 1.01, "xanchor": "left", "y": 1.0},
+    )
+    return fig
+
+
+# ------------------------------------------------------------------------------ the summary
+def _n(v, fmt: str = ".3g", unit: str = "") -> str:
+    """A number for the page ("n/a" for None or NaN), with its unit."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return f"{v:{fmt}}" + (f" {unit}" if unit else "")
+
+
+def _table(head: tuple, rows: list) -> str:
+    """An HTML table; every cell escaped."""
+    th = "".join(f"<th>{html.escape(str(h))}</th>" for h in head)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows
+    )
+    return f"<table><tr>{th}</tr>{body}</table>"
+
+
+#: Units of the IMU noise figures (:meth:`quadnav.playback.noise.NoiseFigures.summary`).
+NOISE_UNITS = {
+    "accel_noise_density": "m/s\u00b2/\u221aHz",
+    "gyro_noise_density": "rad/s/\u221aHz",
+    "accel_bias_random_walk": "m/s\u00b2/\u221as",
+    "gyro_bias_random_walk": "rad/s/\u221as",
+    "initial_accel_bias_std_mps2": "m/s\u00b2",
+    "initial_gyro_bias_std_radps": "rad/s",
+}
+
+
+def _log_items(result: ReplayResult, m: dict) -> list[str]:
+    """The "what happened" list's lines about the log and the replay (plain text)."""
+    log = m["log"]
+    # The section of the replay's own figures ("playback" since the package's rename).
+    rp = m.get("playback", m.get("replay", {}))
+    imu = log["imu"][0]
+    streams = [
+        f"{k}: {v['name']} ({v['samples']} at {v['rate_hz']:g} Hz)"
+        for k in ("gnss", "attitude", "estimate", "reference")
+        if (v := log.get(k))
+    ]
+    gaps = ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in log["gaps"]) or "none"
+    items = [
+        f"Log {log['path']}: {log['format']}, {log['duration_s']:.1f} s; primary IMU "
+        f"{imu['name']} at {imu['rate_hz']:g} Hz ({imu['samples']} samples); gaps: {gaps}.",
+        "Streams: " + ("; ".join(streams) or "none besides the IMU") + ".",
+        f"Replay from {rp['start_s']:.2f} to {rp['end_s']:.2f} s at {rp['rate_hz']:g} Hz; "
+        f"strategies {', '.join(result.tracks)}; errors against the {rp['reference']} "
+        f"reference; fix covariances from the receiver's "
+        f"{'reported accuracy' if rp['gnss_noise'] == 'reported' else 'DOP'}; GNSS delay "
+        f"{rp['gnss_delay_s']:g} s.",
+    ]
+    if rp["gnss_synthetic"]:
+        s = rp.get("synthetic_fixes", {})
+        items.append(
+            f"GNSS fixes are SYNTHETIC: drawn from the reference track at {s.get('rate_hz')} Hz "
+            f"with {s.get('std_h_m')} m horizontal, {s.get('std_v_m')} m vertical white "
+            f"errors (seed {s.get('seed')}); the log has no receiver."
+        )
+    else:
+        items.append("GNSS fixes are the log's own receiver fixes (not synthetic).")
+    deny = rp["deny"]
+    items.append("Denials: " + (", ".join(f"{s:g} s for {d:g} s" for s, d in deny) or "none") + ".")
+    return items
+
+
+def _denial_table(m: dict) -> str:
+    rows = []
+    for name, sm in m["strategies"].items():
+        for d in sm["denials"]:
+            rows.append(
+                (
+                    f"{d['start_s']:g}+{d['duration_s']:g} s",
+                    name,
+                    _n(d["horizontal_error_m"], ".2f", "m"),
+                    _n(3 * d["sigma_h_m"], ".2f", "m"),
+                    _n(d["vertical_error_m"], ".2f", "m"),
+                    _n(3 * d["sigma_v_m"], ".2f", "m"),
+                    "yes" if d["within_3sigma_h"] else "NO",
+                    _n(d["max_horizontal_error_m"], ".2f", "m"),
+                    _n(d["nees_h"], ".2f"),
+                )
+            )
+    if not rows:
+        return "<p>No denial was asked for.</p>"
+    head = (
+        "denial",
+        "strategy",
+        "horizontal error at its end",
+        "3\u03c3 horizontal",
+        "vertical error at its end",
+        "3\u03c3 vertical",
+        "inside 3\u03c3 (h)",
+        "largest horizontal error inside",
+        "NEES h (2 dof)",
+    )
+    return _table(head, rows)
+
+
+def _nis_table(m: dict) -> str:
+    rows = []
+    for name, sm in m["strategies"].items():
+        g = sm["gnss_nis"]
+        if not g.get("fixes"):
+            rows.append((name, 0, "no GNSS update with a NIS", "", "", "", "", ""))
+            continue
+        rows.append(
+            (
+                name,
+                g["fixes"],
+                _n(g["mean_nis_per_dof"], ".3f"),
+                _n(g["median_nis_per_dof"], ".3f"),
+                _n(100 * g["inside_95_band"], ".1f", "%"),
+                _n(100 * g["above_95_band"], ".1f", "%"),
+                sm["fixes_rejected"],
+                _n(sm["time_position_invalid_s"], ".1f", "s"),
+            )
+        )
+    head = (
+        "strategy",
+        "fixes fused",
+        "mean NIS/dof (1 if consistent)",
+        "median NIS/dof",
+        "inside the 95 % band",
+        "above it",
+        "fixes rejected",
+        "time with position invalid",
+    )
+    return _table(head, rows)
+
+
+def _noise_table(m: dict) -> str:
+    rows = [
+        (k, _n(v["value"], ".3g", NOISE_UNITS.get(k, "")), v["source"])
+        for k, v in m["imu_noise"].items()
+        if isinstance(v, dict) and "value" in v
+    ]
+    return _table(("figure the filters are given", "value", "source"), rows)
+
+
+def _sweep_table(m: dict) -> str:
+    sw = m.get("sweep")
+    if not sw:
+        return ""
+    rows = [
+        (
+            name,
+            f"{length} s",
+            c["cuts"],
+            _n(c["horizontal_median_m"], ".2f", "m"),
+            _n(c["horizontal_p90_m"], ".2f", "m"),
+            _n(c["vertical_median_m"], ".2f", "m"),
+            _n(100 * c["within_3sigma_h"], ".0f", "%"),
+        )
+        for name, by_len in sw["summary"].items()
+        for length, c in by_len.items()
+    ]
+    head = (
+        "strategy",
+        "cut",
+        "cuts",
+        "horizontal median",
+        "horizontal p90",
+        "vertical median",
+        "inside 3\u03c3 (h)",
+    )
+    return (
+        f"<h2>Drift sweep</h2><p class='meta'>{len(sw['starts_s'])} starts from "
+        f"{sw['starts_s'][0]:.1f} to {sw['starts_s'][-1]:.1f} s, "
+        f"{_n(sw['runs_per_s'], '.0f')} cuts/s.</p>" + _table(head, rows)
+    )
+
+
+def summary_html(result: ReplayResult, m: dict | None = None) -> str:
+    """The "what happened" part of the page (HTML, every log text escaped)."""
+    m = result.metrics() if m is None else m
+    items = "".join(f"<li>{html.escape(s)}</li>" for s in _log_items(result, m))
+    return (
+        f"<ul>{items}</ul>"
+        "<h2>Denials</h2><p class='meta'>Error at the end of each denial against the "
+        "reference (the last fix the denial hid, when the reference is GNSS); 3\u03c3 is the "
+        "filter's with the reference's own.</p>"
+        + _denial_table(m)
+        + "<h2>GNSS innovations</h2>"
+        + _nis_table(m)
+        + "<h2>IMU noise</h2><p class='meta'>What the filters are told about the IMU, and "
+        "where each figure came from (rest: Allan deviation at rest; flight: the vibration "
+        "residual in flight; preset: a datasheet).</p>" + _noise_table(m) + _sweep_table(m)
+    )
+
+
+def report_html(result: ReplayResult, title: str | None = None) -> str:
+    """The whole review page of ``result`` (plotly.js inlined once)."""
+    config = {"displaylogo": False, "responsive": True}
+    figs = [
+        (TIMELINE_DIV, "Timeline", timeline_figure(result)),
+        (PATH_DIV, "Path", path_figure(result)),
+    ]
+    drift = drift_figure(result)
+    if drift is not None:
+        figs.append((DRIFT_DIV, "Drift curve", drift))
+    k = _stride(result.time_s.size, MAX_POINTS)
+    drawn = "every sample" if k == 1 else f"one sample in {k}"
+    intro = {
+        TIMELINE_DIV: "All panels share the time axis [s, the log's clock]: zoom one (drag; "
+        "double-click resets) and all follow. Each panel has its own legend (click an entry "
+        f"to hide it). The denials are shaded. Drawn: {drawn} of the replay grid.",
+        PATH_DIV: "East-north, equal scale; hover a strategy's line for its time.",
+        DRIFT_DIV: "Each cut is a replay with that one denial; hover a point for its start.",
+    }
+    parts = []
+    for i, (div, head, fig) in enumerate(figs):
+        h = fig.to_html(full_html=False, include_plotlyjs=i == 0, div_id=div, config=config)
+        parts.append(f"<h2>{head}</h2><p class='meta'>{html.escape(intro[div])}</p>{h}")
+    title = title or f"quadnav replay: {Path(result.log.path).name}"
+    body = f"<h1>{html.escape(title)}</h1>{summary_html(result)}" + "".join(parts)
+    return page(title, body)
+
+
+def write_report(result: ReplayResult, path: str | Path, title: str | None = None):
+    """Write :func:`report_html` of ``result`` to ``path`` and return it; ``None`` (and
+    nothing written) when Plotly is not installed."""
+    if not report_available():
+        return None
+    path = Path(path)
+    path.write_text(report_html(result, title), encoding="utf-8")
+    return path
