@@ -313,6 +313,32 @@ def test_run_ulog(tmp_path, capsys, flight):
     assert log.metadata["quadnav_scenario"] == "short" and log.duration_s == pytest.approx(5.0)
 
 
+def test_replay_of_a_written_ulog(written, capsys):
+    """quadnav's own ULog replays like a real one: its ideal IMU (from the true state) and the
+    simulated GNSS denial (no fix from 4 to 7 s, a gap the replay reports) give dead reckoning
+    against the ground-truth topic that only the filters' own estimate limits."""
+    from quadnav.cli.main import main
+
+    res = quadnav.replay(written, ("fused-ekf", "paper-switching"))
+    m = res.metrics()
+    assert m["replay"]["reference"] == "vehicle_local_position_groundtruth"
+    assert "ideal IMU" in m["replay"]["simulated_sensors"]["sensor_combined"]
+    gap = [e for e in m["events"]["log"] if e["kind"] == "gnss_gap"]
+    assert len(gap) == 1 and gap[0]["time_s"] == pytest.approx(3.9, abs=0.15)
+    assert gap[0]["value"] == pytest.approx(3.1, abs=0.15)
+    ref, _ = res.reference()
+    t = res.time_s
+    inside = (t > 4.0) & (t < 7.0)
+    err = {s: np.hypot(*(tr.pos[inside] - ref[inside])[:, :2].T).max()
+           for s, tr in res.tracks.items()}  # fmt: skip
+    # the paper's navigation on the true attitude and an exact IMU integral: centimetres
+    assert err["paper-switching"] < 0.1
+    # the fused EKF estimates its attitude from 4 s of take-off: metres, not tens
+    assert err["fused-ekf"] < 3.0
+    assert main(["replay", str(written), "-o", str(written.parent / "rep"), "--no-plots"]) == 0
+    assert "note: quadnav wrote this log" in capsys.readouterr().out
+
+
 def test_run_ulog_without_pyulog(tmp_path, capsys, monkeypatch):
     from quadnav.cli.main import main
 

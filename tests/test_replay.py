@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from quadnav.logs import FlightLog, GnssFixes, ImuSamples, read_log
-from quadnav.logs.flightlog import nav_track
+from quadnav.logs.flightlog import find_gaps, nav_track
 from quadnav.navigation.fused import FusionParams
 from quadnav.playback import replay
 from quadnav.playback.engine import ReplayOptions, prepare, run_strategy
@@ -183,6 +184,68 @@ def test_paper_switching_dead_reckons_only_inside_the_denial(ap_result):
     outside = (t > 90.0) & (t < 115.0)
     assert tr.mode[inside].all()
     assert tr.mode[outside].mean() < 0.05
+
+
+def test_the_logs_gaps_and_each_filters_trouble_are_events(ap_result):
+    ev = ap_result.metrics()["events"]
+    # log171's IMU stops from 61.1 to 63.2 s (its DataFlash writer fell behind); the replay
+    # runs across it and says so, with the receiver's own pause around it
+    gaps = [e for e in ev["log"] if e["kind"] == "imu_gap"]
+    assert len(gaps) == 1
+    assert gaps[0]["time_s"] == pytest.approx(61.1, abs=0.1)
+    assert gaps[0]["value"] == pytest.approx(2.1, abs=0.2)
+    denied = [e for e in ev["log"] if e["kind"] == "gnss_denied"]
+    assert [(e["time_s"], e["value"]) for e in denied] == [(120.0, 20.0)]
+    # no GNSS gap is reported inside the user's own denial
+    assert not [e for e in ev["log"] if e["kind"] == "gnss_gap" and 119 < e["time_s"] < 141]
+    # counts are exact: each status bit counted over the periods, whatever the list keeps
+    from quadnav.navigation.fused import STATUS_BITS
+
+    tr = ap_result.tracks["fused-ekf"]
+    se = ev["strategies"]["fused-ekf"]
+    bit = STATUS_BITS["position_invalid"]
+    assert se["counts"]["position_invalid"] == int(np.count_nonzero(tr.status & bit))
+    runs = [e for e in se["events"] if e["kind"] == "position_invalid"]
+    assert (
+        sum(round(e["value"] / ap_result.prepared.inputs.dt_s) for e in runs)
+        == (se["counts"]["position_invalid"])
+    )
+    # the denial's dead reckoning times out inside the window and ends with it; the only
+    # other time-out follows the flip at 227.5 s that ends the flight
+    inside = [e for e in runs if 120.0 < e["time_s"] < 141.0]
+    assert len(inside) == 1 and inside[0]["time_s"] + inside[0]["value"] < 141.0
+    assert all(e["time_s"] > 227.5 for e in runs if e not in inside)
+    sw = ev["strategies"]["paper-switching"]["events"]
+    assert [e["value"] for e in sw if 119 < e["time_s"] < 142] == [1.0, 0.0]
+
+
+def test_a_dropout_is_replayed_across_and_reported():
+    from dataclasses import replace
+
+    log = circle_log(3, duration_s=60.0)
+    imu, gnss = log.primary_imu, log.gnss
+    keep = (imu.time_s < 30.0) | (imu.time_s > 31.5)  # a 1.5 s IMU dropout
+    fk = (gnss.time_s < 40.0) | (gnss.time_s > 43.0)  # a 3 s receiver dropout
+    imu = replace(imu, time_s=imu.time_s[keep], accel_body_mps2=imu.accel_body_mps2[keep],
+                  gyro_body_radps=imu.gyro_body_radps[keep])  # fmt: skip
+    cut = replace(
+        log,
+        imu=(imu,),
+        gnss=GnssFixes(*[getattr(gnss, f.name)[fk] if isinstance(getattr(gnss, f.name),
+                         np.ndarray) else getattr(gnss, f.name) for f in fields(gnss)]),
+        gaps=find_gaps(imu.time_s),  # as the readers find them
+    )  # fmt: skip
+    res = replay(cut, ("fused-ekf",))
+    ev = res.metrics()["events"]["log"]
+    kinds = {e["kind"]: e for e in ev}
+    assert kinds["imu_gap"]["time_s"] == pytest.approx(29.98)
+    assert kinds["imu_gap"]["value"] == pytest.approx(1.54)
+    assert kinds["gnss_gap"]["time_s"] == pytest.approx(39.8, abs=0.25)
+    assert kinds["gnss_gap"]["value"] == pytest.approx(3.4, abs=0.25)
+    tr = res.tracks["fused-ekf"]
+    assert np.isfinite(tr.pos).all()
+    err = np.linalg.norm(tr.pos[-1] - res.reference()[0][-1])
+    assert err < 5.0  # the filter carries on after both
 
 
 def test_bad_replay_options_are_one_line_errors():

@@ -283,6 +283,8 @@ def print_summary(res) -> None:
             f"  no receiver in the log: fixes drawn from the reference at {s['rate_hz']:g} Hz, "
             f"sigma {s['std_h_m']:g} m horizontal, {s['std_v_m']:g} m vertical"
         )
+    for topic, what in rp.get("simulated_sensors", {}).items():
+        print(f"  note: quadnav wrote this log; its {topic} is the {what}")
     noise = m["imu_noise"]
     print(
         "  IMU noise: accel {:.3g} m/s^2/rtHz ({}), gyro {:.3g} rad/s/rtHz ({}); GNSS "
@@ -294,23 +296,20 @@ def print_summary(res) -> None:
             rp["gnss_noise"],
         )
     )
+    print(_events_line(m["events"]))
     for strat, sm in m["strategies"].items():
         nis = sm["gnss_nis"]
-        line = f"  {strat}: "
-        if sm["denials"]:
-            line += (
-                "; ".join(
-                    f"{d['duration_s']:g} s from {d['start_s']:g}: {d['horizontal_error_m']:.1f} m "
-                    f"horizontal (3-sigma {3 * d['sigma_h_m']:.1f} m)"
-                    for d in sm["denials"]
-                )
-                + "; "
-            )
+        parts = [
+            f"{d['duration_s']:g} s from {d['start_s']:g}: {d['horizontal_error_m']:.1f} m "
+            f"horizontal (3-sigma {3 * d['sigma_h_m']:.1f} m)"
+            for d in sm["denials"]
+        ]
         if nis.get("fixes"):
-            line += (
+            parts.append(
                 f"GNSS NIS/dof {nis['mean_nis_per_dof']:.2f} over {nis['fixes']} fixes, "
                 f"{100 * nis['inside_95_band']:.0f} % inside the 95 % band"
             )
+        line = f"  {strat}: " + ("; ".join(parts) or "no denial, no NIS (it fuses no covariance)")
         print(line)
     if "sweep" in m:
         sw = m["sweep"]
@@ -327,6 +326,25 @@ def print_summary(res) -> None:
                     for L, v in by.items()
                 )
             )
+
+
+def _events_line(ev: dict) -> str:
+    """``  events: ...``: the log's gaps and each fused filter's trouble, counted."""
+    kinds: dict[str, list] = {}
+    for e in ev["log"]:
+        kinds.setdefault(e["kind"], []).append(e)
+    parts = []
+    for kind, label in (("imu_gap", "IMU gap"), ("gnss_gap", "GNSS gap")):
+        got = kinds.get(kind, [])
+        if got:
+            where = ", ".join(f"{e['value']:.1f} s at {e['time_s']:.1f} s" for e in got[:3])
+            more = f" and {len(got) - 3} more" if len(got) > 3 else ""
+            parts.append(f"{len(got)} {label}{'s' if len(got) > 1 else ''} ({where}{more})")
+    for strat, se in ev["strategies"].items():
+        bad = {k: v for k, v in se["counts"].items() if v and k != "mode_switch"}
+        if bad:
+            parts.append(f"{strat}: " + ", ".join(f"{k} {v}" for k, v in bad.items()))
+    return "  events: " + ("; ".join(parts) if parts else "none (no gaps, no filter trouble)")
 
 
 def register(commands: dict[str, tuple[str, Callable, Callable]]) -> None:

@@ -56,6 +56,9 @@ from .noise import NoiseFigures, imu_noise_from_log
 NOISE_FROM_LOG = "log"
 #: The IMU parts whose datasheet figures a replay can take (:mod:`quadnav.sensors.imu`).
 IMU_PARTS = ("icm42688p", "mpu6000", "adis16495")
+#: Seconds without a usable fix after which the paper's navigation (and the fused filters'
+#: mode column) counts as dead reckoning: five fix periods of a 10 Hz receiver.
+MODE_SWITCH_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -402,53 +405,59 @@ def fused_start(pr: Prepared):
     return x0, P0, params.consts(sensor)
 
 
+class Buffers:
+    """The arrays one replay kernel call writes: per filter period the state, covariance,
+    monitor, status and navigation mode; per fix its NIS, degrees of freedom, status and
+    innovation. Allocated once per strategy; a cut writes only the rows it runs."""
+
+    def __init__(self, pr: Prepared, fused: bool):
+        n, m = pr.inputs.time_s.size, pr.inputs.fix_time_s.size
+        k = N_FUSED if fused else 9
+        self.x, self.P = np.empty((n, k)), np.empty((n, k, k))
+        self.mon = np.empty((n, MON_SIZE))
+        self.st = np.zeros(n, dtype=np.int64)
+        self.mode = np.zeros(n, dtype=np.int64)
+        self.nis, self.dof = np.full(m, np.nan), np.zeros(m, dtype=np.int64)
+        self.fst, self.innov = np.zeros(m, dtype=np.int64), np.full((m, 6), np.nan)
+
+
+def call_fused(pr: Prepared, kind: str, x, P, mon, k0: int, k1: int, use, fc, ws, out: Buffers):
+    """Run a fused filter from the state ``x, P, mon`` over periods ``k0 .. k1 - 1`` of the
+    replay (:func:`quadnav.playback.kernels.fused_replay`), fixes flagged by ``use``."""
+    inp = pr.inputs
+    fused_replay(
+        kind_code(kind), x, P, mon, k0, k1, 0, inp.dt_s, inp.f_body, inp.omega_body,
+        inp.fix_period, inp.fix_offset, inp.fix_pos, inp.fix_pcov, inp.fix_vel, inp.fix_vcov,
+        use, fc, ws, out.x, out.P, out.mon, out.st, out.nis, out.dof, out.fst, out.innov,
+    )  # fmt: skip
+
+
+def call_strapdown(pr: Prepared, x, P, k0: int, k1: int, use, out: Buffers):
+    """Run the paper's multimode navigation from ``x, P`` over periods ``k0 .. k1 - 1``
+    (:func:`quadnav.playback.kernels.strapdown_replay`), fixes flagged by ``use``."""
+    inp = pr.inputs
+    strapdown_replay(
+        x, P, k0, k1, 0, inp.dt_s, inp.f_body, np.ascontiguousarray(pr.ahrs),
+        inp.fix_period, inp.fix_offset, inp.fix_pos, inp.fix_pcov, inp.fix_vel, inp.fix_vcov,
+        use, inp.fix_sats, pr.opts.min_satellites, MODE_SWITCH_S,
+        pr.noise.accel_noise_density**2, pr.opts.fusion.gravity_mps2, out.x, out.P, out.mode,
+    )  # fmt: skip
+
+
 def run_fused(pr: Prepared, kind: str, denied: np.ndarray | None = None) -> StrategyTrack:
     """The whole replay of one fused filter as a :class:`StrategyTrack`."""
     import time
 
-    inp = pr.inputs
     denied = pr.fix_denied if denied is None else denied
     x, P, fc = fused_start(pr)
-    mon = make_monitor()
-    n, m = inp.time_s.size, inp.fix_time_s.size
-    out_x, out_P = np.empty((n, N_FUSED)), np.empty((n, N_FUSED, N_FUSED))
-    out_mon = np.empty((n, MON_SIZE))
-    out_st = np.zeros(n, dtype=np.int64)
-    nis, dof = np.full(m, np.nan), np.zeros(m, dtype=np.int64)
-    fst, innov = np.zeros(m, dtype=np.int64), np.full((m, 6), np.nan)
+    out = Buffers(pr, fused=True)
     t0 = time.perf_counter()
-    fused_replay(
-        kind_code(kind),
-        x,
-        P,
-        mon,
-        0,
-        n,
-        0,
-        inp.dt_s,
-        inp.f_body,
-        inp.omega_body,
-        inp.fix_period,
-        inp.fix_offset,
-        inp.fix_pos,
-        inp.fix_pcov,
-        inp.fix_vel,
-        inp.fix_vcov,
-        fix_use(pr, denied),
-        fc,
-        make_fusion_workspace(),
-        out_x,
-        out_P,
-        out_mon,
-        out_st,
-        nis,
-        dof,
-        fst,
-        innov,
-    )
+    call_fused(pr, kind, x, P, make_monitor(), 0, out.x.shape[0], fix_use(pr, denied), fc,
+               make_fusion_workspace(), out)  # fmt: skip
     secs = time.perf_counter() - t0
-    track = fused_track(kind, out_x, out_P, out_mon, out_st, nis, dof, fst, innov, secs)
-    return replace(track, raw=(out_x, out_P, out_mon, fc))
+    track = fused_track(kind, out.x, out.P, out.mon, out.st, out.nis, out.dof, out.fst,
+                        out.innov, secs)  # fmt: skip
+    return replace(track, raw=(out.x, out.P, out.mon, fc))
 
 
 def fused_track(kind, out_x, out_P, out_mon, out_st, nis, dof, fst, innov, secs=math.nan):
@@ -470,7 +479,7 @@ def fused_track(kind, out_x, out_P, out_mon, out_st, nis, dof, fst, innov, secs=
         gyro_bias_std=sd[:, I_BG : I_BG + 3],
         position_valid=out_mon[:, MON_POS_VALID] != 0.0,
         status=out_st,
-        mode=(out_mon[:, MON_T_SINCE_POS_S] > 0.5).astype(np.int64),
+        mode=(out_mon[:, MON_T_SINCE_POS_S] > MODE_SWITCH_S).astype(np.int64),
         fix_nis=nis,
         fix_dof=dof,
         fix_status=fst,
@@ -499,36 +508,11 @@ def run_paper(pr: Prepared, denied: np.ndarray | None = None) -> StrategyTrack:
     P[:3, :3] = inp.fix_pcov[j]
     P[3:6, 3:6] = inp.fix_vcov[j] if inp.fix_has_vel[j] else np.eye(3)
     P[6:, 6:] = np.eye(3) * pr.noise.initial_accel_bias_std_mps2**2
-    out_x, out_P = np.empty((n, 9)), np.empty((n, 9, 9))
-    mode = np.zeros(n, dtype=np.int64)
+    out = Buffers(pr, fused=False)
     t0 = time.perf_counter()
-    strapdown_replay(
-        x,
-        P,
-        0,
-        n,
-        0,
-        inp.dt_s,
-        inp.f_body,
-        np.ascontiguousarray(pr.ahrs),
-        inp.fix_period,
-        inp.fix_offset,
-        inp.fix_pos,
-        inp.fix_pcov,
-        inp.fix_vel,
-        inp.fix_vcov,
-        fix_use(pr, denied),
-        inp.fix_sats,
-        pr.opts.min_satellites,
-        0.5,
-        pr.noise.accel_noise_density**2,
-        pr.opts.fusion.gravity_mps2,
-        out_x,
-        out_P,
-        mode,
-    )
+    call_strapdown(pr, x, P, 0, n, fix_use(pr, denied), out)
     secs = time.perf_counter() - t0
-    return replace(paper_track(pr, out_x, out_P, mode, secs), raw=(out_x, out_P))
+    return replace(paper_track(pr, out.x, out.P, out.mode, secs), raw=(out.x, out.P))
 
 
 def paper_track(pr: Prepared, out_x, out_P, mode, secs=math.nan) -> StrategyTrack:

@@ -71,13 +71,17 @@ def at_times(track_t: np.ndarray, a: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def denial_errors(pr: Prepared, tr: StrategyTrack, deny) -> list[dict]:
-    """Per denial window: horizontal and vertical error at its end against the reference,
+    """Per denial window: horizontal and vertical error at its end (the last filter period
+    before it, against a reference track; at the last fix it hid, against GNSS),
     the filter's 1-sigma there (with the reference's), the NEES of position (3 dof) and of
     the horizontal position (2 dof), and the largest horizontal error inside it."""
     inp = pr.inputs
     out = []
     for s, d in deny:
-        t_end = np.array([s + d])
+        # the last period that ends before the cut does: the fix at its end (not denied) is
+        # fused in the period that ends there, and would hide the drift
+        k = max(int(np.searchsorted(inp.time_s, s + d, side="left")) - 1, 0)
+        t_end = inp.time_s[k : k + 1]
         if pr.log.reference is None:
             # the last real fix hidden by the denial is the reference of its end
             inside = np.flatnonzero(

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..logs.flightlog import FlightLog
 from .engine import Prepared, ReplayOptions, StrategyTrack, prepare, run_strategy
+from .events import events_summary
 from .metrics import reference_at, strategy_metrics
 from .sweep import SweepResult, run_sweep
 
@@ -59,7 +60,8 @@ class ReplayResult:
 
     def metrics(self) -> dict[str, Any]:
         """Everything measured (JSON-able): per strategy, :func:`strategy_metrics`; the log's
-        summary; the noise figures and where each came from; the GNSS model; the sweep."""
+        summary; the noise figures and where each came from; the GNSS model; the events
+        (:func:`quadnav.playback.events.events_summary`); the sweep."""
         pr = self.prepared
         inp = pr.inputs
         out: dict[str, Any] = {
@@ -76,7 +78,13 @@ class ReplayResult:
             },
             "imu_noise": pr.noise.summary(),
             "strategies": {s: strategy_metrics(pr, tr) for s, tr in self.tracks.items()},
+            "events": events_summary(pr, self.tracks),
         }
+        sim_keys = ("quadnav_sensor_combined", "quadnav_vehicle_gps_position")
+        meta = self.log.metadata
+        simulated = {k[len("quadnav_") :]: meta[k] for k in sim_keys if k in meta}
+        if simulated:  # a quadnav-written ULog says what its sensor topics hold
+            out["replay"]["simulated_sensors"] = simulated
         if inp.synthetic:
             o = self.options
             out["replay"]["synthetic_fixes"] = {
@@ -98,7 +106,8 @@ class ReplayResult:
     def columns(self) -> dict[str, np.ndarray]:
         """Flat named columns on the grid (units in the names): the reference, the
         autopilot's estimate, and per strategy its position, velocity, attitude, standard
-        deviations, biases, validity and mode; ``denied`` marks the denials."""
+        deviations, biases, validity, mode and status bits
+        (:data:`quadnav.navigation.fused.STATUS_BITS`); ``denied`` marks the denials."""
         from .engine import deny_mask
 
         t = self.time_s
@@ -131,6 +140,7 @@ class ReplayResult:
                 cols[f"{p}_gyro_bias_{ax}_radps"] = tr.gyro_bias[:, j]
             cols[f"{p}_position_valid"] = tr.position_valid
             cols[f"{p}_mode"] = tr.mode
+            cols[f"{p}_status"] = tr.status
         return cols
 
     def fix_columns(self) -> dict[str, np.ndarray]:

@@ -17,10 +17,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..navigation.fused import FILTER_KINDS, MON_SIZE, N_FUSED, kind_code, make_fusion_workspace
+from ..navigation.fused import FILTER_KINDS, make_fusion_workspace
 from ..validation import ScenarioError
-from .engine import Prepared, StrategyTrack, deny_mask, fix_use, run_fused, run_paper
-from .kernels import fused_replay, strapdown_replay
+from .engine import (
+    Buffers,
+    Prepared,
+    StrategyTrack,
+    call_fused,
+    call_strapdown,
+    deny_mask,
+    fix_use,
+    run_fused,
+    run_paper,
+)
 from .metrics import denial_errors
 
 #: Default number of start times per length.
@@ -88,20 +97,6 @@ def sweep_starts(pr: Prepared, lengths, n_starts: int, window=None) -> np.ndarra
     return np.linspace(lo, hi, n_starts)
 
 
-class _Cut:
-    """Arrays a cut writes (allocated once, rows written only where the cut runs)."""
-
-    def __init__(self, pr: Prepared, fused: bool):
-        n, m = pr.inputs.time_s.size, pr.inputs.fix_time_s.size
-        k = N_FUSED if fused else 9
-        self.x, self.P = np.empty((n, k)), np.empty((n, k, k))
-        self.mon = np.empty((n, MON_SIZE))
-        self.st = np.zeros(n, dtype=np.int64)
-        self.mode = np.zeros(n, dtype=np.int64)
-        self.nis, self.dof = np.full(m, np.nan), np.zeros(m, dtype=np.int64)
-        self.fst, self.innov = np.zeros(m, dtype=np.int64), np.full((m, 6), np.nan)
-
-
 def run_sweep(
     pr: Prepared, lengths, n_starts: int = DEFAULT_STARTS, window=None, strategies=None
 ) -> SweepResult:
@@ -119,7 +114,7 @@ def run_sweep(
         none = deny_mask(inp.fix_time_s, ())
         base = run_fused(pr, strat, none) if fused else run_paper(pr, none)
         ws = make_fusion_workspace() if fused else None
-        cut = _Cut(pr, fused)
+        cut = Buffers(pr, fused)
         for d in lengths:
             for s in starts:
                 rows.append(_one_cut(pr, strat, base, cut, float(s), d, ws))
@@ -135,7 +130,7 @@ def run_sweep(
 
 
 def _one_cut(
-    pr: Prepared, strat: str, base: StrategyTrack, cut: _Cut, s: float, d: float, ws
+    pr: Prepared, strat: str, base: StrategyTrack, cut: Buffers, s: float, d: float, ws
 ) -> dict:
     """One cut from the baseline's posterior before its first period, to its end."""
     inp = pr.inputs
@@ -148,66 +143,12 @@ def _one_cut(
         raise ScenarioError("deny-sweep", "a cut cannot start in the replay's first period")
     if fused:
         bx, bP, bmon, fc = base.raw
-        x, P, mon = bx[k0 - 1].copy(), bP[k0 - 1].copy(), bmon[k0 - 1].copy()
-        fused_replay(
-            kind_code(strat),
-            x,
-            P,
-            mon,
-            k0,
-            k1,
-            0,
-            dt,
-            inp.f_body,
-            inp.omega_body,
-            inp.fix_period,
-            inp.fix_offset,
-            inp.fix_pos,
-            inp.fix_pcov,
-            inp.fix_vel,
-            inp.fix_vcov,
-            use,
-            fc,
-            ws,
-            cut.x,
-            cut.P,
-            cut.mon,
-            cut.st,
-            cut.nis,
-            cut.dof,
-            cut.fst,
-            cut.innov,
-        )
-        pos, cov = cut.x[:, 0:3], cut.P[:, 0:3, 0:3]
+        call_fused(pr, strat, bx[k0 - 1].copy(), bP[k0 - 1].copy(), bmon[k0 - 1].copy(),
+                   k0, k1, use, fc, ws, cut)  # fmt: skip
     else:
         bx, bP = base.raw
-        x, P = bx[k0 - 1].copy(), bP[k0 - 1].copy()
-        strapdown_replay(
-            x,
-            P,
-            k0,
-            k1,
-            0,
-            dt,
-            inp.f_body,
-            np.ascontiguousarray(pr.ahrs),
-            inp.fix_period,
-            inp.fix_offset,
-            inp.fix_pos,
-            inp.fix_pcov,
-            inp.fix_vel,
-            inp.fix_vcov,
-            use,
-            inp.fix_sats,
-            pr.opts.min_satellites,
-            0.5,
-            pr.noise.accel_noise_density**2,
-            pr.opts.fusion.gravity_mps2,
-            cut.x,
-            cut.P,
-            cut.mode,
-        )
-        pos, cov = cut.x[:, 0:3], cut.P[:, 0:3, 0:3]
+        call_strapdown(pr, bx[k0 - 1].copy(), bP[k0 - 1].copy(), k0, k1, use, cut)
+    pos, cov = cut.x[:, 0:3], cut.P[:, 0:3, 0:3]
     view = _PosView(pos, cov)
     row = denial_errors(pr, view, ((s, d),))[0]
     row["strategy"] = strat
