@@ -10,6 +10,7 @@ import pytest
 from quadnav.sensors.gnss import (
     CONSTELLATIONS,
     EARTH_RATE_RADPS,
+    WEIGHTINGS,
     Box,
     Constellation,
     Deck,
@@ -35,7 +36,12 @@ PARIS = (48.85, 2.35, 50.0)
 NO_OBSTACLES = obstacle_array([])
 
 
-def _epoch(pos, az, el, obstacles=NO_OBSTACLES, mask_deg=10.0, near=0.0, er=None, mp=None):
+def _consts(mask_deg=10.0, near=0.0, uere=1.0, mp_sigma=2.0, weighting="model"):
+    return GNSSConsts(D(mask_deg), 4, near, uere, 0.05, mp_sigma, WEIGHTINGS.index(weighting))
+
+
+def _epoch(pos, az, el, obstacles=NO_OBSTACLES, mask_deg=10.0, near=0.0, er=None, mp=None,
+           weighting="model", cov=None):  # fmt: skip
     n = len(az)
     out = np.empty(6)
     ep = gnss_epoch(
@@ -43,12 +49,13 @@ def _epoch(pos, az, el, obstacles=NO_OBSTACLES, mask_deg=10.0, near=0.0, er=None
         np.asarray(az, dtype=float),
         np.asarray(el, dtype=float),
         obstacles,
-        GNSSConsts(D(mask_deg), 4, near),
+        _consts(mask_deg, near, weighting=weighting),
         np.zeros(n) if er is None else np.asarray(er, dtype=float),
         np.zeros(n),
         np.zeros(n) if mp is None else np.asarray(mp, dtype=float),
         out,
         np.empty((4, 4)),
+        np.empty((3, 3, 3)) if cov is None else cov,
     )
     return ep, out
 
@@ -284,8 +291,14 @@ def test_multipath_enters_only_through_near_wall_satellites():
     ]
     near = np.array([line_of_sight_near_obstacle(pos, az[i], el[i], world, 3.0) for i in keep])
     G = _geometry(az[keep], el[keep])
-    expect = np.linalg.solve(G.T @ G, G.T @ (2.0 * near))[:3]
+    # the receiver weights each satellite by its own variance: 1 m^2 of range noise, plus
+    # 2^2 m^2 of multipath for a near-wall one (the _consts defaults)
+    W = np.diag(1.0 / (1.0 + 4.0 * near))
+    expect = np.linalg.solve(G.T @ W @ G, G.T @ W @ (2.0 * near))[:3]
     np.testing.assert_allclose(out[:3], expect, atol=1e-12)
+    _, out_u = _epoch(pos, az, el, obstacles=world, near=3.0, mp=mp, weighting="uniform")
+    np.testing.assert_allclose(out_u[:3], np.linalg.solve(G.T @ G, G.T @ (2.0 * near))[:3],
+                               atol=1e-12)  # fmt: skip
     ep0, out0 = _epoch(pos, az, el, obstacles=world, near=0.0, mp=mp)
     assert ep0.n_near_wall == 0 and np.allclose(out0[:3], 0.0)
 
@@ -322,6 +335,7 @@ def test_params_and_noise_are_seeded():
             noise.multipath_m[e],
             out,
             np.empty((4, 4)),
+            np.empty((3, 3, 3)),
         )
         assert ep.fix and 19 <= ep.n_visible <= 30
         h2.append(ep.hdop**2)
@@ -347,9 +361,10 @@ def test_fix_error_covariance_is_the_full_cofactor_block():
     el = np.radians([60.0, 30.0, 55.0, 25.0, 12.0, 15.0, 88.0])
     n, uere = 20000, 0.7
     rng = np.random.default_rng(11)
-    gc = GNSSConsts(D(10.0), 4, 0.0)
+    gc = _consts(uere=uere)
     out = np.empty(6)
     H = np.empty((4, 4))
+    cov = np.empty((3, 3, 3))
     errs = np.empty((n, 3))
     for i in range(n):
         ep = gnss_epoch(
@@ -363,10 +378,13 @@ def test_fix_error_covariance_is_the_full_cofactor_block():
             np.zeros(az.size),
             out,
             H,
+            cov,
         )
         errs[i] = out[:3]
     assert ep.fix
     expected = uere**2 * H[:3, :3]
+    # equal weights (no multipath): the reported covariance is UERE^2 (G^T G)^-1
+    np.testing.assert_allclose(cov[0], expected, rtol=1e-12)
     assert np.allclose(H, H.T)
     assert abs(expected[0, 1]) > 0.1 * math.sqrt(expected[0, 0] * expected[1, 1])  # tilted
     sample = np.cov(errs.T)
@@ -374,3 +392,108 @@ def test_fix_error_covariance_is_the_full_cofactor_block():
     scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
     assert np.all(np.abs(sample - expected) < 0.04 * scale)
     assert math.isclose(ep.hdop, math.sqrt(H[0, 0] + H[1, 1]), rel_tol=1e-12)
+
+
+# ------------------------------------------------- the receiver reports what it does
+
+
+def _canyon_sky():
+    """Nine satellites, four of them near a wall (index 0-3): a street-canyon epoch."""
+    az = np.radians([80.0, 100.0, 260.0, 280.0, 0.0, 180.0, 20.0, 200.0, 0.0])
+    el = np.radians([20.0, 25.0, 18.0, 30.0, 60.0, 50.0, 35.0, 40.0, 88.0])
+    near = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
+    return az, el, near
+
+
+def _draws(weighting, n=20000, seed=5, uere=0.5, mp_sigma=1.5):
+    """``n`` independent epochs of the canyon sky through the receiver's own compiled parts
+    (weighted solve, RAIM statistic, covariances): white range noise on every satellite and
+    multipath (independent per draw) on the near-wall ones, weighted as ``weighting`` says."""
+    from quadnav.sensors.gnss import _fix_covariances, _inverse4, _solve_fix, _weighted_ss
+
+    az, el, near = _canyon_sky()
+    G = _geometry(az, el)
+    k = az.size
+    var = uere**2 + near * mp_sigma**2
+    w = 1.0 / var if weighting == "model" else np.full(k, 1.0 / uere**2)
+    mp_var = near * mp_sigma**2 if weighting == "model" else np.zeros(k)
+    rng = np.random.default_rng(seed)
+    A, x, Hw, cov = np.empty((4, 4)), np.empty(4), np.empty((4, 4)), np.empty((3, 3, 3))
+    errs, raim = np.empty((n, 3)), np.empty(n)
+    for i in range(n):
+        eps = rng.standard_normal(k) * np.sqrt(uere**2 + near * mp_sigma**2)
+        assert _solve_fix(G, eps, w, k, A, x)
+        errs[i] = x[:3]
+        raim[i] = _weighted_ss(G, eps, w, k, x)
+    _inverse4(A, Hw)
+    _fix_covariances(G, w, mp_var, k, Hw, cov)
+    return errs, raim, cov, k
+
+
+def test_weighted_fix_covariance_describes_the_error():
+    """The weighted receiver's reported covariance (G^T W G)^-1 is the fix error's: the
+    position NEES over 20,000 independent epochs averages 3 (its sampling error ~0.03), and
+    the multipath share is the covariance of the near-wall satellites' part alone. The
+    uniform receiver, which leaves the multipath out, is overconfident by the ratio the
+    urban scenario measured (NEES ~ 9-10 there)."""
+    errs, raim, cov, k = _draws("model")
+    Ci = np.linalg.inv(cov[0])
+    nees = np.einsum("ni,ij,nj->n", errs, Ci, errs)
+    assert abs(nees.mean() - 3.0) < 0.1
+    assert np.all(np.linalg.eigvalsh(cov[0] - cov[2]) > 0)  # the white share is left over
+    # the share carried by multipath: the same gain applied to the multipath variances only
+    az, el, near = _canyon_sky()
+    G = _geometry(az, el)
+    W = np.diag(1.0 / (0.25 + near * 2.25))
+    K = np.linalg.solve(G.T @ W @ G, G.T @ W)[:3]
+    np.testing.assert_allclose(cov[2], K @ np.diag(near * 2.25) @ K.T, atol=1e-12)
+    errs_u, _, cov_u, _ = _draws("uniform")
+    nees_u = np.einsum("ni,ij,nj->n", errs_u, np.linalg.inv(cov_u[0]), errs_u)
+    assert nees_u.mean() > 3 * 3.0
+
+
+def test_weighted_raim_statistic_is_chi_square_without_a_fault():
+    """r^T W r with the receiver's own weights is chi-square with k - 4 dof: its mean is
+    k - 4 and at the project's false-alarm probability 1e-5 essentially no epoch alarms; the
+    multipath-blind statistic (residuals over UERE^2 alone) alarms on a share of epochs,
+    which is where the urban flight's 69 RAIM alarms without any threat came from."""
+    from scipy.stats import chi2
+
+    _, raim, _, k = _draws("model")
+    dof = k - 4
+    assert abs(raim.mean() - dof) < 0.1
+    thr = chi2.isf(1e-3, dof)
+    assert np.mean(raim > thr) < 3e-3  # 1e-3 expected, 20,000 draws
+    _, raim_u, _, _ = _draws("uniform")
+    assert raim_u.mean() > 2 * dof and np.mean(raim_u > chi2.isf(1e-5, dof)) > 0.01
+
+
+def test_correlated_inflation_matches_the_variance_of_a_correlated_mean():
+    """(1 + phi) / (1 - phi) is the limit of N Var(mean of N AR(1) samples) / s^2; a
+    scalar Kalman filter that estimates a constant from such samples with the inflated
+    variance claims the variance its estimate has (NEES 1 over 4000 runs), while fusing them
+    as white claims ~ (1 + phi) / (1 - phi) times too little."""
+    from quadnav.navigation.fused import correlated_inflation
+
+    T, tau = 0.1, 1.0
+    kappa = correlated_inflation(T, tau)
+    phi = math.exp(-T / tau)
+    assert kappa == pytest.approx((1 + phi) / (1 - phi))
+    N = 2000
+    lags = np.arange(-(N - 1), N)
+    exact = np.sum((N - np.abs(lags)) * phi ** np.abs(lags)) / N  # N Var(mean) / s^2
+    assert exact == pytest.approx(kappa, rel=0.02)
+    assert correlated_inflation(T, 0.0) == 1.0
+    rng = np.random.default_rng(8)
+    runs, n = 4000, 300
+    z = rng.standard_normal((runs, n))
+    e = np.empty((runs, n))
+    e[:, 0] = z[:, 0]
+    for j in range(1, n):
+        e[:, j] = phi * e[:, j - 1] + math.sqrt(1 - phi**2) * z[:, j]
+    for r_scale, lo, hi in ((kappa, 0.85, 1.2), (1.0, 0.6 * kappa, 1.4 * kappa)):
+        # information filter on a constant: the estimate is the mean, its variance R / n
+        est = e.mean(axis=1)
+        claimed = r_scale / n
+        nees = np.mean(est**2) / claimed
+        assert lo < nees < hi, (r_scale, nees)

@@ -42,6 +42,7 @@ def test_satellite_count_is_what_the_geometry_says(urban):
             inp.multipath[e],
             err,
             np.empty((4, 4)),
+            np.empty((3, 3, 3)),
         )
         assert res.satellites[i] == ep.n_visible
     x = res.state[rows, 0]

@@ -30,7 +30,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -215,15 +215,23 @@ def aggregate_runs(
     seeds: Sequence[int] = (),
     end_reasons: Sequence[str] = (),
     confidence: float = 0.95,
+    groups: Sequence[str] = NEES_GROUPS,
+    dof: int = NEES_DOF,
+    merge_outages: bool = False,
+    after_s: float | None = None,
 ) -> StrategyConsistency:
     """Reduce R aligned runs to MC averages, per-phase statistics and verdicts.
 
-    ``time`` (K,); ``nees`` (R, K, 3) (NaN where a run has none, e.g. after it ended);
-    ``nis`` and ``nis_dof`` (R, K) as logged (stale rows are dropped, see
-    :func:`new_updates`); ``mode`` (R, K) with :data:`ABSENT` after a run ended. Phases are
-    cut from the majority mode (:func:`majority_mode`): ``gps`` is mode GPS from
+    ``time`` (K,); ``nees`` (R, K, G) (NaN where a run has none, e.g. after it ended), one
+    column per name in ``groups``, each of ``dof`` degrees of freedom (default: position,
+    velocity and attitude, 3 each; :data:`AXIS_GROUPS` with ``dof=1`` for
+    :func:`axis_nees`); ``nis`` and ``nis_dof`` (R, K) as logged (stale rows are dropped,
+    see :func:`new_updates`); ``mode`` (R, K) with :data:`ABSENT` after a run ended. Phases
+    are cut from the majority mode (:func:`majority_mode`): ``gps`` is mode GPS from
     ``takeoff_end_s`` on, each ``outage N`` a contiguous stretch with mode != GPS (numbered
-    from 1), ``failsafe`` every sample in failsafe (inside outages too).
+    from 1; with ``merge_outages`` one phase ``outage`` of them all), with ``after_s`` an
+    ``after`` phase of the first ``after_s`` seconds of GPS mode after each outage (they stay
+    in ``gps`` too), ``failsafe`` every sample in failsafe (inside outages too).
     """
     time = np.asarray(time, dtype=float)
     nees = np.asarray(nees, dtype=float)
@@ -231,8 +239,8 @@ def aggregate_runs(
     nis_dof = np.asarray(nis_dof).astype(np.int64)
     mode = np.asarray(mode).astype(np.int64)
     r, k = mode.shape
-    if nees.shape != (r, k, 3) or nis.shape != (r, k) or nis_dof.shape != (r, k):
-        raise ValueError("nees (R, K, 3), nis (R, K), nis_dof (R, K) must match mode (R, K)")
+    if nees.shape != (r, k, len(groups)) or nis.shape != (r, k) or nis_dof.shape != (r, k):
+        raise ValueError("nees (R, K, G), nis (R, K), nis_dof (R, K) must match mode (R, K)")
     if time.shape != (k,):
         raise ValueError(f"time must have {k} samples, has {time.shape}")
     bounds = _Bounds(confidence)
@@ -255,11 +263,23 @@ def aggregate_runs(
 
     maj, agree = majority_mode(mode)
     phase_masks: list[tuple[str, str, np.ndarray]] = []
-    phase_masks.append(("gps", "gps", (maj == MODE_GPS) & (time >= takeoff_end_s)))
-    for i, (a, b) in enumerate(_windows((maj != MODE_GPS) & (maj != ABSENT)), 1):
+    gps = (maj == MODE_GPS) & (time >= takeoff_end_s)
+    phase_masks.append(("gps", "gps", gps))
+    outages = _windows((maj != MODE_GPS) & (maj != ABSENT))
+    for i, (a, b) in enumerate(outages, 1):
         m = np.zeros(k, dtype=bool)
         m[a:b] = True
         phase_masks.append((f"outage {i}", "outage", m))
+    if merge_outages and outages:
+        merged = np.zeros(k, dtype=bool)
+        for _, _, m in phase_masks[1:]:
+            merged |= m
+        phase_masks[1:] = [("outage", "outage", merged)]
+    if after_s is not None:
+        after = np.zeros(k, dtype=bool)
+        for _, b in outages:
+            after |= gps & (time >= time[min(b, k - 1)]) & (time < time[min(b, k - 1)] + after_s)
+        phase_masks.append(("after", "after", after))
     phase_masks.append(("failsafe", "failsafe", maj == MODE_FAILSAFE))
 
     dt = float(np.median(np.diff(time))) if k > 1 else 0.0
@@ -276,8 +296,8 @@ def aggregate_runs(
                 samples=int(idx.size),
                 mode_agreement=float(np.nanmean(agree[idx])) if idx.size else math.nan,
                 nees={
-                    g: _group_stats(nees_mean[:, j], nees_runs[:, j], sel, NEES_DOF, bounds)
-                    for j, g in enumerate(NEES_GROUPS)
+                    g: _group_stats(nees_mean[:, j], nees_runs[:, j], sel, dof, bounds)
+                    for j, g in enumerate(groups)
                 },
                 nis={
                     f"{d} dof": _group_stats(nis_mean[d], nis_runs[d], sel, d, bounds)
@@ -331,6 +351,53 @@ def _pad(a: np.ndarray, k: int, fill) -> np.ndarray:
     return out
 
 
+class StackedRuns(NamedTuple):
+    """Runs of one scenario on the longest run's time grid (K samples), padded after each
+    run's end: ``nees`` (R, K, 3) NaN, ``nis`` (R, K) NaN, ``nis_dof`` (R, K) 0, ``mode``
+    (R, K) :data:`ABSENT`."""
+
+    time: np.ndarray
+    nees: np.ndarray
+    nis: np.ndarray
+    nis_dof: np.ndarray
+    mode: np.ndarray
+
+
+def stack_runs(runs: Sequence) -> StackedRuns:
+    r"""The arrays :func:`aggregate_runs` takes, from :class:`~quadnav.SimulationResult`\ s of
+    one scenario (they must share a time grid up to their ends)."""
+    time = max(runs, key=lambda res: res.time.shape[0]).time
+    k = time.shape[0]
+    for res in runs:
+        n = res.time.shape[0]
+        if not np.allclose(res.time, time[:n], rtol=0.0, atol=1e-9):
+            raise RuntimeError("runs of one scenario logged on different time grids")
+    return StackedRuns(
+        time,
+        np.stack([_pad(res.nees, k, np.nan) for res in runs]),
+        np.stack([_pad(res.nis, k, np.nan) for res in runs]),
+        np.stack([_pad(res.nis_dof.astype(np.int64), k, 0) for res in runs]),
+        np.stack([_pad(res.mode.astype(np.int64), k, ABSENT) for res in runs]),
+    )
+
+
+#: Per-axis NEES groups of :func:`axis_nees`: position, then velocity, east / north / up.
+AXIS_GROUPS = (("pos e", "pos n", "pos u"), ("vel e", "vel n", "vel u"))
+
+
+def axis_nees(res, k: int | None = None) -> np.ndarray:
+    """(K, 6) per-axis NEES ``e_i^2 / P_ii`` of position (x east, y north, z up) and velocity,
+    1 degree of freedom each, from a result's estimate, truth and logged covariance diagonal
+    (:mod:`quadnav.frames` order), NaN-padded to ``k`` rows. Attitude is left to the 3-dof
+    group NEES: the fused filters' attitude error is a rotation vector, whose diagonal is not
+    roll / pitch / yaw."""
+    idx = [0, 1, 2, 6, 7, 8]
+    e = res.estimate[:, idx] - res.state[:, idx]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = e * e / res.covariance_diag[:, idx]
+    return _pad(out, k if k is not None else out.shape[0], np.nan)
+
+
 def consistency_study(
     scenario: Scenario,
     n_seeds: int = 20,
@@ -369,20 +436,14 @@ def consistency_study(
             runs.append(simulate(sc, seed=seed))
             if progress:
                 progress(strategy, seed)
-        longest = max(runs, key=lambda res: res.time.shape[0])
-        time = longest.time
-        k = time.shape[0]
-        for res in runs:
-            n = res.time.shape[0]
-            if not np.allclose(res.time, time[:n], rtol=0.0, atol=1e-9):
-                raise RuntimeError("runs of one scenario logged on different time grids")
+        st = stack_runs(runs)
         study.strategies.append(
             aggregate_runs(
-                time,
-                np.stack([_pad(res.nees, k, np.nan) for res in runs]),
-                np.stack([_pad(res.nis, k, np.nan) for res in runs]),
-                np.stack([_pad(res.nis_dof.astype(np.int64), k, 0) for res in runs]),
-                np.stack([_pad(res.mode.astype(np.int64), k, ABSENT) for res in runs]),
+                st.time,
+                st.nees,
+                st.nis,
+                st.nis_dof,
+                st.mode,
                 study.takeoff_end_s,
                 strategy=strategy,
                 seeds=seeds,

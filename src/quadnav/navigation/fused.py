@@ -201,6 +201,24 @@ def kind_code(kind: str) -> int:
     return FILTER_KINDS.index(kind)
 
 
+def correlated_inflation(interval_s: float, correlation_s: float) -> float:
+    """Factor on the variance of a first-order Gauss-Markov error sampled every
+    ``interval_s`` [s] with correlation time ``correlation_s`` [s] that makes a filter fusing
+    each sample as independent gain what the correlated samples hold, no more.
+
+    With ``phi = exp(-T / tau)`` the samples are an AR(1) sequence of variance ``s^2``; the
+    mean of ``N`` of them has variance ``(s^2 / N) (1 + phi) / (1 - phi)`` for ``N >> 1 / (1 -
+    phi)`` (the sum of the autocorrelations ``phi^|k|``; e.g. Bar-Shalom, Li and Kirubarajan,
+    *Estimation with Applications to Tracking and Navigation*, 2001, sec. 8.2, and the
+    effective sample size of a correlated sequence), so fusing each sample with its variance
+    times ``(1 + phi) / (1 - phi)`` leaves the steady-state information right. Returns 1 for
+    ``tau = 0`` (white)."""
+    if correlation_s <= 0.0:
+        return 1.0
+    phi = math.exp(-interval_s / correlation_s)
+    return (1.0 + phi) / (1.0 - phi)
+
+
 def _resolve_kind(kind: str | int) -> tuple[str, int]:
     """``(name, code)`` of a kind given by name (:data:`FILTER_KINDS`) or by its int code."""
     if isinstance(kind, (int, np.integer)) and not isinstance(kind, (bool, np.bool_)):
@@ -444,6 +462,13 @@ class FusionParams:
     consistency_false_alarm : float
         False-alarm probability of each test on each fix for a consistent filter (the
         chi-square quantile ``1 - P_fa`` of the test's degrees of freedom is its threshold).
+    gnss_error_correlation_s : float or None
+        Correlation time [s] of the share of a fix's error that the receiver says is
+        multipath (:func:`quadnav.sensors.gnss.gnss_epoch`'s ``out_cov[2]``), a first-order
+        Gauss-Markov process; that share of each fix's covariance is inflated by
+        :func:`correlated_inflation` so that fusing every fix as if independent gains no
+        more information than the correlated fixes hold. ``None`` (default): the receiver
+        model's ``gnss.multipath_correlation_time_s``; 0: fuse it as white noise.
     initial_error : {"drawn", "none"}
         Where the filter starts. ``"drawn"`` (the default): at the true position, velocity and
         attitude plus an error drawn from the initial covariance (the run's ``alignment``
@@ -478,12 +503,15 @@ class FusionParams:
     gnss_consistency: str = "report"
     consistency_window: int = 10
     consistency_false_alarm: float = 1e-5
+    gnss_error_correlation_s: float | None = None
 
     def __post_init__(self) -> None:
         check_choice("initial_error", self.initial_error, INITIAL_ERRORS)
         check_choice("gnss_consistency", self.gnss_consistency, CONSISTENCY_ACTIONS)
         check_int_range("consistency_window", self.consistency_window, 1, MAX_WINDOW)
         check_range("consistency_false_alarm", self.consistency_false_alarm, 1e-12, 0.5)
+        if self.gnss_error_correlation_s is not None:
+            check_range("gnss_error_correlation_s", self.gnss_error_correlation_s, 0.0, 3600.0)
         check_range("rate_hz", self.rate_hz, 1.0, 100000.0)
         for name in (
             "accel_noise_density",

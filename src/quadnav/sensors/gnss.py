@@ -422,10 +422,18 @@ def line_of_sight_near_obstacle(
 # Epoch
 
 
+#: Satellite weightings of the receiver (:attr:`GNSSParams.weighting`), in code order.
+WEIGHTINGS = ("uniform", "model")
+
+
 class GNSSConsts(NamedTuple):
     elevation_mask_rad: float
     min_satellites: int
     near_wall_distance_m: float
+    uere_m: float
+    range_rate_noise_mps: float
+    multipath_sigma_m: float
+    weighting: int  # index into WEIGHTINGS
 
 
 class GNSSEpoch(NamedTuple):
@@ -443,7 +451,7 @@ class GNSSEpoch(NamedTuple):
     cn0_mean_dbhz: float  # mean C/N0 of the tracked satellites (NaN without a C/N0 model)
     range_var_scale: float  # mean (range error / nominal)^2 of the tracked satellites
     rate_var_scale: float  # the same for the range rates
-    residual_ss_m2: float  # sum of squared least-squares pseudorange residuals (NaN below 5)
+    raim_statistic: float  # weighted residual sum r^T W r, chi-square(n_visible - 4); NaN below 5
 
 
 # --------------------------------------------------------------------------------------------
@@ -570,8 +578,10 @@ def gnss_epoch(
     multipath_m: np.ndarray,
     out_error: np.ndarray,
     out_cofactor: np.ndarray,
+    out_cov: np.ndarray,
 ) -> GNSSEpoch:
-    """One GNSS epoch at the true receiver position: visibility, DOP and the fix error.
+    """One GNSS epoch at the true receiver position: visibility, DOP, the fix error and the
+    covariance the receiver reports for it.
 
     Parameters
     ----------
@@ -589,11 +599,16 @@ def gnss_epoch(
         Fix error: position east, north, up [m], velocity east, north, up [m/s], i.e. add it to
         the true position/velocity to get the receiver's output. NaN without a fix.
     out_cofactor : (4, 4) array, written
-        The cofactor matrix ``H = (G^T G)^-1`` of the fix (east, north, up, clock; unitless).
-        With independent pseudorange errors of standard deviation ``UERE`` the position error
-        covariance is ``UERE^2 H[:3, :3]`` -- the full 3x3 block, whose horizontal part is an
-        ellipse (long across a street canyon), not ``HDOP^2`` split evenly over x and y. The
-        same block times the range-rate variance is the velocity error covariance. NaN
+        The geometry's cofactor matrix ``(G^T G)^-1`` (east, north, up, clock; unitless), whose
+        diagonal gives the DOPs. NaN without a fix.
+    out_cov : (3, 3, 3) array, written
+        ``[0]``: the position fix's error covariance [m^2], ``(G^T W G)^-1`` with each
+        satellite weighted by the inverse of its own error variance (``gc.weighting``
+        ``"model"``: ``uere^2`` plus ``multipath_sigma^2`` for a near-wall satellite), which is
+        the weighted least-squares fix's exact covariance -- the full 3x3 block, whose
+        horizontal part is an ellipse (long across a street canyon), not ``HDOP^2`` split
+        evenly over x and y; ``[1]``: the velocity's [m^2/s^2]; ``[2]``: the share of
+        ``[0]`` the multipath carries (time-correlated, :func:`_fix_covariances`). NaN
         without a fix.
 
     Returns
@@ -604,48 +619,148 @@ def gnss_epoch(
     cc = CN0Consts(-1.0, 0.0, 0.0, 0.0, 0.5)
     return gnss_epoch_cn0(
         receiver_pos, az, el, obstacles, gc, range_error_m, range_rate_error_mps, multipath_m,
-        out_error, out_cofactor, cc,
+        out_error, out_cofactor, out_cov, cc,
     )  # fmt: skip
 
 
 @jit
-def _residual_ss(G: np.ndarray, er: np.ndarray, k: int, xr: np.ndarray) -> float:
-    """Sum of squared least-squares residuals ``|eps - G dx|^2`` of the ``k`` pseudoranges:
-    the RAIM test statistic (Parkinson and Axelrad, "Autonomous GPS integrity monitoring using
-    the pseudorange residual", Navigation 35(2), 1988): ``SSE / sigma^2`` is chi-square with
-    ``k - 4`` degrees of freedom for unbiased independent errors. NaN below five."""
+def _solve_fix(G, y, w, k, A, x) -> bool:
+    """Weighted least squares ``x = (G^T W G)^-1 G^T W y`` over the ``k`` rows of ``G`` with
+    weights ``w`` (``W = diag(w)``): ``A`` is left holding the Cholesky factor of
+    ``G^T W G``. False for a geometry that cannot separate the four unknowns."""
+    A[:, :] = 0.0
+    rhs = np.zeros(4)
+    for r in range(k):
+        for a in range(4):
+            rhs[a] += w[r] * G[r, a] * y[r]
+            for b in range(a + 1):
+                A[a, b] += w[r] * G[r, a] * G[r, b]
+    if not _cholesky4(A):
+        return False
+    _chol_solve4(A, rhs, x)
+    return True
+
+
+@jit
+def _inverse4(L, out) -> None:
+    """``out = (L L^T)^-1`` from the 4x4 lower Cholesky factor ``L``, column by column."""
+    e = np.zeros(4)
+    col = np.empty(4)
+    for j in range(4):
+        e[:] = 0.0
+        e[j] = 1.0
+        _chol_solve4(L, e, col)
+        for i in range(4):
+            out[i, j] = col[i]
+
+
+@jit
+def _weighted_ss(G, y, w, k, x) -> float:
+    """The RAIM statistic: the weighted sum of squared least-squares residuals
+    ``r^T W r``, ``r = y - G x`` -- chi-square with ``k - 4`` degrees of freedom when the
+    pseudorange errors are independent with variances ``1 / w`` (Parkinson and Axelrad,
+    "Autonomous GPS integrity monitoring using the pseudorange residual", Navigation 35(2),
+    1988; weighted form: Walter and Enge, "Weighted RAIM for precision approach", ION GPS
+    1995). NaN below five satellites."""
     if k < 5:
         return np.nan
     ss = 0.0
     for r in range(k):
-        res = er[r] - (G[r, 0] * xr[0] + G[r, 1] * xr[1] + G[r, 2] * xr[2] + G[r, 3] * xr[3])
-        ss += res * res
+        res = y[r] - (G[r, 0] * x[0] + G[r, 1] * x[1] + G[r, 2] * x[2] + G[r, 3] * x[3])
+        ss += w[r] * res * res
     return ss
+
+
+@jit
+def _fix_covariances(G, w, mp_var, k, Hw, out_cov) -> None:
+    """The fix's position covariance ``(G^T W G)^-1`` into ``out_cov[0]`` and the part of it
+    the multipath carries, ``Hw G^T W S_mp W G Hw`` (``S_mp = diag(mp_var)``), into
+    ``out_cov[2]``: the time-correlated share, which the filters treat apart
+    (:mod:`quadnav.navigation.sources.gnss`)."""
+    for a in range(3):
+        for b in range(3):
+            out_cov[0, a, b] = Hw[a, b]
+            out_cov[2, a, b] = 0.0
+    for r in range(k):
+        if mp_var[r] == 0.0:
+            continue
+        # u = Hw G_r^T w_r: this satellite's row of the weighted solution's gain
+        u = np.empty(3)
+        for a in range(3):
+            u[a] = w[r] * (Hw[a, 0] * G[r, 0] + Hw[a, 1] * G[r, 1] + Hw[a, 2] * G[r, 2]
+                           + Hw[a, 3] * G[r, 3])  # fmt: skip
+        for a in range(3):
+            for b in range(3):
+                out_cov[2, a, b] += mp_var[r] * u[a] * u[b]
+
+
+@jit
+def _weighted_solution(
+    G, er, ev, w_r, w_v, mp_var, k, weighted, s_r, s_v, cofactor, out_cov, xr, xv
+) -> float:  # fmt: skip
+    """The fix the receiver reports, into ``xr``/``xv`` (position and velocity error with
+    the clock), and its covariances into ``out_cov`` (:func:`gnss_epoch`); returns the RAIM
+    statistic. ``weighted``: weighted least squares with the weights ``w_r``/``w_v``;
+    otherwise the ordinary least-squares ``xr`` already solved stays, with the covariances
+    ``s_r``/``s_v`` times the cofactor ``(G^T G)^-1`` (a multipath-blind receiver)."""
+    A = np.empty((4, 4))
+    Hw = np.empty((4, 4))
+    if weighted:
+        _solve_fix(G, er, w_r, k, A, xr)  # G^T W G is SPD when G^T G is
+        _inverse4(A, Hw)
+        _fix_covariances(G, w_r, mp_var, k, Hw, out_cov)
+        raim = _weighted_ss(G, er, w_r, k, xr)
+        _solve_fix(G, ev, w_v, k, A, xv)
+        _inverse4(A, Hw)
+        for a in range(3):
+            for b in range(3):
+                out_cov[1, a, b] = Hw[a, b]
+        return raim
+    raim = _weighted_ss(G, er, np.full(k, 1.0 / s_r), k, xr) if s_r > 0.0 else np.nan
+    _solve_fix(G, ev, np.ones(k), k, A, xv)
+    for a in range(3):
+        for b in range(3):
+            out_cov[0, a, b] = s_r * cofactor[a, b]
+            out_cov[1, a, b] = s_v * cofactor[a, b]
+            out_cov[2, a, b] = 0.0
+    return raim
 
 
 @jit
 def gnss_epoch_cn0(
     receiver_pos: np.ndarray, az: np.ndarray, el: np.ndarray, obstacles: np.ndarray,
     gc: GNSSConsts, range_error_m: np.ndarray, range_rate_error_mps: np.ndarray,
-    multipath_m: np.ndarray, out_error: np.ndarray, out_cofactor: np.ndarray, cc: CN0Consts,
+    multipath_m: np.ndarray, out_error: np.ndarray, out_cofactor: np.ndarray,
+    out_cov: np.ndarray, cc: CN0Consts,
 ) -> GNSSEpoch:  # fmt: skip
     """:func:`gnss_epoch` with a C/N0 model (``cc.loss_db >= 0``): each clear satellite has
     its nominal C/N0 (:func:`cn0_nominal_dbhz`) less ``cc.loss_db``; below
     ``cc.threshold_dbhz`` it is not tracked, otherwise its pseudorange error is scaled by
     ``sqrt(range_var_scale)`` (the DLL's thermal jitter grown, :func:`range_var_scale`;
     multipath is not scaled) and its range-rate error by ``sqrt(c/n0_nom / c/n0_eff)`` (a
-    thermal-noise limited frequency loop). The epoch reports the tracked satellites' mean C/N0
-    and mean variance scales, which the receiver applies to its reported covariance."""
+    thermal-noise limited frequency loop).
+
+    The receiver weights each satellite by its own error variance (``gc.weighting`` 1,
+    ``"model"``): ``uere^2 scale + multipath_sigma^2`` for a near-wall one, ``uere^2 scale``
+    otherwise, and ``range_rate_noise^2 scale_v`` for its range rate; with ``"uniform"`` (0)
+    every satellite counts alike and the covariance is ``uere^2 <scale> (G^T G)^-1`` with the
+    tracked satellites' mean scale (a receiver blind to multipath)."""
     n = az.shape[0]
     G = np.empty((n, 4))
     er = np.empty(n)
     ev = np.empty(n)
+    w_r = np.empty(n)  # weights [1/m^2]: the inverse of each range's modelled variance
+    w_v = np.empty(n)
+    mp_var = np.zeros(n)  # the multipath variance each weight counts [m^2]
     k = 0
     n_near = 0
     model = cc.loss_db >= 0.0
+    weighted = gc.weighting == 1
     cn0_sum = 0.0
     vr_sum = 0.0
     vv_sum = 0.0
+    u2 = gc.uere_m * gc.uere_m
+    v2 = gc.range_rate_noise_mps * gc.range_rate_noise_mps
     for i in range(n):
         if el[i] < gc.elevation_mask_rad:
             continue
@@ -673,48 +788,37 @@ def gnss_epoch_cn0(
         if model:
             er[k] *= math.sqrt(scale_r)
             ev[k] *= math.sqrt(scale_v)
+        var = u2 * scale_r
+        mp_var[k] = 0.0
         if line_of_sight_near_obstacle(
             receiver_pos, az[i], el[i], obstacles, gc.near_wall_distance_m
         ):
             er[k] += multipath_m[i]
             n_near += 1
+            mp_var[k] = gc.multipath_sigma_m * gc.multipath_sigma_m
+            var += mp_var[k]
+        w_r[k] = 1.0 / var
+        w_v[k] = 1.0 / (v2 * scale_v)
         k += 1
     nan = np.nan
     cn0_mean = cn0_sum / k if model and k > 0 else nan
     vr = vr_sum / k if model and k > 0 else 1.0
     vv = vv_sum / k if model and k > 0 else 1.0
-    if k < gc.min_satellites or k < 4:
+    A = np.empty((4, 4))
+    xr = np.empty(4)
+    if k < gc.min_satellites or k < 4 or not _solve_fix(G, er, np.ones(k), k, A, xr):
         out_error[:] = nan
         out_cofactor[:, :] = nan
+        out_cov[:, :, :] = nan
         return GNSSEpoch(k, n_near, nan, nan, nan, nan, nan, False, cn0_mean, vr, vv, nan)
-    A = np.zeros((4, 4))
-    br = np.zeros(4)
-    bv = np.zeros(4)
-    for r in range(k):
-        for a in range(4):
-            br[a] += G[r, a] * er[r]
-            bv[a] += G[r, a] * ev[r]
-            for b in range(a + 1):
-                A[a, b] += G[r, a] * G[r, b]
-    if not _cholesky4(A):
-        out_error[:] = nan
-        out_cofactor[:, :] = nan
-        return GNSSEpoch(k, n_near, nan, nan, nan, nan, nan, False, cn0_mean, vr, vv, nan)
-    # H = A^{-1}, column by column (symmetric; its diagonal gives the DOPs)
-    e = np.zeros(4)
-    col = np.empty(4)
+    _inverse4(A, out_cofactor)  # the geometry's own (G^T G)^-1: the DOPs
     h = np.empty(4)
     for j in range(4):
-        e[:] = 0.0
-        e[j] = 1.0
-        _chol_solve4(A, e, col)
-        h[j] = col[j]
-        for i in range(4):
-            out_cofactor[i, j] = col[i]
-    xr = np.empty(4)
+        h[j] = out_cofactor[j, j]
     xv = np.empty(4)
-    _chol_solve4(A, br, xr)
-    _chol_solve4(A, bv, xv)
+    raim = _weighted_solution(
+        G, er, ev, w_r, w_v, mp_var, k, weighted, u2 * vr, v2 * vv, out_cofactor, out_cov, xr, xv
+    )
     for j in range(3):
         out_error[j] = xr[j]
         out_error[3 + j] = xv[j]
@@ -730,7 +834,7 @@ def gnss_epoch_cn0(
         cn0_mean,
         vr,
         vv,
-        _residual_ss(G, er, k, xr),
+        raim,
     )
 
 
@@ -774,6 +878,16 @@ class GNSSParams:
     near_wall_distance_m : float
         A clear ray passing within this distance of an obstacle counts as near-wall [m]; 0
         disables multipath.
+    weighting : str
+        How the receiver weights its satellites (:data:`WEIGHTINGS`). ``"model"`` (default):
+        each by the inverse of its own error variance, ``uere^2`` (times the C/N0 scale under
+        jamming) plus ``multipath_sigma^2`` for a near-wall one, and it reports the weighted
+        fix's exact covariance ``(G^T W G)^-1`` and a RAIM statistic ``r^T W r`` with the same
+        weights -- a receiver that reports what it does (its multipath model is the
+        simulator's; real receivers infer it from C/N0 and elevation). ``"uniform"``: every
+        satellite alike, covariance ``uere^2 (G^T G)^-1``: a receiver blind to multipath,
+        whose reported covariance leaves the multipath out (quadnav's receiver until the
+        weighted one).
     """
 
     constellations: tuple[str, ...] = ("gps", "galileo", "glonass")
@@ -789,6 +903,7 @@ class GNSSParams:
     multipath_sigma_m: float = 2.0
     multipath_correlation_time_s: float = 5.0
     near_wall_distance_m: float = 3.0
+    weighting: str = "model"
 
     def __post_init__(self) -> None:
         if not isinstance(self.constellations, tuple) or not self.constellations:
@@ -811,6 +926,7 @@ class GNSSParams:
         check_range("multipath_sigma_m", self.multipath_sigma_m, 0.0, 1000.0)
         check_positive("multipath_correlation_time_s", self.multipath_correlation_time_s)
         check_range("near_wall_distance_m", self.near_wall_distance_m, 0.0, 100.0)
+        check_choice("weighting", self.weighting, WEIGHTINGS)
 
     def constellation_objects(self) -> tuple[Constellation, ...]:
         return tuple(CONSTELLATIONS[c]() for c in self.constellations)
@@ -820,6 +936,10 @@ class GNSSParams:
             math.radians(self.elevation_mask_deg),
             int(self.min_satellites),
             float(self.near_wall_distance_m),
+            float(self.uere_m),
+            float(self.range_rate_noise_mps),
+            float(self.multipath_sigma_m),
+            WEIGHTINGS.index(self.weighting),
         )
 
 

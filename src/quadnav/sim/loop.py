@@ -43,6 +43,7 @@ from ..navigation.fused import (
     N_FUSED,
     FusionConsts,
     FusionWorkspace,
+    correlated_inflation,
     initial_fused_state,
     make_fusion_workspace,
 )
@@ -394,6 +395,18 @@ def _with_aid_covariance(P: np.ndarray, std0: np.ndarray) -> np.ndarray:
     return out
 
 
+def gnss_correlation_extra(s: Scenario) -> float:
+    """``(1 + phi) / (1 - phi) - 1`` for the multipath share of the geometry receiver's fix
+    covariance (:func:`quadnav.navigation.fused.correlated_inflation`, ``T`` the fix interval,
+    ``tau`` the fusion's ``gnss_error_correlation_s`` or, by default, the receiver model's
+    multipath correlation time); 0 for the paper's receiver, which has no multipath."""
+    if s.gps.model != "geometry":
+        return 0.0
+    tau = s.fusion.gnss_error_correlation_s
+    tau = s.gnss.multipath_correlation_time_s if tau is None else tau
+    return correlated_inflation(1.0 / s.gps.rate_hz, tau) - 1.0
+
+
 def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> RunConsts:
     """The run's scalar constants for compiled code (rates as tick divisors, switches, limits)."""
     geometry = s.gps.model == "geometry"
@@ -427,8 +440,7 @@ def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> 
         s.gps.horizontal_noise_m**2,
         s.gps.vertical_noise_m**2,
         s.gps.velocity_noise_mps**2,
-        s.gnss.uere_m,
-        s.gnss.range_rate_noise_mps,
+        gnss_correlation_extra(s),
         ACCEL_SOURCES.index(accelerometer_mode_source(s)),
         s.estimator.fuse_sources,
         bool(lean),

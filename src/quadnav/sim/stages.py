@@ -174,8 +174,9 @@ class RunConsts(NamedTuple):
     gps_h_var: float
     gps_v_var: float
     gps_vel_var: float
-    uere_m: float
-    range_rate_noise_mps: float
+    # (1 + phi) / (1 - phi) - 1 on the multipath share of each fix's covariance for the fused
+    # filters (quadnav.navigation.fused.correlated_inflation); 0 fuses it as white
+    gnss_corr_extra: float
     accel_source: int  # ACCEL_FROM_IMU, ACCEL_FROM_STRAPDOWN or ACCEL_FROM_ORACLE
     paper_sources: bool  # the paper UKF fuses the measurement sources (estimator.fuse_sources)
     lean_log: bool  # log only the columns the metrics read (buffers from make_buffers(lean=True))
@@ -325,6 +326,9 @@ SENSOR_STATE = np.dtype(
         ("hdop", _F),  # NaN without geometry or fix
         ("err6", _F, 6),  # fix error work array
         ("cofactor", _F, (4, 4)),  # (G^T G)^-1 of the latest epoch
+        # the receiver's position, velocity covariance and multipath share of the latest
+        # epoch (quadnav.sensors.gnss.gnss_epoch's out_cov) [m^2, m^2/s^2, m^2]
+        ("gnss_cov", _F, (3, 3, 3)),
         ("gyro_att", _F, 3),  # latest attitude sample [rad]
         ("gyro_rate", _F, 3),  # [rad/s]
         ("gyro_fresh", _B),
@@ -439,6 +443,7 @@ def make_states(rc: RunConsts, inp: RunInputs, buf: LogBuffers) -> RunStates:
     s["gps_fix"] = True
     s["hdop"] = np.nan
     s["cofactor"] = np.nan
+    s["gnss_cov"] = np.nan
     s["gyro_att"] = x0[3:6]
     s["gyro_rate"] = x0[9:12]
     s["fix_type"] = 3
@@ -629,9 +634,11 @@ def gnss_fix_geometry(
     k: int, t: float, rc: RunConsts, gc: GNSSConsts, inp: RunInputs, veh, sen
 ) -> None:  # fmt: skip
     """GPS epoch, geometry model: satellites above the mask and not blocked, the fix error
-    from their pseudorange errors, and its full covariance ``UERE^2 (G^T G)^-1``. With
-    ``faults.gnss_jamming`` configured, satellites below the tracking threshold are lost and
-    the covariance grows with the tracked ones' mean variance scale."""
+    from their pseudorange errors, and the covariance the receiver reports for it (its
+    weighting, :attr:`quadnav.sensors.gnss.GNSSParams.weighting`: by default each satellite's
+    own variance, multipath included, ``(G^T W G)^-1``). With ``faults.gnss_jamming``
+    configured, satellites below the tracking threshold are lost and the weak ones' variances
+    grow with their C/N0 loss."""
     e = k // rc.gps_div
     x = veh.x
     fl = inp.faults
@@ -639,29 +646,26 @@ def gnss_fix_geometry(
         ep = gnss_epoch_cn0(
             x[0:3], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
             inp.range_err[e], inp.rate_err[e], inp.multipath[e], sen.err6, sen.cofactor,
-            cn0_consts(t, fl, x),
+            sen.gnss_cov, cn0_consts(t, fl, x),
         )  # fmt: skip
     else:
         ep = gnss_epoch(
             x[0:3], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
             inp.range_err[e], inp.rate_err[e], inp.multipath[e], sen.err6, sen.cofactor,
+            sen.gnss_cov,
         )  # fmt: skip
     sen.sats = ep.n_visible
     sen.gps_fix = ep.fix
     sen.hdop = ep.hdop
     sen.cn0 = ep.cn0_mean_dbhz
-    # RAIM: normalised by the variance the receiver believes its ranges have.
-    u2 = rc.uere_m * rc.uere_m * ep.range_var_scale
-    sen.raim_ss = ep.residual_ss_m2 / u2 if u2 > 0.0 else np.nan
+    # RAIM: the residuals weighted by the variances the receiver believes its ranges have
+    sen.raim_ss = ep.raim_statistic
     sen.raim_dof = ep.n_visible - 4
     if ep.fix:
-        # The full error covariance of the fix (and the range-rate variance for velocity),
-        # its horizontal ellipse included.
-        r2 = rc.range_rate_noise_mps * rc.range_rate_noise_mps * ep.rate_var_scale
         for a in range(3):
             for b in range(3):
-                sen.gps_cov[a, b] = u2 * sen.cofactor[a, b]
-                sen.gps_vel_cov[a, b] = r2 * sen.cofactor[a, b]
+                sen.gps_cov[a, b] = sen.gnss_cov[0, a, b]
+                sen.gps_vel_cov[a, b] = sen.gnss_cov[1, a, b]
     gnss_output(e, rc, inp, veh, sen)
 
 
@@ -1059,8 +1063,17 @@ def gnss_checks_fused(
     if rc.gnss_geometry and fc.cons_action != CONS_OFF:
         if raim_test(mon, sen.raim_ss, sen.raim_dof, fc) and not was_raim:
             record(ev, EV_RAIM_ALARM, t, mon[MON_RAIM_RATIO])
+    # the multipath share is time-correlated: fused at 10 Hz as white it would count each
+    # fix as new information (quadnav.navigation.fused.correlated_inflation)
+    extra = rc.gnss_corr_extra if rc.gnss_geometry else 0.0
+    R = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            R[a, b] = sen.gps_cov[a, b]
+            if extra > 0.0:
+                R[a, b] += extra * sen.gnss_cov[2, a, b]
     st = fused_update(  # sliced, as in estimate_fused
-        kind, nav.xf[:], nav.Pf[:], mon, sen.gps_pos, sen.gps_cov, True, sen.gps_vel,
+        kind, nav.xf[:], nav.Pf[:], mon, sen.gps_pos, R, True, sen.gps_vel,
         sen.gps_vel_cov, True, fc, fws,
     )  # fmt: skip
     alarm = mon[MON_CONS_ALARM] != 0.0
