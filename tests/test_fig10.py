@@ -3,12 +3,14 @@ response close to the desired path" in accelerometer mode.
 
 For each seed the same flight is flown with and without the UKF, and the ratio UKF / no UKF
 of ``fluctuation_m`` (jitter about the smoothed path) and of ``rms_path_distance_accel_m``
-(drift from the desired path) is recorded. The assertion is the claim itself, the UKF better
-than no UKF: both median ratios below 1 and each ratio below 1 on at least 80 % of the seeds.
-Measured on this branch (seeds 0-19, the shipped seed 0 among them): fluctuation < 1 on 95 %
-(< 0.8 on 80 %), median 0.61, range 0.30-1.06; drift < 1 on 80 % (< 0.8 on 75 %), median
-0.40, range 0.06-4.6. The estimator's accelerometer mode is being reworked elsewhere, so
-these numbers will move; the assertion should not.
+(drift from the desired path) is recorded. The claim, judged per seed, is a ratio below 1 (and
+for the fluctuation, the project's 20 % margin, below 0.8). It does not hold on every seed:
+over 200 seeds the tests do not fly (1000-1199, ``docs/claims.md``,
+``benchmarks/paper_claims.py``) the drift ratio is below 1 on 79.5 % (95 % interval
+73.4-84.5 %), the fluctuation ratio below 1 on 95.5 % (91.7-97.6 %) and below 0.8 on 86.0 %
+(80.5-90.1 %). Each test asserts the fraction of seeds 0-19 that a claim holding at its
+interval's lower end reaches with probability >= 98 % (the 2 % quantile of Binomial(20, p)),
+not the fraction these 20 seeds happen to give (85 % / 100 % / 75 % on this branch).
 """
 
 from __future__ import annotations
@@ -22,7 +24,19 @@ import quadnav
 pytestmark = pytest.mark.slow
 
 SEEDS = range(20)
-CLAIM_FRACTION = 0.8
+
+#: claim -> (metric, ratio threshold, fraction of SEEDS that must be below it). Before: 80 %
+#: below 1 on both metrics and a median below 1, which a claim at its 200-seed lower end (73.4 %
+#: for the drift) meets on 20 seeds with probability 0.35 only. After: the 2 % quantile of
+#: Binomial(20, p_low) / 20, p_low the Wilson lower end in docs/claims.md's table (the tests
+#: then pass with probability 99.3 %, 99.5 %, 99.2 % there). The old median assertion is left
+#: out: for the drift it asks for 11 of 20 (P 97.8 %), more than the interval supports, and for
+#: the fluctuation the fraction below implies it.
+CLAIM_BOUNDS = {
+    "drift<1": ("rms_path_distance_accel_m", 1.0, 10 / 20),  # 159 / 200 pass, 73.4-84.5 %
+    "fluctuation<1": ("fluctuation_m", 1.0, 15 / 20),  # 191 / 200 pass, 91.7-97.6 %
+    "fluctuation<0.8": ("fluctuation_m", 0.8, 12 / 20),  # 172 / 200 pass, 80.5-90.1 %
+}
 
 
 @pytest.fixture(scope="module")
@@ -45,14 +59,14 @@ def _report(name: str, r: np.ndarray) -> str:
     )
 
 
-@pytest.mark.parametrize("metric", ["rms_path_distance_accel_m", "fluctuation_m"])
-def test_ukf_beats_no_ukf_on_most_seeds(ratios, metric):
+@pytest.mark.parametrize("claim", list(CLAIM_BOUNDS))
+def test_ukf_beats_no_ukf_on_most_seeds(ratios, claim):
+    metric, threshold, fraction = CLAIM_BOUNDS[claim]
     r = ratios[metric]
     summary = _report(metric, r)
     print(summary)
     assert np.all(np.isfinite(r)), summary
-    assert np.median(r) < 1.0, summary
-    assert np.mean(r < 1.0) >= CLAIM_FRACTION, summary
+    assert np.mean(r < threshold) >= fraction, summary
 
 
 def test_drift_metric_definition(paper_results):

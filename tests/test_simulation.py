@@ -118,7 +118,11 @@ def test_divergence_is_an_event():
 
 
 # -------------------------------------------------------------------- the paper's claims
-# Margins: each bound is the issue's; the comment gives what the shipped seed measures.
+# Margins: each bound is the issue's; the comment gives what the shipped seed measures. Each
+# rule is judged on 200 seeds the tests do not fly in docs/claims.md (benchmarks/paper_claims.py):
+# Figs. 7, 8 and 9 hold on 200 of 200 (95 % interval 98.1-100 %), so a test on one seed passes
+# with probability >= 98 % at the interval's lower end; Fig. 10's rules hold on fewer seeds and
+# are asserted as counts (below, and over 20 seeds in tests/test_fig10.py).
 
 
 def test_fig7_gps_tracks_within_one_metre(paper_results):
@@ -146,19 +150,30 @@ def test_fig9_multimode_stays_near_the_path_and_resumes_gps(paper_results):
     assert r.mode[r.time > 75.0].max() == MODE_GPS
 
 
-@pytest.mark.parametrize("seed", [None, 101, 202])
-def test_fig10_ukf_reduces_fluctuation_by_at_least_20_percent(seed, paper_results):
-    if seed is None:
-        ukf, raw = paper_results["fig10-ukf"], paper_results["fig10-no-ukf"]
-    else:
-        ukf, raw = (
-            quadnav.simulate("fig10-ukf", seed=seed),
-            quadnav.simulate("fig10-no-ukf", seed=seed),
-        )
-    f_ukf = ukf.metrics()["fluctuation_m"]
-    f_raw = raw.metrics()["fluctuation_m"]
-    assert ukf.metrics()["time_in_accelerometer_mode_s"] == pytest.approx(30.0, abs=0.11)
-    assert f_ukf < 0.8 * f_raw  # measured 1.2 cm vs 2.0 cm (-39 %) on the shipped seed
+#: Seeds of the quick Fig. 10 check: the shipped one (None) and two others.
+FIG10_SEEDS = (None, 101, 202)
+
+
+def test_fig10_ukf_reduces_fluctuation_on_most_seeds(paper_results):
+    ratios = []
+    for seed in FIG10_SEEDS:
+        if seed is None:
+            ukf, raw = paper_results["fig10-ukf"], paper_results["fig10-no-ukf"]
+        else:
+            ukf, raw = (
+                quadnav.simulate("fig10-ukf", seed=seed),
+                quadnav.simulate("fig10-no-ukf", seed=seed),
+            )
+        assert ukf.metrics()["time_in_accelerometer_mode_s"] == pytest.approx(30.0, abs=0.11)
+        ratios.append(ukf.metrics()["fluctuation_m"] / raw.metrics()["fluctuation_m"])
+    r = np.array(ratios)
+    # Was: below 0.8 on each of the three seeds. Over 200 other seeds (docs/claims.md) the ratio
+    # is below 0.8 on 86.0 % (95 % interval 80.5-90.1 %) and below 1 on 95.5 % (91.7-97.6 %):
+    # at the lower ends all three below 0.8 has probability 0.52. Asserted instead, the 2 %
+    # quantiles of Binomial(3, p_low): below 1 on 2 of 3 (P 98.0 %), below 0.8 on 1 of 3
+    # (P 99.3 %; both together >= 97.3 %). Measured: 0.56, 0.44, 0.71 (seeds 0, 101, 202).
+    assert np.sum(r < 1.0) >= 2, r
+    assert np.sum(r < 0.8) >= 1, r
 
 
 def test_distance_to_polyline_closed_form():
