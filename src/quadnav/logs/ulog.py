@@ -925,16 +925,18 @@ def _global_position(ts, x, cov, mode, home: Home) -> dict[str, Any]:
     )  # fmt: skip
 
 
-def _gnss_accuracy(res: SimulationResult, hdop: np.ndarray):
-    """(eph, epv, speed accuracy) the receiver would report: the geometry model's HDOP times
-    its UERE (the horizontal RMS error, which is all quadnav's log keeps of it: VDOP and the
-    speed accuracy are NaN), or the simple model's configured noise (horizontal RMS
-    ``sqrt(2)`` x the per-axis noise, vertical and velocity noise per axis)."""
+def _gnss_accuracy(res: SimulationResult, rows: np.ndarray):
+    """(eph, epv, speed accuracy) at the log ``rows``: the geometry receiver's own reported
+    accuracies as logged (``SimulationResult.eph``/``epv``; the speed accuracy is NaN), or the
+    simple model's configured noise (horizontal RMS ``sqrt(2)`` x the per-axis noise, vertical
+    and velocity noise per axis)."""
     sc = res.scenario
+    n = rows.size
     if sc.gps.model == "geometry":
-        nan = np.full(hdop.size, np.nan)
-        return hdop * float(sc.gnss.uere_m), nan, nan
-    n = hdop.size
+        nan = np.full(n, np.nan)
+        if res.eph is None:  # a result from before the receiver reported them
+            return res.hdop[rows] * float(sc.gnss.uere_m), nan, nan
+        return res.eph[rows].astype(np.float64), res.epv[rows].astype(np.float64), nan
     return (np.full(n, math.sqrt(2.0) * sc.gps.horizontal_noise_m),
             np.full(n, sc.gps.vertical_noise_m), np.full(n, sc.gps.velocity_noise_mps))  # fmt: skip
 
@@ -954,7 +956,7 @@ def _gps_position(res: SimulationResult, rows: np.ndarray, ts, home: Home) -> di
     vel = enu_to_ned(x[:, 6:9])
     vel[~has] = np.nan
     hdop = res.hdop[rows].astype(np.float64)
-    eph, epv, sacc = _gnss_accuracy(res, hdop)
+    eph, epv, sacc = _gnss_accuracy(res, rows)
     utc = np.round((DEFAULT_START_UNIX_S + res.time[rows]) * 1e6).astype(np.int64)
     return dict(
         timestamp_sample=ts, latitude_deg=lla[:, 0], longitude_deg=lla[:, 1],
@@ -1156,8 +1158,9 @@ def write(res: SimulationResult, path: str | os.PathLike, home=None) -> Path:
       the **truth**, under PX4 SITL's names.
     * ``vehicle_gps_position`` (``sensor_gps`` layout) at the receiver's epochs
       (``gps.rate_hz``): the true position (NaN without a fix), ``fix_type``,
-      ``satellites_used``, ``hdop`` as logged; ``eph``/``epv``/``s_variance_m_s`` from
-      HDOP x ``gnss.uere_m`` or the simple model's noise (:func:`_gnss_accuracy`);
+      ``satellites_used``, ``hdop`` as logged; ``eph``/``epv`` the geometry receiver's reported
+      accuracies (``SimulationResult.eph``/``epv``) or the simple model's noise, and
+      ``s_variance_m_s`` (:func:`_gnss_accuracy`);
       ``time_utc_usec`` from 2026-01-01 (as the tlog).
     * ``actuator_outputs``: ``noutputs`` 4, ``output[0..3]`` the motor speeds, **raw** [rad/s]
       (PX4: "natural output units"), the rest NaN.

@@ -201,6 +201,10 @@ def kind_code(kind: str) -> int:
     return FILTER_KINDS.index(kind)
 
 
+#: What the fused filters take as a fix's covariance (:attr:`FusionParams.gnss_covariance`).
+GNSS_COVARIANCES = ("receiver", "accuracy")
+
+
 def correlated_inflation(interval_s: float, correlation_s: float) -> float:
     """Factor on the variance of a first-order Gauss-Markov error sampled every
     ``interval_s`` [s] with correlation time ``correlation_s`` [s] that makes a filter fusing
@@ -462,6 +466,12 @@ class FusionParams:
     consistency_false_alarm : float
         False-alarm probability of each test on each fix for a consistent filter (the
         chi-square quantile ``1 - P_fa`` of the test's degrees of freedom is its threshold).
+    gnss_covariance : {"receiver", "accuracy"}
+        What a fix's position covariance is taken to be: ``"receiver"`` (default) the full
+        3x3 covariance the receiver reports, its multipath share inflated
+        (``gnss_error_correlation_s``); ``"accuracy"`` only its reported accuracies,
+        ``diag(eph^2 / 2, eph^2 / 2, epv^2)`` (``gnss.accuracy_scale``), fused as white, as
+        PX4's EKF2 fuses ``hacc``/``vacc``.
     gnss_error_correlation_s : float or None
         Correlation time [s] of the share of a fix's error that the receiver says is
         multipath (:func:`quadnav.sensors.gnss.gnss_epoch`'s ``out_cov[2]``), a first-order
@@ -503,6 +513,7 @@ class FusionParams:
     gnss_consistency: str = "report"
     consistency_window: int = 10
     consistency_false_alarm: float = 1e-5
+    gnss_covariance: str = "receiver"
     gnss_error_correlation_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -510,6 +521,7 @@ class FusionParams:
         check_choice("gnss_consistency", self.gnss_consistency, CONSISTENCY_ACTIONS)
         check_int_range("consistency_window", self.consistency_window, 1, MAX_WINDOW)
         check_range("consistency_false_alarm", self.consistency_false_alarm, 1e-12, 0.5)
+        check_choice("gnss_covariance", self.gnss_covariance, GNSS_COVARIANCES)
         if self.gnss_error_correlation_s is not None:
             check_range("gnss_error_correlation_s", self.gnss_error_correlation_s, 0.0, 3600.0)
         check_range("rate_hz", self.rate_hz, 1.0, 100000.0)

@@ -878,6 +878,15 @@ class GNSSParams:
     near_wall_distance_m : float
         A clear ray passing within this distance of an obstacle counts as near-wall [m]; 0
         disables multipath.
+    accuracy_scale : float
+        The receiver's reported accuracies ``eph`` (horizontal RMS, ``sqrt(C_ee + C_nn)``) and
+        ``epv`` (vertical standard deviation, ``sqrt(C_uu)``) [m] are those of the covariance
+        it reports, times this. 1 (default): it reports what it does. A real receiver's are not
+        exact: the u-blox of the shipped ArduCopter log reports a median ``hAcc / sqrt(2)`` of
+        0.60 m per axis and ``vAcc`` 1.02 m where its fixes scatter 0.17-0.24 m and 0.42 m RMS
+        about ArduPilot's own estimate (70-220 s; the scatter leaves out the error's slow
+        part, so that receiver is cautious by up to 2.4-3.6x).
+        What the fused filters are handed is ``fusion.gnss_covariance``'s choice.
     weighting : str
         How the receiver weights its satellites (:data:`WEIGHTINGS`). ``"model"`` (default):
         each by the inverse of its own error variance, ``uere^2`` (times the C/N0 scale under
@@ -904,6 +913,7 @@ class GNSSParams:
     multipath_correlation_time_s: float = 5.0
     near_wall_distance_m: float = 3.0
     weighting: str = "model"
+    accuracy_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.constellations, tuple) or not self.constellations:
@@ -927,6 +937,7 @@ class GNSSParams:
         check_positive("multipath_correlation_time_s", self.multipath_correlation_time_s)
         check_range("near_wall_distance_m", self.near_wall_distance_m, 0.0, 100.0)
         check_choice("weighting", self.weighting, WEIGHTINGS)
+        check_range("accuracy_scale", self.accuracy_scale, 0.01, 100.0)
 
     def constellation_objects(self) -> tuple[Constellation, ...]:
         return tuple(CONSTELLATIONS[c]() for c in self.constellations)

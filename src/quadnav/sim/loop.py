@@ -441,6 +441,8 @@ def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> 
         s.gps.vertical_noise_m**2,
         s.gps.velocity_noise_mps**2,
         gnss_correlation_extra(s),
+        s.gnss.accuracy_scale if geometry else 1.0,
+        s.fusion.gnss_covariance == "accuracy",
         ACCEL_SOURCES.index(accelerometer_mode_source(s)),
         s.estimator.fuse_sources,
         bool(lean),

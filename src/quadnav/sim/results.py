@@ -135,6 +135,9 @@ class SimulationResult:
         ``faults.gnss_jamming`` is configured); fix_type : (N,) 0 none, 2 two-dimensional, 3
         three-dimensional (``docs/threats.md``; both in the exported columns only with a GNSS
         threat)
+    eph, epv : (N,) the receiver's reported horizontal accuracy (RMS) and vertical standard
+        deviation of its latest output [m] (``gnss.accuracy_scale`` times its covariance's;
+        NaN without a fix; exported as ``eph_m``, ``epv_m`` with the geometry receiver)
     aid_states, aid_variances : (N, 4) the fused filters' aid states after the 15 core ones
         and their variances, in the order of the flown sources' ``STATE_NAMES``
         (:mod:`quadnav.navigation.sources`; with a barometer, column 0 is its offset [m]); NaN
@@ -166,6 +169,8 @@ class SimulationResult:
     aid_variances: np.ndarray | None = None
     cn0_dbhz: np.ndarray | None = None
     fix_type: np.ndarray | None = None
+    eph: np.ndarray | None = None
+    epv: np.ndarray | None = None
 
     @classmethod
     def from_buffers(
@@ -217,6 +222,8 @@ class SimulationResult:
             aid_variances=take(buf.aid_var),
             cn0_dbhz=take(buf.cn0),
             fix_type=take(buf.fix_type),
+            eph=take(buf.eph),
+            epv=take(buf.epv),
         )
 
     @property
@@ -250,6 +257,9 @@ class SimulationResult:
         cols["mode"] = self.mode.astype(np.int64)
         cols["satellites"] = self.satellites.astype(np.int64)
         cols["hdop"] = self.hdop
+        if self.scenario.gps.model == "geometry" and self.eph is not None:
+            cols["eph_m"] = self.eph
+            cols["epv_m"] = self.epv
         for j in range(4):
             cols[f"motor{j + 1}_radps"] = self.motor_speeds[:, j]
         for j, name in enumerate(("U1_N", "U2_Nm", "U3_Nm", "U4_Nm")):

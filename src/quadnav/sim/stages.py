@@ -177,6 +177,8 @@ class RunConsts(NamedTuple):
     # (1 + phi) / (1 - phi) - 1 on the multipath share of each fix's covariance for the fused
     # filters (quadnav.navigation.fused.correlated_inflation); 0 fuses it as white
     gnss_corr_extra: float
+    gnss_accuracy_scale: float  # the receiver's eph / epv over its covariance's (1: exact)
+    gnss_from_accuracy: bool  # fused filters take diag(eph^2/2, eph^2/2, epv^2) as the fix's
     accel_source: int  # ACCEL_FROM_IMU, ACCEL_FROM_STRAPDOWN or ACCEL_FROM_ORACLE
     paper_sources: bool  # the paper UKF fuses the measurement sources (estimator.fuse_sources)
     lean_log: bool  # log only the columns the metrics read (buffers from make_buffers(lean=True))
@@ -220,6 +222,8 @@ class LogBuffers(NamedTuple):
     mode: np.ndarray
     sats: np.ndarray
     hdop: np.ndarray
+    eph: np.ndarray  # (N,) the receiver's reported horizontal accuracy [m]
+    epv: np.ndarray  # (N,) and vertical [m]
     omega: np.ndarray
     u: np.ndarray
     nis: np.ndarray
@@ -262,6 +266,8 @@ def make_buffers(n_log: int, n_events: int = EVENT_CAPACITY, lean: bool = False)
         np.zeros(n_log, dtype=np.int8),
         np.zeros(n_log, dtype=np.int16),
         np.full(n_all, np.nan),
+        np.full(n_all, np.nan),  # eph
+        np.full(n_all, np.nan),  # epv
         np.zeros((n_all, 4)),
         np.zeros((n_all, 4)),
         np.full(n_log, np.nan),
@@ -335,6 +341,8 @@ SENSOR_STATE = np.dtype(
         # GNSS threats (quadnav.sim.faults, docs/threats.md)
         ("fix_type", _I),  # 0 no fix, 2 two-dimensional, 3 three-dimensional
         ("cn0", _F),  # mean C/N0 of the tracked satellites [dB-Hz], NaN without a model
+        ("eph", _F),  # the receiver's reported horizontal accuracy (RMS) [m], NaN without fix
+        ("epv", _F),  # and vertical [m]
         ("raim_ss", _F),  # RAIM statistic SSE / sigma^2 of the latest epoch (NaN below 5 sats)
         ("raim_dof", _I),  # its degrees of freedom, satellites - 4
         ("alt_3d", _F),  # altitude and vertical variance of the last 3-D fix [m, m^2]
@@ -449,6 +457,8 @@ def make_states(rc: RunConsts, inp: RunInputs, buf: LogBuffers) -> RunStates:
     s["fix_type"] = 3
     s["cn0"] = np.nan
     s["raim_ss"] = np.nan
+    s["eph"] = np.nan
+    s["epv"] = np.nan
     s["alt_3d"] = x0[2]
     s["alt_3d_var"] = rc.gps_v_var
     n_fused = inp.xf0.shape[0]
@@ -824,6 +834,22 @@ def sense_gnss(
         sen.gps_pos[1] += fl.jump_y
         sen.gps_pos[2] += fl.jump_z
     gnss_threats(k // rc.gps_div, t, fl, sen)
+    report_accuracy(rc, sen)
+
+
+@jit_stage
+def report_accuracy(rc: RunConsts, sen) -> None:
+    """The receiver's reported accuracies of its output (after the threats: a 2-D fix reports
+    its held altitude's variance): ``eph = s sqrt(C_ee + C_nn)``, ``epv = s sqrt(C_uu)`` [m]
+    of the covariance ``C`` it reports, ``s`` = ``gnss.accuracy_scale`` (1 for the paper's
+    receiver); NaN without a fix."""
+    if not sen.gps_fix:
+        sen.eph = np.nan
+        sen.epv = np.nan
+        return
+    s = rc.gnss_accuracy_scale
+    sen.eph = s * math.sqrt(max(sen.gps_cov[0, 0] + sen.gps_cov[1, 1], 0.0))
+    sen.epv = s * math.sqrt(max(sen.gps_cov[2, 2], 0.0))
 
 
 @jit_stage
@@ -1072,6 +1098,10 @@ def gnss_checks_fused(
             R[a, b] = sen.gps_cov[a, b]
             if extra > 0.0:
                 R[a, b] += extra * sen.gnss_cov[2, a, b]
+    if rc.gnss_from_accuracy:  # what PX4's EKF2 fuses: the receiver's hAcc / vAcc alone
+        R[:, :] = 0.0
+        R[0, 0] = R[1, 1] = 0.5 * sen.eph * sen.eph
+        R[2, 2] = sen.epv * sen.epv
     st = fused_update(  # sliced, as in estimate_fused
         kind, nav.xf[:], nav.Pf[:], mon, sen.gps_pos, R, True, sen.gps_vel,
         sen.gps_vel_cov, True, fc, fws,
@@ -1429,6 +1459,8 @@ def log_row(
             buf.cov_diag[i, j] = nav.P[j, j]
     copy_into(buf.att_des[i], ctl.att_des)
     buf.hdop[i] = sen.hdop
+    buf.eph[i] = sen.eph
+    buf.epv[i] = sen.epv
     copy_into(buf.omega[i], veh.omega)
     copy_into(buf.u[i], veh.u_del)
     buf.cn0[i] = sen.cn0

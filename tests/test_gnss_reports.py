@@ -1,0 +1,59 @@
+"""The receiver's reported accuracies in the loop (eph, epv) and the fused filters' choice of
+what to take as a fix's covariance (``fusion.gnss_covariance``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import quadnav
+
+
+@pytest.fixture(scope="module")
+def open_street():
+    """30 s of urban-delivery with multipath off (``near_wall_distance_m = 0``): every
+    satellite has the same variance, so the weighted fix's covariance is UERE^2 (G^T G)^-1
+    and its horizontal RMS UERE x HDOP exactly."""
+    over = {
+        "physics.duration_s": 30.0,
+        "gnss.near_wall_distance_m": 0.0,
+        "gnss.accuracy_scale": 2.0,
+        "estimator.strategy": "fused-ekf",
+    }
+    return quadnav.simulate(quadnav.load_scenario("urban-delivery", over), seed=1)
+
+
+def test_reported_accuracy_is_the_covariance_times_the_scale(open_street):
+    res = open_street
+    uere = res.scenario.gnss.uere_m
+    ok = np.isfinite(res.hdop)
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(res.eph[ok], 2.0 * uere * res.hdop[ok], rtol=1e-9)
+    assert np.all(res.epv[ok] > 0.5 * res.eph[ok])  # VDOP exceeds HDOP / 2 under any sky
+    cols = res.columns()
+    np.testing.assert_array_equal(cols["eph_m"], res.eph)
+    assert (
+        "eph_m"
+        not in quadnav.simulate(
+            quadnav.load_scenario("fig7-gps", {"physics.duration_s": 5.0}), seed=1
+        ).columns()
+    )  # the paper's receiver reports only its configured noise
+
+
+def test_fused_filters_can_take_the_reported_accuracy_alone(open_street):
+    over = {
+        "physics.duration_s": 30.0,
+        "gnss.near_wall_distance_m": 0.0,
+        "gnss.accuracy_scale": 2.0,
+        "estimator.strategy": "fused-ekf",
+        "fusion.gnss_covariance": "accuracy",
+    }
+    res = quadnav.simulate(quadnav.load_scenario("urban-delivery", over), seed=1)
+    assert res.end_reason == "completed"
+    # handed accuracies twice the receiver's own sigma (accuracy_scale 2), the filter believes
+    # its fixes less than the same flight fusing the receiver's covariance does
+    sl = res.time > 15.0
+    var_acc = np.nanmean(res.covariance_diag[sl, 0] + res.covariance_diag[sl, 1])
+    base = open_street
+    var_rcv = np.nanmean(base.covariance_diag[sl, 0] + base.covariance_diag[sl, 1])
+    assert var_acc > 1.5 * var_rcv
