@@ -37,6 +37,7 @@ from quadnav.analysis.consistency import (
     strategy_scenario,
 )
 from quadnav.sim.scenarios import builtin_scenarios
+from quadnav.validation import ScenarioError
 
 #: Strategies in table order.
 STRATEGIES = ("paper-switching", "fused-ekf", "fused-ukf")
@@ -67,7 +68,7 @@ def fly(sc, strategy: str, seeds) -> tuple:
     kw = dict(strategy=strategy, seeds=seeds, merge_outages=True, after_s=ARGS.after)
     take = float(sc.trajectory.takeoff_end_s)
     groups = aggregate_runs(st.time, st.nees, st.nis, st.nis_dof, st.mode, take, **kw)
-    axes = np.stack([axis_nees(r, st.time.size) for r in runs])
+    axes = np.stack([axis_nees(r, st.time.size, n) for r, n in zip(runs, st.rows, strict=True)])
     per_axis = [
         aggregate_runs(st.time, axes[:, :, i : i + 3], st.nis, st.nis_dof, st.mode, take,
                        groups=AXIS_GROUPS[i // 3], dof=1, **kw)
@@ -85,13 +86,20 @@ def table(sc, seeds) -> None:
     print(
         "| strategy | phase | NEES pos / vel / att (3 dof) | pos e / n / u (1 dof) | "
         "vel e / n / u (1 dof) | NIS per dof | bands (3 dof; 1 dof) | RAIM / inconsistent "
-        "per flight | completed |"
+        "per flight | end (runs) |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for strategy in strategies_for(sc):
         t0 = time.perf_counter()
-        runs, groups, (pos_ax, vel_ax) = fly(sc, strategy, seeds)
-        done = sum(r.end_reason == "completed" for r in runs)
+        try:
+            runs, groups, (pos_ax, vel_ax) = fly(sc, strategy, seeds)
+        except ScenarioError as e:  # no filter to test (the paper's run without its UKF)
+            print(f"| {strategy} | – | {e.message} | | | | | | |")
+            continue
+        ends: dict[str, int] = {}
+        for r in runs:
+            ends[r.end_reason] = ends.get(r.end_reason, 0) + 1
+        done = ", ".join(f"{k} {v}" for k, v in sorted(ends.items()))
         alarms = f"{_events(runs, 'raim_alarm'):.2f} / {_events(runs, 'gnss_inconsistent'):.2f}"
         for ph, pa, va in zip(groups.phases, pos_ax.phases, vel_ax.phases, strict=True):
             if not ph.samples:
@@ -107,7 +115,7 @@ def table(sc, seeds) -> None:
             g1 = next(iter(pa.nees.values()))
             bands = f"[{g3.lower:.2f}, {g3.upper:.2f}]; [{g1.lower:.2f}, {g1.upper:.2f}]"
             print(f"| {strategy} | {ph.name} | {n3} | {p1} | {v1} | {nis} | {bands} | "
-                  f"{alarms} | {done}/{len(runs)} |")  # fmt: skip
+                  f"{alarms} | {done} |")  # fmt: skip
         print(f"  {sc.name} {strategy}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
 
 

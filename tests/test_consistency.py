@@ -222,3 +222,30 @@ def test_fused_outage_position_nees_is_set_by_the_last_fixes():
     lo, hi = chi2_bounds(3, 200)
     assert lo <= out.mean() <= hi, f"seeds 0-199: outage position NEES {out.mean():.2f}"
     assert np.corrcoef(out, before)[0, 1] > 0.8
+
+
+def test_runs_that_end_on_a_terminal_event_stack_on_the_common_grid():
+    """A run that crashes logs its last row at the crash time, off the 100 Hz grid; the study
+    leaves that row out instead of refusing the runs (a crash is an event, not an error:
+    ``quadnav consistency failsafe-ardupilot --strategies paper-switching`` used to stop on
+    it)."""
+    from types import SimpleNamespace
+
+    from quadnav.analysis.consistency import stack_runs
+
+    def run(t, end="completed"):
+        n = len(t)
+        return SimpleNamespace(time=np.array(t), nees=np.ones((n, 3)), nis=np.ones(n),
+                               nis_dof=np.full(n, 3), mode=np.zeros(n, dtype=np.int8),
+                               end_reason=end)  # fmt: skip
+
+    full = run([0.0, 0.01, 0.02, 0.03, 0.04])
+    crashed = run([0.0, 0.01, 0.02, 0.025], "crash")
+    st = stack_runs([full, crashed])
+    assert st.rows == (5, 3) and st.time.size == 5
+    assert np.isnan(st.nees[1, 3:]).all() and (st.mode[1, 3:] == -1).all()
+    # the longest run's own touch-down row is not part of the grid either
+    landed = run([0.0, 0.01, 0.02, 0.03, 0.04, 0.041], "landed")
+    assert stack_runs([full, landed]).time.size == 5
+    with pytest.raises(RuntimeError, match="different time grids"):
+        stack_runs([full, run([0.0, 0.015, 0.02])])

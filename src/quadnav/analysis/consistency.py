@@ -354,47 +354,59 @@ def _pad(a: np.ndarray, k: int, fill) -> np.ndarray:
 class StackedRuns(NamedTuple):
     """Runs of one scenario on the longest run's time grid (K samples), padded after each
     run's end: ``nees`` (R, K, 3) NaN, ``nis`` (R, K) NaN, ``nis_dof`` (R, K) 0, ``mode``
-    (R, K) :data:`ABSENT`."""
+    (R, K) :data:`ABSENT`; ``rows`` how many of each run's rows are on the grid."""
 
     time: np.ndarray
     nees: np.ndarray
     nis: np.ndarray
     nis_dof: np.ndarray
     mode: np.ndarray
+    rows: tuple[int, ...]
 
 
 def stack_runs(runs: Sequence) -> StackedRuns:
-    r"""The arrays :func:`aggregate_runs` takes, from :class:`~quadnav.SimulationResult`\ s of
-    one scenario (they must share a time grid up to their ends)."""
-    time = max(runs, key=lambda res: res.time.shape[0]).time
+    """The arrays :func:`aggregate_runs` takes, from :class:`~quadnav.SimulationResult`\\ s of
+    one scenario (they must share a time grid up to their ends). A run that ended on a
+    terminal event (``end_reason`` not ``"completed"``: a crash, a landing) logged its last
+    row at the event's time, off the grid: that row is left out."""
+    # a run that ended on a terminal event logged its last row at the event (the impact, the
+    # touch-down), off the grid and after the filter's last step: leave it out
+    keep = [res.time.shape[0] - (getattr(res, "end_reason", "completed") != "completed")
+            for res in runs]  # fmt: skip
+    longest = int(np.argmax(keep))
+    time = runs[longest].time[: keep[longest]]
     k = time.shape[0]
-    for res in runs:
-        n = res.time.shape[0]
-        if not np.allclose(res.time, time[:n], rtol=0.0, atol=1e-9):
+    for res, n in zip(runs, keep, strict=True):
+        if not np.allclose(res.time[:n], time[:n], rtol=0.0, atol=1e-9):
             raise RuntimeError("runs of one scenario logged on different time grids")
     return StackedRuns(
         time,
-        np.stack([_pad(res.nees, k, np.nan) for res in runs]),
-        np.stack([_pad(res.nis, k, np.nan) for res in runs]),
-        np.stack([_pad(res.nis_dof.astype(np.int64), k, 0) for res in runs]),
-        np.stack([_pad(res.mode.astype(np.int64), k, ABSENT) for res in runs]),
-    )
+        np.stack([_pad(res.nees[:n], k, np.nan) for res, n in zip(runs, keep, strict=True)]),
+        np.stack([_pad(res.nis[:n], k, np.nan) for res, n in zip(runs, keep, strict=True)]),
+        np.stack([_pad(res.nis_dof[:n].astype(np.int64), k, 0)
+                  for res, n in zip(runs, keep, strict=True)]),
+        np.stack([_pad(res.mode[:n].astype(np.int64), k, ABSENT)
+                  for res, n in zip(runs, keep, strict=True)]),
+        tuple(keep),
+    )  # fmt: skip
 
 
 #: Per-axis NEES groups of :func:`axis_nees`: position, then velocity, east / north / up.
 AXIS_GROUPS = (("pos e", "pos n", "pos u"), ("vel e", "vel n", "vel u"))
 
 
-def axis_nees(res, k: int | None = None) -> np.ndarray:
+def axis_nees(res, k: int | None = None, rows: int | None = None) -> np.ndarray:
     """(K, 6) per-axis NEES ``e_i^2 / P_ii`` of position (x east, y north, z up) and velocity,
     1 degree of freedom each, from a result's estimate, truth and logged covariance diagonal
-    (:mod:`quadnav.frames` order), NaN-padded to ``k`` rows. Attitude is left to the 3-dof
+    (:mod:`quadnav.frames` order), its first ``rows`` rows (default all) NaN-padded to ``k``
+    rows (:class:`StackedRuns`). Attitude is left to the 3-dof
     group NEES: the fused filters' attitude error is a rotation vector, whose diagonal is not
     roll / pitch / yaw."""
     idx = [0, 1, 2, 6, 7, 8]
-    e = res.estimate[:, idx] - res.state[:, idx]
+    n = res.time.shape[0] if rows is None else rows
+    e = res.estimate[:n, idx] - res.state[:n, idx]
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = e * e / res.covariance_diag[:, idx]
+        out = e * e / res.covariance_diag[:n, idx]
     return _pad(out, k if k is not None else out.shape[0], np.nan)
 
 
