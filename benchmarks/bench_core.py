@@ -38,8 +38,8 @@ def best_of(fn, repeats: int) -> float:
     return best
 
 
-def bench_scenario(name: str, repeats: int) -> dict:
-    sc = quadnav.load_scenario(name)
+def bench_scenario(name: str, repeats: int, overrides: dict | None = None) -> dict:
+    sc = quadnav.load_scenario(name, overrides or {})
     quadnav.simulate(sc, seed=0)  # warm-up: compile or load the cache
     total = best_of(lambda: quadnav.simulate(sc, seed=1), repeats)
     ws = make_workspace()
@@ -83,14 +83,18 @@ def bench_ukf(n_steps: int, repeats: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--scenario", default="fig9-multimode", help="built-in scenario to time")
+    ap.add_argument("--strategy", help="estimator.strategy override (default: the scenario's)")
     args = ap.parse_args()
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}, quadnav {quadnav.__version__}"
     )
-    r = bench_scenario("fig9-multimode", args.repeats)
+    over = {"estimator.strategy": args.strategy} if args.strategy else {}
+    r = bench_scenario(args.scenario, args.repeats, over)
+    label = args.scenario + (f" ({args.strategy})" if args.strategy else "")
     print(
-        f"fig9-multimode (220 s, {r['physics_steps']} RK4 steps): "
+        f"{label} ({r['physics_steps']} RK4 steps): "
         f"simulate() {r['simulate_s']:.3f} s, "
         f"kernel {r['kernel_s']:.3f} s ({r['us_per_physics_step']:.2f} us per physics step, "
         "sensing, estimation and control included)"
