@@ -381,6 +381,7 @@ def _magnetometer_seeds(seeds):
     assert np.mean(ends) < np.mean(ends0)  # seeds 0-4: 1.07 deg against 1.57 deg
 
 
+@pytest.mark.slow
 def test_magnetometer_bounds_the_heading_error():
     """Seed 0 of the shipped scenario: at the end of the 60 s outage the heading error is 0.7 deg
     with the LIS3MDL, 1.3 deg without (docs/aids.md)."""

@@ -33,6 +33,7 @@ def test_validate_ok(short_file, capsys):
     assert "ok" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_run_writes_metrics_timeseries_and_plot(short_file, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(short_file), "--out", str(out), "--seed", "3"]) == 0
@@ -71,6 +72,7 @@ def test_bad_file_one_line_exit_2_nothing_written(tmp_path, text, field, command
     assert not out.exists() and not list(tmp_path.glob(".quadnav-*"))
 
 
+@pytest.mark.slow
 def test_bad_file_in_a_fresh_process_is_one_line_and_writes_nothing(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[gps]\nrate_hz = 3\n")

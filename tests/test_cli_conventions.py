@@ -137,6 +137,7 @@ def test_one_error_prefix_for_usage_and_input_errors(argv, needle, capsys, tmp_p
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_usage_error_in_a_fresh_process_has_no_traceback(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "quadnav", "compare", "fig9-multimode", "--seeds", "many"],
@@ -217,6 +218,7 @@ def test_set_twice_is_refused(capsys):
     _one_error_line(capsys, "--set gps.denial.start_s", "given twice")
 
 
+@pytest.mark.slow
 def test_set_changes_the_run_and_its_scenario_toml(short_file, tmp_path, capsys):
     out = tmp_path / "out"
     argv = ["run", str(short_file), "-o", str(out), "--no-plots", "--no-report", "--quiet"]

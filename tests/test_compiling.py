@@ -45,6 +45,7 @@ def _key_and_types(name: str, overrides: dict) -> tuple:
     [("fig7-gps", {}), ("urban-delivery", {"estimator.strategy": "fused-ekf"})],
     ids=["paper", "fused"],
 )
+@pytest.mark.slow
 def test_both_halves_type_as_the_loop_calls(name, overrides):
     """Typing the estimate stage alone, and the loop with stand-ins for it, both succeed for
     the loop's own argument types (a stand-in whose arguments drifted from the stage's would
@@ -92,6 +93,7 @@ def test_a_bad_job_count_is_refused(monkeypatch, value):
         jobs()
 
 
+@pytest.mark.slow
 def test_a_bad_job_count_is_named_in_one_line():
     """The command line says so in one line (a non-ASCII value, the hardest to print)."""
     env = dict(os.environ, QUADNAV_COMPILE_JOBS="\u00b2")

@@ -142,6 +142,7 @@ def test_report_gives_the_nees_an_outage_starts_from():
     assert nees_before(s, s.phases[0]) == pytest.approx(s.nees_mean[49])  # gps starts at 5 s
 
 
+@pytest.mark.slow
 def test_write_consistency_outputs(tmp_path):
     from quadnav.analysis.consistency import ConsistencyStudy
 

@@ -165,6 +165,7 @@ def test_campaign_axes_in_words_without_doubled_units():
     assert overlapping_texts(fig, pad_px=PAD_PX) == []
 
 
+@pytest.mark.slow
 def test_escape_legend_hides_no_entry_on_zero():
     times = [np.nan, np.nan, np.nan, 4.0, 2.0, 3.0]  # only the 20 s point escapes at all
     fig = plot_escape_time(fake_campaign(times))
@@ -187,6 +188,7 @@ def test_summary_shows_n_and_no_percentiles_for_one_value():
     assert row.rstrip(" |").endswith("4 (n=1)")  # one escaped run: its value, and n
 
 
+@pytest.mark.slow
 def test_accel_formulations_figure_reads_and_shows_the_covariance_claims(paper_results):
     """reproduce's fig9-formulations.png: labelled, nothing overlapping, the bands named, and
     the two formulations' 3-sigma curves diverge in the outage (inertial grows, paper shrinks)."""

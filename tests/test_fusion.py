@@ -267,6 +267,7 @@ def test_tracks_position_and_estimates_biases(kind):
     assert np.all(res.position_valid)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS, ids=IDS)
 def test_nees_is_consistent_over_monte_carlo(kind):
     """Eight 60 s runs, initial errors and biases drawn from the prior.

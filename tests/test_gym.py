@@ -87,6 +87,7 @@ def test_reset_makes_the_loop_ready_for_the_steps():
     assert dict(run.kernel.overloads) == before  # nothing more compiled
 
 
+@pytest.mark.slow
 def test_reset_seed_is_deterministic_and_seeds_differ():
     env = gym.make(ENV_ID, scenario=short("fig9-multimode"))
     rng = np.random.default_rng(0)

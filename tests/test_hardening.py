@@ -57,6 +57,7 @@ def _one_line_error(capsys) -> str:
 # 1. wrong results and stranded data
 
 
+@pytest.mark.slow
 def test_rerun_into_an_output_folder_replaces_it_whole(short_file, tmp_path):
     """A run without plots after one with plots left the old flight.png beside new metrics."""
     out = tmp_path / "out"
@@ -129,6 +130,7 @@ def test_an_empty_folder_is_used_and_stale_staging_folders_are_removed(short_fil
     assert not stale.exists() and alive.exists()
 
 
+@pytest.mark.slow
 def test_a_run_killed_with_sigkill_leaves_a_staging_folder_the_next_run_removes(
     short_file, tmp_path
 ):
@@ -206,6 +208,7 @@ _TEXT = st.text(st.characters(exclude_categories=("Cs",)), max_size=40)
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=_TEXT, description=_TEXT)
+@pytest.mark.slow
 def test_written_scenario_toml_loads_back_equal(name, description):
     """Control characters (\\r, \\u0001, \\u0007, \\u0000) were written unescaped."""
     sc = quadnav.Scenario(name=name, description=description)
@@ -214,6 +217,7 @@ def test_written_scenario_toml_loads_back_equal(name, description):
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=_TEXT, description=_TEXT, label=_TEXT.filter(bool))
+@pytest.mark.slow
 def test_written_campaign_toml_loads_back_equal(name, description, label):
     data = {
         "name": name,
@@ -245,10 +249,12 @@ _KEY = st.text(st.characters(exclude_categories=("Cs",), exclude_characters=".")
         max_leaves=12,
     )
 )
+@pytest.mark.slow
 def test_the_toml_writer_round_trips_any_table(data):
     assert tomllib.loads(dumps_toml(data)) == data
 
 
+@pytest.mark.slow
 def test_resolved_scenario_beside_results_reproduces_them(short_file, tmp_path):
     """scenario.toml held the file's seed, not the --seed the results came from."""
     first, again = tmp_path / "first", tmp_path / "again"
@@ -295,6 +301,7 @@ def test_unreadable_input_is_one_line_exit_2(tmp_path, kind, command, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_unreadable_input_in_a_subprocess_does_not_hang(tmp_path):
     fifo = _fifo(tmp_path / "pipe.toml")
     proc = subprocess.run(
@@ -415,6 +422,7 @@ def test_bad_output_paths_are_one_line_exit_2(
     assert after == before  # nothing written, nothing created
 
 
+@pytest.mark.slow
 def test_report_into_a_fresh_folder_and_again(tiny_campaign, tmp_path, capsys):
     out = tmp_path / "rep"
     for _ in range(2):
@@ -424,6 +432,7 @@ def test_report_into_a_fresh_folder_and_again(tiny_campaign, tmp_path, capsys):
     assert (tiny_campaign / "report" / "summary.csv").exists()
 
 
+@pytest.mark.slow
 def test_campaign_failing_to_connect_keeps_the_users_empty_folder(tiny_campaign, tmp_path):
     from quadnav.campaigns import load_campaign
     from quadnav.campaigns.engine import run_campaign

@@ -313,6 +313,7 @@ def test_run_ulog(tmp_path, capsys, flight):
     assert log.metadata["quadnav_scenario"] == "short" and log.duration_s == pytest.approx(5.0)
 
 
+@pytest.mark.slow
 def test_replay_of_a_written_ulog(written, capsys):
     """quadnav's own ULog replays like a real one: its ideal IMU (from the true state) and the
     simulated GNSS denial (no fix from 4 to 7 s, a gap the replay reports) give dead reckoning

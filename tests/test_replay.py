@@ -121,6 +121,7 @@ def test_fused_filters_track_an_exact_circle_consistently(strategy):
     assert np.sqrt(np.mean(e[:, :2] ** 2)) < 1.0
 
 
+@pytest.mark.slow
 def test_end_of_denial_nees_is_consistent_over_seeds():
     """A 10 s cut on 30 seeds of the exact circle: the mean end-of-cut NEES (3 dof, against the
     exact track) inside the two-sided 95 % band of chi-square(90) / 30."""
@@ -139,6 +140,7 @@ def test_end_of_denial_nees_is_consistent_over_seeds():
     assert lo / len(nees) < np.mean(nees) < hi / len(nees), nees
 
 
+@pytest.mark.slow
 def test_a_sweep_cut_is_the_whole_replay_with_that_denial_to_the_bit():
     log = read_log(AP_LOG)
     pr = prepare(log, ReplayOptions(strategies=("fused-ekf", "paper-switching")))
@@ -260,6 +262,7 @@ def test_bad_replay_options_are_one_line_errors():
         ReplayOptions(imu_noise="bmi088")
 
 
+@pytest.mark.slow
 def test_cli_replay_writes_what_it_says_and_refuses_bad_input(tmp_path, capsys):
     from quadnav.cli.main import main
 

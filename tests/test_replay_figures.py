@@ -18,6 +18,9 @@ from replay_helpers import GRAVITY_MPS2, circle_truth, make_circle_log
 from quadnav.playback import figures
 from quadnav.playback.result import replay
 
+# figures and the HTML review draw for seconds: the full suite, not the quick subset
+pytestmark = pytest.mark.slow
+
 #: A log name with what mathtext and HTML would read as markup.
 LOG_NAME = "circle $x^2$ <b>&amp; log.csv"
 STRATEGIES = ("fused-ekf", "paper-switching")

@@ -43,6 +43,7 @@ def _legend_names(fig) -> set[str]:
     return names
 
 
+@pytest.mark.slow
 def test_timeline_draws_a_gnss_threat_and_its_flag_along_the_bottom(fig9):
     """The spoofer's window and the fused EKF's flag as ribbons at the bottom of every panel, in
     the legend and in the page's one-line summary; a run with neither (fig9) has no such entry."""
@@ -105,6 +106,7 @@ def test_report_is_one_self_contained_page(fig9, tmp_path):
     assert "[gps.denial]" in text  # the scenario as run
 
 
+@pytest.mark.slow
 def test_run_writes_report_and_reproduce_style_index(tmp_path, capsys):
     from quadnav.cli.main import main
 

@@ -120,6 +120,7 @@ def _vertical_error_in_outage(s, seed) -> float:
     return float(np.max(np.abs(r.estimate[w, 2] - r.state[w, 2])))
 
 
+@pytest.mark.slow
 def test_paper_ukf_with_a_barometer_holds_altitude_through_an_outage():
     """outage-barometer's 20 s outage on an ICM-42688-P, flown by the paper's UKF."""
     with_baro = quadnav.load_scenario("outage-barometer", PAPER_BARO)

@@ -363,6 +363,7 @@ def _true_offset(s, pr, buf, n):
     return offset_altitude_m(z, bank.noise[bank.row0[0] + i, 1])
 
 
+@pytest.mark.slow
 def test_barometer_is_fused_through_an_outage():
     s = baro_scenario(**{"gps.denial.duration_s": 20.0})
     pr, buf, n = _fly(s, 0)

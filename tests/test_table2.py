@@ -90,6 +90,7 @@ def test_the_canyon_hides_the_destination_from_the_depot_and_the_bridge_does_not
             assert segment_blocked(np.array(st), dest, obstacles) == blocked, (env, st)
 
 
+@pytest.mark.slow
 def test_reproduce_refuses_more_table2_seeds_than_the_campaign_has(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["reproduce", "--only", "table2", "--table2-seeds", "21", "-o", str(out)]) == 2
