@@ -136,7 +136,8 @@ class EstimatorParams:
         Measurement noise assumed for a GPS position fix [m], the same on every axis. ``None``
         (the default): from the receiver model that feeds the filter -- ``gps.horizontal_noise_m``
         on x and y and ``gps.vertical_noise_m`` on z, or with ``gps.model = "geometry"`` the
-        full covariance ``UERE^2 (G^T G)^-1`` of each epoch.
+        full covariance the receiver reports for each epoch (``(G^T W G)^-1``, each satellite
+        weighted by its own variance, multipath included: :func:`quadnav.sensors.gnss.gnss_epoch`).
     accelerometer_update : str
         How accelerometer mode reaches the filter. ``"inertial"`` (the default): the process
         model's translational part is driven by the measured specific force (mean over the

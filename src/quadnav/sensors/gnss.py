@@ -29,7 +29,10 @@ Three layers, each usable on its own:
    vertical standard deviation ``VDOP sigma_UERE``: the DOP scaling is exact, not a rule of
    thumb, and it follows the real geometry (a street canyon stretches the error across the
    street). Below ``min_satellites`` (at least 4: three position coordinates and the receiver
-   clock) there is no fix.
+   clock) there is no fix. The receiver itself weights each satellite by its own error variance
+   (multipath included, ``GNSSParams.weighting``): its fix is the weighted least-squares one,
+   whose covariance ``(G^T W G)^-1`` it reports, with the multipath share apart
+   (:func:`gnss_epoch`).
 
 Multipath (simple, documented, seeded): a clear satellite whose ray passes within
 ``near_wall_distance_m`` of an obstacle (the ray meets the obstacle grown by that distance but not

@@ -149,7 +149,7 @@ def noise_figures(s: Scenario) -> list[NoiseFigure]:
     used = s.estimator.noise(sensor)
     est = s.estimator
     gps_src = (
-        "gnss.uere_m x (G^T G)^-1 per epoch"
+        "the receiver's (G^T W G)^-1 per epoch (gnss.uere_m, gnss.multipath_sigma_m)"
         if s.gps.model == "geometry"
         else "gps.horizontal_noise_m, gps.vertical_noise_m"
     )
