@@ -6,9 +6,9 @@ fraction says how often the claim holds, not whether the tests' seeds happen to 
 Fig. 10 claims compare two scenarios; both are flown on the same seed. Prints the Markdown
 table of ``docs/claims.md`` and, per claim, the bound a test over ``n`` seeds can assert.
 
-    PYTHONPATH=src python benchmarks/paper_claims.py [--seeds 200] [--seed-start 1000]
+    python benchmarks/paper_claims.py [--seeds 200] [--seed-start 1000]
         [--json per_seed.json]
-    PYTHONPATH=src python benchmarks/paper_claims.py --from-json per_seed.json
+    python benchmarks/paper_claims.py --from-json per_seed.json
 
 About 1.7 s per seed (five 220 s flights) once compiled, in one process: 6.5 min for 200.
 """

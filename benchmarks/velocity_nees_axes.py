@@ -1,8 +1,8 @@
-"""Per-axis velocity consistency, ``e^2 / sigma^2`` of vx, vy, vz, for the side notes of issue 23
-item 6 (``docs/claims.md``, "Side notes"): the paper UKF's vertical velocity and the fused
+"""Per-axis velocity consistency, ``e^2 / sigma^2`` of vx, vy, vz, for the side notes of
+``docs/claims.md`` ("Side notes"): the paper UKF's vertical velocity and the fused
 filters' along-track velocity through a 5 s outage of ``fig9-multimode``.
 
-    PYTHONPATH=src python benchmarks/velocity_nees_axes.py [--seeds 40] [--seed-start 1000]
+    python benchmarks/velocity_nees_axes.py [--seeds 40] [--seed-start 1000]
 
 A consistent filter gives 1 on every axis; below 1 its variance is too large (pessimistic) by
 the inverse factor. Each seed contributes its time mean over a phase; the table gives the mean
