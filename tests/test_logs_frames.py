@@ -15,12 +15,14 @@ from quadnav.logs.flightlog import (
     FlightLog,
     ImuSamples,
     LogError,
+    after_gap,
     enu_to_ned,
     euler_enu_flu_to_ned_frd,
     euler_ned_frd_to_enu_flu,
     find_gaps,
     flu_to_frd,
     frd_to_flu,
+    mask_runs,
     nav_track,
     ned_to_enu,
     quat_frd_ned_to_euler_enu_flu,
@@ -209,6 +211,34 @@ def test_wahba_recovers_a_rotation():
 
 
 # ----------------------------------------------------------- streams and the log
+def _runs_by_walking(mask, breaks):
+    """The runs of ``mask`` split at ``breaks``, found one sample at a time."""
+    out, i, n = [], 0, len(mask)
+    while i < n:
+        if not mask[i]:
+            i += 1
+            continue
+        j = i + 1
+        while j < n and mask[j] and not breaks[j]:
+            j += 1
+        out.append((i, j))
+        i = j
+    return out
+
+
+def test_mask_runs_split_at_gaps_as_a_walk_over_the_samples_does():
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        n = int(rng.integers(0, 40))
+        mask = rng.random(n) < 0.6
+        breaks = rng.random(n) < 0.2
+        assert mask_runs(mask, breaks) == _runs_by_walking(mask, breaks)
+        assert mask_runs(mask) == _runs_by_walking(mask, np.zeros(n, dtype=bool))
+    t = np.array([0.0, 0.1, 0.2, 1.5, 1.6, 1.7])
+    np.testing.assert_array_equal(after_gap(t), [False, False, False, True, False, False])
+    assert not after_gap(t[:2]).any()
+
+
 def test_find_gaps_and_stream_checks():
     t = np.concatenate([np.arange(0, 1, 0.01), np.arange(3, 4, 0.01)])
     gaps = find_gaps(t)

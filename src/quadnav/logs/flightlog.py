@@ -324,15 +324,35 @@ class FlightLog:
         return out
 
 
+def after_gap(time_s: np.ndarray, factor: float = 5.0) -> np.ndarray:
+    """(N,) bool: the samples that follow a gap, more than ``factor`` median periods after the
+    one before them (none below three samples)."""
+    t = np.asarray(time_s, dtype=float)
+    out = np.zeros(t.size, dtype=bool)
+    if t.size >= 3:
+        dt = np.diff(t)
+        out[1:] = dt > factor * float(np.median(dt))
+    return out
+
+
 def find_gaps(time_s: np.ndarray, factor: float = 5.0) -> tuple[tuple[float, float], ...]:
     """Intervals where consecutive samples are more than ``factor`` median periods apart."""
     t = np.asarray(time_s, dtype=float)
-    if t.size < 3:
-        return ()
-    dt = np.diff(t)
-    med = float(np.median(dt))
-    idx = np.nonzero(dt > factor * med)[0]
-    return tuple((float(t[i]), float(t[i + 1])) for i in idx)
+    return tuple((float(t[j - 1]), float(t[j])) for j in np.flatnonzero(after_gap(t, factor)))
+
+
+def mask_runs(mask: np.ndarray, breaks: np.ndarray | None = None) -> list[tuple[int, int]]:
+    """Index ranges ``[i0, i1)`` of the runs of ``True`` in ``mask``; a sample flagged in
+    ``breaks`` (e.g. :func:`after_gap`) starts a new run even when the one before is in."""
+    m = np.asarray(mask, dtype=bool)
+    n = m.size
+    if n == 0:
+        return []
+    cut = np.zeros(n, dtype=bool) if breaks is None else np.asarray(breaks, dtype=bool)
+    start = m & (np.r_[True, ~m[:-1]] | cut)
+    end = m & (np.r_[~m[1:], True] | np.r_[cut[1:], True])
+    return [(int(i), int(j) + 1) for i, j in zip(np.flatnonzero(start), np.flatnonzero(end),
+                                                  strict=True)]  # fmt: skip
 
 
 def _median_rate(t: np.ndarray) -> float:

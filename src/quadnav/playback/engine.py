@@ -50,7 +50,7 @@ from ..sensors import imu as imu_parts
 from ..validation import ScenarioError, check_choice, check_range
 from .inputs import FilterInputs, GnssNoise, build_inputs
 from .kernels import fused_replay, strapdown_replay
-from .noise import NoiseFigures, imu_noise_from_log
+from .noise import FIGURES, NoiseFigures, imu_noise_from_log
 
 #: Noise sources of :attr:`ReplayOptions.imu_noise`, besides a preset name.
 NOISE_FROM_LOG = "log"
@@ -292,17 +292,7 @@ def imu_noise(log: FlightLog, opts: ReplayOptions) -> NoiseFigures:
             log.primary_imu, fb, opts.imu_fallback, log.attitude, log.gnss, log.gnss_delay_s
         )
     fb = _preset_noise(opts.imu_noise)
-    src = dict.fromkeys(
-        (
-            "accel_noise_density",
-            "gyro_noise_density",
-            "accel_bias_random_walk",
-            "gyro_bias_random_walk",
-            "initial_accel_bias_std_mps2",
-            "initial_gyro_bias_std_radps",
-        ),
-        f"preset:{opts.imu_noise}",
-    )
+    src = dict.fromkeys(FIGURES, f"preset:{opts.imu_noise}")
     return NoiseFigures(
         fb.accel_noise_density,
         fb.gyro_noise_density,

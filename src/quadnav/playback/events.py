@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..logs.flightlog import find_gaps, mask_runs
 from ..navigation.fused import STATUS_BITS
 from ..sim.results import Event
 
@@ -42,22 +43,9 @@ _FIX_BITS = {
 
 
 def _run_starts(flag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Indices where runs of ``True`` start, and each run's length."""
-    f = np.concatenate(([False], np.asarray(flag, dtype=bool), [False]))
-    d = np.diff(f.astype(np.int8))
-    starts, ends = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]
-    return starts, ends - starts
-
-
-def stream_gaps(t: np.ndarray, periods: float = GAP_PERIODS) -> list[tuple[float, float]]:
-    """``(start, length)`` [s] of every pause in the timestamps ``t`` longer than ``periods``
-    times their median step."""
-    t = np.asarray(t, dtype=np.float64)
-    if t.size < 3:
-        return []
-    dt = np.diff(t)
-    big = np.nonzero(dt > periods * float(np.median(dt)))[0]
-    return [(float(t[i]), float(dt[i])) for i in big]
+    """Indices where runs of ``True`` (non-zero) start, and each run's length."""
+    runs = np.array(mask_runs(np.asarray(flag) != 0), dtype=np.int64).reshape(-1, 2)
+    return runs[:, 0], runs[:, 1] - runs[:, 0]
 
 
 def log_events(pr) -> list[Event]:
@@ -68,8 +56,8 @@ def log_events(pr) -> list[Event]:
     ev = [Event(a, "imu_gap", b - a) for a, b in pr.log.gaps if t0 <= a <= t1]
     usable = inp.fix_usable & ~pr.fix_denied
     ft = inp.fix_time_s[usable]
-    ev += [Event(a, "gnss_gap", d) for a, d in stream_gaps(ft) if t0 <= a <= t1
-           and not any(s <= a + d and a <= s + w for s, w in opts.deny)]  # fmt: skip
+    ev += [Event(a, "gnss_gap", b - a) for a, b in find_gaps(ft, GAP_PERIODS) if t0 <= a <= t1
+           and not any(s <= b and a <= s + w for s, w in opts.deny)]  # fmt: skip
     ev += [Event(float(s), "gnss_denied", float(w)) for s, w in opts.deny]
     return sorted(ev, key=lambda e: e.time_s)
 

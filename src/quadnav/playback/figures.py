@@ -39,6 +39,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from ..analysis.style import BANDS, OUTAGE_ALPHA
+from ..logs.flightlog import after_gap, mask_runs
 from .metrics import at_times, chi2_band, reference_at
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -264,20 +265,7 @@ def flight_segments(result: ReplayResult) -> tuple[list[tuple[int, int]], bool]:
     found = bool(air.sum() > 10)
     if not found:
         air = np.ones(t.size, dtype=bool)
-    cut = np.zeros(t.size, dtype=bool)
-    cut[1:] = np.diff(t) > 5.0 * float(np.median(np.diff(t)))
-    segs, i = [], 0
-    n = t.size
-    while i < n:
-        if not air[i]:
-            i += 1
-            continue
-        j = i + 1
-        while j < n and air[j] and not cut[j]:
-            j += 1
-        segs.append((i, j))
-        i = j
-    return segs, found
+    return mask_runs(air, after_gap(t)), found
 
 
 def vibration_spectrum(result: ReplayResult, segment_s: float = WELCH_SEGMENT_S):

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..logs.flightlog import after_gap, mask_runs
 from ..navigation.fused import FusedSensorNoise
 from ..sensors.imu import allan_deviation
 
@@ -47,6 +48,17 @@ STILL_ACCEL_STD_MPS2 = 0.15
 GYRO_CHECK_S = 5.0
 #: Window over which the logged specific force is integrated against the GNSS velocity [s].
 ACCEL_CHECK_S = 5.0
+
+
+#: The figures of :class:`NoiseFigures`, each with a source.
+FIGURES = (
+    "accel_noise_density",
+    "gyro_noise_density",
+    "accel_bias_random_walk",
+    "gyro_bias_random_walk",
+    "initial_accel_bias_std_mps2",
+    "initial_gyro_bias_std_radps",
+)
 
 
 @dataclass(frozen=True)
@@ -83,14 +95,7 @@ class NoiseFigures:
     def summary(self) -> dict:
         """JSON-able: each figure with its source."""
         out = {}
-        for name in (
-            "accel_noise_density",
-            "gyro_noise_density",
-            "accel_bias_random_walk",
-            "gyro_bias_random_walk",
-            "initial_accel_bias_std_mps2",
-            "initial_gyro_bias_std_radps",
-        ):
+        for name in FIGURES:
             out[name] = {"value": float(getattr(self, name)), "source": self.sources[name]}
         out["details"] = self.details
         return out
@@ -116,20 +121,8 @@ def still_segments(
     a_std = _moving_std(norm, w)
     still = (g_std < STILL_GYRO_STD_RADPS) & (a_std < STILL_ACCEL_STD_MPS2)
     still &= np.abs(norm - 9.80665) < 0.5
-    gap = np.zeros(n, dtype=bool)
-    gap[1:] = np.diff(time_s) > 5.0 / rate
-    out = []
-    i = 0
-    while i < n:
-        if not still[i]:
-            i += 1
-            continue
-        j = i + 1
-        while j < n and still[j] and not gap[j]:
-            j += 1
-        if time_s[j - 1] - time_s[i] >= min_s:
-            out.append((i, j))
-        i = j
+    out = [(i, j) for i, j in mask_runs(still, after_gap(time_s))
+           if time_s[j - 1] - time_s[i] >= min_s]  # fmt: skip
     return out
 
 
