@@ -627,20 +627,35 @@ def gnss_epoch(
 
 
 @jit
-def _solve_fix(G, y, w, k, A, x) -> bool:
-    """Weighted least squares ``x = (G^T W G)^-1 G^T W y`` over the ``k`` rows of ``G`` with
-    weights ``w`` (``W = diag(w)``): ``A`` is left holding the Cholesky factor of
-    ``G^T W G``. False for a geometry that cannot separate the four unknowns."""
+def _factor_normal(G, w, k, A) -> bool:
+    """``A`` = the lower Cholesky factor of ``G^T W G`` over the ``k`` rows of ``G`` with
+    weights ``w`` (``W = diag(w)``). False for a geometry that cannot separate the four
+    unknowns."""
     A[:, :] = 0.0
+    for r in range(k):
+        for a in range(4):
+            for b in range(a + 1):
+                A[a, b] += w[r] * G[r, a] * G[r, b]
+    return _cholesky4(A)
+
+
+@jit
+def _solve_normal(L, G, y, w, k, x) -> None:
+    """Weighted least squares ``x = (G^T W G)^-1 G^T W y`` from the factor ``L`` of
+    :func:`_factor_normal` (the same ``G``, ``w``)."""
     rhs = np.zeros(4)
     for r in range(k):
         for a in range(4):
             rhs[a] += w[r] * G[r, a] * y[r]
-            for b in range(a + 1):
-                A[a, b] += w[r] * G[r, a] * G[r, b]
-    if not _cholesky4(A):
+    _chol_solve4(L, rhs, x)
+
+
+@jit
+def _solve_fix(G, y, w, k, A, x) -> bool:
+    """:func:`_factor_normal` into ``A``, then :func:`_solve_normal` into ``x``."""
+    if not _factor_normal(G, w, k, A):
         return False
-    _chol_solve4(A, rhs, x)
+    _solve_normal(A, G, y, w, k, x)
     return True
 
 
@@ -699,13 +714,14 @@ def _fix_covariances(G, w, mp_var, k, Hw, out_cov) -> None:
 
 @jit
 def _weighted_solution(
-    G, er, ev, w_r, w_v, mp_var, k, weighted, s_r, s_v, cofactor, out_cov, xr, xv
+    G, er, ev, w_r, w_v, mp_var, k, weighted, s_r, s_v, L0, cofactor, out_cov, xr, xv
 ) -> float:  # fmt: skip
     """The fix the receiver reports, into ``xr``/``xv`` (position and velocity error with
     the clock), and its covariances into ``out_cov`` (:func:`gnss_epoch`); returns the RAIM
     statistic. ``weighted``: weighted least squares with the weights ``w_r``/``w_v``;
-    otherwise the ordinary least-squares ``xr`` already solved stays, with the covariances
-    ``s_r``/``s_v`` times the cofactor ``(G^T G)^-1`` (a multipath-blind receiver)."""
+    otherwise ordinary least squares on the geometry's own factor ``L0`` (of ``G^T G``),
+    with the covariances ``s_r``/``s_v`` times its cofactor ``(G^T G)^-1`` (a
+    multipath-blind receiver)."""
     A = np.empty((4, 4))
     Hw = np.empty((4, 4))
     if weighted:
@@ -719,8 +735,10 @@ def _weighted_solution(
             for b in range(3):
                 out_cov[1, a, b] = Hw[a, b]
         return raim
+    ones = np.ones(k)
+    _solve_normal(L0, G, er, ones, k, xr)
+    _solve_normal(L0, G, ev, ones, k, xv)
     raim = _weighted_ss(G, er, np.full(k, 1.0 / s_r), k, xr) if s_r > 0.0 else np.nan
-    _solve_fix(G, ev, np.ones(k), k, A, xv)
     for a in range(3):
         for b in range(3):
             out_cov[0, a, b] = s_r * cofactor[a, b]
@@ -809,7 +827,7 @@ def gnss_epoch_cn0(
     vv = vv_sum / k if model and k > 0 else 1.0
     A = np.empty((4, 4))
     xr = np.empty(4)
-    if k < gc.min_satellites or k < 4 or not _solve_fix(G, er, np.ones(k), k, A, xr):
+    if k < gc.min_satellites or k < 4 or not _factor_normal(G, np.ones(k), k, A):
         out_error[:] = nan
         out_cofactor[:, :] = nan
         out_cov[:, :, :] = nan
@@ -820,8 +838,9 @@ def gnss_epoch_cn0(
         h[j] = out_cofactor[j, j]
     xv = np.empty(4)
     raim = _weighted_solution(
-        G, er, ev, w_r, w_v, mp_var, k, weighted, u2 * vr, v2 * vv, out_cofactor, out_cov, xr, xv
-    )
+        G, er, ev, w_r, w_v, mp_var, k, weighted, u2 * vr, v2 * vv, A, out_cofactor, out_cov,
+        xr, xv,
+    )  # fmt: skip
     for j in range(3):
         out_error[j] = xr[j]
         out_error[3 + j] = xv[j]

@@ -343,7 +343,7 @@ SENSOR_STATE = np.dtype(
         ("cn0", _F),  # mean C/N0 of the tracked satellites [dB-Hz], NaN without a model
         ("eph", _F),  # the receiver's reported horizontal accuracy (RMS) [m], NaN without fix
         ("epv", _F),  # and vertical [m]
-        ("raim_ss", _F),  # RAIM statistic SSE / sigma^2 of the latest epoch (NaN below 5 sats)
+        ("raim_ss", _F),  # RAIM statistic r^T W r of the latest epoch (NaN below 5 sats)
         ("raim_dof", _I),  # its degrees of freedom, satellites - 4
         ("alt_3d", _F),  # altitude and vertical variance of the last 3-D fix [m, m^2]
         ("alt_3d_var", _F),
@@ -1091,7 +1091,7 @@ def gnss_checks_fused(
             record(ev, EV_RAIM_ALARM, t, mon[MON_RAIM_RATIO])
     # the multipath share is time-correlated: fused at 10 Hz as white it would count each
     # fix as new information (quadnav.navigation.fused.correlated_inflation)
-    extra = rc.gnss_corr_extra if rc.gnss_geometry else 0.0
+    extra = rc.gnss_corr_extra  # 0 without the geometry receiver (no multipath share)
     R = np.empty((3, 3))
     for a in range(3):
         for b in range(3):
