@@ -57,3 +57,32 @@ def test_fused_filters_can_take_the_reported_accuracy_alone(open_street):
     base = open_street
     var_rcv = np.nanmean(base.covariance_diag[sl, 0] + base.covariance_diag[sl, 1])
     assert var_acc > 1.5 * var_rcv
+
+
+def test_the_correlation_factor_follows_the_receiver_model_unless_overridden():
+    """The fused filters' inflation of the multipath share: (1 + phi) / (1 - phi) with
+    phi = exp(-T / tau), T the fix interval and tau the receiver model's multipath correlation
+    time, or the fusion's own ``gnss_error_correlation_s``; none for the paper's receiver."""
+    import math
+
+    from quadnav.sim.loop import gnss_correlation_extra
+
+    urban = quadnav.load_scenario("urban-delivery")
+    phi = math.exp(-(1.0 / urban.gps.rate_hz) / urban.gnss.multipath_correlation_time_s)
+    assert gnss_correlation_extra(urban) == pytest.approx((1 + phi) / (1 - phi) - 1)
+    over = quadnav.load_scenario("urban-delivery", {"fusion.gnss_error_correlation_s": 0.0})
+    assert gnss_correlation_extra(over) == 0.0
+    assert gnss_correlation_extra(quadnav.load_scenario("fig9-multimode")) == 0.0
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("gnss.weighting", "optimal"), ("gnss.accuracy_scale", 0.0),
+     ("fusion.gnss_covariance", "hdop"), ("fusion.gnss_error_correlation_s", -1.0)],
+)  # fmt: skip
+def test_bad_receiver_and_fusion_settings_name_the_field(field, value):
+    from quadnav.validation import ScenarioError
+
+    with pytest.raises(ScenarioError) as err:
+        quadnav.load_scenario("urban-delivery", {field: value})
+    assert field.split(".")[1] in str(err.value)
