@@ -44,6 +44,8 @@ UPDATE_SKIPPED = 2  # innovation covariance not positive definite: measurement d
 
 #: Accelerometer-mode formulations (``estimator.accelerometer_update``).
 ACCEL_UPDATES = ("inertial", "paper")
+#: Where the paper UKF's attitude measurement comes from (``estimator.attitude_source``).
+ATTITUDE_SOURCES = ("auto", "oracle", "ahrs")
 #: States of the filter in accelerometer mode with the ``inertial`` formulation: the 12 vehicle
 #: states and the accelerometer bias (body frame) [m/s^2].
 N_AUG = N_STATE + 3
@@ -80,15 +82,27 @@ class SensorNoise(NamedTuple):
     """
 
     gps_position_std_m: tuple  # (x, y, z) [m] of one fix
-    attitude_std_rad: float  # of one gyro (attitude sensor) sample
+    attitude_std_rad: tuple  # (roll, pitch, yaw) [rad] of one attitude sample
     accel_noise_density: tuple  # (x, y, z) [m/s^2/sqrt(Hz)] of the accelerometer-mode input
     accel_bias_std_mps2: tuple  # (x, y, z) [m/s^2], constant over an outage
     accel_bias_random_walk: float  # [m/s^2/sqrt(s)], the in-run drift as a random walk
+    # The horizontal acceleration error [m/s^2] the process model makes from a biased attitude
+    # measurement (g times the AHRS's tilt error; 0 for the oracle), added to the velocity
+    # process noise over ATTITUDE_BIAS_MEMORY_S
+    attitude_bias_accel_mps2: float = 0.0
 
+
+#: The GPS-mode model flies the thrust along its attitude, so an attitude measurement with a
+#: constant error ``sigma`` (the AHRS's tilt carries the accelerometer's bias) makes a constant
+#: horizontal acceleration error ``g sigma``, which the position fixes correct. It enters the
+#: velocity process noise as white noise of that size over this memory [s] (``q^2 += (g
+#: sigma)^2 T``): an approximation chosen by the position and velocity NEES in GPS flight
+#: (docs/consistency.md), not derived.
+ATTITUDE_BIAS_MEMORY_S = 1.0
 
 #: The default scenario's sensors: the paper GPS (0.3 m horizontal, 0.5 m vertical), gyro
 #: (0.01 rad) and strapdown accelerometer (0.05 m/s^2 per 100 Hz sample, 0.02 m/s^2 bias).
-DEFAULT_SENSOR_NOISE = SensorNoise((0.3, 0.3, 0.5), 0.01, (0.005,) * 3, (0.02,) * 3, 0.0)
+DEFAULT_SENSOR_NOISE = SensorNoise((0.3, 0.3, 0.5), (0.01,) * 3, (0.005,) * 3, (0.02,) * 3, 0.0)
 
 
 def unscented_weights(n: int, alpha: float, beta: float, kappa: float):
@@ -149,9 +163,28 @@ class EstimatorParams:
         step, and its covariance shrinks while the error grows (``docs/consistency.md``).
     dead_reckoning_position_std_m : float
         ``"paper"`` formulation only: noise assumed for the dead-reckoned position [m].
+    attitude_source : str
+        What the UKF's attitude measurement is. ``"oracle"``: the paper's "gyro", the true
+        Euler angles plus white noise (``[gyro]``), which no real sensor gives. ``"ahrs"``: an
+        attitude and heading reference system on the ``[imu]`` part (Mahony's complementary
+        filter, :mod:`quadnav.navigation.ahrs`): the gyro integrated, roll and pitch levelled
+        by the accelerometer while a GNSS velocity takes the vehicle's own acceleration out
+        of it. ``"auto"`` (the default): ``"ahrs"`` when accelerometer mode reads the IMU
+        part (strapdown on a real IMU, where the oracle attitude would be the one part of the
+        navigation that is not real), else ``"oracle"`` (the paper's figures).
+    ahrs_kp, ahrs_ki : float
+        The AHRS's proportional gain [1/s] (the tilt correction's time constant is ``1/Kp``)
+        and its gyro-bias integral gain [1/s^2]. Defaults: PX4's ``ATT_W_ACC`` = 0.2 and
+        ``ATT_W_GYRO_BIAS`` = 0.1 as ``Ki = 0.1 Kp`` = 0.02 (``s^2 + Kp s + Ki``: natural
+        frequency 0.14 rad/s, damping 0.71).
+    ahrs_accel_gate : float
+        The AHRS uses an accelerometer sample only when its gravity estimate's magnitude is
+        within this fraction of g (PX4's ``attitude_estimator_q`` uses 10 %).
     attitude_std_rad : float or None
-        Measurement noise assumed for the gyroscope's Euler angles [rad]; ``None``: the gyro
-        model's ``gyro.attitude_noise_rad``.
+        Measurement noise assumed for the attitude measurement [rad], the same on every
+        axis. ``None``: from the source: the gyro model's ``gyro.attitude_noise_rad``
+        (oracle), or the AHRS's error per axis from the IMU's datasheet figures
+        (:func:`quadnav.navigation.ahrs.ahrs_attitude_std`).
     accel_noise_density : float or None
         ``"inertial"`` formulation: white-noise density of the accelerometer-mode input
         [m/s^2/sqrt(Hz)]; ``None``: from the accelerometer that feeds it (the IMU part's
@@ -194,6 +227,10 @@ class EstimatorParams:
     gps_position_std_m: float | None = None
     accelerometer_update: str = "inertial"
     dead_reckoning_position_std_m: float = 1.0
+    attitude_source: str = "auto"
+    ahrs_kp: float = 0.2
+    ahrs_ki: float = 0.02
+    ahrs_accel_gate: float = 0.1
     attitude_std_rad: float | None = None
     accel_noise_density: float | None = None
     accel_bias_std_mps2: float | None = None
@@ -219,6 +256,10 @@ class EstimatorParams:
         ):
             check_nonnegative(name, getattr(self, name))
         check_choice("accelerometer_update", self.accelerometer_update, ACCEL_UPDATES)
+        check_choice("attitude_source", self.attitude_source, ATTITUDE_SOURCES)
+        check_range("ahrs_kp", self.ahrs_kp, 1e-3, 100.0)
+        check_range("ahrs_ki", self.ahrs_ki, 0.0, 100.0)
+        check_range("ahrs_accel_gate", self.ahrs_accel_gate, 0.0, 1.0)
         for name in ("gps_position_std_m", "attitude_std_rad", "accel_noise_density"):
             if getattr(self, name) is not None:
                 check_positive(name, getattr(self, name))
@@ -258,10 +299,11 @@ class EstimatorParams:
 
         return SensorNoise(
             pick("gps_position_std_m", True),
-            pick("attitude_std_rad", False),
+            pick("attitude_std_rad", True),
             pick("accel_noise_density", True),
             pick("accel_bias_std_mps2", True),
             sensor.accel_bias_random_walk,
+            sensor.attitude_bias_accel_mps2,
         )
 
     def consts(self, sensor: SensorNoise = DEFAULT_SENSOR_NOISE) -> np.record:
@@ -283,6 +325,7 @@ class EstimatorParams:
             )
             ** 2
         )
+        q[6:8] += use.attitude_bias_accel_mps2**2 * ATTITUDE_BIAS_MEMORY_S
         mask = np.zeros(N_AUG, dtype=np.bool_)
         mask[5] = True
         # Accelerometer mode: velocity follows the accelerometer's white noise (variance rate
@@ -302,7 +345,7 @@ class EstimatorParams:
             q,
             np.diag(np.asarray(use.gps_position_std_m, dtype=float) ** 2),
             np.diag(np.full(3, self.dead_reckoning_position_std_m**2)),
-            np.full(3, use.attitude_std_rad**2),
+            np.asarray(use.attitude_std_rad, dtype=float) ** 2,
             int(self.substeps),
             self.integrator == "midpoint",
             mask,

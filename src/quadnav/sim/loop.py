@@ -99,6 +99,7 @@ from .stages import (
 from .tuning import (
     ACCEL_SOURCES,
     accelerometer_mode_source,
+    attitude_source,
     fused_sensor_noise,
     paper_ukf_sensor_noise,
 )
@@ -407,9 +408,15 @@ def gnss_correlation_extra(s: Scenario) -> float:
     return correlated_inflation(1.0 / s.gps.rate_hz, tau) - 1.0
 
 
+#: The AHRS takes the vehicle's acceleration out of the specific force only from GNSS
+#: velocities this many epochs old at most (two epochs and a half: one lost epoch is bridged).
+AHRS_GNSS_EPOCHS = 2.5
+
+
 def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> RunConsts:
     """The run's scalar constants for compiled code (rates as tick divisors, switches, limits)."""
     geometry = s.gps.model == "geometry"
+    ahrs = attitude_source(s) == "ahrs"
     return RunConsts(
         n_ticks,
         dt,
@@ -445,6 +452,11 @@ def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> 
         s.fusion.gnss_covariance == "accuracy",
         ACCEL_SOURCES.index(accelerometer_mode_source(s)),
         s.estimator.fuse_sources,
+        ahrs,
+        s.estimator.ahrs_kp,
+        s.estimator.ahrs_ki,
+        s.estimator.ahrs_accel_gate,
+        AHRS_GNSS_EPOCHS / s.gps.rate_hz,
         bool(lean),
         s.failsafe.consts(s.fused, s.trajectory.start_xy_m),
     )

@@ -232,6 +232,12 @@ class Scenario:
                 f"{self.estimator.strategy!r} is driven by an IMU: set imu.preset to one of "
                 "'icm42688p', 'mpu6000', 'adis16495'",
             )
+        if self.estimator.attitude_source == "ahrs" and not self.imu.enabled:
+            raise ScenarioError(
+                "estimator.attitude_source",
+                "'ahrs' runs on an IMU: set imu.preset to one of 'icm42688p', 'mpu6000', "
+                "'adis16495', or attitude_source to 'oracle' or 'auto'",
+            )
         _check_sources(self)
         d = self.gps.denial
         if d.duration_s > 0 and d.end_s > self.physics.duration_s:

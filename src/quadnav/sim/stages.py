@@ -33,6 +33,7 @@ from .._jit import jit, jit_inline, jit_stage, jit_stage_once
 from ..control.pid import ControlConsts, controller_update
 from ..control.reference import reference_at
 from ..frames import N_STATE, rotation_body_to_world, wrap_angle
+from ..navigation.ahrs import ahrs_align, ahrs_update, quat_euler
 from ..navigation.consistency import TRUTH_INDEX, nees_groups
 from ..navigation.fused import (
     CONS_OFF,
@@ -181,6 +182,14 @@ class RunConsts(NamedTuple):
     gnss_from_accuracy: bool  # fused filters take diag(eph^2/2, eph^2/2, epv^2) as the fix's
     accel_source: int  # ACCEL_FROM_IMU, ACCEL_FROM_STRAPDOWN or ACCEL_FROM_ORACLE
     paper_sources: bool  # the paper UKF fuses the measurement sources (estimator.fuse_sources)
+    # the paper UKF's attitude from the AHRS on the IMU (quadnav.navigation.ahrs), not the
+    # oracle "gyro"; its gains [1/s, 1/s^2], accelerometer gate [fraction of g] and the oldest
+    # GNSS acceleration it takes out of the specific force [s]
+    attitude_ahrs: bool
+    ahrs_kp: float
+    ahrs_ki: float
+    ahrs_gate: float
+    ahrs_acc_age: float
     lean_log: bool  # log only the columns the metrics read (buffers from make_buffers(lean=True))
     failsafe: FailsafeConsts  # the [failsafe] table (quadnav.sim.failsafe)
 
@@ -338,6 +347,16 @@ SENSOR_STATE = np.dtype(
         ("gyro_att", _F, 3),  # latest attitude sample [rad]
         ("gyro_rate", _F, 3),  # [rad/s]
         ("gyro_fresh", _B),
+        # the AHRS (quadnav.navigation.ahrs): attitude (w, x, y, z, body to world), gyro bias
+        # estimate [rad/s], the acceleration [m/s^2, world] from the last two GNSS velocities
+        # and its time [s], the last velocity and its time
+        ("ahrs_q", _F, 4),
+        ("ahrs_bias", _F, 3),
+        ("ahrs_ready", _B),
+        ("ahrs_acc", _F, 3),
+        ("ahrs_acc_t", _F),
+        ("ahrs_vel", _F, 3),
+        ("ahrs_vel_t", _F),
         # GNSS threats (quadnav.sim.faults, docs/threats.md)
         ("fix_type", _I),  # 0 no fix, 2 two-dimensional, 3 three-dimensional
         ("cn0", _F),  # mean C/N0 of the tracked satellites [dB-Hz], NaN without a model
@@ -454,6 +473,8 @@ def make_states(rc: RunConsts, inp: RunInputs, buf: LogBuffers) -> RunStates:
     s["gnss_cov"] = np.nan
     s["gyro_att"] = x0[3:6]
     s["gyro_rate"] = x0[9:12]
+    s["ahrs_acc_t"] = -np.inf
+    s["ahrs_vel_t"] = -np.inf
     s["fix_type"] = 3
     s["cn0"] = np.nan
     s["raim_ss"] = np.nan
@@ -610,6 +631,8 @@ def sense_imu(
             sen.w_imu[j] = min(max(sen.w_imu[j], -w_max), w_max)
     if stuck:
         sen.w_imu[ax] = held
+    if rc.attitude_ahrs:
+        ahrs_sample(t, rc, vp.gravity_mps2, x[5], sen)
     for j in range(3):
         sen.dr_f[j] += sen.f_imu[j]
     sen.n_dr += 1
@@ -618,6 +641,41 @@ def sense_imu(
             sen.f_sum[j] += sen.f_imu[j]
             sen.w_sum[j] += sen.w_imu[j]
         sen.n_sum += 1
+
+
+@jit_inline
+def ahrs_sample(t: float, rc: RunConsts, g: float, psi0: float, sen) -> None:
+    """The AHRS's step on the IMU sample just taken (:func:`~quadnav.navigation.ahrs.ahrs_update`);
+    the first sample levels it (:func:`~quadnav.navigation.ahrs.ahrs_align`, heading ``psi0``
+    [rad]). The accelerometer levels it only while a GNSS acceleration no older than
+    ``rc.ahrs_acc_age`` takes the vehicle's own acceleration out of the specific force."""
+    if not sen.ahrs_ready:
+        ahrs_align(sen.f_imu, psi0, sen.ahrs_q, sen.ahrs_bias)
+        sen.ahrs_ready = True
+        return
+    level = t - sen.ahrs_acc_t <= rc.ahrs_acc_age
+    a = sen.ahrs_acc
+    dt = rc.imu_div * rc.dt
+    ahrs_update(
+        sen.ahrs_q, sen.ahrs_bias, sen.f_imu, sen.w_imu, a[0], a[1], a[2], level, dt,
+        rc.ahrs_kp, rc.ahrs_ki, g, rc.ahrs_gate,
+    )  # fmt: skip
+
+
+@jit_stage
+def gnss_acceleration(t: float, rc: RunConsts, sen) -> None:
+    """The vehicle's acceleration [m/s^2, world] for the AHRS: the difference of the last two
+    GNSS velocities over their interval, when both are fixes no more than ``rc.ahrs_acc_age``
+    apart (after a gap the mean acceleration over it is no use)."""
+    if not sen.gps_fix:
+        return
+    gap = t - sen.ahrs_vel_t
+    if 0.0 < gap <= rc.ahrs_acc_age:
+        for j in range(3):
+            sen.ahrs_acc[j] = (sen.gps_vel[j] - sen.ahrs_vel[j]) / gap
+        sen.ahrs_acc_t = t
+    copy_into(sen.ahrs_vel, sen.gps_vel)
+    sen.ahrs_vel_t = t
 
 
 @jit_stage
@@ -835,6 +893,8 @@ def sense_gnss(
         sen.gps_pos[2] += fl.jump_z
     gnss_threats(k // rc.gps_div, t, fl, sen)
     report_accuracy(rc, sen)
+    if rc.attitude_ahrs:
+        gnss_acceleration(t, rc, sen)
 
 
 @jit_stage
@@ -856,8 +916,16 @@ def report_accuracy(rc: RunConsts, sen) -> None:
 def sense_gyro(
     k: int, t: float, rc: RunConsts, gyro_noise: np.ndarray, fl: FaultConsts, veh, sen
 ) -> None:
-    """The paper's attitude sensor: Euler angles and rates with white noise. The stuck axis of
-    ``faults.gyro_stuck`` repeats its previous angle and rate."""
+    """The paper UKF's attitude measurement. With ``rc.attitude_ahrs`` the AHRS's Euler angles
+    and the Euler rates ``W(eta)^-1 (w - b_hat)`` of its bias-corrected IMU rate (a stuck gyro
+    axis is already in the IMU's reading). Otherwise the paper's oracle "gyro": the true Euler
+    angles and rates with white noise; the stuck axis of ``faults.gyro_stuck`` repeats its
+    previous angle and rate."""
+    if rc.attitude_ahrs:
+        if sen.ahrs_ready:
+            ahrs_output(sen)
+        sen.gyro_fresh = True
+        return
     i = k // rc.gyro_div
     stuck, ax = fl.stuck_from <= t < fl.stuck_to, fl.stuck_axis
     att, rate = sen.gyro_att[ax], sen.gyro_rate[ax]
@@ -868,6 +936,21 @@ def sense_gyro(
         sen.gyro_att[ax] = att
         sen.gyro_rate[ax] = rate
     sen.gyro_fresh = True
+
+
+@jit_inline
+def ahrs_output(sen) -> None:
+    """The AHRS's attitude and Euler rates into ``sen.gyro_att``, ``sen.gyro_rate``."""
+    phi, theta, psi = quat_euler(sen.ahrs_q)
+    sen.gyro_att[0], sen.gyro_att[1], sen.gyro_att[2] = phi, theta, psi
+    p = sen.w_imu[0] - sen.ahrs_bias[0]
+    q = sen.w_imu[1] - sen.ahrs_bias[1]
+    r = sen.w_imu[2] - sen.ahrs_bias[2]
+    cph, sph = math.cos(phi), math.sin(phi)
+    cth, tth = math.cos(theta), math.tan(theta)
+    sen.gyro_rate[0] = p + (sph * q + cph * r) * tth
+    sen.gyro_rate[1] = cph * q - sph * r
+    sen.gyro_rate[2] = (sph * q + cph * r) / cth
 
 
 # --------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ..navigation.ahrs import ahrs_attitude_std
 from ..navigation.fused import DEFAULT_FUSED_NOISE, FusedSensorNoise, imu_sensor_noise
 from ..navigation.paper_ukf import SensorNoise
 
@@ -39,6 +40,40 @@ def accelerometer_mode_source(s: Scenario) -> str:
     return "imu" if s.imu.enabled else "strapdown"
 
 
+def attitude_source(s: Scenario) -> str:
+    """What the paper UKF's attitude measurement is: ``"ahrs"`` (an AHRS on the IMU part,
+    :mod:`quadnav.navigation.ahrs`) or ``"oracle"`` (the paper's "gyro": the true angles plus
+    noise). ``estimator.attitude_source = "auto"`` takes the AHRS exactly when the paper's
+    strategy flies accelerometer mode on the IMU part."""
+    chosen = s.estimator.attitude_source
+    if chosen != "auto":
+        return chosen
+    paper = s.estimator.strategy == "paper-switching"
+    return "ahrs" if paper and accelerometer_mode_source(s) == "imu" else "oracle"
+
+
+#: The AHRS's gravity compensation differences GNSS velocities; the geometry receiver's velocity
+#: error is its range-rate noise over a velocity DOP of about 2 (ASSUMED: open sky, 8-12
+#: satellites), the simple receiver's its velocity noise.
+AHRS_VDOP = 2.0
+
+
+def ahrs_noise(s: Scenario) -> tuple[float, float, float]:
+    """The AHRS's attitude error per axis (roll, pitch, yaw) [rad] from the scenario's IMU
+    part, gains, GNSS velocity noise and duration
+    (:func:`~quadnav.navigation.ahrs.ahrs_attitude_std`)."""
+    e = s.estimator
+    sv = (
+        s.gnss.range_rate_noise_mps * AHRS_VDOP
+        if s.gps.model == "geometry"
+        else s.gps.velocity_noise_mps
+    )
+    c = s.imu.spec().consts()
+    return ahrs_attitude_std(
+        c, e.ahrs_kp, e.ahrs_ki, s.vehicle.gravity_mps2, sv, s.physics.duration_s
+    )
+
+
 def paper_ukf_sensor_noise(s: Scenario) -> SensorNoise:
     """The paper UKF's noise figures as the scenario's sensor models give them."""
     gps = s.gps
@@ -63,12 +98,19 @@ def paper_ukf_sensor_noise(s: Scenario) -> SensorNoise:
         bias = (0.0,) * 3
         walk = 0.0
     bias = tuple(max(b, BIAS_FLOOR_MPS2) for b in bias)
+    tilt_accel = 0.0
+    if attitude_source(s) == "ahrs":
+        att = ahrs_noise(s)
+        tilt_accel = s.vehicle.gravity_mps2 * max(att[0], att[1])
+    else:
+        att = (max(s.gyro.attitude_noise_rad, 1e-9),) * 3
     return SensorNoise(
         (gps.horizontal_noise_m, gps.horizontal_noise_m, gps.vertical_noise_m),
-        max(s.gyro.attitude_noise_rad, 1e-9),
+        tuple(float(a) for a in att),
         tuple(float(d) for d in density),
         bias,
         walk,
+        tilt_accel,
     )
 
 
@@ -153,9 +195,14 @@ def noise_figures(s: Scenario) -> list[NoiseFigure]:
         if s.gps.model == "geometry"
         else "gps.horizontal_noise_m, gps.vertical_noise_m"
     )
+    att_src = (
+        f"the AHRS's steady state on imu.preset = {s.imu.preset!r} (estimator.ahrs_kp, ahrs_ki)"
+        if attitude_source(s) == "ahrs"
+        else "gyro.attitude_noise_rad"
+    )
     rows = [
         ("gps_position_std_m", "m", gps_src),
-        ("attitude_std_rad", "rad", "gyro.attitude_noise_rad"),
+        ("attitude_std_rad", "rad", att_src),
     ]
     if est.accelerometer_update == "inertial":
         acc_src = {
