@@ -141,7 +141,8 @@ def test_reproduce_writes_the_four_figures_and_summary(tmp_path):
         assert (out / name / "metrics.json").exists()
     # and the paper's Table 2 flown (docs/table2.md): every cell, each method's claims judged
     t2 = json.loads((out / "table2.json").read_text())
-    assert len(t2["cells"]) == 72 and t2["seeds_per_cell"] == 1
+    n_cells = len(table2.METHODS) * len(table2.ENVIRONMENTS) * len(table2.DISTANCES_M)
+    assert len(t2["cells"]) == n_cells and t2["seeds_per_cell"] == 1
     assert all(c["runs"] == 1 for c in t2["cells"])
     assert len(t2["claims"]) == len(table2.METHODS)
     assert (out / "table2.png").read_bytes()[:4] == b"\x89PNG" and (out / "table2.md").exists()

@@ -1,11 +1,14 @@
 """The paper's Table 2 as an experiment (quadnav.analysis.table2, campaign ``table2``).
 
-The campaign file loads and is what the module writes; the routes put the aids where their
-limits bite (range from the depot, the canyon's block in the line of sight); a small run
-writes table2.md / .json / .png that load back with every cell; and the behaviour the paper
-describes shows: the searchlights deliver within their 50 m and not beyond once GNSS is lost,
-the RF station delivers in the open but loses its fixes when the canyon's buildings block the
-line of sight.
+The campaign file loads and is what the module writes, with every method under both time-out
+policies (each key a valid scenario with the policy's fields); the routes put the aids where
+their limits bite (range from the depot, the canyon's block in the line of sight); a small run
+writes table2.md / .json / .png that load back with every cell and the time-out shown; the
+policies do what they say (none never gives up the position over a 25 s denial, 5 s lands the
+vehicle 6 s after its last fix, the paper's switching and a fused filter alike); and the
+behaviour the paper describes shows: the searchlights deliver within their 50 m and not beyond
+once GNSS is lost, the RF station delivers in the open but loses its fixes when the canyon's
+buildings block the line of sight.
 """
 
 from __future__ import annotations
@@ -20,8 +23,12 @@ import pytest
 from quadnav.analysis import table2
 from quadnav.campaigns.spec import load_campaign
 from quadnav.cli.main import main
+from quadnav.navigation.fused import FusionParams
 from quadnav.sensors.ranging import segment_blocked
+from quadnav.sim.failsafe import FailsafeParams
+from quadnav.sim.results import Event
 from quadnav.sim.scenarios import load_scenario
+from quadnav.validation import ScenarioError
 
 
 def _strict_json(text: str):
@@ -33,7 +40,7 @@ def _strict_json(text: str):
 
 @pytest.fixture(scope="module")
 def camp():
-    return load_campaign("table2")  # validates all 72 grid points' scenarios (about 2 s)
+    return load_campaign("table2")  # validates all 204 grid points' scenarios (about 5 s)
 
 
 def test_campaign_file_loads_validates_and_is_what_the_module_writes(camp):
@@ -48,13 +55,79 @@ def test_campaign_file_loads_validates_and_is_what_the_module_writes(camp):
         "data/campaigns/table2.toml is stale: python -m quadnav.analysis.table2 > it"
     )
     assert load_scenario("table2-base").name == "table2-base"
+    # the header's counts are the campaign's, not typed text
+    n = camp.n_points
+    assert f"= {n} grid points" in shipped and f"({n * camp.seeds_per_point} runs)" in shipped
+    for m in table2.BASE_METHODS:
+        assert f"#   {m.key} " in shipped
+
+
+def test_every_method_but_gps_only_flies_under_both_time_out_policies():
+    keys = set(table2.METHOD_KEYS)
+    assert len(keys) == len(table2.METHODS)
+    for m in table2.BASE_METHODS:
+        if m.has_fallback:
+            assert {f"{m.key}+{t}" for t in table2.TIMEOUTS} <= keys
+            assert m.key not in keys
+        else:
+            assert m.key in keys and not any(k.startswith(m.key + "+") for k in keys)
+    for key in keys:  # labels keep their three parts
+        assert "/" not in key
+        assert table2.parse_label(table2.case_label(key, "bridge", 500.0)) == (
+            key,
+            "bridge",
+            500.0,
+        )
+    assert {"fused-ins+none", "fused-ins+5s", "multimode-adis16495+5s"} <= keys
+    assert {"fused-ins-adis16495+none", "multimode+none", "multimode-oracle+5s"} <= keys
+
+
+@pytest.mark.parametrize("method", table2.METHOD_KEYS)
+def test_each_method_and_policy_is_a_valid_scenario_with_the_policy_s_fields(method):
+    m = table2._METHOD[method]
+    sc = load_scenario("table2-base").with_overrides(table2.case_overrides(method, "canyon", 200.0))
+    fused = sc.estimator.strategy.startswith("fused")
+    assert fused == m.fused and (sc.modes.selector == "multimode") == m.has_fallback
+    assert sc.imu.preset == ("adis16495" if "adis16495" in method else "icm42688p")
+    if fused:  # both policies: the filter's own time-outs never fire
+        assert sc.fusion.dead_reckoning_timeout_s == table2.NO_TIMEOUT_S
+        assert sc.fusion.position_reset_timeout_s == table2.NO_TIMEOUT_S
+    if m.timeout == "5s":
+        fs = sc.failsafe
+        assert fs.kind == "px4" and fs.ekf2_noaid_tout_s == 5.0 and fs.com_pos_fs_delay_s == 1.0
+        assert fs.com_fail_act_t_s == 0.0 and fs.com_pos_fs_eph_m == table2.PX4_POS_FS_EPH_M
+    else:
+        assert sc.failsafe.kind == "none"
+    if not fused:  # the paper's switching has no fused filter to set
+        assert sc.fusion == load_scenario("table2-base").fusion
+
+
+def test_the_policies_set_the_validation_s_extremes():
+    # "none" is the largest time-out a fused filter accepts, and the reset time-out (which may
+    # not be shorter) goes with it ...
+    FusionParams(
+        dead_reckoning_timeout_s=table2.NO_TIMEOUT_S, position_reset_timeout_s=table2.NO_TIMEOUT_S
+    )
+    with pytest.raises(ScenarioError, match="dead_reckoning_timeout_s"):
+        FusionParams(dead_reckoning_timeout_s=1.001 * table2.NO_TIMEOUT_S)
+    with pytest.raises(ScenarioError, match="position_reset_timeout_s"):
+        FusionParams(dead_reckoning_timeout_s=table2.NO_TIMEOUT_S)  # reset stays at 7 s
+    # ... and the 5 s policy's eph threshold the largest PX4 accepts, its delay the smallest:
+    # the failsafe fires 5 + 1 s after the last fix, no sooner.
+    FailsafeParams(kind="px4", com_pos_fs_eph_m=table2.PX4_POS_FS_EPH_M)
+    with pytest.raises(ScenarioError, match="com_pos_fs_eph_m"):
+        FailsafeParams(kind="px4", com_pos_fs_eph_m=1.001 * table2.PX4_POS_FS_EPH_M)
+    with pytest.raises(ScenarioError, match="com_pos_fs_delay_s"):
+        FailsafeParams(kind="px4", com_pos_fs_delay_s=0.99 * table2.PX4_POS_FS_DELAY_S)
+    with pytest.raises(ValueError, match="time-out policy"):
+        table2.timeout_overrides("7s", fused=True)
 
 
 @pytest.mark.parametrize("distance_m", table2.DISTANCES_M)
 def test_every_method_flies_the_same_route_and_world(camp, distance_m):
     for env in table2.ENVIRONMENTS:
         pts = [p for p in camp.points if p.case.endswith(f"/{env}/{distance_m:g}m")]
-        assert len(pts) == len(table2.METHODS)
+        assert len(pts) == len(table2.METHODS) == 17
         ref = pts[0].scenario
         for p in pts[1:]:
             sc = p.scenario
@@ -83,7 +156,7 @@ def test_the_canyon_hides_the_destination_from_the_depot_and_the_bridge_does_not
     dest = np.array([*route.destination_m, table2.ALTITUDE_M])
     for env, blocked in (("open", False), ("canyon", True), ("bridge", False)):
         sc = load_scenario("table2-base").with_overrides(
-            table2.case_overrides("rf-station", env, distance_m)
+            table2.case_overrides("rf-station+5s", env, distance_m)
         )
         obstacles = sc.world.obstacles()
         for st in sc.ranging.stations_m:
@@ -104,11 +177,12 @@ def test_reproduce_refuses_more_table2_seeds_than_the_campaign_has(tmp_path, cap
 
 @pytest.fixture(scope="module")
 def small_run(camp):
-    """Searchlights and the RF station, open field and canyon, 50 and 200 m, one seed."""
+    """Searchlights and the RF station under PX4's 5 s, open field and canyon, 50 and 200 m,
+    one seed."""
     return table2.fly_table2(
         1,
         campaign=camp,
-        methods=("searchlights", "rf-station"),
+        methods=("searchlights+5s", "rf-station+5s"),
         environments=("open", "canyon"),
         distances_m=(50.0, 200.0),
     )
@@ -121,18 +195,16 @@ def test_a_small_run_writes_md_json_png_that_load_back_with_every_cell(small_run
     assert set(names) == {"table2.md", "table2.json", "table2.png"}
     data = _strict_json((tmp_path / "table2.json").read_text(encoding="utf-8"))
     cells = {(c["method"], c["environment"], c["distance_m"]) for c in data["cells"]}
-    assert cells == {
-        (m, e, d)
-        for m in ("searchlights", "rf-station")
-        for e in ("open", "canyon")
-        for d in (50.0, 200.0)
-    }
-    assert len(data["runs"]) == 8 and {c["method"] for c in data["claims"]} == {
-        "searchlights",
-        "rf-station",
-    }
+    methods = ("searchlights+5s", "rf-station+5s")
+    assert cells == {(m, e, d) for m in methods for e in ("open", "canyon") for d in (50.0, 200.0)}
+    assert len(data["runs"]) == 8 and {c["method"] for c in data["claims"]} == set(methods)
+    for c in data["cells"] + data["claims"] + data["runs"]:  # the time-out beside every figure
+        assert c["timeout"] == "5s" and c["base_method"] == c["method"].removesuffix("+5s")
+    for c in data["cells"]:
+        assert {"gave_up_fraction", "gave_up_after_loss_median_s", "success_rate"} <= set(c)
     md = (tmp_path / "table2.md").read_text(encoding="utf-8")
     assert "two searchlights [5]" in md and "RF ground station [2]" in md
+    assert "| method | time-out |" in md and md.count("| 5 s (PX4) |") == 2 + 2 * 2
     for env in ("open field", "street canyon"):
         assert f"## {env}" in md
     img = matplotlib.image.imread(tmp_path / "table2.png")
@@ -146,41 +218,94 @@ def _cell(rows, method, env, d):
 
 
 def test_searchlights_deliver_within_their_50_m_and_not_beyond(small_run):
-    near = _cell(small_run, "searchlights", "open", 50.0)
-    far = _cell(small_run, "searchlights", "open", 200.0)
+    near = _cell(small_run, "searchlights+5s", "open", 50.0)
+    far = _cell(small_run, "searchlights+5s", "open", 200.0)
     assert all(r["success"] for r in near)
     assert not any(r["success"] for r in far)
-    # beyond their range the filter has no fix: it gives up the position after PX4's 5 s
+    # beyond their range the filter has no fix: PX4's failsafe gives up the position 5 + 1 s
+    # after the last one (the filter's own time-out never fires)
     for r in far:
-        assert r["position_invalid_s"] - r["gnss_lost_s"] == pytest.approx(5.0, abs=0.5)
-        assert r["failsafe_at_end"]
+        assert r["failsafe_s"] - r["gnss_lost_s"] == pytest.approx(6.0, abs=0.3)
+        assert r["failsafe_at_end"] and not math.isfinite(r["position_invalid_s"])
     for r in near:
-        assert not math.isfinite(r["position_invalid_s"])
+        assert not math.isfinite(r["gave_up_s"])
 
 
 def test_the_rf_station_loses_its_fixes_when_the_canyon_blocks_its_line_of_sight(small_run):
     for d in (50.0, 200.0):
-        for r in _cell(small_run, "rf-station", "open", d):
-            assert r["success"] and not math.isfinite(r["position_invalid_s"])
-        for r in _cell(small_run, "rf-station", "canyon", d):
-            # same route and seed, GNSS gone in the street: the ranges are gone too
-            assert math.isfinite(r["gnss_lost_s"]) and math.isfinite(r["position_invalid_s"])
+        for r in _cell(small_run, "rf-station+5s", "open", d):
+            assert r["success"] and not math.isfinite(r["gave_up_s"])
+        for r in _cell(small_run, "rf-station+5s", "canyon", d):
+            # same route, GNSS gone in the street: the ranges are gone too
+            assert math.isfinite(r["gnss_lost_s"]) and math.isfinite(r["failsafe_s"])
             assert not r["success"]
 
 
-def test_claims_are_judged_from_the_cells():
+def test_claims_are_judged_from_the_cells_per_time_out_policy():
     def cell(m, e, d, rate):
         return {"method": m, "environment": e, "distance_m": d, "success_rate": rate}
 
+    everywhere = [(e, d) for e in table2.ENVIRONMENTS for d in table2.DISTANCES_M]
     cells = [
-        cell("searchlights", e, d, 1.0 if (e == "open" and d == 50.0) else 0.0)
-        for e in table2.ENVIRONMENTS
-        for d in table2.DISTANCES_M
-    ] + [cell("multimode", e, d, 1.0) for e in table2.ENVIRONMENTS for d in table2.DISTANCES_M]
+        cell("searchlights+5s", e, d, 1.0 if (e == "open" and d == 50.0) else 0.0)
+        for e, d in everywhere
+    ]
+    cells += [cell("multimode+none", e, d, 1.0) for e, d in everywhere]
+    cells += [cell("multimode+5s", e, d, 0.0) for e, d in everywhere]
     claims = {c["method"]: c for c in table2.assess_claims(cells)}
-    s = claims["searchlights"]
+    assert list(claims) == ["multimode+none", "searchlights+5s", "multimode+5s"]  # table order
+    s = claims["searchlights+5s"]
     assert s["environments_measured"] == ["open"] and s["environments_agree"]
     assert s["distance_measured_m"] == 50.0 and s["distance_agrees"]
-    mm = claims["multimode"]
-    assert mm["environments_agree"] and mm["distance_agrees"]
+    assert s["timeout"] == "5s" and s["base_method"] == "searchlights"
+    mm = claims["multimode+none"]
+    assert mm["environments_agree"] and mm["distance_agrees"] and mm["timeout"] == "none"
     assert mm["distance_measured_m"] == 2000.0
+    # the same method under PX4's time-out is judged on its own cells
+    mm5 = claims["multimode+5s"]
+    assert mm5["environments_measured"] == [] and mm5["environments_agree"] is False
+    assert mm5["distance_agrees"] is False and mm5["paper_column"] == "proposed algorithm"
+
+
+def test_given_up_reads_both_deciders():
+    def ev(t, kind, value=0.0):
+        return Event(t, kind, value)
+
+    inv, fs, end = table2.given_up([ev(1.0, "mode_switch", 1.0)])
+    assert math.isnan(inv) and math.isnan(fs) and not end
+    # a fused filter's own time-out, then a fix that makes the position valid again
+    inv, fs, end = table2.given_up([ev(3.0, "position_invalid"), ev(9.0, "position_valid")])
+    assert inv == 3.0 and math.isnan(fs) and not end
+    # PX4's failsafe: Hold, then cleared after its probation ...
+    held = [ev(6.0, "failsafe", 1.0), ev(6.0, "failsafe_action", 1.0)]
+    inv, fs, end = table2.given_up([*held, ev(40.0, "failsafe_cleared", 30.0)])
+    assert math.isnan(inv) and fs == 6.0 and not end
+    # ... still holding, or landing (a Land is never cleared)
+    assert table2.given_up(held)[2]
+    assert table2.given_up([*held, ev(6.0, "failsafe_action", 2.0), ev(20.0, "landed", 0.7)])[2]
+
+
+@pytest.mark.slow
+def test_no_time_out_never_gives_up_over_a_long_denial_and_5_s_lands_6_s_after_the_fix(camp):
+    """The open field at 200 m: GNSS jammed for the last 25 s of the run. The paper's switching
+    and a fused filter alike: with no time-out neither gives up its position; with PX4's 5 s
+    the failsafe fires 6 s after the loss and the vehicle descends, and has not delivered."""
+    methods = ("fused-ins+none", "fused-ins+5s", "multimode+none", "multimode+5s")
+    rows = table2.fly_table2(
+        1, campaign=camp, methods=methods, environments=("open",), distances_m=(200.0,)
+    )
+    by = {r["method"]: r for r in rows}
+    assert set(by) == set(methods)
+    route = table2.Route(200.0)
+    for m in ("fused-ins", "multimode"):
+        none, px4 = by[f"{m}+none"], by[f"{m}+5s"]
+        for r in (none, px4):
+            assert r["gnss_lost_s"] == pytest.approx(route.zone_start_s, abs=0.15)
+        assert route.judge_s - none["gnss_lost_s"] > 20.0  # a long denial
+        assert not math.isfinite(none["gave_up_s"]) and not none["failsafe_at_end"]
+        assert px4["failsafe_s"] - px4["gnss_lost_s"] == pytest.approx(6.0, abs=0.25)
+        assert not math.isfinite(px4["position_invalid_s"])  # the filter's own never fires
+        assert px4["failsafe_at_end"] and not px4["success"]
+        # landing at MPC_LAND_SPEED from the fire: down by the judgement (or on the ground)
+        descent = 0.7 * (route.judge_s - px4["failsafe_s"])
+        assert px4["final_height_m"] < table2.ALTITUDE_M - 0.5 * min(descent, 9.0)

@@ -1,11 +1,15 @@
-"""The paper's Table 2 as an experiment (issue 9, item 2): every method flown side by side.
+"""The paper's Table 2 as an experiment: every method flown side by side.
 
 The paper (Table 2, section 7) compares its multimode controller qualitatively with three
 earlier approaches: an RF ground station [2], GPS with online (Google) maps [4] and two ground
 searchlights of 50 m range [5]. It claims they work in *limited* environments and over
 *limited* (the searchlights: *short*, 50 m) delivery distances, while the multimode
 controller works in *most* environments over a *large* distance. Nobody flew them side by
-side; this module does, over the same routes and seeds (``docs/table2.md``).
+side; this module does, over the same routes (``docs/table2.md``), with the rows a reader needs
+to judge them: each method under the same time-out policy, the paper's (none) and PX4's (5 s,
+one emulated failsafe for every method), a fused INS with no aid (what the aids add, and what
+bias states do where the multimode controller integrates open loop) and a tactical-grade IMU
+(ADIS16495) under the fused INS and the multimode controller (:data:`METHODS`).
 
 The experiment is the shipped campaign ``table2`` (``data/campaigns/table2.toml``), which this
 module **writes** (:func:`campaign_toml`; a test keeps the shipped file equal to it), so that
@@ -35,13 +39,13 @@ Success
 -------
 A delivery **succeeds** when the run ends without a crash, a collision or a loss of control
 (``outcome`` ``completed``), the vehicle never left the 20 m corridor around its route (10 m
-either side, horizontally), it has not given up its position (a fused filter's failsafe is not
-active at the end), and at the end of the run (``DWELL_S`` after the reference reached
-the destination) it holds within ``SUCCESS_RADIUS_M`` (3-D) of the point it was sent to, over
-the destination at cruise altitude: still flying its mission, ready to lower the parcel. A
-vehicle that gave up its position (a fused filter's failsafe holds and descends after PX4's
-5 s without a fix) is on its way down or on the ground, and has not delivered, even at the
-door.
+either side, horizontally), it has not given up its position (neither the PX4 failsafe nor a
+fused filter's own time-out is active at the end, :func:`given_up`), and at the end of the run
+(``DWELL_S`` after the reference reached the destination) it holds within
+``SUCCESS_RADIUS_M`` (3-D) of the point it was sent to, over the destination at cruise
+altitude: still flying its mission, ready to lower the parcel. A vehicle that gave up its
+position (under the 5 s policy: the failsafe lands it 6 s after its last position fix) is on
+its way down or on the ground, and has not delivered, even at the door.
 """
 
 from __future__ import annotations
@@ -51,7 +55,7 @@ import math
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -122,33 +126,110 @@ CAMPAIGN_SEEDS = 20
 REPRODUCE_SEEDS = 3
 
 
+#: Time-out policies (:attr:`Method.timeout`): what declares the position lost once no fix
+#: comes. ``"none"``, the paper's: nothing does (the multimode controller has no time-out; the
+#: fused filters' own time-outs at their largest, :data:`NO_TIMEOUT_S`). ``"5s"``, PX4's: the
+#: emulated PX4 failsafe (``[failsafe] kind = "px4"``, :func:`timeout_overrides`) for every
+#: method, with ``EKF2_NOAID_TOUT`` = 5 s, and the fused filters' own time-outs at their largest
+#: again so that one decider judges every method.
+TIMEOUTS = ("none", "5s")
+TIMEOUT_LABELS = {
+    "none": "none (paper)",
+    "5s": "5 s (PX4)",
+    "": "– (no fallback)",
+}
+#: The fused filters' ``dead_reckoning_timeout_s`` and ``position_reset_timeout_s`` of both
+#: policies [s]: the largest their validation accepts (``quadnav.navigation.fused``), never
+#: reached in a run. The reset time-out may not be below the dead-reckoning one, so the
+#: filter's reset onto a rejected fix (PX4's 7 s) goes too.
+NO_TIMEOUT_S = 1e6
+#: PX4's ``EKF2_NOAID_TOUT`` [s]: no position aiding for longer than this fails the check...
+PX4_NOAID_TOUT_S = 5.0
+#: ... which must fail for ``COM_POS_FS_DELAY`` [s] (its default and smallest value) before
+#: the failsafe fires: 6 s after the last accepted position fix (a fused filter: 5.9 s after
+#: the first 10 Hz GNSS epoch without one) or 5.99 s after the paper's switch out of GPS mode
+#: (its clock starts at the first 100 Hz control tick in accelerometer mode), measured.
+PX4_POS_FS_DELAY_S = 1.0
+#: ``COM_POS_FS_EPH`` [m]: the largest accepted, so that the time-out alone decides (the paper's
+#: switching has no ``eph``; the fused filters' would fire at different times per aid).
+PX4_POS_FS_EPH_M = 1000.0
+#: ``COM_FAIL_ACT_T`` [s]: 0, Land at once (no Hold first), as the fused filters' own failsafe
+#: descends at once.
+PX4_FAIL_ACT_T_S = 0.0
+
+
 @dataclass(frozen=True)
 class Method:
-    """One column of the paper's Table 2 as quadnav flies it."""
+    """One row of the measured Table 2: a navigation method under a time-out policy."""
 
-    key: str
+    key: str  # base, or base+timeout: "multimode+5s"
     label: str
     paper: str  # the paper's column it stands for ("" for none)
     environments: str  # the paper's claim ("" for none)
     distance: str
     applications: str
     overrides: tuple[tuple[str, Any], ...]
+    about: str = ""  # what it is, for the campaign file's header
+    base: str = ""  # the method without its time-out ("" : the key)
+    timeout: str = ""  # a TIMEOUTS value; "" for a method without fallback
+
+    @property
+    def method(self) -> str:
+        """The method without its time-out policy: ``"multimode+5s"`` -> ``"multimode"``."""
+        return self.base or self.key
+
+    @property
+    def fused(self) -> bool:
+        return str(dict(self.overrides)["estimator.strategy"]).startswith("fused")
+
+    @property
+    def has_fallback(self) -> bool:
+        return dict(self.overrides)["modes.selector"] != "gps_only"
+
+    @property
+    def timeout_label(self) -> str:
+        return TIMEOUT_LABELS[self.timeout]
 
 
 _PAPER = (("estimator.strategy", "paper-switching"),)
 _NO_AIDS = (("ranging.stations_m", []), ("beacons.positions_m", []), ("map.enabled", False))
 _FUSED = (("estimator.strategy", "fused-ukf"), ("modes.selector", "multimode"))
+#: The IMU every method carries (the base scenario's ``imu.preset``), and the tactical one.
+IMU_PRESET = "icm42688p"
+TACTICAL_IMU_PRESET = "adis16495"
 
 
 def _method_overrides(
-    strategy: tuple, selector: str, accel: str, aids: dict[str, Any]
+    strategy: tuple, selector: str, accel: str, aids: dict[str, Any], imu: str = IMU_PRESET
 ) -> tuple[tuple[str, Any], ...]:
     fields = dict(strategy) | {"modes.selector": selector, "accelerometer.model": accel}
-    fields |= dict(_NO_AIDS) | aids
+    fields |= {"imu.preset": imu} | dict(_NO_AIDS) | aids
     return tuple(fields.items())
 
 
-METHODS = (
+def timeout_overrides(timeout: str, fused: bool) -> dict[str, Any]:
+    """The fields a time-out policy sets (:data:`TIMEOUTS`) on a fused filter or the paper's
+    switching (``fused`` False)."""
+    if timeout not in TIMEOUTS:
+        raise ValueError(f"unknown time-out policy {timeout!r}; known: {', '.join(TIMEOUTS)}")
+    out: dict[str, Any] = {}
+    if fused:
+        out["fusion.dead_reckoning_timeout_s"] = NO_TIMEOUT_S
+        out["fusion.position_reset_timeout_s"] = NO_TIMEOUT_S
+    if timeout == "5s":
+        out |= {
+            "failsafe.kind": "px4",
+            "failsafe.ekf2_noaid_tout_s": PX4_NOAID_TOUT_S,
+            "failsafe.com_pos_fs_delay_s": PX4_POS_FS_DELAY_S,
+            "failsafe.com_pos_fs_eph_m": PX4_POS_FS_EPH_M,
+            "failsafe.com_fail_act_t_s": PX4_FAIL_ACT_T_S,
+        }
+    return out
+
+
+#: The methods, each to be flown under every time-out policy (but GPS only, which has no
+#: fallback for a time-out to end).
+BASE_METHODS = (
     Method(
         "gps-only",
         "GPS only, no fallback",
@@ -157,6 +238,7 @@ METHODS = (
         "",
         "",
         _method_overrides(_PAPER, "gps_only", "strapdown", {}),
+        "the paper's GPS mode without fallback (Fig. 8): a baseline",
     ),
     Method(
         "rf-station",
@@ -168,6 +250,9 @@ METHODS = (
         _method_overrides(
             _FUSED, "multimode", "strapdown", {"ranging.stations_m": [list(s) for s in STATIONS_M]}
         ),
+        f"RF ground station [2]: UWB ranging to {len(STATIONS_M)} antennas at the depot, "
+        f"{STATION_RANGE_M:g} m range (DW1000 LOS figure), line of sight blocked by buildings "
+        "and decks; fused UKF",
     ),
     Method(
         "gps-map",
@@ -177,6 +262,8 @@ METHODS = (
         "Limited",
         "various",
         _method_overrides(_FUSED, "multimode", "strapdown", {"map.enabled": True}),
+        "GPS with online maps [4]: the route's streets matched by a downward camera "
+        '(cross-track only, map.mode = "matched"); fused UKF',
     ),
     Method(
         "searchlights",
@@ -191,15 +278,50 @@ METHODS = (
             "strapdown",
             {"beacons.positions_m": [list(b) for b in SEARCHLIGHTS_M]},
         ),
+        "two searchlights [5] at the depot seen by a camera, 50 m range; fused UKF",
+    ),
+    Method(
+        "fused-ins",
+        "fused INS, no aid (UKF, ICM-42688-P)",
+        "",
+        "",
+        "",
+        "",
+        _method_overrides(_FUSED, "multimode", "strapdown", {}),
+        "the fused UKF (bias states, GNSS when there is one) with no aid: what the aids above "
+        "add to it, and what a filter with bias states does where the multimode controller "
+        "integrates open loop",
+    ),
+    Method(
+        "fused-ins-adis16495",
+        "fused INS, no aid (UKF, ADIS16495)",
+        "",
+        "",
+        "",
+        "",
+        _method_overrides(_FUSED, "multimode", "strapdown", {}, TACTICAL_IMU_PRESET),
+        "the same on a tactical-grade IMU, the ADIS16495-1",
     ),
     Method(
         "multimode",
-        "multimode + UKF (strapdown IMU)",
+        "multimode + UKF (strapdown ICM-42688-P)",
         "proposed algorithm",
         "Most",
         "Large",
         "various",
         _method_overrides(_PAPER, "multimode", "strapdown", {}),
+        "the paper's multimode controller and UKF (paper-switching), strapdown accelerometer "
+        "of an ICM-42688-P: what a real sensor gives",
+    ),
+    Method(
+        "multimode-adis16495",
+        "multimode + UKF (strapdown ADIS16495)",
+        "proposed algorithm",
+        "Most",
+        "Large",
+        "various",
+        _method_overrides(_PAPER, "multimode", "strapdown", {}, TACTICAL_IMU_PRESET),
+        "the same on a tactical-grade IMU, the ADIS16495-1",
     ),
     Method(
         "multimode-oracle",
@@ -209,7 +331,24 @@ METHODS = (
         "Large",
         "various",
         _method_overrides(_PAPER, "multimode", "paper", {}),
+        "the multimode controller with the paper's accelerometer model (eq. 15 on the true "
+        "thrust and attitude: an oracle no sensor is), the paper's own assumption",
     ),
+)
+
+
+def _with_timeout(m: Method, timeout: str) -> Method:
+    extra = tuple(timeout_overrides(timeout, m.fused).items())
+    return replace(
+        m, key=f"{m.key}+{timeout}", base=m.key, timeout=timeout, overrides=m.overrides + extra
+    )
+
+
+#: The rows, in the order of the tables: the methods without fallback, then every other
+#: method under each policy in turn (a block per policy: the methods of a block are judged
+#: alike).
+METHODS = tuple(m for m in BASE_METHODS if not m.has_fallback) + tuple(
+    _with_timeout(m, timeout) for timeout in TIMEOUTS for m in BASE_METHODS if m.has_fallback
 )
 METHOD_KEYS = tuple(m.key for m in METHODS)
 _METHOD = {m.key: m for m in METHODS}
@@ -321,32 +460,16 @@ def case_overrides(method: str, env: str, distance_m: float) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 # the campaign file
 
-_HEADER = """\
-# The paper's Table 2 as an experiment (issue 9, item 2; docs/table2.md).
+_HEADER_TOP = """\
+# The paper's Table 2 as an experiment (docs/table2.md).
 #
 # WRITTEN BY quadnav.analysis.table2.campaign_toml(): edit the constants there and run
 #     python -m quadnav.analysis.table2 > src/quadnav/data/campaigns/table2.toml
 # (tests/test_table2.py checks that this file is what it writes).
 #
-# Every method of the paper's Table 2 flown over the same routes and seeds, in three
-# environments and at four delivery distances: 6 methods x 3 environments x 4 distances = 72
-# grid points ([[cases]] below, labelled method/environment/distance), {seeds} seeds each.
-#
-# Methods (the fields each case sets first; base scenario: table2-base.toml):
-#   gps-only          the paper's GPS mode without fallback (Fig. 8): a baseline
-#   rf-station        RF ground station [2]: UWB ranging to 3 antennas at the depot, 290 m
-#                     range (DW1000 LOS figure), line of sight blocked by buildings and decks;
-#                     fused UKF
-#   gps-map           GPS with online maps [4]: the route's streets matched by a downward
-#                     camera (cross-track only, map.mode = "matched"); fused UKF
-#   searchlights      two searchlights [5] at the depot seen by a camera, 50 m range; fused UKF
-#   multimode         the paper's multimode controller and UKF (paper-switching), strapdown
-#                     accelerometer of an ICM-42688-P: what a real sensor gives
-#   multimode-oracle  the same with the paper's accelerometer model (eq. 15 on the true thrust
-#                     and attitude: an oracle no sensor is), the paper's own assumption
-# The fused filters keep PX4's 5 s dead-reckoning time-out: without a position fix (ranges,
-# searchlights; the map does not fix the position) they hold and descend after 5 s.
-#
+"""
+
+_HEADER_ROUTE = """\
 # Route of distance D: take off at the depot (0, 0) to {alt:g} m, fly east at {v:g} m/s, turn
 # north into the final leg of L = min({lmax:g}, D - {lopen:g}) m, stop over the destination and
 # hover {dwell:g} s; the delivery is judged then (the run goes on {margin:g} s more, so that
@@ -357,10 +480,80 @@ _HEADER = """\
 #           destination; the west block hides the depot's antennas and searchlights
 #   bridge  a {deck:g} m wide deck {db:g}-{dt:g} m up over the whole final leg (3 m above the
 #           route); radio from the depot passes beneath it
-# Success (computed by quadnav reproduce, docs/table2.md): no crash, collision or loss, never
-# outside the {corr:g} m corridor, no failsafe active at the end, and holding within {r:g} m
-# of the hover point over the destination at the end.
+# Success (computed by quadnav reproduce, docs/table2.md): no crash, collision, landing or
+# loss, never outside the {corr:g} m corridor, position not given up at the end (by the PX4
+# failsafe or a fused filter's own time-out), and holding within {r:g} m of the hover point
+# over the destination at the end.
 """
+
+
+def _comment(text: str, indent: str = "") -> list[str]:
+    """``text`` as comment lines of the campaign file (at most 96 characters)."""
+    import textwrap
+
+    return textwrap.wrap(
+        text, width=96, initial_indent="# " + indent, subsequent_indent="# " + " " * len(indent)
+    )
+
+
+def _header() -> str:
+    """The campaign file's header: the grid, the methods and the time-out policies, from the
+    constants (nothing in it is typed twice)."""
+    n_points = len(METHODS) * len(ENVIRONMENTS) * len(DISTANCES_M)
+    singles = [m.key for m in BASE_METHODS if not m.has_fallback]
+    lines = _comment(
+        f"Every method of the paper's Table 2, and the references that tell its rows apart, "
+        f"flown over the same routes, in {len(ENVIRONMENTS)} environments at "
+        f"{len(DISTANCES_M)} delivery distances: {len(METHODS)} rows "
+        f"({len(BASE_METHODS) - len(singles)} methods x {len(TIMEOUTS)} time-out policies, "
+        f"and {', '.join(singles)}) x {len(ENVIRONMENTS)} environments x "
+        f"{len(DISTANCES_M)} distances = {n_points} grid points ([[cases]] below, labelled "
+        f"method+policy/environment/distance), {CAMPAIGN_SEEDS} seeds each "
+        f"({n_points * CAMPAIGN_SEEDS} runs)."
+    )
+    lines += ["#", "# Methods (the fields each case sets first; base scenario: table2-base.toml):"]
+    width = max(len(m.key) for m in BASE_METHODS) + 2
+    for m in BASE_METHODS:
+        lines += _comment(m.about, f"  {m.key:<{width}}")
+    lines += ["#", "# Time-out policies (the suffix of the key; the fields each case sets last):"]
+    policies = {
+        "none": "the paper's: nothing gives up the position. The multimode controller has no "
+        "time-out; the fused filters' dead-reckoning and reset time-outs "
+        f"(fusion.dead_reckoning_timeout_s, fusion.position_reset_timeout_s) at "
+        f"{NO_TIMEOUT_S:.0f} s, their largest: they fly on with what their inertial solution "
+        "and aids give.",
+        "5s": "PX4's, one decider for every method: the emulated PX4 failsafe "
+        f'(failsafe.kind = "px4"), EKF2_NOAID_TOUT = {PX4_NOAID_TOUT_S:g} s without position '
+        "aiding (the paper's switching: out of GPS mode) fails the check, after "
+        f"COM_POS_FS_DELAY = {PX4_POS_FS_DELAY_S:g} s of failure the failsafe fires "
+        f"({PX4_NOAID_TOUT_S + PX4_POS_FS_DELAY_S:g} s after the last position fix or the "
+        f"switch out of GPS mode), COM_FAIL_ACT_T = "
+        f"{PX4_FAIL_ACT_T_S:g} s: it lands at once, at MPC_LAND_SPEED; COM_POS_FS_EPH = "
+        f"{PX4_POS_FS_EPH_M:g} m, so that only the time-out decides. The fused filters' own "
+        "time-outs as with none.",
+    }
+    for timeout in TIMEOUTS:
+        lines += _comment(policies[timeout], f"  +{timeout:<6}")
+    lines += _comment(
+        f"{', '.join(singles)}: no fallback, so no time-out to end it: one row.", "  "
+    )
+    route = _HEADER_ROUTE.format(
+        alt=ALTITUDE_M,
+        v=SPEED_MPS,
+        lmax=FINAL_LEG_MAX_M,
+        lopen=OPEN_LEG_MIN_M,
+        dwell=DWELL_S,
+        margin=END_MARGIN_S,
+        zone=ZONE_START_M,
+        h=BUILDING_HEIGHT_M,
+        street=2 * STREET_HALF_WIDTH_M,
+        deck=2 * DECK_HALF_WIDTH_M,
+        db=DECK_BOTTOM_M,
+        dt=DECK_TOP_M,
+        corr=CORRIDOR_WIDTH_M,
+        r=SUCCESS_RADIUS_M,
+    )
+    return _HEADER_TOP + "\n".join(lines) + "\n#\n" + route
 
 
 def campaign_dict(seeds_per_point: int = CAMPAIGN_SEEDS) -> dict[str, Any]:
@@ -373,7 +566,9 @@ def campaign_dict(seeds_per_point: int = CAMPAIGN_SEEDS) -> dict[str, Any]:
     return {
         "name": "table2",
         "description": "The paper's Table 2 measured: RF station, GPS + map, searchlights, "
-        "multimode and GPS only in the open, a street canyon and under a bridge, 50 m to 2 km",
+        "fused INS and multimode (ICM-42688-P, ADIS16495, the paper's oracle), each with no "
+        "time-out and with PX4's 5 s, and GPS only, in the open, a street canyon and under a "
+        f"bridge, {min(DISTANCES_M):g} m to {max(DISTANCES_M) / 1000:g} km",
         "scenario": "table2-base",
         "seed": CAMPAIGN_SEED,
         "seeds_per_point": seeds_per_point,
@@ -396,23 +591,7 @@ def campaign_dict(seeds_per_point: int = CAMPAIGN_SEEDS) -> dict[str, Any]:
 def campaign_toml() -> str:
     """The text of the shipped ``data/campaigns/table2.toml``."""
     data = campaign_dict()
-    head = _HEADER.format(
-        seeds=CAMPAIGN_SEEDS,
-        alt=ALTITUDE_M,
-        v=SPEED_MPS,
-        lmax=FINAL_LEG_MAX_M,
-        lopen=OPEN_LEG_MIN_M,
-        dwell=DWELL_S,
-        margin=END_MARGIN_S,
-        zone=ZONE_START_M,
-        h=BUILDING_HEIGHT_M,
-        street=2 * STREET_HALF_WIDTH_M,
-        deck=2 * DECK_HALF_WIDTH_M,
-        db=DECK_BOTTOM_M,
-        dt=DECK_TOP_M,
-        corr=CORRIDOR_WIDTH_M,
-        r=SUCCESS_RADIUS_M,
-    )
+    head = _header()
     lines = [head]
     for key in ("name", "description", "scenario", "seed", "seeds_per_point"):
         lines.append(f"{key} = {toml_value(data[key])}")
@@ -465,12 +644,13 @@ def table2_row(res, method: str, env: str, distance_m: float) -> dict[str, Any]:
     outcome = outcome_of(res.end_reason)
     inside = bool(not np.any(dist > 0.5 * CORRIDOR_WIDTH_M))
     events = [e for e in res.events if e.time_s <= route.judge_s + 1e-9]
-    invalid = [e.time_s for e in events if e.kind == "position_invalid"]
-    validity = [e.kind for e in events if e.kind in ("position_invalid", "position_valid")]
-    gave_up = bool(validity) and validity[-1] == "position_invalid"
+    invalid_s, failsafe_s, gave_up = given_up(events)
     success = outcome == "completed" and inside and not gave_up and final_err <= SUCCESS_RADIUS_M
+    m = _METHOD[method]
     return {
         "method": method,
+        "base_method": m.method,
+        "timeout": m.timeout,
         "environment": env,
         "distance_m": distance_m,
         "seed": int(res.seed),
@@ -484,9 +664,45 @@ def table2_row(res, method: str, env: str, distance_m: float) -> dict[str, Any]:
         "gnss_lost_s": float(loss_s),
         "outage_time_s": float(sum(b - a for a, b in windows)),
         "escape_time_s": float(escape),
-        "position_invalid_s": float(invalid[0]) if invalid else math.nan,
+        "position_invalid_s": invalid_s,
+        "failsafe_s": failsafe_s,
+        "gave_up_s": _first(invalid_s, failsafe_s),
         "failsafe_at_end": gave_up,
     }
+
+
+def _first(*times: float) -> float:
+    finite = [t for t in times if math.isfinite(t)]
+    return min(finite) if finite else math.nan
+
+
+def given_up(events) -> tuple[float, float, bool]:
+    """When the flight computer gave up its position, and whether it still has at the end of
+    ``events`` (:class:`~quadnav.sim.results.Event`, in time order): ``(position_invalid_s,
+    failsafe_s, at_end)``, the first ``position_invalid`` (a fused filter's own time-out) and
+    the first ``failsafe`` (the emulated autopilot's; NaN for none). At the end: the filter's
+    position is invalid, or the failsafe is active (fired and not cleared; a Land once begun
+    is never cleared)."""
+    from ..sim.failsafe import PH_LAND
+
+    invalid_s = failsafe_s = math.nan
+    invalid = active = landing = False
+    for e in events:
+        if e.kind == "position_invalid":
+            invalid = True
+            if not math.isfinite(invalid_s):
+                invalid_s = float(e.time_s)
+        elif e.kind == "position_valid":
+            invalid = False
+        elif e.kind == "failsafe":
+            active = True
+            if not math.isfinite(failsafe_s):
+                failsafe_s = float(e.time_s)
+        elif e.kind == "failsafe_cleared":
+            active = False
+        elif e.kind == "failsafe_action" and int(e.value) == PH_LAND:
+            landing = True
+    return invalid_s, failsafe_s, invalid or active or landing
 
 
 def fly_table2(
@@ -567,9 +783,12 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 outcomes = {}
                 for r in sel:
                     outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+                gave_up = [r["gave_up_s"] - r["gnss_lost_s"] for r in sel]
                 cells.append(
                     {
                         "method": m,
+                        "base_method": _METHOD[m].method,
+                        "timeout": _METHOD[m].timeout,
                         "environment": env,
                         "distance_m": d,
                         "runs": len(sel),
@@ -581,10 +800,9 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                         "final_error_median_m": _median([r["final_error_m"] for r in sel]),
                         "escaped_fraction": sum(math.isfinite(x) for x in esc) / len(sel),
                         "escape_time_median_s": _median(esc),
-                        "position_invalid_fraction": sum(
-                            math.isfinite(r["position_invalid_s"]) for r in sel
-                        )
+                        "gave_up_fraction": sum(math.isfinite(r["gave_up_s"]) for r in sel)
                         / len(sel),
+                        "gave_up_after_loss_median_s": _median(gave_up),
                     }
                 )
     return cells
@@ -642,6 +860,8 @@ def assess_claims(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
         out.append(
             {
                 "method": m.key,
+                "base_method": m.method,
+                "timeout": m.timeout,
                 "label": m.label,
                 "paper_column": m.paper,
                 "environments_claim": env_claim,
@@ -676,75 +896,111 @@ def _yes(v: bool | None) -> str:
     return "–" if v is None else ("**agrees**" if v else "**disagrees**")
 
 
-def markdown(cells, claims, seeds: int) -> str:
-    """``table2.md``: the claims beside the measurement, then one table per environment."""
+def _policies_text() -> str:
+    return (
+        "Each method flies under both time-out policies: **none** (the paper's: the "
+        "multimode controller has none, the fused filters' own time-outs are set to their "
+        f"largest) and **5 s** (PX4's, the same decider for every method: the emulated PX4 "
+        f"failsafe fails its check {PX4_NOAID_TOUT_S:g} s after the last position fix, or "
+        f"the switch out of GPS mode, fires {PX4_POS_FS_DELAY_S:g} s later and lands at "
+        "once); GPS only has no fallback and one row."
+    )
+
+
+def _claims_lines(claims) -> list[str]:
     lines = [
-        "# Table 2, measured",
-        "",
-        f"Every method over the same routes and seeds ({seeds} per cell, the first of the "
-        "`table2` campaign's). Success: no crash, collision or loss of control, never more "
-        f"than {CORRIDOR_WIDTH_M / 2:g} m from the route, no failsafe at the end (a fused "
-        "filter that lost its position fix for 5 s holds and descends), and still holding "
-        "within "
-        f"{SUCCESS_RADIUS_M:g} m of the hover point over the destination after "
-        f"{DWELL_S:g} s there. A method *works* in a cell when at least "
-        f"{100 * WORKS_SHARE:.0f} % of its runs succeed. See docs/table2.md.",
-        "",
         "## The paper's claims beside the measurement",
         "",
-        "| method | paper's column | environments: paper | works in (at the shortest distance) "
-        "| | delivery distance: paper | works in the open up to | | applications: paper |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| method | time-out | paper's column | environments: paper | works in (at the "
+        "shortest distance) | | delivery distance: paper | works in the open up to | | "
+        "applications: paper |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in claims:
         envs = ", ".join(c["environments_measured"]) or "none"
         reach = f"{c['distance_measured_m']:g} m" if c["distance_measured_m"] else "nowhere"
         lines.append(
-            f"| {c['label']} | {c['paper_column'] or '(baseline)'} | "
+            f"| {c['label']} | {TIMEOUT_LABELS[c['timeout']]} | "
+            f"{c['paper_column'] or '(reference)'} | "
             f"{c['environments_claim'] or '–'} | {envs} | {_yes(c['environments_agree'])} | "
             f"{c['distance_claim'] or '–'} | {reach} | {_yes(c['distance_agrees'])} | "
             f"{c['applications_claim'] or '–'} (not measured) |"
         )
+    return lines
+
+
+def _cell_text(c) -> str:
+    esc = (
+        f"{_m(c['escape_time_median_s'])} s ({_pct(c['escaped_fraction'])})"
+        if c["escaped_fraction"] > 0
+        else "never"
+    )
+    text = f"**{_pct(c['success_rate'])}** · {_m(c['max_deviation_median_m'])} m · {esc}"
+    if c["gave_up_fraction"] > 0:
+        text += (
+            f" · gave up {_m(c['gave_up_after_loss_median_s'])} s ({_pct(c['gave_up_fraction'])})"
+        )
+    return text
+
+
+def _environment_lines(cells, env: str, dists) -> list[str]:
+    sel = [c for c in cells if c["environment"] == env]
+    if not sel:
+        return []
+    lines = [
+        "",
+        f"## {ENVIRONMENT_LABELS[env]}",
+        "",
+        "Success rate; worst horizontal deviation from the route (median over the runs "
+        f"[m]); escape time (median time from the GNSS loss to {ESCAPE_M:g} m off the "
+        "route, over the runs that escaped [s], with the share that escaped); where the "
+        "position was given up, when (median time from the GNSS loss [s], with the share).",
+        "",
+        "| method | time-out | " + " | ".join(f"{d:g} m" for d in dists) + " |",
+        "|---|---|" + "---|" * len(dists),
+    ]
+    for m in METHODS:
+        row = []
+        for d in dists:
+            c = next((x for x in sel if x["method"] == m.key and x["distance_m"] == d), None)
+            row.append("" if c is None else _cell_text(c))
+        if any(row):
+            lines.append(f"| {m.label} | {m.timeout_label} | " + " | ".join(row) + " |")
+    return lines
+
+
+def markdown(cells, claims, seeds: int) -> str:
+    """``table2.md``: the claims beside the measurement, then one table per environment, a
+    row per method and time-out policy."""
+    lines = [
+        "# Table 2, measured",
+        "",
+        f"Every method over the same routes ({seeds} seed{'s' if seeds != 1 else ''} per "
+        "cell, the first of the "
+        "`table2` campaign's). " + _policies_text() + " Success: no crash, collision, "
+        "landing or loss of control, never more "
+        f"than {CORRIDOR_WIDTH_M / 2:g} m from the route, the position not given up at the "
+        "end, and still holding within "
+        f"{SUCCESS_RADIUS_M:g} m of the hover point over the destination after "
+        f"{DWELL_S:g} s there. A method *works* in a cell when at least "
+        f"{100 * WORKS_SHARE:.0f} % of its runs succeed. See docs/table2.md.",
+        "",
+    ]
+    lines += _claims_lines(claims)
     dists = sorted({c["distance_m"] for c in cells})
     for env in ENVIRONMENTS:
-        sel = [c for c in cells if c["environment"] == env]
-        if not sel:
-            continue
-        lines += [
-            "",
-            f"## {ENVIRONMENT_LABELS[env]}",
-            "",
-            "Success rate; worst horizontal deviation from the route (median over the runs "
-            f"[m]); escape time (median time from the GNSS loss to {ESCAPE_M:g} m off the "
-            "route, over the runs that escaped [s], with the share that escaped).",
-            "",
-            "| method | " + " | ".join(f"{d:g} m" for d in dists) + " |",
-            "|---|" + "---|" * len(dists),
-        ]
-        for m in METHODS:
-            row = []
-            for d in dists:
-                c = next((x for x in sel if x["method"] == m.key and x["distance_m"] == d), None)
-                if c is None:
-                    row.append("")
-                    continue
-                esc = (
-                    f"{_m(c['escape_time_median_s'])} s ({_pct(c['escaped_fraction'])})"
-                    if c["escaped_fraction"] > 0
-                    else "never"
-                )
-                row.append(
-                    f"**{_pct(c['success_rate'])}** · {_m(c['max_deviation_median_m'])} m · {esc}"
-                )
-            if any(row):
-                lines.append(f"| {m.label} | " + " | ".join(row) + " |")
+        lines += _environment_lines(cells, env, dists)
     return "\n".join(lines) + "\n"
 
 
+_TIMEOUT_TICKS = {"none": " · no time-out", "5s": " · 5 s time-out", "": ""}
+
+
 def plot_table2(cells):
-    """The measured table as one heat map per environment: a row per method, a column per
-    distance, the colour the success rate; each cell names its success rate and the worst
-    deviation from the route (median over the seeds). Returns a matplotlib Figure."""
+    """The measured table as one heat map per environment: a row per method and time-out
+    policy (a block per policy, ruled off), a column per distance, the colour the success
+    rate; each cell names its success rate and the worst deviation from the route (median over
+    the seeds). Returns a matplotlib Figure."""
     from matplotlib.figure import Figure
 
     envs = [e for e in ENVIRONMENTS if any(c["environment"] == e for c in cells)]
@@ -770,10 +1026,12 @@ def plot_table2(cells):
                     continue
                 grid[i, k] = 100.0 * c["success_rate"]
                 dev = c["max_deviation_median_m"]
+                gave_up = c["gave_up_fraction"]
                 ax.text(
                     k,
                     i,
-                    f"{100 * c['success_rate']:.0f} %\n{_m(dev)} m",
+                    f"{100 * c['success_rate']:.0f} %\n{_m(dev)} m"
+                    + (f"\n↓ {_pct(gave_up)}" if gave_up > 0 else ""),
                     ha="center",
                     va="center",
                     fontsize=8,
@@ -787,14 +1045,19 @@ def plot_table2(cells):
         ax.set_yticks(np.arange(len(methods) + 1) - 0.5, minor=True)
         ax.grid(which="minor", color="w", lw=2)
         ax.tick_params(which="minor", length=0)
-    axes[0].set_yticks(range(len(methods)), [m.label for m in methods])
-    axes[0].set_ylabel("method")
+        for i in range(1, len(methods)):  # a rule between the policies' blocks
+            if methods[i].timeout != methods[i - 1].timeout:
+                ax.axhline(i - 0.5, color="k", lw=1.5)
+    axes[0].set_yticks(range(len(methods)), [m.label + _TIMEOUT_TICKS[m.timeout] for m in methods])
+    axes[0].set_ylabel("method · time-out policy")
     if image is not None:
         bar = fig.colorbar(image, ax=list(axes), shrink=0.9, pad=0.01)
-        bar.set_label(f"success rate [%] ({cells[0]['runs']} seeds per cell)")
+        n = cells[0]["runs"]
+        bar.set_label(f"success rate [%] ({n} seed{'s' if n != 1 else ''} per cell)")
     fig.suptitle(
-        "Table 2 measured: success rate and worst deviation from the route (median) by "
-        "method, environment and delivery distance"
+        "Table 2 measured: success rate, worst deviation from the route (median) and, after ↓, "
+        "the share of runs that gave up their position\nby method and time-out policy, "
+        "environment and delivery distance"
     )
     return fig
 
