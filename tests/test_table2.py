@@ -8,7 +8,7 @@ policies do what they say (none never gives up the position over a 25 s denial, 
 vehicle 6 s after its last fix, the paper's switching and a fused filter alike); and the
 behaviour the paper describes shows: the searchlights deliver within their 50 m and not beyond
 once GNSS is lost, the RF station delivers in the open but loses its fixes when the canyon's
-buildings block the line of sight.
+buildings block the line of sight. The README quotes the seeds ``reproduce`` flies.
 """
 
 from __future__ import annotations
@@ -16,19 +16,22 @@ from __future__ import annotations
 import json
 import math
 from importlib.resources import files
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from quadnav.analysis import table2
 from quadnav.campaigns.spec import load_campaign
-from quadnav.cli.main import main
+from quadnav.cli.main import REPRODUCE_TABLE2_SEEDS, main
 from quadnav.navigation.fused import FusionParams
 from quadnav.sensors.ranging import segment_blocked
 from quadnav.sim.failsafe import FailsafeParams
 from quadnav.sim.results import Event
 from quadnav.sim.scenarios import load_scenario
 from quadnav.validation import ScenarioError
+
+ROOT = Path(__file__).parents[1]
 
 
 def _strict_json(text: str):
@@ -283,6 +286,26 @@ def test_given_up_reads_both_deciders():
     # ... still holding, or landing (a Land is never cleared)
     assert table2.given_up(held)[2]
     assert table2.given_up([*held, ev(6.0, "failsafe_action", 2.0), ev(20.0, "landed", 0.7)])[2]
+
+
+def test_the_readme_quotes_the_seeds_reproduce_flies():
+    from quadnav.cli.main import build_parser
+
+    assert REPRODUCE_TABLE2_SEEDS == table2.REPRODUCE_SEEDS
+    args = build_parser().parse_args(["reproduce", "-o", "x"])
+    assert args.table2_seeds == table2.REPRODUCE_SEEDS
+    row = next(
+        line for line in (ROOT / "README.md").read_text("utf-8").splitlines()
+        if line.startswith("| Table 2 |")
+    )  # fmt: skip
+    assert f"{len(table2.METHODS)} rows" in row
+    assert f"`quadnav reproduce` flies {table2.REPRODUCE_SEEDS} seeds per cell" in row
+    # every figure the row quotes says which command flew it
+    assert f"--table2-seeds {table2.CAMPAIGN_SEEDS}`" in row
+    doc = (ROOT / "docs" / "table2.md").read_text("utf-8")
+    assert f"({table2.REPRODUCE_SEEDS} seeds per cell)" in doc
+    n_points = len(table2.METHODS) * len(table2.ENVIRONMENTS) * len(table2.DISTANCES_M)
+    assert f"{n_points} grid points x {table2.CAMPAIGN_SEEDS} seeds" in doc
 
 
 @pytest.mark.slow
