@@ -141,14 +141,19 @@ def bmp388() -> BarometerSpec:
       temperature wanders by 2 K (one sigma) over a flight with a correlation time of 300 s
       (the thermal time constant of a board inside an airframe), so the drift is a
       Gauss-Markov offset of 1.5 Pa (about 0.12 m) and 300 s.
-    * RMS noise 0.03 Pa: the figure quoted for the part's lowest-bandwidth, highest-resolution
-      ("ultra-low-noise") setting, typical. At higher output rates with less oversampling the
-      datasheet's noise is larger; a user flying such a setting sets ``barometer.noise_pa``.
+    * RMS noise 1.3 Pa per sample: the datasheet's own setting for 50 Hz, its "Drone" use case
+      (BST-BMP388-DS001, Table 9 "Recommended filter settings based on use cases": normal
+      mode, pressure oversampling x8, IIR coefficient 2, ODR 50 Hz, RMS noise 11 cm; read as
+      open driver code quotes the table), at
+      12.0 Pa/m near sea level: 0.11 x 12.0 = 1.32 Pa. The figure is the IIR-filtered
+      output's, so successive samples are slightly correlated; white noise is the nearest model.
+      (The part's lowest-bandwidth, highest-resolution setting reaches 0.03 Pa, but not at
+      50 Hz; a user flying it sets ``barometer.noise_pa``.)
     * Output data rate up to 200 Hz.
     """
     return BarometerSpec(
         name="BMP388",
-        noise_pa=0.03,
+        noise_pa=1.32,
         offset_drift_std_pa=0.75 * 2.0,
         offset_correlation_time_s=300.0,
         turn_on_std_pa=8.0,
