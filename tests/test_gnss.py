@@ -46,6 +46,7 @@ def _epoch(pos, az, el, obstacles=NO_OBSTACLES, mask_deg=10.0, near=0.0, er=None
     out = np.empty(6)
     ep = gnss_epoch(
         np.asarray(pos, dtype=float),
+        np.zeros(3),
         np.asarray(az, dtype=float),
         np.asarray(el, dtype=float),
         obstacles,
@@ -326,6 +327,7 @@ def test_params_and_noise_are_seeded():
     for e in range(n):
         ep = gnss_epoch(
             np.zeros(3),
+            np.zeros(3),
             sky.az_rad[e],
             sky.el_rad[e],
             NO_OBSTACLES,
@@ -368,6 +370,7 @@ def test_fix_error_covariance_is_the_full_cofactor_block():
     errs = np.empty((n, 3))
     for i in range(n):
         ep = gnss_epoch(
+            np.zeros(3),
             np.zeros(3),
             az,
             el,

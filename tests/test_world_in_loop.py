@@ -33,6 +33,7 @@ def test_satellite_count_is_what_the_geometry_says(urban):
         e = i // per_epoch
         ep = gnss_epoch(
             res.state[i, :3],
+            res.state[i, 6:9],
             inp.sky_az[e],
             inp.sky_el[e],
             inp.obstacles,

@@ -15,8 +15,9 @@ Three layers, each usable on its own:
    :func:`line_of_sight_blocked` casts the ray from the receiver towards the satellite and tests
    it against every box with the slab method.
 3. **Epoch** (compiled, for the simulation loop at the GNSS rate). :func:`gnss_epoch` keeps the
-   satellites above the elevation mask whose line of sight is clear, forms the geometry matrix
-   ``G`` (row ``[-e, -n, -u, 1]`` per satellite, ``(e, n, u)`` the unit vector to it), computes
+   satellites above the elevation mask whose line of sight is clear (or, with NLOS reception,
+   that reach the receiver by a reflection), forms the geometry matrix ``G`` (row ``[-e, -n,
+   -u, 1]`` per satellite, ``(e, n, u)`` the unit vector to it), computes
    ``H = (G^T G)^{-1}`` with a Cholesky factorisation and the DOPs::
 
        GDOP = sqrt(tr H), PDOP = sqrt(H_ee + H_nn + H_uu), HDOP = sqrt(H_ee + H_nn),
@@ -41,9 +42,19 @@ deviation ``multipath_sigma_m``. It then enters the fix through the same ``H G^T
 near-wall satellites bias the fix, and more of them bias it more.
 A receiver closer than ``near_wall_distance_m`` to an obstacle flags every clear satellite.
 
+NLOS reception (``GNSSParams.nlos``, off by default): a blocked satellite is then tracked
+through a single specular reflection off a vertical face of an obstacle when one exists
+(:func:`nlos_reflection`), with a range error longer by the excess path ``2 d (u . n)`` (``d``
+the receiver's distance from the face, ``u . n`` the cosine between the satellite direction and
+the face's normal) and a range-rate error changed by its rate ``2 (n . v) (u . n)``. The
+receiver cannot tell: it weights such a satellite as a near-wall one, so its reported
+covariance and RAIM weights leave the bias out, and RAIM and the filters' innovation tests have
+to find it. Without it a blocked satellite is simply lost.
+
 Simplifications: one receiver clock for all constellations (no inter-system time offset); no
-NLOS reception (a blocked satellite is simply lost); az/el of the sky computed at the scenario's
-reference point (parallax over a flight of a few km is below 1e-4 rad).
+double bounce, no diffraction round an edge and no reflection off a roof or the ground; az/el
+of the sky computed at the scenario's reference point (parallax over a flight of a few km is
+below 1e-4 rad).
 
 Sources of the constellation figures
 -----------------------------------
@@ -421,6 +432,108 @@ def line_of_sight_near_obstacle(
     return False
 
 
+@jit
+def segment_hits_box(p: np.ndarray, q: np.ndarray, box: np.ndarray) -> bool:
+    """Slab test of the segment ``p + t (q - p)``, ``0 < t < 1``, against the box row ``box``
+    (not grown): :func:`ray_hits_box` with ``t_out`` starting at ``1 - 1e-9`` instead of
+    infinity, so a segment that ends on a face (a reflection point) only grazes it, a miss."""
+    t_in = 0.0
+    t_out = 1.0 - 1e-9
+    for ax in range(3):
+        lo = box[2 * ax]
+        hi = box[2 * ax + 1]
+        d = q[ax] - p[ax]
+        if d == 0.0:
+            if p[ax] <= lo or p[ax] >= hi:
+                return False
+        else:
+            t1 = (lo - p[ax]) / d
+            t2 = (hi - p[ax]) / d
+            if t1 > t2:
+                t1, t2 = t2, t1
+            if t1 > t_in:
+                t_in = t1
+            if t2 < t_out:
+                t_out = t2
+            if t_in >= t_out:
+                return False
+    return True
+
+
+@jit
+def nlos_reflection(
+    receiver_pos: np.ndarray, receiver_vel: np.ndarray, az: float, el: float,
+    obstacles: np.ndarray,
+) -> tuple:  # fmt: skip
+    """The first-arriving single specular reflection of the satellite at azimuth ``az`` and
+    elevation ``el`` [rad] (at infinity, direction ``u``) off a vertical face of an obstacle
+    row, for a receiver at ``receiver_pos`` moving at ``receiver_vel`` (ENU [m, m/s]).
+
+    A face is the plane ``n . x = c`` (``x = x_min``: ``n = -e_x``; ``x = x_max``: ``+e_x``;
+    likewise in y) over the row's other horizontal interval and its z span. It reflects when
+    the receiver is in front of it, ``d = n . p - c > 0``, and the satellite on the same side,
+    ``u . n > 0``. The wave then reaches the receiver from the reflection point ``q = p + (d /
+    u.n) (u - 2 (u.n) n)`` (where the image receiver ``p - 2 d n`` sees the satellite through
+    the plane), which must lie on the face, and the reflected path is longer than the direct
+    one by ``excess = 2 d (u . n)`` [m] (always positive), which changes at ``2 (n . v) (u .
+    n)`` [m/s] (the satellite's own motion, ~1e-4 rad/s, neglected). Both legs must be clear
+    of every row: receiver to ``q`` (:func:`segment_hits_box`) and ``q`` towards the satellite
+    (:func:`ray_hits_box`). Of the faces that qualify the smallest excess (the first arrival)
+    is taken; there is no double bounce, no diffraction. A receiver inside an obstacle has no
+    reflection. Whether the direct ray is blocked is the caller's test.
+
+    Returns ``(found, excess_m, excess_rate_mps, q_x, q_y, q_z)``: ``found`` False and the rest
+    NaN when no face qualifies."""
+    nan = np.nan
+    u = direction_enu(az, el)
+    m = obstacles.shape[0]
+    for i in range(m):
+        o = obstacles[i]
+        if o[0] < receiver_pos[0] < o[1] and o[2] < receiver_pos[1] < o[3]:
+            if o[4] < receiver_pos[2] < o[5]:
+                return False, nan, nan, nan, nan, nan
+    best = np.inf
+    rate = nan
+    qb = (nan, nan, nan)
+    q = np.empty(3)
+    start = np.empty(3)
+    for i in range(m):
+        o = obstacles[i]
+        for face in range(4):
+            ax = face // 2  # 0: a face x = const, 1: y = const
+            other = 1 - ax
+            sign = 1.0 if face % 2 == 1 else -1.0  # the outward normal n = sign e_ax
+            d = sign * (receiver_pos[ax] - o[face])
+            cn = sign * u[ax]
+            if not (d > 0.0 and cn > 0.0):
+                continue
+            excess = 2.0 * d * cn
+            if excess >= best:
+                continue
+            t = d / cn  # the length of the leg from the receiver to q
+            q[ax] = o[face]
+            q[other] = receiver_pos[other] + t * u[other]
+            q[2] = receiver_pos[2] + t * u[2]
+            if not (o[2 * other] <= q[other] <= o[2 * other + 1] and o[4] <= q[2] <= o[5]):
+                continue
+            start[0], start[1], start[2] = q[0], q[1], q[2]
+            start[ax] += sign * 1e-6  # just in front of the face
+            clear = True
+            for j in range(m):
+                if segment_hits_box(receiver_pos, q, obstacles[j]) or ray_hits_box(
+                    start, u[0], u[1], u[2], obstacles[j], 0.0
+                ):
+                    clear = False
+                    break
+            if clear:
+                best = excess
+                rate = 2.0 * sign * receiver_vel[ax] * cn
+                qb = (q[0], q[1], q[2])
+    if best == np.inf:
+        return False, nan, nan, nan, nan, nan
+    return True, best, rate, qb[0], qb[1], qb[2]
+
+
 # --------------------------------------------------------------------------------------------
 # Epoch
 
@@ -437,6 +550,8 @@ class GNSSConsts(NamedTuple):
     range_rate_noise_mps: float
     multipath_sigma_m: float
     weighting: int  # index into WEIGHTINGS
+    nlos: bool = False  # track blocked satellites through a reflection (nlos_reflection)
+    nlos_reflection_loss_db: float = 6.0  # C/N0 lost in that reflection [dB]
 
 
 class GNSSEpoch(NamedTuple):
@@ -455,6 +570,7 @@ class GNSSEpoch(NamedTuple):
     range_var_scale: float  # mean (range error / nominal)^2 of the tracked satellites
     rate_var_scale: float  # the same for the range rates
     raim_statistic: float  # weighted residual sum r^T W r, chi-square(n_visible - 4); NaN below 5
+    n_nlos: int  # of n_visible, tracked through a reflection only (GNSSParams.nlos)
 
 
 # --------------------------------------------------------------------------------------------
@@ -572,6 +688,7 @@ def _chol_solve4(L: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
 @jit
 def gnss_epoch(
     receiver_pos: np.ndarray,
+    receiver_vel: np.ndarray,
     az: np.ndarray,
     el: np.ndarray,
     obstacles: np.ndarray,
@@ -590,6 +707,8 @@ def gnss_epoch(
     ----------
     receiver_pos : (3,) array
         True antenna position in the ENU world frame [m].
+    receiver_vel : (3,) array
+        Its true velocity [m/s] (the rate of a reflected satellite's excess path, ``gc.nlos``).
     az, el : (n_sats,) arrays
         This epoch's sky (a row of :class:`Sky`) [rad].
     obstacles : (m, 7) array
@@ -614,6 +733,10 @@ def gnss_epoch(
         ``[0]`` the multipath carries (time-correlated, :func:`_fix_covariances`). NaN
         without a fix.
 
+    With ``gc.nlos`` a blocked satellite with a reflection (:func:`nlos_reflection`) is tracked
+    through it, its range and range-rate errors biased by the excess path and its rate, which
+    the reported covariance does not contain (:func:`_track_satellites`).
+
     Returns
     -------
     GNSSEpoch
@@ -621,8 +744,8 @@ def gnss_epoch(
     """
     cc = CN0Consts(-1.0, 0.0, 0.0, 0.0, 0.5)
     return gnss_epoch_cn0(
-        receiver_pos, az, el, obstacles, gc, range_error_m, range_rate_error_mps, multipath_m,
-        out_error, out_cofactor, out_cov, cc,
+        receiver_pos, receiver_vel, az, el, obstacles, gc, range_error_m, range_rate_error_mps,
+        multipath_m, out_error, out_cofactor, out_cov, cc,
     )  # fmt: skip
 
 
@@ -748,35 +871,28 @@ def _weighted_solution(
 
 
 @jit
-def gnss_epoch_cn0(
-    receiver_pos: np.ndarray, az: np.ndarray, el: np.ndarray, obstacles: np.ndarray,
-    gc: GNSSConsts, range_error_m: np.ndarray, range_rate_error_mps: np.ndarray,
-    multipath_m: np.ndarray, out_error: np.ndarray, out_cofactor: np.ndarray,
-    out_cov: np.ndarray, cc: CN0Consts,
-) -> GNSSEpoch:  # fmt: skip
-    """:func:`gnss_epoch` with a C/N0 model (``cc.loss_db >= 0``): each clear satellite has
-    its nominal C/N0 (:func:`cn0_nominal_dbhz`) less ``cc.loss_db``; below
-    ``cc.threshold_dbhz`` it is not tracked, otherwise its pseudorange error is scaled by
-    ``sqrt(range_var_scale)`` (the DLL's thermal jitter grown, :func:`range_var_scale`;
-    multipath is not scaled) and its range-rate error by ``sqrt(c/n0_nom / c/n0_eff)`` (a
-    thermal-noise limited frequency loop).
+def _track_satellites(
+    receiver_pos, receiver_vel, az, el, obstacles, gc, cc, range_error_m, range_rate_error_mps,
+    multipath_m, G, er, ev, w_r, w_v, mp_var,
+) -> tuple:  # fmt: skip
+    """The satellites :func:`gnss_epoch_cn0` tracks, into the first ``k`` rows of ``G`` (``[-u,
+    1]``, ``u`` the direction to the satellite from its ephemeris), ``er``/``ev`` (their range
+    and range-rate errors), ``w_r``/``w_v`` (the receiver's weights) and ``mp_var`` (the
+    multipath variance each weight counts). Returns ``(k, n_near, n_nlos, cn0_sum, vr_sum,
+    vv_sum)``: the counts and the sums of the tracked satellites' C/N0 and variance scales.
 
-    The receiver weights each satellite by its own error variance (``gc.weighting`` 1,
-    ``"model"``): ``uere^2 scale + multipath_sigma^2`` for a near-wall one, ``uere^2 scale``
-    otherwise, and ``range_rate_noise^2 scale_v`` for its range rate; with ``"uniform"`` (0)
-    every satellite counts alike and the covariance is ``uere^2 <scale> (G^T G)^-1`` with the
-    tracked satellites' mean scale (a receiver blind to multipath)."""
+    With ``gc.nlos`` a blocked satellite that has a reflection (:func:`nlos_reflection`) is
+    tracked through it: with a C/N0 model its C/N0 is ``gc.nlos_reflection_loss_db`` lower
+    (the threshold and the variance scale apply to that), its range error gains the excess
+    path and its range-rate error the excess's rate. The receiver cannot tell: it weights the
+    satellite as the near-wall one its blocked ray makes it (the ray meets the grown obstacle),
+    and the excess is in no variance it reports. Without ``gc.nlos`` every blocked satellite
+    is lost, exactly as before the reflections were modelled."""
     n = az.shape[0]
-    G = np.empty((n, 4))
-    er = np.empty(n)
-    ev = np.empty(n)
-    w_r = np.empty(n)  # weights [1/m^2]: the inverse of each range's modelled variance
-    w_v = np.empty(n)
-    mp_var = np.zeros(n)  # the multipath variance each weight counts [m^2]
     k = 0
     n_near = 0
+    n_nlos = 0
     model = cc.loss_db >= 0.0
-    weighted = gc.weighting == 1
     cn0_sum = 0.0
     vr_sum = 0.0
     vv_sum = 0.0
@@ -785,13 +901,24 @@ def gnss_epoch_cn0(
     for i in range(n):
         if el[i] < gc.elevation_mask_rad:
             continue
+        reflected = False
+        excess = 0.0
+        excess_rate = 0.0
         if line_of_sight_blocked(receiver_pos, az[i], el[i], obstacles):
-            continue
+            if not gc.nlos:
+                continue
+            reflected, excess, excess_rate, _, _, _ = nlos_reflection(
+                receiver_pos, receiver_vel, az[i], el[i], obstacles
+            )
+            if not reflected:
+                continue
         scale_r = 1.0
         scale_v = 1.0
         if model:
             nom = cn0_nominal_dbhz(el[i], cc.horizon_dbhz, cc.zenith_dbhz)
             eff = nom - cc.loss_db
+            if reflected:
+                eff -= gc.nlos_reflection_loss_db
             if eff < cc.threshold_dbhz:
                 continue  # lost by the tracking loops
             scale_r = range_var_scale(nom, eff, cc.spacing_chips)
@@ -811,6 +938,8 @@ def gnss_epoch_cn0(
             ev[k] *= math.sqrt(scale_v)
         var = u2 * scale_r
         mp_var[k] = 0.0
+        # a reflected satellite's ray is blocked, so it meets the grown obstacle too (near-wall
+        # unless near_wall_distance_m is 0, which turns multipath off)
         if line_of_sight_near_obstacle(
             receiver_pos, az[i], el[i], obstacles, gc.near_wall_distance_m
         ):
@@ -818,9 +947,51 @@ def gnss_epoch_cn0(
             n_near += 1
             mp_var[k] = gc.multipath_sigma_m * gc.multipath_sigma_m
             var += mp_var[k]
+        if reflected:
+            er[k] += excess
+            ev[k] += excess_rate
+            n_nlos += 1
         w_r[k] = 1.0 / var
         w_v[k] = 1.0 / (v2 * scale_v)
         k += 1
+    return k, n_near, n_nlos, cn0_sum, vr_sum, vv_sum
+
+
+@jit
+def gnss_epoch_cn0(
+    receiver_pos: np.ndarray, receiver_vel: np.ndarray, az: np.ndarray, el: np.ndarray,
+    obstacles: np.ndarray, gc: GNSSConsts, range_error_m: np.ndarray,
+    range_rate_error_mps: np.ndarray, multipath_m: np.ndarray, out_error: np.ndarray,
+    out_cofactor: np.ndarray, out_cov: np.ndarray, cc: CN0Consts,
+) -> GNSSEpoch:  # fmt: skip
+    """:func:`gnss_epoch` with a C/N0 model (``cc.loss_db >= 0``): each clear satellite has
+    its nominal C/N0 (:func:`cn0_nominal_dbhz`) less ``cc.loss_db``; below
+    ``cc.threshold_dbhz`` it is not tracked, otherwise its pseudorange error is scaled by
+    ``sqrt(range_var_scale)`` (the DLL's thermal jitter grown, :func:`range_var_scale`;
+    multipath is not scaled) and its range-rate error by ``sqrt(c/n0_nom / c/n0_eff)`` (a
+    thermal-noise limited frequency loop).
+
+    The receiver weights each satellite by its own error variance (``gc.weighting`` 1,
+    ``"model"``): ``uere^2 scale + multipath_sigma^2`` for a near-wall one, ``uere^2 scale``
+    otherwise, and ``range_rate_noise^2 scale_v`` for its range rate; with ``"uniform"`` (0)
+    every satellite counts alike and the covariance is ``uere^2 <scale> (G^T G)^-1`` with the
+    tracked satellites' mean scale (a receiver blind to multipath). Reflected (NLOS)
+    satellites with ``gc.nlos``: :func:`_track_satellites`."""
+    n = az.shape[0]
+    G = np.empty((n, 4))
+    er = np.empty(n)
+    ev = np.empty(n)
+    w_r = np.empty(n)  # weights [1/m^2]: the inverse of each range's modelled variance
+    w_v = np.empty(n)
+    mp_var = np.zeros(n)  # the multipath variance each weight counts [m^2]
+    k, n_near, n_nlos, cn0_sum, vr_sum, vv_sum = _track_satellites(
+        receiver_pos, receiver_vel, az, el, obstacles, gc, cc, range_error_m,
+        range_rate_error_mps, multipath_m, G, er, ev, w_r, w_v, mp_var,
+    )  # fmt: skip
+    model = cc.loss_db >= 0.0
+    weighted = gc.weighting == 1
+    u2 = gc.uere_m * gc.uere_m
+    v2 = gc.range_rate_noise_mps * gc.range_rate_noise_mps
     nan = np.nan
     cn0_mean = cn0_sum / k if model and k > 0 else nan
     vr = vr_sum / k if model and k > 0 else 1.0
@@ -831,7 +1002,7 @@ def gnss_epoch_cn0(
         out_error[:] = nan
         out_cofactor[:, :] = nan
         out_cov[:, :, :] = nan
-        return GNSSEpoch(k, n_near, nan, nan, nan, nan, nan, False, cn0_mean, vr, vv, nan)
+        return GNSSEpoch(k, n_near, nan, nan, nan, nan, nan, False, cn0_mean, vr, vv, nan, n_nlos)
     _inverse4(A, out_cofactor)  # the geometry's own (G^T G)^-1: the DOPs
     h = np.empty(4)
     for j in range(4):
@@ -857,6 +1028,7 @@ def gnss_epoch_cn0(
         vr,
         vv,
         raim,
+        n_nlos,
     )
 
 
@@ -909,6 +1081,15 @@ class GNSSParams:
         about ArduPilot's own estimate (70-220 s; the scatter leaves out the error's slow
         part, so that receiver is cautious by up to 2.4-3.6x).
         What the fused filters are handed is ``fusion.gnss_covariance``'s choice.
+    nlos : bool
+        Track a blocked satellite through a single specular reflection off a vertical face of
+        an obstacle (:func:`nlos_reflection`; NLOS reception) instead of losing it. Off by
+        default: every output is then the same as without the model.
+    nlos_reflection_loss_db : float
+        C/N0 lost in that reflection [dB], 0-40 (ASSUMED 6 dB: no source was found for a
+        figure; a real facade's loss depends on its material, the incidence angle and the
+        polarisation). It acts only with a C/N0 model (``faults.gnss_jamming``): the tracking
+        threshold and the range variance scale apply to the reflected C/N0.
     weighting : str
         How the receiver weights its satellites (:data:`WEIGHTINGS`). ``"model"`` (default):
         each by the inverse of its own error variance, ``uere^2`` (times the C/N0 scale under
@@ -936,6 +1117,8 @@ class GNSSParams:
     near_wall_distance_m: float = 3.0
     weighting: str = "model"
     accuracy_scale: float = 1.0
+    nlos: bool = False
+    nlos_reflection_loss_db: float = 6.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.constellations, tuple) or not self.constellations:
@@ -960,6 +1143,9 @@ class GNSSParams:
         check_range("near_wall_distance_m", self.near_wall_distance_m, 0.0, 100.0)
         check_choice("weighting", self.weighting, WEIGHTINGS)
         check_range("accuracy_scale", self.accuracy_scale, 0.01, 100.0)
+        if not isinstance(self.nlos, bool):
+            raise ScenarioError("nlos", f"must be true or false, got {self.nlos!r}")
+        check_range("nlos_reflection_loss_db", self.nlos_reflection_loss_db, 0.0, 40.0)
 
     def constellation_objects(self) -> tuple[Constellation, ...]:
         return tuple(CONSTELLATIONS[c]() for c in self.constellations)
@@ -973,6 +1159,8 @@ class GNSSParams:
             float(self.range_rate_noise_mps),
             float(self.multipath_sigma_m),
             WEIGHTINGS.index(self.weighting),
+            bool(self.nlos),
+            float(self.nlos_reflection_loss_db),
         )
 
 

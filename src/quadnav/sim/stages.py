@@ -706,19 +706,20 @@ def gnss_fix_geometry(
     weighting, :attr:`quadnav.sensors.gnss.GNSSParams.weighting`: by default each satellite's
     own variance, multipath included, ``(G^T W G)^-1``). With ``faults.gnss_jamming``
     configured, satellites below the tracking threshold are lost and the weak ones' variances
-    grow with their C/N0 loss."""
+    grow with their C/N0 loss. With ``gnss.nlos`` a blocked satellite can be tracked through a
+    reflection, its range biased (the truth's position and velocity give the excess path)."""
     e = k // rc.gps_div
     x = veh.x
     fl = inp.faults
     if fl.jam_on:
         ep = gnss_epoch_cn0(
-            x[0:3], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
+            x[0:3], x[6:9], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
             inp.range_err[e], inp.rate_err[e], inp.multipath[e], sen.err6, sen.cofactor,
             sen.gnss_cov, cn0_consts(t, fl, x),
         )  # fmt: skip
     else:
         ep = gnss_epoch(
-            x[0:3], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
+            x[0:3], x[6:9], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
             inp.range_err[e], inp.rate_err[e], inp.multipath[e], sen.err6, sen.cofactor,
             sen.gnss_cov,
         )  # fmt: skip

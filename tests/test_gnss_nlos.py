@@ -1,0 +1,369 @@
+"""NLOS reception: a blocked satellite tracked through one specular reflection off a vertical
+face (quadnav.sensors.gnss.nlos_reflection), against the closed forms of the geometry, and the
+receiver's fix and RAIM statistic with such a satellite among clean ones."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadnav.sensors.gnss import (
+    WEIGHTINGS,
+    Box,
+    CN0Consts,
+    Deck,
+    GNSSConsts,
+    GNSSParams,
+    galileo,
+    glonass,
+    gnss_epoch,
+    gnss_epoch_cn0,
+    gnss_noise,
+    gps,
+    line_of_sight_blocked,
+    line_of_sight_near_obstacle,
+    nlos_reflection,
+    obstacle_array,
+    segment_hits_box,
+    sky_track,
+)
+from quadnav.validation import ScenarioError
+
+D = math.radians
+DATA = Path(__file__).parent / "data"
+STILL = np.zeros(3)
+
+
+def _consts(nlos=True, near=3.0, uere=0.5, mp_sigma=1.0, loss_db=6.0):
+    return GNSSConsts(
+        D(10.0), 4, near, uere, 0.05, mp_sigma, WEIGHTINGS.index("model"), nlos, loss_db
+    )
+
+
+def _epoch(pos, az, el, world, gc, vel=STILL, er=None, cc=None):
+    n = len(az)
+    args = (
+        np.asarray(pos, dtype=float), np.asarray(vel, dtype=float),
+        np.asarray(az, dtype=float), np.asarray(el, dtype=float), world, gc,
+        np.zeros(n) if er is None else np.asarray(er, dtype=float), np.zeros(n), np.zeros(n),
+        np.empty(6), np.empty((4, 4)), np.empty((3, 3, 3)),
+    )  # fmt: skip
+    ep = gnss_epoch(*args) if cc is None else gnss_epoch_cn0(*args, cc)
+    return ep, args[9], args[11]
+
+
+def _geometry(az, el):
+    az, el = np.asarray(az), np.asarray(el)
+    u = np.stack([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)], axis=1)
+    return np.hstack([-u, np.ones((len(az), 1))])
+
+
+# ---------------------------------------------------------------- one wall
+
+
+D_WALL, H_WALL, Z_R = 5.0, 30.0, 2.0
+#: A wall x in [-d - 10, -d] (its face x = -d looks east, n = +e_x), receiver at (0, 0, z_r).
+WALL = obstacle_array([Box(-D_WALL - 10.0, -D_WALL, -500.0, 500.0, H_WALL)])
+RECEIVER = np.array([0.0, 0.0, Z_R])
+
+
+@pytest.mark.parametrize("az_deg", [40.0, 90.0, 135.0])
+def test_single_wall_reflection_closed_form_and_the_top_of_the_face(az_deg):
+    """Excess 2 d cos(el) |sin az|, reflection point (-d, d cot az, z_r + d tan(el) / |sin
+    az|); it exists iff that point is below the top, tan el < (h - z_r) |sin az| / d."""
+    az = D(az_deg)
+    sa = abs(math.sin(az))
+    el_top = math.atan((H_WALL - Z_R) * sa / D_WALL)
+    for el in (D(15.0), D(50.0), el_top - D(0.1)):
+        found, excess, rate, qx, qy, qz = nlos_reflection(RECEIVER, STILL, az, el, WALL)
+        assert found
+        assert math.isclose(excess, 2.0 * D_WALL * math.cos(el) * sa, rel_tol=1e-12)
+        assert qx == -D_WALL
+        assert math.isclose(qy, D_WALL / math.tan(az), rel_tol=1e-9, abs_tol=1e-12)
+        assert math.isclose(qz, Z_R + D_WALL * math.tan(el) / sa, rel_tol=1e-12)
+        assert rate == 0.0  # a receiver at rest
+    assert not nlos_reflection(RECEIVER, STILL, az, el_top + D(0.1), WALL)[0]
+    # the satellite behind the wall (u . n < 0): the face cannot reflect it towards us
+    assert not nlos_reflection(RECEIVER, STILL, az + math.pi, D(30.0), WALL)[0]
+
+
+def test_a_satellite_behind_the_wall_has_no_reflection_and_a_receiver_inside_none():
+    assert not nlos_reflection(RECEIVER, STILL, D(270.0), D(30.0), WALL)[0]
+    inside = np.array([-D_WALL - 5.0, 0.0, 10.0])
+    assert line_of_sight_blocked(inside, D(90.0), D(30.0), WALL)
+    assert not nlos_reflection(inside, STILL, D(90.0), D(30.0), WALL)[0]
+
+
+@pytest.mark.parametrize(("az_deg", "el_deg"), [(90.0, 30.0), (60.0, 45.0), (140.0, 20.0)])
+def test_range_rate_bias_of_a_receiver_moving_towards_the_face(az_deg, el_deg):
+    """Moving at -v e_x towards the face x = -d (n = +e_x): the excess 2 d (u . n) shrinks at
+    2 (n . v) (u . n) = -2 v cos(el) |sin az|; moving along the face leaves it unchanged."""
+    az, el, v = D(az_deg), D(el_deg), 3.0
+    found, _, rate, *_ = nlos_reflection(RECEIVER, np.array([-v, 0.0, 0.0]), az, el, WALL)
+    assert found
+    assert math.isclose(rate, -2.0 * v * math.cos(el) * abs(math.sin(az)), rel_tol=1e-12)
+    _, _, along, *_ = nlos_reflection(RECEIVER, np.array([0.0, v, 0.7]), az, el, WALL)
+    assert along == 0.0
+    # the rate is the derivative of the excess along the motion (central difference)
+    h = 1e-4
+    ahead = nlos_reflection(RECEIVER + [-v * h, 0.0, 0.0], STILL, az, el, WALL)[1]
+    behind = nlos_reflection(RECEIVER - [-v * h, 0.0, 0.0], STILL, az, el, WALL)[1]
+    assert math.isclose((ahead - behind) / (2 * h), rate, rel_tol=1e-8)
+
+
+def test_a_third_box_on_the_first_leg_blocks_the_reflection():
+    """Az 60, el 30: the leg from the receiver to the reflection point q = (-5, 2.89, 5.33)
+    runs along (-5, 2.89, 3.33) t; a 5.5 m box at x in [-4, -1], y in [1.2, 1.7] stands on it
+    (entered through its south face at t = 0.42, which faces away from the satellite, so the
+    box reflects nothing itself): no reflection. The same box 2 m further north misses both
+    legs and leaves the wall's reflection as it was."""
+    az, el = D(60.0), D(30.0)
+    found, excess, _, qx, qy, qz = nlos_reflection(RECEIVER, STILL, az, el, WALL)
+    assert found and math.isclose(excess, 7.5, rel_tol=1e-12)
+    wall = Box(-D_WALL - 10.0, -D_WALL, -500.0, 500.0, H_WALL)
+    on = obstacle_array([wall, Box(-4.0, -1.0, 1.2, 1.7, 5.5)])
+    assert segment_hits_box(RECEIVER, np.array([qx, qy, qz]), on[1])
+    assert not nlos_reflection(RECEIVER, STILL, az, el, on)[0]
+    beside = obstacle_array([wall, Box(-4.0, -1.0, 3.2, 3.7, 5.5)])
+    assert not segment_hits_box(RECEIVER, np.array([qx, qy, qz]), beside[1])
+    assert nlos_reflection(RECEIVER, STILL, az, el, beside)[:3] == (True, excess, 0.0)
+
+
+def test_a_box_on_the_way_out_blocks_the_reflection_and_one_in_front_reflects_first():
+    """A box on the reflected leg from q towards the satellite (second leg) blocks it; a box
+    whose own face lies in front of the wall on the first leg (entered through its east face,
+    which faces the satellite) reflects it first, with the smaller excess 2 d' (u . n)."""
+    az, el = D(60.0), D(30.0)
+    wall = Box(-D_WALL - 10.0, -D_WALL, -500.0, 500.0, H_WALL)
+    # the second leg from (-5, 2.89, 5.33) along (0.75, 0.43, 0.5): at t = 6 it is at
+    # (-0.5, 5.49, 8.33)
+    out = obstacle_array([wall, Box(-1.0, 0.0, 5.0, 6.0, 12.0)])
+    assert not nlos_reflection(RECEIVER, STILL, az, el, out)[0]
+    # the first leg crosses x = -2 at t = 0.4: (-2, 1.15, 3.33); a box x in [-3, -2] there
+    front = obstacle_array([wall, Box(-3.0, -2.0, 0.7, 1.7, 5.0)])
+    found, excess, _, qx, qy, qz = nlos_reflection(RECEIVER, STILL, az, el, front)
+    assert found and qx == -2.0
+    assert math.isclose(qy, 2.0 / math.tan(az), rel_tol=1e-12)
+    assert math.isclose(qz, Z_R + 2.0 * math.tan(el) / math.sin(az), rel_tol=1e-12)
+    assert math.isclose(excess, 2.0 * 2.0 * math.cos(el) * math.sin(az), rel_tol=1e-12)
+
+
+def test_segment_test_ends_on_a_face_as_a_graze():
+    box = np.array([-15.0, -5.0, -500.0, 500.0, 0.0, 30.0, 0.0])
+    p = np.array([0.0, 0.0, 2.0])
+    assert not segment_hits_box(p, np.array([-5.0, 3.0, 6.0]), box)  # ends on the face
+    assert segment_hits_box(p, np.array([-5.5, 3.0, 6.0]), box)  # ends inside
+    assert not segment_hits_box(p, np.array([-4.0, 3.0, 6.0]), box)  # stops short
+    assert not segment_hits_box(p, np.array([-6.0, 3.0, 40.0]), box)  # passes over its top
+
+
+def test_of_two_faces_the_first_arrival():
+    """A west wall (face x = -5 or -30) and a south block (face y = -12) both reflect a
+    satellite in the north-east: the smaller excess, 2 d (u . n), is the one taken."""
+    az, el = D(45.0), D(30.0)
+    c = math.cos(el) * math.sin(az)  # u . n for both faces (az 45)
+    south = Box(-4.0, 100.0, -25.0, -12.0, 50.0)
+    for x_face, expect in ((-5.0, 2 * 5.0 * c), (-30.0, 2 * 12.0 * c)):
+        world = obstacle_array([Box(x_face - 10.0, x_face, -100.0, 100.0, 50.0), south])
+        found, excess, *_ = nlos_reflection(RECEIVER, STILL, az, el, world)
+        assert found and math.isclose(excess, expect, rel_tol=1e-12)
+
+
+# ---------------------------------------------------------------- a street canyon
+
+
+#: Table 2's canyon about its axis: 60 m blocks at |x| > 8 m, receiver 10 m up in the middle.
+CANYON = obstacle_array(
+    [Box(-60.0, -8.0, -200.0, 200.0, 60.0), Box(8.0, 60.0, -200.0, 200.0, 60.0)]
+)
+IN_STREET = np.array([0.0, 0.0, 10.0])
+EL_LOW = math.atan(50.0 / 24.0)  # 64.36 deg: the reflected leg clears the east roof above it
+EL_HIGH = math.atan(50.0 / 8.0)  # 80.91 deg: the direct ray clears the east roof above it
+
+
+def test_canyon_window_of_nlos_reception():
+    """A satellite due east (az 90) across the street: its direct ray is blocked iff tan el <
+    50/8; the west face reflects it over the east roof iff 10 + 24 tan el > 60. So it is NLOS
+    exactly for el in (64.4, 80.9) deg with excess 16 cos el, lost below, direct above."""
+    gc = _consts()
+    for el_deg in np.arange(10.5, 90.0, 0.5):
+        el = D(el_deg)
+        ep, _, _ = _epoch(IN_STREET, [D(90.0)], [el], CANYON, gc)
+        nlos = EL_LOW < el < EL_HIGH
+        direct = el > EL_HIGH
+        assert (ep.n_nlos, ep.n_visible) == (int(nlos), int(nlos or direct)), el_deg
+        found, excess, *_ = nlos_reflection(IN_STREET, STILL, D(90.0), el, CANYON)
+        assert found == (EL_LOW < el <= EL_HIGH)
+        if found:
+            assert math.isclose(excess, 16.0 * math.cos(el), rel_tol=1e-12)
+    for el, nlos in ((EL_LOW - D(0.1), 0), (EL_LOW + D(0.1), 1), (EL_HIGH - D(0.1), 1)):
+        assert _epoch(IN_STREET, [D(90.0)], [el], CANYON, gc)[0].n_nlos == nlos
+    assert math.isclose(nlos_reflection(IN_STREET, STILL, D(90.0), D(70.0), CANYON)[1], 5.4723,
+                        abs_tol=1e-4)  # fmt: skip
+    # off, the blocked satellite is lost whatever its reflection
+    ep, _, _ = _epoch(IN_STREET, [D(90.0)], [D(70.0)], CANYON, _consts(nlos=False))
+    assert (ep.n_visible, ep.n_nlos) == (0, 0)
+
+
+def _canyon_sky():
+    """Seven clear satellites along the street (some near a wall) and one NLOS one (index 0,
+    az 90, el 70: excess 16 cos 70 = 5.47 m)."""
+    az = np.radians([90.0, 0.0, 180.0, 10.0, 190.0, 350.0, 0.0, 175.0])
+    el = np.radians([70.0, 20.0, 25.0, 60.0, 60.0, 55.0, 88.0, 70.0])
+    return az, el
+
+
+def test_fix_error_and_raim_with_one_nlos_satellite():
+    """All other errors zero: the fix error is the NLOS satellite's column of the weighted
+    gain, K[:, i] excess, K = (G^T W G)^-1 G^T W, and the RAIM statistic w_i excess^2 (1 -
+    h_ii), h_ii = w_i G_i (G^T W G)^-1 G_i^T, exactly. The receiver weights the NLOS satellite
+    as a near-wall one (uere^2 + sigma_mp^2) and its covariance does not contain the bias."""
+    az, el = _canyon_sky()
+    gc = _consts()
+    ep, out, cov = _epoch(IN_STREET, az, el, CANYON, gc)
+    assert ep.fix and ep.n_visible == az.size and ep.n_nlos == 1
+    assert line_of_sight_blocked(IN_STREET, az[0], el[0], CANYON)
+    sky = list(zip(az, el, strict=True))
+    assert not any(line_of_sight_blocked(IN_STREET, a, e, CANYON) for a, e in sky[1:])
+    near = np.array([line_of_sight_near_obstacle(IN_STREET, a, e, CANYON, 3.0) for a, e in sky])
+    assert near[0] and 1 < near.sum() < az.size and ep.n_near_wall == near.sum()
+    w = 1.0 / (0.25 + 1.0 * near)
+    G = _geometry(az, el)
+    N = G.T @ (w[:, None] * G)
+    K = np.linalg.solve(N, G.T * w)
+    excess = 16.0 * math.cos(el[0])
+    np.testing.assert_allclose(out[:3], K[:3, 0] * excess, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(out[3:], 0.0, atol=0.0)  # at rest: no range-rate bias
+    h_ii = w[0] * G[0] @ np.linalg.solve(N, G[0])
+    assert math.isclose(ep.raim_statistic, w[0] * excess**2 * (1.0 - h_ii), rel_tol=1e-10)
+    np.testing.assert_allclose(cov[0], np.linalg.inv(N)[:3, :3], rtol=1e-10)
+    # the same sky without NLOS reception: seven satellites, no error at all
+    ep0, out0, _ = _epoch(IN_STREET, az, el, CANYON, _consts(nlos=False))
+    assert ep0.n_visible == az.size - 1 and ep0.n_nlos == 0
+    np.testing.assert_array_equal(out0, 0.0)
+
+
+def test_velocity_error_of_a_moving_receiver_with_one_nlos_satellite():
+    """Flying at v = -v e_x (towards the west face): the NLOS range rate is biased by
+    -2 v cos el (az 90), and the velocity fix error is that times its column of the
+    (equally weighted) range-rate gain (G^T G)^-1 G^T."""
+    az, el = _canyon_sky()
+    v = 4.0
+    ep, out, _ = _epoch(IN_STREET, az, el, CANYON, _consts(), vel=[-v, 0.0, 0.0])
+    assert ep.n_nlos == 1
+    G = _geometry(az, el)
+    Kv = np.linalg.solve(G.T @ G, G.T)
+    np.testing.assert_allclose(out[3:], Kv[:3, 0] * (-2.0 * v * math.cos(el[0])), rtol=1e-10)
+
+
+def _dll_var(cn0_dbhz, spacing=0.5, t=0.02):
+    """The DLL's thermal jitter variance up to its constant factor (Kaplan and Hegarty)."""
+    c = 10.0 ** (cn0_dbhz / 10.0)
+    return spacing / (2.0 * c) * (1.0 + 2.0 / (t * c * (2.0 - spacing)))
+
+
+def test_reflection_loss_with_a_c_n0_model():
+    """With a C/N0 model the NLOS satellite's C/N0 is nlos_reflection_loss_db below its
+    nominal: a threshold just above that loses it, one just below keeps it, at nom - loss, its
+    range variance scaled by the DLL's jitter ratio; the clear satellites are the same."""
+    az, el = _canyon_sky()
+    h, z = 37.0, 47.0
+    nom = h + (z - h) * np.sin(el)
+    for loss in (6.0, 2.0):
+        gc = _consts(loss_db=loss)
+        refl = nom[0] - loss
+        for thr, tracked in ((refl + 0.01, False), (refl - 0.01, True)):
+            ep, _, _ = _epoch(IN_STREET, az, el, CANYON, gc, cc=CN0Consts(0.0, h, z, thr, 0.5))
+            clear = nom[1:][nom[1:] >= thr]
+            assert clear.size == np.count_nonzero(nom[1:] >= refl + 0.01) >= 4
+            cn0 = np.append(clear, refl) if tracked else clear
+            assert (ep.n_nlos, ep.n_visible) == (int(tracked), cn0.size)
+            assert math.isclose(ep.cn0_mean_dbhz, cn0.mean(), rel_tol=1e-12)
+            scale = _dll_var(refl) / _dll_var(nom[0]) if tracked else None
+            expect = (clear.size + scale) / cn0.size if tracked else 1.0
+            assert math.isclose(ep.range_var_scale, expect, rel_tol=1e-12)
+
+
+# ---------------------------------------------------------------- off: as before
+
+
+def _urban_world():
+    """urban-delivery's world, as its scenario file had it when NLOS reception came."""
+    return obstacle_array(
+        [
+            Box(20.0, 100.0, 12.0, 52.0, 45.0),
+            Box(20.0, 100.0, -52.0, -12.0, 45.0),
+            Deck(50.0, 70.0, -12.0, 12.0, 12.0, 14.0),
+            Deck(118.0, 134.0, -40.0, 40.0, 11.0, 13.0),
+        ]
+    )
+
+
+def bit_identity_cases():
+    """Positions over urban-delivery's world (along and across the street, under both
+    bridges, in the open) with one sky epoch and one draw of the noise each. The inputs are
+    rounded to multiples of 2^-30 so that they are the same on every machine."""
+    xs = [-10.0, 10.0, 25.0, 40.0, 55.0, 60.0, 65.0, 80.0, 95.0, 110.0, 122.0, 130.0, 145.0]
+    grid = [(x, y, z) for x in xs for y in (-9.0, 0.0, 7.0) for z in (3.0, 8.0)]
+    pos = np.array(grid)
+    n = len(grid)
+    sky = sky_track([gps(), galileo(), glonass()], 48.85, 2.35, 50.0, 900.0 * np.arange(n))
+    params = GNSSParams(uere_m=0.5, multipath_sigma_m=1.0)
+    noise = gnss_noise(params, n, sky.n_sats, 10.0, np.random.default_rng(2024))
+
+    def q(a):
+        return np.round(np.asarray(a) * 2.0**30) / 2.0**30
+
+    vel = np.tile([2.0, -1.0, 0.5], (n, 1))
+    return (pos, vel, q(sky.az_rad), q(sky.el_rad), q(noise.range_m), q(noise.range_rate_mps),
+            q(noise.multipath_m))  # fmt: skip
+
+
+def epoch_outputs(gc, cases):
+    """Per case, the epoch's fields then out_error, out_cofactor and out_cov (61 numbers),
+    without and with a C/N0 model (a 3 dB loss)."""
+    pos, vel, az, el, rng_e, rate_e, mp = cases
+    world = _urban_world()
+    cc = CN0Consts(3.0, 37.0, 47.0, 30.0, 0.5)
+    rows = []
+    for i in range(pos.shape[0]):
+        for model in (False, True):
+            err, cof, cov = np.empty(6), np.empty((4, 4)), np.empty((3, 3, 3))
+            args = (pos[i], vel[i], az[i], el[i], world, gc, rng_e[i], rate_e[i], mp[i], err,
+                    cof, cov)  # fmt: skip
+            ep = gnss_epoch_cn0(*args, cc) if model else gnss_epoch(*args)
+            rows.append(np.concatenate([np.array(ep[:12], dtype=float), err, cof.ravel(),
+                                        cov.ravel()]))  # fmt: skip
+    return np.array(rows)
+
+
+def test_off_every_output_is_what_it_was_before_the_reflections():
+    """nlos = false: over 78 positions of urban-delivery's world, each epoch's fields, fix
+    error, cofactor and covariances are bit-identical to those computed by the commit before
+    NLOS reception (tests/data/gnss_epochs_before_nlos.npz, written by epoch_outputs on commit
+    c81d672, whose gnss_epoch had no velocity argument). On, some of them change."""
+    ref = np.load(DATA / "gnss_epochs_before_nlos.npz")["outputs"]
+    params = GNSSParams(uere_m=0.5, multipath_sigma_m=1.0)
+    assert not params.nlos and params.consts().nlos is False
+    cases = bit_identity_cases()
+    off = epoch_outputs(params.consts(), cases)
+    assert off.shape == ref.shape
+    np.testing.assert_array_equal(off, ref)
+    on = epoch_outputs(params.consts()._replace(nlos=True), cases)
+    changed = np.any(~((on == ref) | (np.isnan(on) & np.isnan(ref))), axis=1)
+    assert 0 < changed.sum() < changed.size
+
+
+def test_params_validate_and_reach_the_consts():
+    gc = GNSSParams(nlos=True, nlos_reflection_loss_db=9.5).consts()
+    assert gc.nlos is True and gc.nlos_reflection_loss_db == 9.5
+    assert GNSSConsts(0.1, 4, 3.0, 0.3, 0.05, 2.0, 1).nlos is False  # defaults: off, 6 dB
+    with pytest.raises(ScenarioError, match="nlos_reflection_loss_db"):
+        GNSSParams(nlos_reflection_loss_db=-1.0)
+    with pytest.raises(ScenarioError, match="nlos_reflection_loss_db"):
+        GNSSParams(nlos_reflection_loss_db=41.0)
+    with pytest.raises(ScenarioError, match="nlos"):
+        GNSSParams(nlos=1)
