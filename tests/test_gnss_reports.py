@@ -13,10 +13,12 @@ import quadnav
 def open_street():
     """30 s of urban-delivery with multipath off (``near_wall_distance_m = 0``): every
     satellite has the same variance, so the weighted fix's covariance is UERE^2 (G^T G)^-1
-    and its horizontal RMS UERE x HDOP exactly."""
+    and its horizontal RMS UERE x HDOP exactly. NLOS reception off: its satellites would keep
+    that variance too but bias the fix by metres, which these tests are not about."""
     over = {
         "physics.duration_s": 30.0,
         "gnss.near_wall_distance_m": 0.0,
+        "gnss.nlos": False,
         "gnss.accuracy_scale": 2.0,
         "estimator.strategy": "fused-ekf",
     }
@@ -44,6 +46,7 @@ def test_fused_filters_can_take_the_reported_accuracy_alone(open_street):
     over = {
         "physics.duration_s": 30.0,
         "gnss.near_wall_distance_m": 0.0,
+        "gnss.nlos": False,
         "gnss.accuracy_scale": 2.0,
         "estimator.strategy": "fused-ekf",
         "fusion.gnss_covariance": "accuracy",

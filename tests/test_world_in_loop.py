@@ -14,7 +14,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def urban():
-    sc = quadnav.load_scenario("urban-delivery")
+    # the direct lines of sight only: NLOS reception (tests/test_gnss_nlos.py) keeps satellites
+    # under the skybridge and biases the fixes, which these tests are not about
+    sc = quadnav.load_scenario("urban-delivery", {"gnss.nlos": False})
     return sc, {
         s: quadnav.simulate(sc.with_overrides({"estimator.strategy": s}), seed=1)
         for s in ("paper-switching", "fused-ukf")
