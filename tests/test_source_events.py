@@ -80,9 +80,11 @@ def test_barometer_rejections_are_events_in_flight():
     assert all(e.value >= 1 and e.value == int(e.value) for e in kinds[1::2])
     m = r.metrics()
     assert m["source_rejections"] == len(rejected)
-    # fewer events than rejected samples: a run of n rejections is two events, not n
+    # a run of n rejections is two events, not n: more rejected samples than runs, and runs
+    # of several samples among them
     n_rejected = sum(e.value for e in kinds if e.kind == "barometer_resumed")
-    assert len(kinds) < n_rejected + 2
+    assert n_rejected > len(rejected)
+    assert max(e.value for e in kinds[1::2]) >= 3
     # the default gate (5 sigma) rejects nothing on this flight
     quiet = quadnav.simulate(s.with_overrides({"barometer.gate_sigma": 5.0}), 0)
     assert quiet.metrics()["source_rejections"] == 0

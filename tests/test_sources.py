@@ -291,7 +291,7 @@ def test_barometer_draw_order_is_fixed():
     b = barometer_errors(noisier, 100, 50.0, np.random.default_rng(1))
     np.testing.assert_array_equal(a.drift_pa, b.drift_pa)
     assert a.turn_on_pa == b.turn_on_pa
-    np.testing.assert_allclose(b.white_pa, a.white_pa * 100.0)
+    np.testing.assert_allclose(b.white_pa, a.white_pa * (3.0 / bmp388().noise_pa))
 
 
 def test_offset_altitude():
