@@ -1,4 +1,4 @@
-"""The AHRS (Mahony's complementary filter) against closed forms, and its place in the loop."""
+"""The AHRS (a GNSS-aided complementary filter) against closed forms, and its place in the loop."""
 
 from __future__ import annotations
 
@@ -10,9 +10,11 @@ from numba import njit
 from scipy.linalg import expm
 
 import quadnav
+from quadnav.frames import rotation_body_to_world
 from quadnav.navigation.ahrs import (
     ahrs_align,
-    ahrs_update,
+    ahrs_step,
+    gnss_tilt_error,
     quat_euler,
     quat_from_euler,
     quat_matrix,
@@ -22,14 +24,27 @@ from quadnav.sim.tuning import attitude_source, paper_ukf_sensor_noise
 
 G = 9.81
 DT = 1e-3
+EPOCH = 100  # IMU samples per GNSS interval (10 Hz)
 
 
 @njit(cache=True)
-def _fly(q, bias, f, w, n, kp, ki, gate, level, out_every):
-    """``n`` AHRS steps on constant readings; roll, pitch every ``out_every`` steps."""
+def _fly(q, bias, f, w, vel, n, kp, ki, aided, out_every):
+    """``n`` AHRS steps on constant IMU readings; the GNSS velocity ``vel(t)`` is the
+    function of the sample index given as an (n + 1, 3) array. Roll, pitch every
+    ``out_every`` samples."""
     out = np.empty((n // out_every, 2))
+    dv, inc, e = np.zeros(3), np.zeros(3), np.zeros(3)
+    dvg = np.empty(3)
+    have = False
     for k in range(n):
-        ahrs_update(q, bias, f, w, 0.0, 0.0, 0.0, level, DT, kp, ki, G, gate)
+        if aided and k % EPOCH == 0:
+            if k > 0:
+                for j in range(3):
+                    dvg[j] = vel[k, j] - vel[k - EPOCH, j]
+                gnss_tilt_error(dv, dvg, EPOCH * DT, G, e)
+                have = True
+            dv[:] = 0.0
+        ahrs_step(q, bias, f[k], w[k], e, have, DT, kp, ki, dv, inc)
         if (k + 1) % out_every == 0:
             r = quat_euler(q)
             out[(k + 1) // out_every - 1, 0] = r[0]
@@ -37,26 +52,8 @@ def _fly(q, bias, f, w, n, kp, ki, gate, level, out_every):
     return out
 
 
-@njit(cache=True)
-def _noisy(z, burn, kp, ki, ng, na, q, bias):
-    """Level vehicle at rest, white gyro noise ``ng`` [rad/s/sqrt(Hz)] and accelerometer noise
-    ``na`` [m/s^2/sqrt(Hz)] per sample (sigma = N / sqrt(dt), unit normals ``z`` (n, 6)); the
-    roll error after ``burn`` samples."""
-    n = z.shape[0]
-    f = np.zeros(3)
-    w = np.zeros(3)
-    sg, sa = ng / math.sqrt(DT), na / math.sqrt(DT)
-    out = np.empty(n - burn)
-    for k in range(n):
-        for j in range(3):
-            w[j] = sg * z[k, j]
-            f[j] = sa * z[k, 3 + j]
-        f[2] += G
-        # gate 1: every sample is used (at this noise a 10 % gate would drop some)
-        ahrs_update(q, bias, f, w, 0.0, 0.0, 0.0, True, DT, kp, ki, G, 1.0)
-        if k >= burn:
-            out[k - burn] = quat_euler(q)[0]
-    return out
+def _const(v, n):
+    return np.tile(np.asarray(v, dtype=float), (n, 1))
 
 
 def _start(phi=0.0, theta=0.0, psi=0.0):
@@ -65,9 +62,11 @@ def _start(phi=0.0, theta=0.0, psi=0.0):
     return q, np.zeros(3)
 
 
-def test_quaternion_round_trip_and_matrix_agree_with_euler():
-    from quadnav.frames import rotation_body_to_world
+def _at_rest(n, f=(0.0, 0.0, G), w=(0.0, 0.0, 0.0)):
+    return _const(f, n), _const(w, n), np.zeros((n + 1, 3))
 
+
+def test_quaternion_round_trip_and_matrix_agree_with_euler():
     for phi, theta, psi in [(0.1, -0.2, 2.5), (-1.0, 0.7, -3.0), (0.0, 0.0, 0.0)]:
         q, _ = _start(phi, theta, psi)
         np.testing.assert_allclose(quat_euler(q), (phi, theta, psi), atol=1e-12)
@@ -76,64 +75,105 @@ def test_quaternion_round_trip_and_matrix_agree_with_euler():
 
 
 def test_tilt_decays_as_exp_minus_kp_t_without_integral():
+    """At rest, a roll error of 0.05 rad: the velocity the rotated specific force predicts
+    grows by g eps T per interval, the GNSS says 0, and the error decays as exp(-Kp t) (the
+    correction held over each 0.1 s interval lags by one interval: Kp T = 2 %)."""
     kp = 0.2
-    q, b = _start(phi=0.05)
     n = int(2.0 / kp / DT)
-    roll = _fly(q, b, np.array([0.0, 0.0, G]), np.zeros(3), n, kp, 0.0, 0.1, True, n // 2)[:, 0]
-    # phi' = -Kp sin(phi): within 0.05^2/6 of the linear decay
-    np.testing.assert_allclose(roll, 0.05 * np.exp([-1.0, -2.0]), rtol=1e-3)
+    q, b = _start(phi=0.05)
+    roll = _fly(q, b, *_at_rest(n), n, kp, 0.0, True, n // 2)[:, 0]
+    np.testing.assert_allclose(roll, 0.05 * np.exp([-1.0, -2.0]), rtol=0.03)
 
 
 def test_tilt_with_integral_follows_the_second_order_loop():
     kp, ki = 0.2, 0.02
     q, b = _start(phi=0.02)
     every = 5000
-    roll = _fly(q, b, np.array([0.0, 0.0, G]), np.zeros(3), 20 * every, kp, ki, 0.1, True, every)
+    roll = _fly(q, b, *_at_rest(20 * every), 20 * every, kp, ki, True, every)
     A = np.array([[-kp, -1.0], [ki, 0.0]])  # (tilt error, bias estimate)
     t = every * DT * np.arange(1, 21)
-    expected = [(expm(A * tk) @ [0.02, 0.0])[0] for tk in t]
-    np.testing.assert_allclose(roll[:, 0], expected, atol=2e-6)
+    expected = np.array([(expm(A * tk) @ [0.02, 0.0])[0] for tk in t])
+    np.testing.assert_allclose(roll[:, 0], expected, atol=0.03 * 0.02)
     assert roll[:, 0].min() < -1e-3  # the underdamped loop overshoots level (zeta = 0.71)
 
 
 def test_accelerometer_bias_tilts_the_level_by_its_angle():
+    """A constant bias b: the AHRS settles where the rotated specific force has no horizontal
+    mean, roll atan(b_y / g), pitch -atan(b_x / ...): the tilt at which the bias cancels."""
     b_y, b_x = 0.2, -0.1  # m/s^2
+    n = 80000
     q, b = _start()
-    out = _fly(q, b, np.array([b_x, b_y, G]), np.zeros(3), 60000, 0.5, 0.0, 0.1, True, 60000)
-    np.testing.assert_allclose(out[-1, 0], math.atan2(b_y, G), atol=1e-9)
-    np.testing.assert_allclose(out[-1, 1], math.atan2(-b_x, math.hypot(b_y, G)), atol=1e-9)
+    f, w, vel = _at_rest(n, f=(b_x, b_y, G))
+    out = _fly(q, b, f, w, vel, n, 0.5, 0.0, True, n)
+    np.testing.assert_allclose(out[-1, 0], math.atan2(b_y, G), atol=1e-6)
+    np.testing.assert_allclose(out[-1, 1], math.atan2(-b_x, math.hypot(b_y, G)), atol=1e-6)
 
 
 def test_gyro_bias_is_learnt_and_the_tilt_returns_to_level():
     bias_true = np.array([0.002, -0.001, 0.0])  # rad/s
+    n = 200000
     q, b = _start()
-    out = _fly(q, b, np.array([0.0, 0.0, G]), bias_true, 150000, 0.2, 0.02, 0.1, True, 150000)
-    np.testing.assert_allclose(b[:2], bias_true[:2], rtol=1e-4)
-    np.testing.assert_allclose(out[-1], 0.0, atol=1e-6)
+    out = _fly(q, b, *_at_rest(n, w=bias_true), n, 0.2, 0.02, True, n)
+    np.testing.assert_allclose(b[:2], bias_true[:2], rtol=1e-3)
+    np.testing.assert_allclose(out[-1], 0.0, atol=1e-5)
 
 
-def test_outside_the_gate_or_without_level_it_integrates_the_gyro_exactly():
+def test_without_gnss_it_integrates_the_gyro_exactly():
     w = np.array([0.3, -0.2, 0.5])  # rad/s, constant: R(t) = R0 Exp(w t)
-    for f, level in [(np.array([0.0, 0.0, 1.2 * G]), True), (np.array([0.0, 0.0, G]), False)]:
-        q, b = _start(0.1, 0.0, 0.0)
-        R0 = np.reshape(quat_matrix(q), (3, 3))
-        used = ahrs_update(q, b, f, w, 0.0, 0.0, 0.0, level, 0.0, 0.2, 0.02, G, 0.1)
-        assert not used
-        _fly(q, b, f, w, 1000, 0.2, 0.02, 0.1, level, 1000)
-        W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-        np.testing.assert_allclose(np.reshape(quat_matrix(q), (3, 3)), R0 @ expm(W), atol=1e-10)
-        np.testing.assert_array_equal(b, 0.0)
+    q, b = _start(0.1, 0.0, 0.0)
+    R0 = np.reshape(quat_matrix(q), (3, 3))
+    f, ww, vel = _at_rest(1000, w=w)
+    _fly(q, b, f, ww, vel, 1000, 0.2, 0.02, False, 1000)
+    W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    np.testing.assert_allclose(np.reshape(quat_matrix(q), (3, 3)), R0 @ expm(W), atol=1e-10)
+    np.testing.assert_array_equal(b, 0.0)
 
 
-def test_gravity_compensation_removes_the_vehicle_acceleration():
-    """Accelerating at a along x, level: f = (a, 0, g); with a given, no tilt is learnt."""
-    a = 2.0
-    for comp, expect in [(a, 0.0), (0.0, math.atan2(a, G))]:
-        q, b = _start()
-        for _ in range(50000):
-            ahrs_update(q, b, np.array([a, 0.0, G]), np.zeros(3), comp, 0.0, 0.0, True,
-                        DT, 1.0, 0.0, G, 0.1)  # fmt: skip
-        assert quat_euler(q)[1] == pytest.approx(-expect, abs=1e-6)
+def _coordinated_turn(n):
+    """A level vehicle banking into a sideways acceleration a_y = g tan(phi(t)), phi rising
+    smoothly to 0.5 rad in 1 s and back (a 5 m/s^2 corner); the exact IMU and the GNSS
+    velocity that the same samples integrate to."""
+    t = np.arange(n) * DT
+    s = np.clip((t - 1.0) / 1.0, 0.0, 2.0)
+    phi = 0.5 * np.where(s < 1.0, np.sin(0.5 * np.pi * s) ** 2, np.sin(0.5 * np.pi * (2 - s)) ** 2)
+    dphi = np.gradient(phi, DT)
+    f = np.zeros((n, 3))
+    w = np.zeros((n, 3))
+    a = np.zeros((n, 3))
+    for k in range(n):
+        R = rotation_body_to_world(phi[k], 0.0, 0.0)
+        a[k, 1] = G * math.tan(phi[k])
+        f[k] = R.T @ (a[k] + [0.0, 0.0, G])
+        w[k, 0] = dphi[k]
+    vel = np.vstack([np.zeros(3), np.cumsum(a * DT, axis=0)])
+    return f, w, vel, phi
+
+
+def test_a_sharp_turn_leaves_no_tilt_error():
+    """The GNSS velocity change and the rotated specific force cover the same interval, so a
+    corner of 5 m/s^2 is no tilt: the error stays at the integration's own."""
+    n = 4000
+    f, w, vel, phi = _coordinated_turn(n)
+    q, b = _start()
+    aided = _fly(q, b, f, w, vel, n, 0.2, 0.02, True, 10)[:, 0]
+    assert np.max(np.abs(b)) < 1e-5
+    q, b = _start()
+    gyro = _fly(q, b, f, w, vel, n, 0.2, 0.02, False, 10)[:, 0]
+    # the correction moves the attitude by no more than it corrects of the rate integration's
+    # own error (4e-4 rad here): 1e-4, against the 0.01 rad (Kp x 0.5 rad x 0.1 s) that a
+    # specific force compared with a GNSS acceleration 0.1 s late would leave
+    assert np.max(np.abs(aided - gyro)) < 1e-4
+    assert abs(aided[-1] - phi[-1]) < 1e-5
+
+
+def test_gnss_tilt_error_reads_a_known_tilt():
+    """A world-frame tilt error eps adds g T (eps_y, -eps_x, 0) to the rotated integral."""
+    eps = np.array([0.01, -0.02, 0.0])
+    T = 0.1
+    dv_imu = G * T * np.array([eps[1], -eps[0], 1.0])
+    e = np.empty(3)
+    gnss_tilt_error(dv_imu, np.zeros(3), T, G, e)
+    np.testing.assert_allclose(e, -eps, atol=1e-15)
 
 
 def test_align_levels_on_the_specific_force():
@@ -158,27 +198,21 @@ def test_lyapunov_variance_meets_the_closed_forms():
 
 @pytest.mark.parametrize("ki", [0.0, 0.02])
 def test_steady_state_tilt_variance_matches_the_formula(ki):
+    """White gyro and accelerometer noise at rest, exact GNSS: the roll error's variance over
+    20 seeds x 200 s is the Lyapunov figure."""
     kp, ng, na = 0.2, 2e-3, 2e-3 * G  # large noise: the test is about the formula
     burn, n = 30000, 230000
-    q0, _ = _start()
-    errs = np.concatenate(
-        [
-            _noisy(
-                np.random.default_rng(seed).standard_normal((n, 6)),
-                burn,
-                kp,
-                ki,
-                ng,
-                na,
-                q0.copy(),
-                np.zeros(3),
-            )  # fmt: skip
-            for seed in range(20)
-        ]
-    )
+    errs = []
+    for seed in range(20):
+        z = np.random.default_rng(seed).standard_normal((n, 6))
+        w = z[:, :3] * (ng / math.sqrt(DT))
+        f = z[:, 3:] * (na / math.sqrt(DT)) + [0.0, 0.0, G]
+        q, b = _start()
+        errs.append(_fly(q, b, f, w, np.zeros((n + 1, 3)), n, kp, ki, True, 1)[burn:, 0])
+    errs = np.concatenate(errs)
     expected = tilt_noise_variance(kp, ki, ng, na / G, 0.0, 1.0)
-    # 20 seeds x 200 s, correlation time about 1 / Kp = 5 s: some 800 independent samples,
-    # the variance's relative spread about sqrt(2 / 800) = 5 %; the band is three of it
+    # correlation time about 1 / Kp = 5 s: some 800 independent samples, the variance's
+    # relative spread about sqrt(2 / 800) = 5 %; the band is three of it
     assert np.var(errs) == pytest.approx(expected, rel=0.15)
     assert abs(np.mean(errs)) < 3.0 * math.sqrt(expected / 400)
 

@@ -1,27 +1,39 @@
-"""An attitude and heading reference system on the IMU: Mahony's explicit complementary filter.
+"""An attitude and heading reference system on the IMU: a GNSS-aided complementary filter.
 
 The paper's UKF takes its attitude from a "gyro" that reads Euler angles. A real vehicle has no
-such sensor: it integrates the gyro's body rates and keeps roll and pitch from drifting with the
-accelerometer's gravity direction. This module is that AHRS (Mahony, Hamel and Pflimlin,
-"Nonlinear complementary filters on the special orthogonal group", IEEE TAC 53(5), 2008), the
-design of PX4's ``attitude_estimator_q``. Per IMU sample of specific force ``f`` and rate ``w``
-(body frame, FLU) over ``dt``:
+such sensor: it integrates the gyro's body rates and keeps roll and pitch from drifting with
+the accelerometer. This module is that AHRS: the nonlinear complementary filter of Mahony,
+Hamel and Pflimlin ("Nonlinear complementary filters on the special orthogonal group", IEEE
+TAC 53(5), 2008) with its tilt error measured as ArduPilot's DCM does it (``AP_AHRS_DCM``'s
+drift correction): over a window of GNSS fixes (the loop takes the last ten, 1 s at 10 Hz:
+over one interval the fixes' velocity noise would dominate), the specific force rotated by
+the estimate and integrated, ``dv_imu = sum(R_hat f dt)``, is compared with the GNSS velocity
+change ``dv_gnss`` over the window ``T``. A tilt error ``eps`` (a small world-frame rotation,
+``R_hat = (I + [eps]x) R``) adds ``eps x (g e_z) T = g T (eps_y, -eps_x, 0)`` to ``dv_imu``,
+so with ``delta = dv_gnss - (dv_imu - g e_z T)``
 
-* the estimated up direction in the body frame is ``v_hat = R_hat^T e_z`` (the third row of
-  ``R_hat``, body to world); the measured one is ``v_m = (f - R_hat^T a) / |f - R_hat^T a|``,
-  with ``a`` the vehicle's acceleration [m/s^2, world] from the GNSS velocity (PX4's
-  ``ATT_ACC_COMP``). When ``| |f - R_hat^T a| - g | <= gate g`` the correction is
-  ``e = v_m x v_hat``, else 0;
-* ``w_c = w - b_hat + Kp e`` and ``b_hat <- b_hat - Ki e dt``;
+    eps_x = delta_y / (g T),   eps_y = -delta_x / (g T),
+
+and the correction is ``e = -eps = e_z x delta / (g T)`` (world frame). Both
+sides cover the same interval, so a manoeuvre leaves nothing in it: comparing the specific force
+with a GNSS acceleration instead (PX4's ``ATT_ACC_COMP``) lags the manoeuvre, and a 9 m/s^2
+corner then reads as a tilt of up to half a radian for a tenth of a second, which the filter
+turns into a tilt error and a false gyro bias. Per IMU sample of ``f`` and rate ``w`` (body,
+FLU) over ``dt``, with the latest correction held between GNSS epochs:
+
+* ``e_b = R_hat^T e``, ``w_c = w - b_hat + Kp e_b`` and ``b_hat <- b_hat - Ki e_b dt``;
 * ``q <- q (x) exp(w_c dt / 2)`` (the exact exponential), normalised.
 
-Without a recent GNSS velocity the accelerometer cannot tell the vehicle's acceleration from a
-tilt: a 10 m/s stop pulls the level reference by about ``Kp dv / g`` (0.2 rad at Kp = 0.2 /s).
-The AHRS then integrates the gyro alone, with the bias it has learnt; that is the attitude the
-paper's accelerometer mode rotates its readings by.
+Without GNSS the accelerometer cannot tell the vehicle's acceleration from a tilt (a 10 m/s
+stop pulls a gravity reference by about ``Kp dv / g`` = 0.2 rad at Kp = 0.2 /s): the AHRS then
+integrates the gyro alone, with the bias it has learnt; that is the attitude the paper's
+accelerometer mode rotates its readings by. It levels at rest from the first sample.
 
-The accelerometer cannot see yaw, so yaw is the gyro's integral from the initial heading (no
-magnetometer is fused here), and the bias along the vertical is not observed in level flight.
+The tilt it converges to is the one at which the rotated specific force has no horizontal
+mean: an accelerometer bias ``b`` tilts it by ``b / g``, exactly the tilt at which the bias
+cancels in the strapdown's horizontal acceleration. Yaw is not observed (no magnetometer is
+fused here): it is the gyro's integral from the initial heading, and the bias along the
+vertical is not learnt in level flight.
 
 :func:`ahrs_attitude_std` is the filter's steady-state error per axis (a Lyapunov equation on
 the linearised error), from which the UKF's attitude noise is derived.
@@ -85,28 +97,24 @@ def ahrs_align(f: np.ndarray, psi: float, q: np.ndarray, bias: np.ndarray) -> No
 
 
 @jit_inline
-def ahrs_update(
-    q: np.ndarray, bias: np.ndarray, f: np.ndarray, w: np.ndarray, ax: float, ay: float,
-    az: float, level: bool, dt: float, kp: float, ki: float, g: float, gate: float,
-) -> bool:  # fmt: skip
-    """One AHRS step (module docstring) on ``q`` and ``bias`` [rad/s] in place, for the sample
-    ``f`` [m/s^2], ``w`` [rad/s] (body) over ``dt`` [s]; ``(ax, ay, az)`` is the vehicle's
-    acceleration [m/s^2, world] to take out of ``f``, and ``level`` whether the accelerometer
-    may correct the tilt at all. Returns whether it did (inside the gate)."""
+def ahrs_step(
+    q: np.ndarray, bias: np.ndarray, f: np.ndarray, w: np.ndarray, e_world: np.ndarray,
+    correct: bool, dt: float, kp: float, ki: float, dv: np.ndarray, inc: np.ndarray,
+) -> None:  # fmt: skip
+    """One AHRS step (module docstring) on ``q`` and ``bias`` [rad/s] in place for the IMU
+    sample ``f`` [m/s^2], ``w`` [rad/s] (body) over ``dt`` [s]: the sample's ``R_hat f dt``
+    goes into ``inc`` and is added to ``dv`` [m/s, world] (the interval's integral), then the
+    attitude advances with the tilt correction ``e_world`` [rad, world] when ``correct``, by
+    the gyro alone otherwise."""
     R = quat_matrix(q)
-    # the specific force gravity alone would give: f - R^T a
-    mx = f[0] - (R[0] * ax + R[3] * ay + R[6] * az)
-    my = f[1] - (R[1] * ax + R[4] * ay + R[7] * az)
-    mz = f[2] - (R[2] * ax + R[5] * ay + R[8] * az)
-    norm = math.sqrt(mx * mx + my * my + mz * mz)
+    for i in range(3):
+        inc[i] = (R[3 * i] * f[0] + R[3 * i + 1] * f[1] + R[3 * i + 2] * f[2]) * dt
+        dv[i] += inc[i]
     ex = ey = ez = 0.0
-    used = level and norm > 0.0 and abs(norm - g) <= gate * g
-    if used:
-        mx, my, mz = mx / norm, my / norm, mz / norm
-        ux, uy, uz = R[6], R[7], R[8]  # R^T e_z: the estimated up in the body frame
-        ex = my * uz - mz * uy
-        ey = mz * ux - mx * uz
-        ez = mx * uy - my * ux
+    if correct:  # e_b = R^T e_world
+        ex = R[0] * e_world[0] + R[3] * e_world[1] + R[6] * e_world[2]
+        ey = R[1] * e_world[0] + R[4] * e_world[1] + R[7] * e_world[2]
+        ez = R[2] * e_world[0] + R[5] * e_world[1] + R[8] * e_world[2]
     wx = w[0] - bias[0] + kp * ex
     wy = w[1] - bias[1] + kp * ey
     wz = w[2] - bias[2] + kp * ez
@@ -128,7 +136,22 @@ def ahrs_update(
     n3 = q0 * dz + q1 * dy - q2 * dx + q3 * c
     inv = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
     q[0], q[1], q[2], q[3] = n0 * inv, n1 * inv, n2 * inv, n3 * inv
-    return used
+
+
+@jit_inline
+def gnss_tilt_error(
+    dv_imu: np.ndarray, dv_gnss: np.ndarray, interval: float, g: float, e_world: np.ndarray
+) -> None:
+    """The correction ``e = e_z x delta / (g T)`` [rad, world] into ``e_world`` from one GNSS
+    interval ``T`` = ``interval`` [s]: ``delta = dv_gnss - (dv_imu - g e_z T)``, the GNSS
+    velocity change [m/s] less the specific force the estimate rotated and integrated, gravity
+    taken out (module docstring)."""
+    dx = dv_gnss[0] - dv_imu[0]
+    dy = dv_gnss[1] - dv_imu[1]
+    k = 1.0 / (g * interval)
+    e_world[0] = -dy * k
+    e_world[1] = dx * k
+    e_world[2] = 0.0
 
 
 def tilt_noise_variance(
@@ -173,13 +196,14 @@ def ahrs_attitude_std(
     bias seen as a tilt (the AHRS levels the *measured* gravity: a bias ``b`` along body y
     tilts roll by ``b / g``, along x pitch by ``-b / g``; the equilibrium is exact for a
     constant bias, and it is the tilt at which the bias cancels in the horizontal
-    acceleration of level flight), plus the GNSS-velocity compensation's noise, about
+    acceleration of level flight), plus the GNSS velocity noise's share, about
     ``(Kp sigma_v / g)^2`` (the filter passes the differenced velocity's noise through
     ``Kp s / (s + Kp)``).
     Yaw, unobserved: the gyro's random walk and in-run bias over the flight,
     ``N_g^2 T + sigma_b^2 T^2`` with ``T`` = ``duration_s`` (a bound, not a steady state).
-    The tilt the vehicle's own manoeuvres cause between GNSS epochs is not in these figures;
-    ``docs/consistency.md`` measures it.
+    Not in these figures: in a manoeuvre a yaw error rotates the acceleration into the tilt
+    correction (``eps_z x a``); ``docs/consistency.md`` measures what the filter that fuses
+    this attitude makes of it.
     """
     ng = imu.gyro_noise_density_radps_rthz
     nt = imu.accel_noise_density_mps2_rthz / g

@@ -166,10 +166,10 @@ class EstimatorParams:
     attitude_source : str
         What the UKF's attitude measurement is. ``"oracle"``: the paper's "gyro", the true
         Euler angles plus white noise (``[gyro]``), which no real sensor gives. ``"ahrs"``: an
-        attitude and heading reference system on the ``[imu]`` part (Mahony's complementary
-        filter, :mod:`quadnav.navigation.ahrs`): the gyro integrated, roll and pitch levelled
-        by the accelerometer while a GNSS velocity takes the vehicle's own acceleration out
-        of it. ``"auto"`` (the default): ``"ahrs"`` when accelerometer mode reads the IMU
+        attitude and heading reference system on the ``[imu]`` part (a complementary filter,
+        :mod:`quadnav.navigation.ahrs`): the gyro integrated, roll and pitch corrected by the
+        accelerometer's integral against the GNSS velocity over each fix interval. ``"auto"``
+        (the default): ``"ahrs"`` when accelerometer mode reads the IMU
         part (strapdown on a real IMU, where the oracle attitude would be the one part of the
         navigation that is not real), else ``"oracle"`` (the paper's figures).
     ahrs_kp, ahrs_ki : float
@@ -177,9 +177,6 @@ class EstimatorParams:
         and its gyro-bias integral gain [1/s^2]. Defaults: PX4's ``ATT_W_ACC`` = 0.2 and
         ``ATT_W_GYRO_BIAS`` = 0.1 as ``Ki = 0.1 Kp`` = 0.02 (``s^2 + Kp s + Ki``: natural
         frequency 0.14 rad/s, damping 0.71).
-    ahrs_accel_gate : float
-        The AHRS uses an accelerometer sample only when its gravity estimate's magnitude is
-        within this fraction of g (PX4's ``attitude_estimator_q`` uses 10 %).
     attitude_std_rad : float or None
         Measurement noise assumed for the attitude measurement [rad], the same on every
         axis. ``None``: from the source: the gyro model's ``gyro.attitude_noise_rad``
@@ -230,7 +227,6 @@ class EstimatorParams:
     attitude_source: str = "auto"
     ahrs_kp: float = 0.2
     ahrs_ki: float = 0.02
-    ahrs_accel_gate: float = 0.1
     attitude_std_rad: float | None = None
     accel_noise_density: float | None = None
     accel_bias_std_mps2: float | None = None
@@ -259,7 +255,6 @@ class EstimatorParams:
         check_choice("attitude_source", self.attitude_source, ATTITUDE_SOURCES)
         check_range("ahrs_kp", self.ahrs_kp, 1e-3, 100.0)
         check_range("ahrs_ki", self.ahrs_ki, 0.0, 100.0)
-        check_range("ahrs_accel_gate", self.ahrs_accel_gate, 0.0, 1.0)
         for name in ("gps_position_std_m", "attitude_std_rad", "accel_noise_density"):
             if getattr(self, name) is not None:
                 check_positive(name, getattr(self, name))

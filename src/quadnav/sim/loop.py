@@ -408,9 +408,11 @@ def gnss_correlation_extra(s: Scenario) -> float:
     return correlated_inflation(1.0 / s.gps.rate_hz, tau) - 1.0
 
 
-#: The AHRS takes the vehicle's acceleration out of the specific force only from GNSS
-#: velocities this many epochs old at most (two epochs and a half: one lost epoch is bridged).
-AHRS_GNSS_EPOCHS = 2.5
+#: The AHRS holds each fix's tilt correction until the next fix is due (and a little more),
+#: and compares the IMU with the GNSS velocity across fixes at most this many epochs apart
+#: (two and a half: one lost epoch is bridged).
+AHRS_HOLD_EPOCHS = 1.5
+AHRS_GAP_EPOCHS = 2.5
 
 
 def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> RunConsts:
@@ -455,8 +457,9 @@ def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> 
         ahrs,
         s.estimator.ahrs_kp,
         s.estimator.ahrs_ki,
-        s.estimator.ahrs_accel_gate,
-        AHRS_GNSS_EPOCHS / s.gps.rate_hz,
+        AHRS_HOLD_EPOCHS / s.gps.rate_hz,
+        AHRS_GAP_EPOCHS / s.gps.rate_hz,
+        s.vehicle.gravity_mps2,
         bool(lean),
         s.failsafe.consts(s.fused, s.trajectory.start_xy_m),
     )

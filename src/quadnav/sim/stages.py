@@ -33,7 +33,7 @@ from .._jit import jit, jit_inline, jit_stage, jit_stage_once
 from ..control.pid import ControlConsts, controller_update
 from ..control.reference import reference_at
 from ..frames import N_STATE, rotation_body_to_world, wrap_angle
-from ..navigation.ahrs import ahrs_align, ahrs_update, quat_euler
+from ..navigation.ahrs import ahrs_align, ahrs_step, gnss_tilt_error, quat_euler
 from ..navigation.consistency import TRUTH_INDEX, nees_groups
 from ..navigation.fused import (
     CONS_OFF,
@@ -139,6 +139,10 @@ STRATEGY_FUSED_EKF = 2
 #: model, or the paper's eq.-15 oracle. One decision, taken where the filter's noise is.
 ACCEL_FROM_IMU, ACCEL_FROM_STRAPDOWN, ACCEL_FROM_ORACLE = (np.int64(i) for i in range(3))
 
+#: GNSS intervals the AHRS compares the IMU over (:func:`ahrs_gnss`), and its ring of fixes.
+AHRS_WINDOW_EPOCHS = 10
+AHRS_RING = AHRS_WINDOW_EPOCHS + 1
+
 # Indices of the multi-rate parts' counters (``CTRL_STATE.next``).
 C_IMU, C_GPS, C_GYRO, C_ACC, C_FUS, C_EST, C_CTRL, C_LOG = (np.int64(i) for i in range(8))
 
@@ -183,13 +187,14 @@ class RunConsts(NamedTuple):
     accel_source: int  # ACCEL_FROM_IMU, ACCEL_FROM_STRAPDOWN or ACCEL_FROM_ORACLE
     paper_sources: bool  # the paper UKF fuses the measurement sources (estimator.fuse_sources)
     # the paper UKF's attitude from the AHRS on the IMU (quadnav.navigation.ahrs), not the
-    # oracle "gyro"; its gains [1/s, 1/s^2], accelerometer gate [fraction of g] and the oldest
-    # GNSS acceleration it takes out of the specific force [s]
+    # oracle "gyro"; its gains [1/s, 1/s^2], how long it holds a correction [s] and the
+    # longest interval between two fixes it compares the IMU over [s]
     attitude_ahrs: bool
     ahrs_kp: float
     ahrs_ki: float
-    ahrs_gate: float
-    ahrs_acc_age: float
+    ahrs_hold: float
+    ahrs_gap: float
+    ahrs_g: float  # gravity [m/s^2]
     lean_log: bool  # log only the columns the metrics read (buffers from make_buffers(lean=True))
     failsafe: FailsafeConsts  # the [failsafe] table (quadnav.sim.failsafe)
 
@@ -348,15 +353,22 @@ SENSOR_STATE = np.dtype(
         ("gyro_rate", _F, 3),  # [rad/s]
         ("gyro_fresh", _B),
         # the AHRS (quadnav.navigation.ahrs): attitude (w, x, y, z, body to world), gyro bias
-        # estimate [rad/s], the acceleration [m/s^2, world] from the last two GNSS velocities
-        # and its time [s], the last velocity and its time
+        # estimate [rad/s], the rotated specific force integrated since the last fix and the
+        # latest sample's share of it [m/s, world], the tilt correction [rad, world] and its
+        # time [s]; a ring of the last fixes (velocity [m/s], time [s], and the integral over
+        # the interval that ended with each), its next slot and how many it holds
         ("ahrs_q", _F, 4),
         ("ahrs_bias", _F, 3),
         ("ahrs_ready", _B),
-        ("ahrs_acc", _F, 3),
-        ("ahrs_acc_t", _F),
-        ("ahrs_vel", _F, 3),
-        ("ahrs_vel_t", _F),
+        ("ahrs_dv", _F, 3),
+        ("ahrs_inc", _F, 3),
+        ("ahrs_e", _F, 3),
+        ("ahrs_e_t", _F),
+        ("ahrs_ring_v", _F, (AHRS_RING, 3)),
+        ("ahrs_ring_t", _F, AHRS_RING),
+        ("ahrs_ring_dv", _F, (AHRS_RING, 3)),
+        ("ahrs_slot", _I),
+        ("ahrs_count", _I),
         # GNSS threats (quadnav.sim.faults, docs/threats.md)
         ("fix_type", _I),  # 0 no fix, 2 two-dimensional, 3 three-dimensional
         ("cn0", _F),  # mean C/N0 of the tracked satellites [dB-Hz], NaN without a model
@@ -473,8 +485,7 @@ def make_states(rc: RunConsts, inp: RunInputs, buf: LogBuffers) -> RunStates:
     s["gnss_cov"] = np.nan
     s["gyro_att"] = x0[3:6]
     s["gyro_rate"] = x0[9:12]
-    s["ahrs_acc_t"] = -np.inf
-    s["ahrs_vel_t"] = -np.inf
+    s["ahrs_e_t"] = -np.inf
     s["fix_type"] = 3
     s["cn0"] = np.nan
     s["raim_ss"] = np.nan
@@ -632,7 +643,7 @@ def sense_imu(
     if stuck:
         sen.w_imu[ax] = held
     if rc.attitude_ahrs:
-        ahrs_sample(t, rc, vp.gravity_mps2, x[5], sen)
+        ahrs_sample(t, rc, x[5], sen)
     for j in range(3):
         sen.dr_f[j] += sen.f_imu[j]
     sen.n_dr += 1
@@ -644,38 +655,59 @@ def sense_imu(
 
 
 @jit_inline
-def ahrs_sample(t: float, rc: RunConsts, g: float, psi0: float, sen) -> None:
-    """The AHRS's step on the IMU sample just taken (:func:`~quadnav.navigation.ahrs.ahrs_update`);
-    the first sample levels it (:func:`~quadnav.navigation.ahrs.ahrs_align`, heading ``psi0``
-    [rad]). The accelerometer levels it only while a GNSS acceleration no older than
-    ``rc.ahrs_acc_age`` takes the vehicle's own acceleration out of the specific force."""
+def ahrs_sample(t: float, rc: RunConsts, psi0: float, sen) -> None:
+    """The AHRS's step on the IMU sample just taken (:func:`~quadnav.navigation.ahrs.ahrs_step`),
+    with the tilt correction of the last fix until the next is due (``rc.ahrs_hold``; without
+    GNSS, the gyro alone); the first sample levels it
+    (:func:`~quadnav.navigation.ahrs.ahrs_align`, heading ``psi0`` [rad])."""
     if not sen.ahrs_ready:
         ahrs_align(sen.f_imu, psi0, sen.ahrs_q, sen.ahrs_bias)
         sen.ahrs_ready = True
         return
-    level = t - sen.ahrs_acc_t <= rc.ahrs_acc_age
-    a = sen.ahrs_acc
-    dt = rc.imu_div * rc.dt
-    ahrs_update(
-        sen.ahrs_q, sen.ahrs_bias, sen.f_imu, sen.w_imu, a[0], a[1], a[2], level, dt,
-        rc.ahrs_kp, rc.ahrs_ki, g, rc.ahrs_gate,
+    correct = t - sen.ahrs_e_t <= rc.ahrs_hold
+    ahrs_step(
+        sen.ahrs_q, sen.ahrs_bias, sen.f_imu, sen.w_imu, sen.ahrs_e, correct,
+        rc.imu_div * rc.dt, rc.ahrs_kp, rc.ahrs_ki, sen.ahrs_dv, sen.ahrs_inc,
     )  # fmt: skip
 
 
 @jit_stage
-def gnss_acceleration(t: float, rc: RunConsts, sen) -> None:
-    """The vehicle's acceleration [m/s^2, world] for the AHRS: the difference of the last two
-    GNSS velocities over their interval, when both are fixes no more than ``rc.ahrs_acc_age``
-    apart (after a gap the mean acceleration over it is no use)."""
+def ahrs_gnss(t: float, rc: RunConsts, g: float, sen) -> None:
+    """The AHRS's tilt correction at a fix (:func:`~quadnav.navigation.ahrs.gnss_tilt_error`),
+    over the consecutive fixes of the last :data:`AHRS_WINDOW_EPOCHS` intervals: the GNSS
+    velocity change across them against the specific force integrated over the same time.
+    Over one interval the fixes' velocity noise would dominate (0.1 m/s differenced over 0.1 s
+    reads as 0.14 rad); over ten it is 0.014 rad, and the window is short beside the filter's
+    1 / Kp. A fix after a gap of more than ``rc.ahrs_gap`` starts the ring again. The IMU sample
+    of this tick belongs to the next interval (the fix is the velocity at its start)."""
     if not sen.gps_fix:
         return
-    gap = t - sen.ahrs_vel_t
-    if 0.0 < gap <= rc.ahrs_acc_age:
+    n = sen.ahrs_count
+    i = sen.ahrs_slot
+    last = (i - 1) % AHRS_RING
+    if n > 0 and not 0.0 < t - sen.ahrs_ring_t[last] <= rc.ahrs_gap:
+        n = 0
+    for j in range(3):
+        sen.ahrs_ring_v[i, j] = sen.gps_vel[j]
+        sen.ahrs_ring_dv[i, j] = sen.ahrs_dv[j] - sen.ahrs_inc[j] if n > 0 else 0.0
+        sen.ahrs_dv[j] = sen.ahrs_inc[j]
+    sen.ahrs_ring_t[i] = t
+    n = min(n + 1, AHRS_RING)
+    sen.ahrs_count = n
+    sen.ahrs_slot = (i + 1) % AHRS_RING
+    if n < 2:
+        return
+    oldest = (i - (n - 1)) % AHRS_RING
+    dv_imu = np.zeros(3)
+    dv_gnss = np.empty(3)
+    for m in range(1, n):
+        slot = (oldest + m) % AHRS_RING
         for j in range(3):
-            sen.ahrs_acc[j] = (sen.gps_vel[j] - sen.ahrs_vel[j]) / gap
-        sen.ahrs_acc_t = t
-    copy_into(sen.ahrs_vel, sen.gps_vel)
-    sen.ahrs_vel_t = t
+            dv_imu[j] += sen.ahrs_ring_dv[slot, j]
+    for j in range(3):
+        dv_gnss[j] = sen.gps_vel[j] - sen.ahrs_ring_v[oldest, j]
+    gnss_tilt_error(dv_imu, dv_gnss, t - sen.ahrs_ring_t[oldest], g, sen.ahrs_e)
+    sen.ahrs_e_t = t
 
 
 @jit_stage
@@ -895,7 +927,7 @@ def sense_gnss(
     gnss_threats(k // rc.gps_div, t, fl, sen)
     report_accuracy(rc, sen)
     if rc.attitude_ahrs:
-        gnss_acceleration(t, rc, sen)
+        ahrs_gnss(t, rc, rc.ahrs_g, sen)
 
 
 @jit_stage
