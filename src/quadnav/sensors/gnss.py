@@ -72,6 +72,7 @@ Sources of the constellation figures
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -542,6 +543,10 @@ def nlos_reflection(
 WEIGHTINGS = ("uniform", "model")
 
 
+#: :attr:`GNSSConsts.raim_chi2` of a receiver without FDE: no test ever fails.
+_NO_RAIM_THRESHOLDS = np.full(1, np.inf)
+
+
 class GNSSConsts(NamedTuple):
     elevation_mask_rad: float
     min_satellites: int
@@ -552,13 +557,20 @@ class GNSSConsts(NamedTuple):
     weighting: int  # index into WEIGHTINGS
     nlos: bool = False  # track blocked satellites through a reflection (nlos_reflection)
     nlos_reflection_loss_db: float = 6.0  # C/N0 lost in that reflection [dB]
+    raim_fde: bool = False  # exclude the satellites RAIM finds faulty and re-solve
+    # chi-square quantiles 1 - P_fa of the RAIM test by degrees of freedom (entry 0 inf; the
+    # last entry serves any more); the default, all inf, never excludes
+    raim_chi2: np.ndarray = _NO_RAIM_THRESHOLDS
+    raim_max_exclusions: int = 0  # most satellites excluded per epoch
 
 
 class GNSSEpoch(NamedTuple):
     """What one epoch gives. DOPs are NaN and ``fix`` is False below the satellite minimum or
     for a degenerate geometry."""
 
-    n_visible: int  # above the mask, not blocked (and, with a C/N0 model, tracked)
+    # above the mask, not blocked (and, with a C/N0 model, tracked), less those FDE excluded:
+    # the satellites used in the fix (all tracked ones without a fix)
+    n_visible: int
     n_near_wall: int  # of those, within near_wall_distance_m of an obstacle
     gdop: float
     pdop: float
@@ -571,6 +583,7 @@ class GNSSEpoch(NamedTuple):
     rate_var_scale: float  # the same for the range rates
     raim_statistic: float  # weighted residual sum r^T W r, chi-square(n_visible - 4); NaN below 5
     n_nlos: int  # of n_visible, tracked through a reflection only (GNSSParams.nlos)
+    n_excluded: int  # tracked satellites RAIM FDE left out of the fix (GNSSParams.raim_fde)
 
 
 # --------------------------------------------------------------------------------------------
@@ -870,16 +883,23 @@ def _weighted_solution(
     return raim
 
 
+#: Bits of :func:`_track_satellites`'s ``flags``: a near-wall satellite, a reflected one.
+_NEAR_WALL = 1
+_REFLECTED = 2
+
+
 @jit
 def _track_satellites(
     receiver_pos, receiver_vel, az, el, obstacles, gc, cc, range_error_m, range_rate_error_mps,
-    multipath_m, G, er, ev, w_r, w_v, mp_var,
+    multipath_m, G, er, ev, w_r, w_v, mp_var, flags,
 ) -> tuple:  # fmt: skip
     """The satellites :func:`gnss_epoch_cn0` tracks, into the first ``k`` rows of ``G`` (``[-u,
     1]``, ``u`` the direction to the satellite from its ephemeris), ``er``/``ev`` (their range
-    and range-rate errors), ``w_r``/``w_v`` (the receiver's weights) and ``mp_var`` (the
-    multipath variance each weight counts). Returns ``(k, n_near, n_nlos, cn0_sum, vr_sum,
-    vv_sum)``: the counts and the sums of the tracked satellites' C/N0 and variance scales.
+    and range-rate errors), ``w_r``/``w_v`` (the receiver's weights), ``mp_var`` (the
+    multipath variance each weight counts) and ``flags`` (the bits :data:`_NEAR_WALL` and
+    :data:`_REFLECTED`, for the counts after an exclusion). Returns ``(k, n_near, n_nlos,
+    cn0_sum, vr_sum, vv_sum)``: the counts and the sums of the tracked satellites' C/N0 and
+    variance scales.
 
     With ``gc.nlos`` a blocked satellite that has a reflection (:func:`nlos_reflection`) is
     tracked through it: with a C/N0 model its C/N0 is ``gc.nlos_reflection_loss_db`` lower
@@ -938,6 +958,7 @@ def _track_satellites(
             ev[k] *= math.sqrt(scale_v)
         var = u2 * scale_r
         mp_var[k] = 0.0
+        flags[k] = 0
         # a reflected satellite's ray is blocked, so it meets the grown obstacle too (near-wall
         # unless near_wall_distance_m is 0, which turns multipath off)
         if line_of_sight_near_obstacle(
@@ -945,12 +966,14 @@ def _track_satellites(
         ):
             er[k] += multipath_m[i]
             n_near += 1
+            flags[k] |= _NEAR_WALL
             mp_var[k] = gc.multipath_sigma_m * gc.multipath_sigma_m
             var += mp_var[k]
         if reflected:
             er[k] += excess
             ev[k] += excess_rate
             n_nlos += 1
+            flags[k] |= _REFLECTED
         w_r[k] = 1.0 / var
         w_v[k] = 1.0 / (v2 * scale_v)
         k += 1
@@ -984,9 +1007,10 @@ def gnss_epoch_cn0(
     w_r = np.empty(n)  # weights [1/m^2]: the inverse of each range's modelled variance
     w_v = np.empty(n)
     mp_var = np.zeros(n)  # the multipath variance each weight counts [m^2]
+    flags = np.zeros(n, np.int64)
     k, n_near, n_nlos, cn0_sum, vr_sum, vv_sum = _track_satellites(
         receiver_pos, receiver_vel, az, el, obstacles, gc, cc, range_error_m,
-        range_rate_error_mps, multipath_m, G, er, ev, w_r, w_v, mp_var,
+        range_rate_error_mps, multipath_m, G, er, ev, w_r, w_v, mp_var, flags,
     )  # fmt: skip
     model = cc.loss_db >= 0.0
     weighted = gc.weighting == 1
@@ -1002,16 +1026,25 @@ def gnss_epoch_cn0(
         out_error[:] = nan
         out_cofactor[:, :] = nan
         out_cov[:, :, :] = nan
-        return GNSSEpoch(k, n_near, nan, nan, nan, nan, nan, False, cn0_mean, vr, vv, nan, n_nlos)
-    _inverse4(A, out_cofactor)  # the geometry's own (G^T G)^-1: the DOPs
+        return GNSSEpoch(
+            k, n_near, nan, nan, nan, nan, nan, False, cn0_mean, vr, vv, nan, n_nlos, 0
+        )  # fmt: skip
+    xv = np.empty(4)
+    k, raim, n_excluded = _fde_solution(
+        G, er, ev, w_r, w_v, mp_var, flags, k, weighted, u2 * vr, v2 * vv, gc, A,
+        out_cofactor, out_cov, xr, xv,
+    )  # fmt: skip
+    if n_excluded > 0:  # the counts of the satellites left in the fix
+        n_near = 0
+        n_nlos = 0
+        for r in range(k):
+            if flags[r] & _NEAR_WALL:
+                n_near += 1
+            if flags[r] & _REFLECTED:
+                n_nlos += 1
     h = np.empty(4)
     for j in range(4):
         h[j] = out_cofactor[j, j]
-    xv = np.empty(4)
-    raim = _weighted_solution(
-        G, er, ev, w_r, w_v, mp_var, k, weighted, u2 * vr, v2 * vv, A, out_cofactor, out_cov,
-        xr, xv,
-    )  # fmt: skip
     for j in range(3):
         out_error[j] = xr[j]
         out_error[3 + j] = xv[j]
@@ -1029,7 +1062,91 @@ def gnss_epoch_cn0(
         vv,
         raim,
         n_nlos,
+        n_excluded,
     )
+
+
+@jit
+def _swap_rows(G, er, ev, w_r, w_v, mp_var, flags, i, j) -> None:
+    """Exchange satellites ``i`` and ``j`` in every per-satellite array."""
+    for a in range(4):
+        G[i, a], G[j, a] = G[j, a], G[i, a]
+    er[i], er[j] = er[j], er[i]
+    ev[i], ev[j] = ev[j], ev[i]
+    w_r[i], w_r[j] = w_r[j], w_r[i]
+    w_v[i], w_v[j] = w_v[j], w_v[i]
+    mp_var[i], mp_var[j] = mp_var[j], mp_var[i]
+    flags[i], flags[j] = flags[j], flags[i]
+
+
+@jit
+def _worst_satellite(G, y, w, k, x) -> int:
+    """The satellite whose residual fails worst: the largest normalised squared residual
+    ``w_i r_i^2 / (1 - h_ii)``, ``r = y - G x``, ``h_ii = w_i g_i (G^T W G)^-1 g_i^T`` (the
+    square of Baarda's w-test statistic ``r_i / sigma_{r_i}``: under no fault the residual
+    ``r_i`` has variance ``(1 - h_ii) / w_i``). A satellite with ``h_ii`` ~ 1 (the fix
+    follows it exactly, so its residual says nothing) is never chosen; -1 when every one is
+    such."""
+    L = np.empty((4, 4))
+    _factor_normal(G, w, k, L)  # SPD: the caller's fix exists
+    g = np.empty(4)
+    z = np.empty(4)
+    best = -1.0
+    worst = -1
+    for r in range(k):
+        for a in range(4):
+            g[a] = G[r, a]
+        _chol_solve4(L, g, z)
+        h = w[r] * (g[0] * z[0] + g[1] * z[1] + g[2] * z[2] + g[3] * z[3])
+        if not h < 1.0 - 1e-9:
+            continue
+        res = y[r] - (g[0] * x[0] + g[1] * x[1] + g[2] * x[2] + g[3] * x[3])
+        t = w[r] * res * res / (1.0 - h)
+        if t > best:
+            best = t
+            worst = r
+    return worst
+
+
+@jit
+def _fde_solution(
+    G, er, ev, w_r, w_v, mp_var, flags, k, weighted, s_r, s_v, gc, L0, cofactor, out_cov, xr,
+    xv,
+) -> tuple:  # fmt: skip
+    """:func:`_weighted_solution` over the first ``k`` satellites, with RAIM fault detection
+    and exclusion when ``gc.raim_fde``: while the RAIM statistic exceeds its chi-square
+    threshold ``gc.raim_chi2[k - 4]``, at least ``max(5, gc.min_satellites)`` satellites
+    would remain and fewer than ``gc.raim_max_exclusions`` are out, the satellite of the
+    largest normalised residual (:func:`_worst_satellite`, with the weights of the test) is
+    moved past the ``k`` used ones and the fix solved again without it, position and
+    velocity alike; an exclusion that would leave a degenerate geometry is not made.
+
+    ``L0`` is the factor of the ``k`` satellites' ``G^T G`` on entry (and is refactored after
+    each exclusion); ``cofactor`` receives the final geometry's ``(G^T G)^-1``. Returns
+    ``(k, raim, n_excluded)``: the satellites used, the final fix's RAIM statistic, the
+    number left out. Without ``gc.raim_fde`` this is one :func:`_weighted_solution`."""
+    n_excluded = 0
+    floor = max(5, gc.min_satellites)
+    thr = gc.raim_chi2
+    while True:
+        _inverse4(L0, cofactor)  # the geometry's own (G^T G)^-1: the DOPs
+        raim = _weighted_solution(
+            G, er, ev, w_r, w_v, mp_var, k, weighted, s_r, s_v, L0, cofactor, out_cov, xr, xv
+        )  # fmt: skip
+        if not (gc.raim_fde and k > floor and n_excluded < gc.raim_max_exclusions):
+            break
+        if not raim > thr[min(k - 4, thr.shape[0] - 1)]:  # passes (or no test: NaN)
+            break
+        worst = _worst_satellite(G, er, w_r if weighted else np.ones(k), k, xr)
+        if worst < 0:
+            break
+        _swap_rows(G, er, ev, w_r, w_v, mp_var, flags, worst, k - 1)
+        if not _factor_normal(G, np.ones(k - 1), k - 1, L0):
+            _swap_rows(G, er, ev, w_r, w_v, mp_var, flags, worst, k - 1)
+            break  # the solution above, of all k, stands
+        k -= 1
+        n_excluded += 1
+    return k, raim, n_excluded
 
 
 # --------------------------------------------------------------------------------------------
@@ -1090,6 +1207,25 @@ class GNSSParams:
         figure; a real facade's loss depends on its material, the incidence angle and the
         polarisation). It acts only with a C/N0 model (``faults.gnss_jamming``): the tracking
         threshold and the range variance scale apply to the reflected C/N0.
+    raim_fde : bool
+        RAIM fault detection and exclusion (off by default: every output is then the same as
+        without it). When a fix of ``n >= 6`` satellites fails the RAIM test (``r^T W r``
+        above the chi-square ``n - 4`` quantile at ``1 - raim_false_alarm``) the satellite of
+        the largest normalised residual ``w_i r_i^2 / (1 - h_ii)`` is excluded and the fix
+        (position and velocity) solved again, repeatedly while the test fails, at least
+        ``max(5, min_satellites)`` satellites remain and at most ``raim_max_exclusions`` are
+        out (Kaplan and Hegarty, *Understanding GPS/GNSS*, 3rd ed., ch. 7, RAIM and FDE;
+        Baarda's w-test for the choice). Everything the epoch reports -- the satellite count,
+        DOPs, covariances, RAIM statistic -- is then the final fix's (:func:`_fde_solution`).
+    raim_false_alarm : float
+        Probability per epoch that the global test fails on fault-free ranges, 1e-12-0.5
+        (default 1e-3, OUR choice: an aviation receiver's 0.002 alarms per hour, RTCA DO-208
+        as quoted by NRC 1995, comes to 6.7e-5 per independent sample of about two minutes,
+        which does not transfer to a 10 Hz receiver whose errors are white per epoch; 1e-3
+        excludes one good satellite of ~10 every 100 s at 10 Hz).
+    raim_max_exclusions : int
+        Most satellites excluded in one epoch, 1-100 (default 100: only the five-satellite
+        floor limits it; 1 is the classical single-fault FDE).
     weighting : str
         How the receiver weights its satellites (:data:`WEIGHTINGS`). ``"model"`` (default):
         each by the inverse of its own error variance, ``uere^2`` (times the C/N0 scale under
@@ -1119,6 +1255,9 @@ class GNSSParams:
     accuracy_scale: float = 1.0
     nlos: bool = False
     nlos_reflection_loss_db: float = 6.0
+    raim_fde: bool = False
+    raim_false_alarm: float = 1e-3
+    raim_max_exclusions: int = 100
 
     def __post_init__(self) -> None:
         if not isinstance(self.constellations, tuple) or not self.constellations:
@@ -1146,6 +1285,10 @@ class GNSSParams:
         if not isinstance(self.nlos, bool):
             raise ScenarioError("nlos", f"must be true or false, got {self.nlos!r}")
         check_range("nlos_reflection_loss_db", self.nlos_reflection_loss_db, 0.0, 40.0)
+        if not isinstance(self.raim_fde, bool):
+            raise ScenarioError("raim_fde", f"must be true or false, got {self.raim_fde!r}")
+        check_range("raim_false_alarm", self.raim_false_alarm, 1e-12, 0.5)
+        check_int_range("raim_max_exclusions", self.raim_max_exclusions, 1, 100)
 
     def constellation_objects(self) -> tuple[Constellation, ...]:
         return tuple(CONSTELLATIONS[c]() for c in self.constellations)
@@ -1161,7 +1304,31 @@ class GNSSParams:
             WEIGHTINGS.index(self.weighting),
             bool(self.nlos),
             float(self.nlos_reflection_loss_db),
+            bool(self.raim_fde),
+            raim_thresholds(
+                self.raim_false_alarm, sum(c.n_sats for c in self.constellation_objects())
+            ),
+            int(self.raim_max_exclusions),
         )
+
+
+def raim_thresholds(false_alarm: float, n_sats: int) -> np.ndarray:
+    """``(n_sats - 3,)``: the RAIM test's thresholds, the chi-square quantile ``1 -
+    false_alarm`` for each number of degrees of freedom ``k - 4`` of a fix of ``k <= n_sats``
+    satellites (entry 0 is ``inf``: four satellites, no test)."""
+    return np.array(_raim_thresholds(float(false_alarm), int(n_sats)))
+
+
+@functools.lru_cache(maxsize=16)
+def _raim_thresholds(false_alarm: float, n_sats: int) -> tuple:
+    # chdtri(dof, p) is what scipy.stats.chi2.isf(p, dof) evaluates, the same quantile as
+    # chi2.ppf(1 - p, dof) without the rounding of 1 - p, and without importing scipy.stats
+    # (over a second of every run's start; quadnav.navigation.fused does the same)
+    from scipy.special import chdtri
+
+    out = np.full(max(n_sats - 3, 1), np.inf)
+    out[1:] = chdtri(np.arange(1, out.size), false_alarm)
+    return tuple(out.tolist())
 
 
 def gnss_sky(params: GNSSParams, n_epochs: int, rate_hz: float) -> Sky:
