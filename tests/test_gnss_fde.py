@@ -228,7 +228,7 @@ def _canyon_epoch(gc, pos, el0):
 
 def test_an_nlos_satellite_in_a_canyon_is_excluded_and_the_counts_follow():
     """3 m east of the street's axis, 10 m up: eight satellites, the one due east reflected
-    off the west face (n_nlos 1), which biases the fix by some 14 m across the street. Its
+    off the west face (n_nlos 1, excess 9.3 m), which moves the fix 14 m across the street. Its
     statistic exceeds the threshold at P_fa = 1e-2: FDE excludes it, the fix error is zero,
     n_nlos is 0 and n_near_wall counts the near-wall satellites left (the reflected one was
     one of them)."""
@@ -244,9 +244,9 @@ def test_an_nlos_satellite_in_a_canyon_is_excluded_and_the_counts_follow():
 
 def test_an_nlos_satellite_the_fix_follows_is_not_detected():
     """What FDE cannot do: 5 m east of the axis, the reflected satellite (due east, el 70) is
-    the only one across the street, so the fix follows most of its bias (16 m east) and its
-    residual stays small: the statistic, 15.5, passes the test at P_fa = 1e-3 (threshold
-    18.47) and the biased fix is reported as without FDE."""
+    the only one across the street, so the fix follows its 8.9 m excess (and more: 16 m west)
+    and its residual stays small: the statistic, 15.5, passes the test at P_fa = 1e-3
+    (threshold 18.47) and the biased fix is reported as without FDE."""
     pos, el0 = (5.0, 0.0, 5.0), 70.0
     ep, out, _, _ = _canyon_epoch(_consts(), pos, el0)
     ep_off, out_off, _, _ = _canyon_epoch(_consts(fde=False), pos, el0)

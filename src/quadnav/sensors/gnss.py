@@ -51,6 +51,11 @@ receiver cannot tell: it weights such a satellite as a near-wall one, so its rep
 covariance and RAIM weights leave the bias out, and RAIM and the filters' innovation tests have
 to find it. Without it a blocked satellite is simply lost.
 
+RAIM fault detection and exclusion (``GNSSParams.raim_fde``, off by default): when the fix
+fails its chi-square test the satellite of the largest normalised residual is excluded and the
+fix solved again, while the test fails and at least five satellites would remain
+(:func:`_fde_solution`); the epoch then reports the final fix and how many were excluded.
+
 Simplifications: one receiver clock for all constellations (no inter-system time offset); no
 double bounce, no diffraction round an edge and no reflection off a roof or the ground; az/el
 of the sky computed at the scenario's reference point (parallax over a flight of a few km is
@@ -748,7 +753,9 @@ def gnss_epoch(
 
     With ``gc.nlos`` a blocked satellite with a reflection (:func:`nlos_reflection`) is tracked
     through it, its range and range-rate errors biased by the excess path and its rate, which
-    the reported covariance does not contain (:func:`_track_satellites`).
+    the reported covariance does not contain (:func:`_track_satellites`). With
+    ``gc.raim_fde`` the satellites RAIM finds faulty are excluded and every output is that
+    of the fix without them (:func:`_fde_solution`).
 
     Returns
     -------
