@@ -18,7 +18,7 @@ import quadnav
 from quadnav._jit import jit
 from quadnav.navigation.fused import make_fusion_workspace
 from quadnav.navigation.paper_ukf import make_workspace, nav_ukf_predict, nav_ukf_update
-from quadnav.sim.loop import make_buffers, make_clock, prepare, run_prepared
+from quadnav.sim.loop import CLOCK_TICK, make_buffers, make_clock, prepare, run_prepared
 from quadnav.vehicle.dynamics import still_air
 
 
@@ -39,6 +39,9 @@ def best_of(fn, repeats: int) -> float:
 
 
 def bench_scenario(name: str, repeats: int, overrides: dict | None = None) -> dict:
+    """Best-of times of ``simulate`` and of the kernel alone on seed 1; the cost per physics
+    step divides by the steps the run flew (a run that ends early, in a collision, flies fewer
+    than it scheduled, and two versions that end it at different times would not compare)."""
     sc = quadnav.load_scenario(name, overrides or {})
     quadnav.simulate(sc, seed=0)  # warm-up: compile or load the cache
     total = best_of(lambda: quadnav.simulate(sc, seed=1), repeats)
@@ -46,16 +49,20 @@ def bench_scenario(name: str, repeats: int, overrides: dict | None = None) -> di
     fws = make_fusion_workspace()
     pr = prepare(sc, 1)
 
+    clock = make_clock()
+
     def kernel_only():
-        run_prepared(pr, make_buffers(pr.n_log), ws, fws, make_clock())
+        clock[:] = 0
+        run_prepared(pr, make_buffers(pr.n_log), ws, fws, clock)
 
     kernel = best_of(kernel_only, repeats)
-    ticks = pr.rc.n_ticks
+    ticks = int(clock[CLOCK_TICK])
     return {
         "scenario": name,
         "simulate_s": total,
         "kernel_s": kernel,
         "physics_steps": ticks,
+        "scheduled_steps": pr.rc.n_ticks,
         "us_per_physics_step": kernel / ticks * 1e6,
     }
 
@@ -93,8 +100,10 @@ def main() -> None:
     over = {"estimator.strategy": args.strategy} if args.strategy else {}
     r = bench_scenario(args.scenario, args.repeats, over)
     label = args.scenario + (f" ({args.strategy})" if args.strategy else "")
+    flown = r["physics_steps"]
+    ended = "" if flown >= r["scheduled_steps"] else f" of {r['scheduled_steps']}, ended early"
     print(
-        f"{label} ({r['physics_steps']} RK4 steps): "
+        f"{label} ({flown} RK4 steps{ended}): "
         f"simulate() {r['simulate_s']:.3f} s, "
         f"kernel {r['kernel_s']:.3f} s ({r['us_per_physics_step']:.2f} us per physics step, "
         "sensing, estimation and control included)"
