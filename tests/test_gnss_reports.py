@@ -89,3 +89,19 @@ def test_bad_receiver_and_fusion_settings_name_the_field(field, value):
     with pytest.raises(ScenarioError) as err:
         quadnav.load_scenario("urban-delivery", {field: value})
     assert field.split(".")[1] in str(err.value)
+
+
+def test_the_paper_ukf_inflates_the_multipath_share_as_the_fused_filters_do():
+    """The paper's UKF fuses every 10 Hz fix with the receiver's covariance; the multipath
+    share of it is inflated for its correlation time as the fused filters' is, so that its
+    position variance in the street is larger than with the share fused as white noise."""
+    var = {}
+    for tau in (None, 0.0):
+        over = {"physics.duration_s": 30.0, "fusion.gnss_error_correlation_s": tau}
+        if tau is None:
+            del over["fusion.gnss_error_correlation_s"]
+        res = quadnav.simulate(quadnav.load_scenario("urban-delivery", over), seed=1)
+        assert res.scenario.estimator.strategy == "paper-switching"
+        sl = (res.time > 10.0) & (res.mode == 0)
+        var[tau] = np.nanmean(res.covariance_diag[sl, 0] + res.covariance_diag[sl, 1])
+    assert var[None] > 1.2 * var[0.0]

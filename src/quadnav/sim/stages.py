@@ -1066,12 +1066,14 @@ def accelerometer_sample(
 @jit_stage
 def paper_ukf_step(
     x, P, t: float, dt_est: float, accel_in_world: bool, gps_cov_from_epoch: bool,
-    vp: VehicleConsts, air_model: AeroConsts, uc: UKFConsts, ws: UKFWorkspace, sen, nav,
-    ev: EventLog, inertial: bool,
+    corr_extra: float, vp: VehicleConsts, air_model: AeroConsts, uc: UKFConsts, ws: UKFWorkspace,
+    sen, nav, ev: EventLog, inertial: bool,
 ) -> None:  # fmt: skip
     """The paper's UKF (eqs. 32-34) on ``(x, P)``: predict ``dt_est`` [s] with the inputs sent
     since its last step, correct with the position of the active mode and the gyro's attitude
-    (the epoch's own covariance with ``gps_cov_from_epoch``, else the configured one).
+    (the epoch's own covariance with ``gps_cov_from_epoch``, else the configured one; its
+    multipath share inflated by ``1 + corr_extra`` for its time correlation, as the fused
+    filters do: :func:`quadnav.navigation.fused.correlated_inflation`).
 
     ``(x, P)`` is the 12-state filter, or in accelerometer mode with the ``inertial``
     formulation the 15-state one (``nav.xa``, ``nav.Pa``): then the accelerometer drives the
@@ -1104,10 +1106,15 @@ def paper_ukf_step(
         # Every fresh epoch, as the paper's GPS mode does: with strategy "gps_only" and no
         # fix this is the receiver's near-zero output, which is how Fig. 8 flies away.
         use_pos = sen.gps_fresh
-        if gps_cov_from_epoch:
-            pos_cov = sen.gps_cov[:]
-        else:
-            pos_cov = uc.r_pos_gps[:]
+        pos_cov = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                if not gps_cov_from_epoch:
+                    pos_cov[i, j] = uc.r_pos_gps[i, j]
+                elif corr_extra > 0.0:  # the correlated multipath share, as the fused filters
+                    pos_cov[i, j] = sen.gps_cov[i, j] + corr_extra * sen.gnss_cov[2, i, j]
+                else:
+                    pos_cov[i, j] = sen.gps_cov[i, j]
         st, nis = nav_ukf_update(
             x, P, sen.gps_pos, use_pos, pos_cov, sen.gyro_att, use_att, uc.r_att[:], uc, ws
         )
@@ -1349,7 +1356,7 @@ def estimate_paper(
         inject_covariance_fault(P, fl.cov_kind, nav)
     paper_ukf_step(
         x, P, t, rc.est_div * rc.dt, rc.accel_source == ACCEL_FROM_ORACLE, rc.gps_cov_from_epoch,
-        vp, air_model, uc, ws, sen, nav, ev, inertial,
+        rc.gnss_corr_extra, vp, air_model, uc, ws, sen, nav, ev, inertial,
     )  # fmt: skip
     # With estimator.fuse_sources (rc.paper_sources, the constant ``sources``) the fresh
     # samples of the measurement sources follow (quadnav.navigation.update).
