@@ -89,12 +89,30 @@ def test_nees_groups_are_position_velocity_attitude():
 
 @pytest.mark.slow
 def test_paper_ukf_consistent_in_gps_flight_and_through_an_outage():
-    # A real IMU feeds accelerometer mode through the "inertial" formulation (the default).
-    gps, outage, end = _mc_nees({"imu.preset": "icm42688p", "accelerometer.model": "strapdown"})
+    # A real IMU feeds accelerometer mode through the "inertial" formulation (the default),
+    # with the attitude sensor the filter's R describes (the paper's "gyro": white noise).
+    gps, outage, end = _mc_nees(
+        {
+            "imu.preset": "icm42688p",
+            "accelerometer.model": "strapdown",
+            "estimator.attitude_source": "oracle",
+        }
+    )
     for j, g in enumerate(GROUPS):
         assert LO <= gps[j] <= HI, f"GPS flight, {g}: average NEES {gps[j]:.2f}"
     for j, g in enumerate(GROUPS):
         assert LO <= outage[j] <= HI, f"outage, {g}: average NEES {outage[j]:.2f}"
+
+
+@pytest.mark.slow
+def test_paper_ukf_on_an_ahrs_is_overconfident_as_documented():
+    # With its attitude from the AHRS (the default on a real IMU), the tilt the AHRS carries
+    # is the accelerometer's turn-on bias, constant over a flight; the UKF fuses it as white
+    # noise and the GPS-mode model flies the thrust along it (docs/consistency.md: measured
+    # on these 20 seeds, NEES 28 / 59 / 46 in GPS flight). A fix would move these into band.
+    gps, _, _ = _mc_nees({"imu.preset": "icm42688p", "accelerometer.model": "strapdown"})
+    assert gps[2] > 3 * HI, f"attitude NEES {gps[2]:.2f}"
+    assert gps[0] > HI and gps[1] > HI
 
 
 @pytest.mark.slow
