@@ -379,13 +379,14 @@ def direction_enu(az: float, el: float) -> tuple:
 
 
 @jit
-def ray_hits_box(
-    p: np.ndarray, d0: float, d1: float, d2: float, box: np.ndarray, pad: float
+def _slab_hit(
+    p: np.ndarray, d0: float, d1: float, d2: float, box: np.ndarray, pad: float, t_max: float
 ) -> bool:
-    """Slab test: does the ray ``p + t d`` (t > 0) cross the box row ``box`` grown by ``pad`` on
-    every side but the bottom of a building? Grazing a face (zero-length overlap) is a miss."""
+    """Slab test: does ``p + t d``, ``0 < t < t_max``, cross the box row ``box`` grown by
+    ``pad`` on every side but the bottom of a building? Grazing a face (zero-length overlap)
+    is a miss."""
     t_in = 0.0
-    t_out = np.inf
+    t_out = t_max
     d = (d0, d1, d2)
     for ax in range(3):
         lo = box[2 * ax] - pad
@@ -407,6 +408,15 @@ def ray_hits_box(
             if t_in >= t_out:
                 return False
     return True
+
+
+@jit
+def ray_hits_box(
+    p: np.ndarray, d0: float, d1: float, d2: float, box: np.ndarray, pad: float
+) -> bool:
+    """Slab test: does the ray ``p + t d`` (t > 0) cross the box row ``box`` grown by ``pad`` on
+    every side but the bottom of a building? Grazing a face (zero-length overlap) is a miss."""
+    return _slab_hit(p, d0, d1, d2, box, pad, np.inf)
 
 
 @jit
@@ -441,29 +451,9 @@ def line_of_sight_near_obstacle(
 @jit
 def segment_hits_box(p: np.ndarray, q: np.ndarray, box: np.ndarray) -> bool:
     """Slab test of the segment ``p + t (q - p)``, ``0 < t < 1``, against the box row ``box``
-    (not grown): :func:`ray_hits_box` with ``t_out`` starting at ``1 - 1e-9`` instead of
+    (not grown): :func:`ray_hits_box`'s test with ``t`` ending at ``1 - 1e-9`` instead of
     infinity, so a segment that ends on a face (a reflection point) only grazes it, a miss."""
-    t_in = 0.0
-    t_out = 1.0 - 1e-9
-    for ax in range(3):
-        lo = box[2 * ax]
-        hi = box[2 * ax + 1]
-        d = q[ax] - p[ax]
-        if d == 0.0:
-            if p[ax] <= lo or p[ax] >= hi:
-                return False
-        else:
-            t1 = (lo - p[ax]) / d
-            t2 = (hi - p[ax]) / d
-            if t1 > t2:
-                t1, t2 = t2, t1
-            if t1 > t_in:
-                t_in = t1
-            if t2 < t_out:
-                t_out = t2
-            if t_in >= t_out:
-                return False
-    return True
+    return _slab_hit(p, q[0] - p[0], q[1] - p[1], q[2] - p[2], box, 0.0, 1.0 - 1e-9)
 
 
 @jit
