@@ -8,21 +8,23 @@ import pytest
 
 import quadnav
 
+#: 30 s of urban-delivery with multipath off (``near_wall_distance_m = 0``): every satellite
+#: has the same variance, so the weighted fix's covariance is UERE^2 (G^T G)^-1 and its
+#: horizontal RMS UERE x HDOP exactly. NLOS reception off: its satellites would keep that
+#: variance too but bias the fix by metres, which these tests are not about.
+OPEN_STREET = {
+    "physics.duration_s": 30.0,
+    "gnss.near_wall_distance_m": 0.0,
+    "gnss.nlos": False,
+    "gnss.accuracy_scale": 2.0,
+    "estimator.strategy": "fused-ekf",
+}
+
 
 @pytest.fixture(scope="module")
 def open_street():
-    """30 s of urban-delivery with multipath off (``near_wall_distance_m = 0``): every
-    satellite has the same variance, so the weighted fix's covariance is UERE^2 (G^T G)^-1
-    and its horizontal RMS UERE x HDOP exactly. NLOS reception off: its satellites would keep
-    that variance too but bias the fix by metres, which these tests are not about."""
-    over = {
-        "physics.duration_s": 30.0,
-        "gnss.near_wall_distance_m": 0.0,
-        "gnss.nlos": False,
-        "gnss.accuracy_scale": 2.0,
-        "estimator.strategy": "fused-ekf",
-    }
-    return quadnav.simulate(quadnav.load_scenario("urban-delivery", over), seed=1)
+    """The flight of :data:`OPEN_STREET`, fusing the receiver's covariance."""
+    return quadnav.simulate(quadnav.load_scenario("urban-delivery", OPEN_STREET), seed=1)
 
 
 def test_reported_accuracy_is_the_covariance_times_the_scale(open_street):
@@ -43,14 +45,7 @@ def test_reported_accuracy_is_the_covariance_times_the_scale(open_street):
 
 
 def test_fused_filters_can_take_the_reported_accuracy_alone(open_street):
-    over = {
-        "physics.duration_s": 30.0,
-        "gnss.near_wall_distance_m": 0.0,
-        "gnss.nlos": False,
-        "gnss.accuracy_scale": 2.0,
-        "estimator.strategy": "fused-ekf",
-        "fusion.gnss_covariance": "accuracy",
-    }
+    over = {**OPEN_STREET, "fusion.gnss_covariance": "accuracy"}
     res = quadnav.simulate(quadnav.load_scenario("urban-delivery", over), seed=1)
     assert res.end_reason == "completed"
     # handed accuracies twice the receiver's own sigma (accuracy_scale 2), the filter believes

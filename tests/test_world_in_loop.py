@@ -108,8 +108,9 @@ def test_better_imu_drifts_less_and_the_fused_filter_estimates_the_bias():
     # A 20 s outage. The paper's switching integrates the part's specific force open loop, so
     # its error orders with the accelerometer's errors (measured on seeds 1-3 with its AHRS:
     # MPU-6000 11-337 m, ICM-42688-P 12-84 m, ADIS16495 2-7 m; with the oracle attitude
-    # 22-340, 35-101, 4-8 m: the AHRS's tilt takes out part of the turn-on bias). The fused filter has estimated the
-    # bias before the outage and stays within metres with every part (2-7 m).
+    # 22-340, 35-101, 4-8 m: the AHRS's tilt takes out part of the turn-on bias). The fused
+    # filter has estimated the bias before the outage and stays within metres with every part
+    # (2-7 m).
     errs = {}
     for strategy in ("paper-switching", "fused-ukf"):
         for part in ("mpu6000", "icm42688p", "adis16495"):
