@@ -73,7 +73,13 @@ import numpy as np
 from .. import __version__
 from ..navigation.modes import MODE_ACCEL, MODE_FAILSAFE, MODE_GPS
 from ..sim.results import TERMINAL_EVENTS
-from ..telemetry.geodesy import Home, as_home, geodetic_to_local, local_to_geodetic
+from ..telemetry.geodesy import (
+    Home,
+    as_home,
+    geodetic_to_local,
+    local_to_geodetic,
+    quaternion_from_euler,
+)
 from ..telemetry.tlog import DEFAULT_START_UNIX_S, event_text
 from .flightlog import (
     FIX_2D,
@@ -793,21 +799,9 @@ def _pack(name: str, msg_id: int, ts_us: np.ndarray, values: dict[str, Any]) -> 
     return rec
 
 
-def _quat(roll, pitch, yaw) -> np.ndarray:
-    """(N, 4) unit quaternions (w, x, y, z) of ZYX Euler angles [rad]: ``qz(yaw) qy(pitch)
-    qx(roll)``, the rotation ``Rz Ry Rx`` (PX4's ``matrix::Eulerf`` convention)."""
-    cr, sr = np.cos(np.asarray(roll) / 2), np.sin(np.asarray(roll) / 2)
-    cp, sp = np.cos(np.asarray(pitch) / 2), np.sin(np.asarray(pitch) / 2)
-    cy, sy = np.cos(np.asarray(yaw) / 2), np.sin(np.asarray(yaw) / 2)
-    return np.column_stack(
-        [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-         cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
-    )  # fmt: skip
-
-
 def _q_ned(euler_enu_flu: np.ndarray) -> np.ndarray:
     """(N, 4) FRD-to-NED quaternions of quadnav's (N, 3) ENU/FLU Euler angles."""
-    return _quat(*euler_enu_flu_to_ned_frd(*euler_enu_flu.T))
+    return quaternion_from_euler(*euler_enu_flu_to_ned_frd(*euler_enu_flu.T))
 
 
 def _frd(v: np.ndarray) -> np.ndarray:

@@ -110,6 +110,19 @@ def euler_enu_flu_to_ned_frd(roll, pitch, yaw):
     return np.asarray(roll), -np.asarray(pitch), yaw_ned
 
 
+def quaternion_from_euler(roll, pitch, yaw) -> np.ndarray:
+    """(N, 4) unit quaternions (w, x, y, z) of ZYX Euler angles [rad]: ``qz(yaw) qy(pitch)
+    qx(roll)``, the rotation ``Rz Ry Rx`` (MAVLink's and PX4's ``matrix::Eulerf``
+    convention)."""
+    cr, sr = np.cos(np.asarray(roll) / 2), np.sin(np.asarray(roll) / 2)
+    cp, sp = np.cos(np.asarray(pitch) / 2), np.sin(np.asarray(pitch) / 2)
+    cy, sy = np.cos(np.asarray(yaw) / 2), np.sin(np.asarray(yaw) / 2)
+    return np.column_stack(
+        [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+         cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+    )  # fmt: skip
+
+
 def enu_to_ned(v: np.ndarray) -> np.ndarray:
     """(N, 3) east-north-up vectors as north-east-down."""
     v = np.atleast_2d(v)

@@ -45,7 +45,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..navigation.modes import MODE_ACCEL, MODE_FAILSAFE, MODE_GPS, MODE_NAMES
-from .geodesy import Home, as_home, enu_to_ned, euler_enu_flu_to_ned_frd, local_to_geodetic
+from .geodesy import (
+    Home,
+    as_home,
+    enu_to_ned,
+    euler_enu_flu_to_ned_frd,
+    local_to_geodetic,
+    quaternion_from_euler,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..sim.results import SimulationResult
@@ -276,7 +283,7 @@ def _columns(res: SimulationResult, idx: np.ndarray, home, truth: bool) -> Simpl
         tru = res.state[idx]
         c.t_lla = local_to_geodetic(tru[:, 0:3], home)
         c.t_rpy = euler_enu_flu_to_ned_frd(tru[:, 3], tru[:, 4], tru[:, 5])
-        c.t_q = _quaternions(*c.t_rpy)
+        c.t_q = quaternion_from_euler(*c.t_rpy)
         c.t_vel = enu_to_ned(tru[:, 6:9])
         c.t_rates = np.column_stack([tru[:, 9], -tru[:, 10], -tru[:, 11]])
     return c
@@ -315,21 +322,6 @@ def _put_row(
             *(float(v) for v in c.t_vel[r]), int(round(c.t_lla[r, 0] * 1e7)),
             int(round(c.t_lla[r, 1] * 1e7)),
         ))  # fmt: skip
-
-
-def _quaternions(roll, pitch, yaw) -> np.ndarray:
-    """(N, 4) unit quaternions (w, x, y, z) of ZYX Euler angles [rad]."""
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.column_stack(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ]
-    )
 
 
 __all__ = [
