@@ -1063,6 +1063,19 @@ def accelerometer_sample(
 # 3. estimate
 
 
+@jit_inline
+def gnss_fix_covariance(sen, extra: float, out: np.ndarray) -> None:
+    """The covariance [m^2] a filter fuses the latest fix with, into ``out`` (3, 3): the
+    receiver's, its multipath share inflated by ``1 + extra`` (``rc.gnss_corr_extra``, 0
+    without the geometry receiver). The share is time-correlated: fused at 10 Hz as white it
+    would count each fix as new information (quadnav.navigation.fused.correlated_inflation)."""
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = sen.gps_cov[a, b]
+            if extra > 0.0:
+                out[a, b] += extra * sen.gnss_cov[2, a, b]
+
+
 @jit_stage
 def paper_ukf_step(
     x, P, t: float, dt_est: float, accel_in_world: bool, gps_cov_from_epoch: bool,
@@ -1107,14 +1120,10 @@ def paper_ukf_step(
         # fix this is the receiver's near-zero output, which is how Fig. 8 flies away.
         use_pos = sen.gps_fresh
         pos_cov = np.empty((3, 3))
-        for i in range(3):
-            for j in range(3):
-                if not gps_cov_from_epoch:
-                    pos_cov[i, j] = uc.r_pos_gps[i, j]
-                elif corr_extra > 0.0:  # the correlated multipath share, as the fused filters
-                    pos_cov[i, j] = sen.gps_cov[i, j] + corr_extra * sen.gnss_cov[2, i, j]
-                else:
-                    pos_cov[i, j] = sen.gps_cov[i, j]
+        if gps_cov_from_epoch:
+            gnss_fix_covariance(sen, corr_extra, pos_cov)
+        else:
+            pos_cov[:, :] = uc.r_pos_gps
         st, nis = nav_ukf_update(
             x, P, sen.gps_pos, use_pos, pos_cov, sen.gyro_att, use_att, uc.r_att[:], uc, ws
         )
@@ -1212,15 +1221,8 @@ def gnss_checks_fused(
     if rc.gnss_geometry and fc.cons_action != CONS_OFF:
         if raim_test(mon, sen.raim_ss, sen.raim_dof, fc) and not was_raim:
             record(ev, EV_RAIM_ALARM, t, mon[MON_RAIM_RATIO])
-    # the multipath share is time-correlated: fused at 10 Hz as white it would count each
-    # fix as new information (quadnav.navigation.fused.correlated_inflation)
-    extra = rc.gnss_corr_extra  # 0 without the geometry receiver (no multipath share)
     R = np.empty((3, 3))
-    for a in range(3):
-        for b in range(3):
-            R[a, b] = sen.gps_cov[a, b]
-            if extra > 0.0:
-                R[a, b] += extra * sen.gnss_cov[2, a, b]
+    gnss_fix_covariance(sen, rc.gnss_corr_extra, R)
     if rc.gnss_from_accuracy:  # what PX4's EKF2 fuses: the receiver's hAcc / vAcc alone
         R[:, :] = 0.0
         R[0, 0] = R[1, 1] = 0.5 * sen.eph * sen.eph
