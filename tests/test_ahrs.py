@@ -248,3 +248,14 @@ def test_ahrs_without_an_imu_is_refused():
         quadnav.load_scenario("fig9-multimode").with_overrides(
             {"estimator.attitude_source": "ahrs"}
         )
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("estimator.attitude_source", "gyro"), ("estimator.ahrs_kp", 0.0),
+     ("estimator.ahrs_ki", -0.1)],
+)  # fmt: skip
+def test_bad_ahrs_settings_name_the_field(field, value):
+    with pytest.raises(quadnav.ScenarioError) as err:
+        quadnav.load_scenario("urban-delivery", {field: value})
+    assert field.split(".")[1] in str(err.value)
