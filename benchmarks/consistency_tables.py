@@ -36,6 +36,7 @@ from quadnav.analysis.consistency import (
     stack_runs,
     strategy_scenario,
 )
+from quadnav.cli.options import parse_set
 from quadnav.sim.scenarios import builtin_scenarios
 from quadnav.validation import ScenarioError
 
@@ -79,9 +80,12 @@ def fly(sc, strategy: str, seeds) -> tuple:
 
 def table(sc, seeds) -> None:
     print(f"\n### {sc.name}\n")
+    extra = "".join(f" --set {a}" for a in ARGS.set)
+    if ARGS.strategies:
+        extra += " --strategies " + " ".join(ARGS.strategies)
     print(
         f"`python benchmarks/consistency_tables.py --scenarios {sc.name} --seeds {len(seeds)} "
-        f"--seed-start {seeds[0]}`\n"
+        f"--seed-start {seeds[0]}{extra}`\n"
     )
     print(
         "| strategy | phase | NEES pos / vel / att (3 dof) | pos e / n / u (1 dof) | "
@@ -89,7 +93,7 @@ def table(sc, seeds) -> None:
         "per flight | end (runs) |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
-    for strategy in strategies_for(sc):
+    for strategy in ARGS.strategies or strategies_for(sc):
         t0 = time.perf_counter()
         try:
             runs, groups, (pos_ax, vel_ax) = fly(sc, strategy, seeds)
@@ -133,15 +137,19 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--seed-start", type=int, default=100)
     p.add_argument("--after", type=float, default=10.0, help="seconds after each outage")
+    p.add_argument("--strategies", nargs="*", choices=STRATEGIES, help="default: all it flies")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a scenario override, as quadnav run --set (repeatable)")  # fmt: skip
     ARGS = p.parse_args(argv)
+    overrides = dict(parse_set(a) for a in ARGS.set)
     names = ARGS.scenarios or sorted(builtin_scenarios())
     seeds = list(range(ARGS.seed_start, ARGS.seed_start + ARGS.seeds))
     for name in names:
-        table(load_scenario(name), seeds)
+        table(load_scenario(name, overrides), seeds)
     return 0
 
 
-ARGS = argparse.Namespace(after=10.0)
+ARGS = argparse.Namespace(after=10.0, strategies=None, set=[])
 
 if __name__ == "__main__":
     raise SystemExit(main())

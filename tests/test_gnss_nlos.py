@@ -17,6 +17,9 @@ from quadnav.sensors.gnss import (
     Deck,
     GNSSConsts,
     GNSSParams,
+    circular_reflection_power,
+    cross_polar_ratio,
+    facade_permittivity,
     galileo,
     glonass,
     gnss_epoch,
@@ -25,6 +28,7 @@ from quadnav.sensors.gnss import (
     gps,
     line_of_sight_blocked,
     line_of_sight_near_obstacle,
+    nlos_loss_db,
     nlos_reflection,
     obstacle_array,
     segment_hits_box,
@@ -78,7 +82,7 @@ def test_single_wall_reflection_closed_form_and_the_top_of_the_face(az_deg):
     sa = abs(math.sin(az))
     el_top = math.atan((H_WALL - Z_R) * sa / D_WALL)
     for el in (D(15.0), D(50.0), el_top - D(0.1)):
-        found, excess, rate, qx, qy, qz = nlos_reflection(RECEIVER, STILL, az, el, WALL)
+        found, excess, rate, qx, qy, qz, _ = nlos_reflection(RECEIVER, STILL, az, el, WALL)
         assert found
         assert math.isclose(excess, 2.0 * D_WALL * math.cos(el) * sa, rel_tol=1e-12)
         assert qx == -D_WALL
@@ -121,7 +125,7 @@ def test_a_third_box_on_the_first_leg_blocks_the_reflection():
     box reflects nothing itself): no reflection. The same box 2 m further north misses both
     legs and leaves the wall's reflection as it was."""
     az, el = D(60.0), D(30.0)
-    found, excess, _, qx, qy, qz = nlos_reflection(RECEIVER, STILL, az, el, WALL)
+    found, excess, _, qx, qy, qz, _ = nlos_reflection(RECEIVER, STILL, az, el, WALL)
     assert found and math.isclose(excess, 7.5, rel_tol=1e-12)
     wall = Box(-D_WALL - 10.0, -D_WALL, -500.0, 500.0, H_WALL)
     on = obstacle_array([wall, Box(-4.0, -1.0, 1.2, 1.7, 5.5)])
@@ -144,7 +148,7 @@ def test_a_box_on_the_way_out_blocks_the_reflection_and_one_in_front_reflects_fi
     assert not nlos_reflection(RECEIVER, STILL, az, el, out)[0]
     # the first leg crosses x = -2 at t = 0.4: (-2, 1.15, 3.33); a box x in [-3, -2] there
     front = obstacle_array([wall, Box(-3.0, -2.0, 0.7, 1.7, 5.0)])
-    found, excess, _, qx, qy, qz = nlos_reflection(RECEIVER, STILL, az, el, front)
+    found, excess, _, qx, qy, qz, _ = nlos_reflection(RECEIVER, STILL, az, el, front)
     assert found and qx == -2.0
     assert math.isclose(qy, 2.0 / math.tan(az), rel_tol=1e-12)
     assert math.isclose(qz, Z_R + 2.0 * math.tan(el) / math.sin(az), rel_tol=1e-12)
@@ -367,3 +371,92 @@ def test_params_validate_and_reach_the_consts():
         GNSSParams(nlos_reflection_loss_db=41.0)
     with pytest.raises(ScenarioError, match="nlos"):
         GNSSParams(nlos=1)
+
+
+# ---------------------------------------------------------------- the reflection's C/N0 loss
+
+
+def _snell_fresnel(psi, n):
+    """Fresnel's amplitude coefficients of a lossless dielectric of index n at the grazing
+    angle psi, written from Snell's law (an independent form: cos of the incidence angle is
+    sin psi, sin theta_t = cos psi / n), both -1 at grazing."""
+    ci = math.sin(psi)
+    ct = math.sqrt(1.0 - (math.cos(psi) / n) ** 2)
+    r_s = (ci - n * ct) / (ci + n * ct)
+    r_p = (n * ci - ct) / (n * ci + ct)
+    return r_s, r_p
+
+
+@pytest.mark.parametrize("psi_deg", [1.0, 10.0, 24.0, 41.0, 60.0, 80.0, 90.0])
+def test_circular_reflection_against_snells_law_fresnel(psi_deg):
+    """A lossless eps = 5: the hand-keeping and hand-reversing powers are ((r_s + r_p) / 2)^2
+    and ((r_p - r_s) / 2)^2 of the Snell-form coefficients, to 1e-12."""
+    psi = D(psi_deg)
+    r_s, r_p = _snell_fresnel(psi, math.sqrt(5.0))
+    co, x = circular_reflection_power(math.sin(psi), complex(5.0, 0.0))
+    assert math.isclose(co, ((r_s + r_p) / 2) ** 2, rel_tol=1e-12, abs_tol=1e-15)
+    assert math.isclose(x, ((r_p - r_s) / 2) ** 2, rel_tol=1e-12, abs_tol=1e-15)
+
+
+def test_circular_reflection_limits_brewster_and_metal():
+    """Grazing keeps the hand (co -> 1); normal incidence reverses it all, x = ((sqrt(eps) -
+    1) / (sqrt(eps) + 1))^2; at Brewster's angle (r_p = 0) the two are equal; a metal face
+    reverses the hand at every angle; concrete at L1 is ITU-R P.2040's 5.24 - 0.75j."""
+    eps = complex(5.0, 0.0)
+    co, x = circular_reflection_power(1e-9, eps)
+    assert co > 1.0 - 1e-8 and x < 1e-8
+    co, x = circular_reflection_power(1.0, eps)
+    assert co < 1e-20 and math.isclose(x, ((5**0.5 - 1) / (5**0.5 + 1)) ** 2, rel_tol=1e-12)
+    brewster = math.atan(1.0 / math.sqrt(5.0))
+    co, x = circular_reflection_power(math.sin(brewster), eps)
+    assert math.isclose(co, x, rel_tol=1e-12)
+    metal = facade_permittivity("metal")
+    for s in (0.1, 0.5, 1.0):
+        co, x = circular_reflection_power(s, metal)
+        assert co < 1e-5 and x > 0.995
+    concrete = facade_permittivity("concrete")
+    assert abs(concrete - complex(5.24, -0.752)) < 5e-4
+
+
+def test_cross_polar_ratio_and_the_loss_over_elevation():
+    """A circular antenna (AR 0 dB) rejects the reversed hand fully, a 3 dB one by 15.34 dB;
+    the loss is -10 log10(co + x X(AR(el))) with AR linear in sin(el) between the horizon's and
+    zenith's values."""
+    assert cross_polar_ratio(0.0) == 0.0
+    assert math.isclose(10.0 * math.log10(cross_polar_ratio(3.0)), -15.34, abs_tol=0.01)
+    assert cross_polar_ratio(60.0) > 0.99
+    eps = facade_permittivity("concrete")
+    s = math.sin(D(41.0))
+    co, x = circular_reflection_power(s, eps)
+    for el_deg, ar in ((0.0, 10.0), (90.0, 3.0), (30.0, 6.5)):
+        want = -10.0 * math.log10(co + x * cross_polar_ratio(ar))
+        assert math.isclose(nlos_loss_db(s, D(el_deg), eps, 3.0, 10.0), want, rel_tol=1e-12)
+    assert 13.0 < nlos_loss_db(s, D(40.0), eps, 3.0, 10.0) < 15.5
+
+
+def test_computed_reflection_loss_decides_tracking():
+    """With the loss computed (nlos_reflection_loss_db < 0) the canyon's NLOS satellite (az 90,
+    el 70, off the west face at grazing angle asin(cos 70)) arrives nlos_loss_db below its
+    nominal C/N0: a threshold just above that loses it, one just below keeps it."""
+    az, el = _canyon_sky()
+    h, z = 37.0, 47.0
+    gc = _consts(loss_db=-1.0)
+    nom = h + (z - h) * math.sin(el[0])
+    loss = nlos_loss_db(math.cos(el[0]), el[0], gc.facade_eps, 3.0, 10.0)
+    assert 5.0 < loss < 20.0  # 7.9 dB: a 20 deg grazing angle, near Brewster
+    for thr, tracked in ((nom - loss + 0.01, 0), (nom - loss - 0.01, 1)):
+        ep, _, _ = _epoch(IN_STREET, az, el, CANYON, gc, cc=CN0Consts(0.0, h, z, thr, 0.5))
+        assert ep.n_nlos == tracked
+
+
+def test_bad_facade_and_antenna_settings_are_refused():
+    with pytest.raises(ScenarioError, match="facade_material"):
+        GNSSParams(facade_material="cardboard")
+    with pytest.raises(ScenarioError, match="antenna_axial_ratio_db"):
+        GNSSParams(antenna_axial_ratio_db=(3.0,))
+    with pytest.raises(ScenarioError, match=r"antenna_axial_ratio_db\[1\]"):
+        GNSSParams(antenna_axial_ratio_db=(10.0, 3.0))
+    with pytest.raises(ScenarioError, match="nlos_reflection_loss_db"):
+        GNSSParams(nlos_reflection_loss_db=-3.0)
+    assert GNSSParams().consts().nlos_reflection_loss_db == -1.0
+    assert GNSSParams(nlos_reflection_loss_db=6.0).consts().nlos_reflection_loss_db == 6.0

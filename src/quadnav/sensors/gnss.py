@@ -77,6 +77,7 @@ Sources of the constellation figures
 
 from __future__ import annotations
 
+import cmath
 import functools
 import math
 from dataclasses import dataclass
@@ -478,8 +479,9 @@ def nlos_reflection(
     is taken; there is no double bounce, no diffraction. A receiver inside an obstacle has no
     reflection. Whether the direct ray is blocked is the caller's test.
 
-    Returns ``(found, excess_m, excess_rate_mps, q_x, q_y, q_z)``: ``found`` False and the rest
-    NaN when no face qualifies."""
+    Returns ``(found, excess_m, excess_rate_mps, q_x, q_y, q_z, sin_grazing)``, the last the
+    sine of the grazing angle at the face, ``u . n`` (:func:`nlos_loss_db`): ``found`` False
+    and the rest NaN when no face qualifies."""
     nan = np.nan
     u = direction_enu(az, el)
     m = obstacles.shape[0]
@@ -487,9 +489,10 @@ def nlos_reflection(
         o = obstacles[i]
         if o[0] < receiver_pos[0] < o[1] and o[2] < receiver_pos[1] < o[3]:
             if o[4] < receiver_pos[2] < o[5]:
-                return False, nan, nan, nan, nan, nan
+                return False, nan, nan, nan, nan, nan, nan
     best = np.inf
     rate = nan
+    grazing = nan
     qb = (nan, nan, nan)
     q = np.empty(3)
     start = np.empty(3)
@@ -524,10 +527,90 @@ def nlos_reflection(
             if clear:
                 best = excess
                 rate = 2.0 * sign * receiver_vel[ax] * cn
+                grazing = cn
                 qb = (q[0], q[1], q[2])
     if best == np.inf:
-        return False, nan, nan, nan, nan, nan
-    return True, best, rate, qb[0], qb[1], qb[2]
+        return False, nan, nan, nan, nan, nan, nan
+    return True, best, rate, qb[0], qb[1], qb[2], grazing
+
+
+# --------------------------------------------------------------------------------------------
+# The reflected signal's power: the facade's Fresnel coefficients and the antenna's polarisation
+
+#: Facade materials (:attr:`GNSSParams.facade_material`): ``(a, b, c, d)`` of ITU-R P.2040-3,
+#: Table 3, the relative permittivity ``eps' = a f^b`` and the conductivity ``sigma = c f^d``
+#: [S/m] with ``f`` in GHz (concrete, glass, wood and metal valid from 1 GHz or below to 100
+#: GHz; brick from 1 to 40 GHz).
+FACADE_MATERIALS = {
+    "concrete": (5.24, 0.0, 0.0462, 0.7822),
+    "brick": (3.91, 0.0, 0.0238, 0.16),
+    "glass": (6.31, 0.0, 0.0036, 1.3394),
+    "wood": (1.99, 0.0, 0.0047, 1.0718),
+    "metal": (1.0, 0.0, 1.0e7, 0.0),
+}
+VACUUM_PERMITTIVITY_F_PER_M = 8.8541878128e-12
+
+
+def facade_permittivity(material: str) -> complex:
+    """Complex relative permittivity of a facade at L1, ``eps' - j sigma / (2 pi f eps_0)``
+    (ITU-R P.2040-3, section 2.1.4, with :data:`FACADE_MATERIALS`): concrete 5.24 - 0.75j."""
+    a, b, c, d = FACADE_MATERIALS[material]
+    f_ghz = L1_HZ / 1e9
+    sigma = c * f_ghz**d
+    return complex(a * f_ghz**b, -sigma / (2.0 * math.pi * L1_HZ * VACUUM_PERMITTIVITY_F_PER_M))
+
+
+@jit
+def circular_reflection_power(sin_grazing: float, eps: complex) -> tuple:
+    """Power reflection coefficients ``(|R_co|^2, |R_x|^2)`` of a right-hand circularly
+    polarised wave meeting a smooth face of complex relative permittivity ``eps`` at the
+    grazing angle ``psi`` (between the ray and the face; ``sin psi = u . n``).
+
+    Fresnel's coefficients of a single interface for the two linear polarisations, in the
+    grazing angle, ``R_TE = (sin psi - r) / (sin psi + r)`` and ``R_TM = (eps sin psi -
+    r) / (eps sin psi + r)``, ``r = sqrt(eps - cos^2 psi)``, split a circular wave into the
+    part that keeps its hand, ``R_co = (R_TE + R_TM) / 2``, and the part that reverses it,
+    ``R_x = (R_TM - R_TE) / 2``. At grazing (``psi -> 0``) both are -1 and the reflection
+    stays right-handed; at normal incidence ``R_TM = -R_TE`` and it is all left-handed; the
+    two are equal at the Brewster angle, ``tan psi_B = 1 / sqrt(eps')`` (24 deg on
+    concrete). A perfect conductor reverses the hand at every angle."""
+    s = max(min(sin_grazing, 1.0), 0.0)
+    c2 = 1.0 - s * s
+    r = cmath.sqrt(eps - c2)
+    r_te = (s - r) / (s + r)
+    r_tm = (eps * s - r) / (eps * s + r)
+    co = 0.5 * (r_te + r_tm)
+    x = 0.5 * (r_tm - r_te)
+    return co.real * co.real + co.imag * co.imag, x.real * x.real + x.imag * x.imag
+
+
+@jit
+def cross_polar_ratio(axial_ratio_db: float) -> float:
+    """The power an antenna of axial ratio ``AR`` (its polarisation ellipse's major to minor
+    axis, ``AR = 10^(AR_dB / 20)``) receives from a circular wave of the opposite hand, over
+    what it receives from one of its own hand: ``((AR - 1) / (AR + 1))^2`` (the ratio of the
+    polarisation loss factors; 0 for a perfect circular antenna, 1 for a linear one; a 3 dB
+    axial ratio rejects the opposite hand by 15.3 dB)."""
+    ar = 10.0 ** (axial_ratio_db / 20.0)
+    q = (ar - 1.0) / (ar + 1.0)
+    return q * q
+
+
+@jit
+def nlos_loss_db(sin_grazing: float, el: float, eps: complex, ar_zenith_db: float,
+                 ar_horizon_db: float) -> float:  # fmt: skip
+    """C/N0 a single specular reflection costs against the direct signal [dB] (>= 0):
+    ``-10 log10(|R_co|^2 + |R_x|^2 X(el))`` (:func:`circular_reflection_power`; ``X`` the
+    antenna's :func:`cross_polar_ratio` at the arrival elevation, which a vertical face keeps
+    equal to the satellite's). The antenna's axial ratio [dB] runs linearly in ``sin(el)``
+    from ``ar_horizon_db`` at the horizon to ``ar_zenith_db`` at zenith, as a patch's does
+    (it is circular at boresight and grows towards the horizon). On concrete at a 41 deg
+    grazing angle and 40 deg elevation, with 3 and 10 dB: 14 dB."""
+    co, x = circular_reflection_power(sin_grazing, eps)
+    s = math.sin(max(el, 0.0))
+    ar = ar_horizon_db + (ar_zenith_db - ar_horizon_db) * s
+    p = co + x * cross_polar_ratio(ar)
+    return -10.0 * math.log10(max(p, 1e-30))
 
 
 # --------------------------------------------------------------------------------------------
@@ -551,12 +634,16 @@ class GNSSConsts(NamedTuple):
     multipath_sigma_m: float
     weighting: int  # index into WEIGHTINGS
     nlos: bool = False  # track blocked satellites through a reflection (nlos_reflection)
-    nlos_reflection_loss_db: float = 6.0  # C/N0 lost in that reflection [dB]
+    # C/N0 lost in that reflection [dB]; < 0: from the facade and the antenna (nlos_loss_db)
+    nlos_reflection_loss_db: float = 6.0
     raim_fde: bool = False  # exclude the satellites RAIM finds faulty and re-solve
     # chi-square quantiles 1 - P_fa of the RAIM test by degrees of freedom (entry 0 inf; the
     # last entry serves any more); the default, all inf, never excludes
     raim_chi2: np.ndarray = _NO_RAIM_THRESHOLDS
     raim_max_exclusions: int = 0  # most satellites excluded per epoch
+    facade_eps: complex = complex(5.24, -0.752)  # facades' relative permittivity at L1
+    antenna_ar_zenith_db: float = 3.0  # the antenna's axial ratio at zenith [dB]
+    antenna_ar_horizon_db: float = 10.0  # and at the horizon
 
 
 class GNSSEpoch(NamedTuple):
@@ -921,10 +1008,11 @@ def _track_satellites(
         reflected = False
         excess = 0.0
         excess_rate = 0.0
+        grazing = 0.0
         if line_of_sight_blocked(receiver_pos, az[i], el[i], obstacles):
             if not gc.nlos:
                 continue
-            reflected, excess, excess_rate, _, _, _ = nlos_reflection(
+            reflected, excess, excess_rate, _, _, _, grazing = nlos_reflection(
                 receiver_pos, receiver_vel, az[i], el[i], obstacles
             )
             if not reflected:
@@ -935,7 +1023,13 @@ def _track_satellites(
             nom = cn0_nominal_dbhz(el[i], cc.horizon_dbhz, cc.zenith_dbhz)
             eff = nom - cc.loss_db
             if reflected:
-                eff -= gc.nlos_reflection_loss_db
+                if gc.nlos_reflection_loss_db >= 0.0:
+                    eff -= gc.nlos_reflection_loss_db
+                else:
+                    eff -= nlos_loss_db(
+                        grazing, el[i], gc.facade_eps, gc.antenna_ar_zenith_db,
+                        gc.antenna_ar_horizon_db,
+                    )  # fmt: skip
             if eff < cc.threshold_dbhz:
                 continue  # lost by the tracking loops
             scale_r = range_var_scale(nom, eff, cc.spacing_chips)
@@ -1199,11 +1293,24 @@ class GNSSParams:
         Track a blocked satellite through a single specular reflection off a vertical face of
         an obstacle (:func:`nlos_reflection`; NLOS reception) instead of losing it. Off by
         default: every output is then the same as without the model.
-    nlos_reflection_loss_db : float
-        C/N0 lost in that reflection [dB], 0-40 (ASSUMED 6 dB: no source was found for a
-        figure; a real facade's loss depends on its material, the incidence angle and the
-        polarisation). It acts only with a C/N0 model (``faults.gnss_jamming``): the tracking
-        threshold and the range variance scale apply to the reflected C/N0.
+        With ``nlos`` the receiver's C/N0 model runs every epoch (the nominal C/N0, tracking
+        threshold and correlator spacing of ``faults.gnss_jamming``, whose defaults apply
+        without a jammer): a reflection costs C/N0, a reflected satellite below the tracking
+        threshold is lost, and a tracked one's range noise and weight follow its C/N0.
+    nlos_reflection_loss_db : float or None
+        C/N0 lost in a reflection [dB], 0-40. None (default): computed per reflection from the
+        facade's Fresnel coefficients at its grazing angle and the antenna's rejection of the
+        reversed circular polarisation at its elevation (:func:`nlos_loss_db`; 10-20 dB on
+        concrete at the street canyon's angles). A number: that loss for every reflection.
+    facade_material : str
+        What the obstacles' faces are made of, for the reflection's loss
+        (:data:`FACADE_MATERIALS`, ITU-R P.2040-3 Table 3; default ``"concrete"``).
+    antenna_axial_ratio_db : tuple of float
+        The antenna's axial ratio at zenith and at the horizon [dB], each 0-40, zenith not
+        above the horizon's (ASSUMED (3, 10): a patch antenna's datasheet typically promises
+        3 dB or less at zenith, and a patch's axial ratio grows towards the horizon). It sets
+        how much of a reflection's reversed polarisation the antenna rejects
+        (:func:`cross_polar_ratio`).
     raim_fde : bool
         RAIM fault detection and exclusion (off by default: every output is then the same as
         without it). When a fix of ``n >= 6`` satellites fails the RAIM test (``r^T W r``
@@ -1251,7 +1358,9 @@ class GNSSParams:
     weighting: str = "model"
     accuracy_scale: float = 1.0
     nlos: bool = False
-    nlos_reflection_loss_db: float = 6.0
+    nlos_reflection_loss_db: float | None = None
+    facade_material: str = "concrete"
+    antenna_axial_ratio_db: tuple[float, float] = (3.0, 10.0)
     raim_fde: bool = False
     raim_false_alarm: float = 1e-3
     raim_max_exclusions: int = 100
@@ -1281,7 +1390,16 @@ class GNSSParams:
         check_range("accuracy_scale", self.accuracy_scale, 0.01, 100.0)
         if not isinstance(self.nlos, bool):
             raise ScenarioError("nlos", f"must be true or false, got {self.nlos!r}")
-        check_range("nlos_reflection_loss_db", self.nlos_reflection_loss_db, 0.0, 40.0)
+        if self.nlos_reflection_loss_db is not None:
+            check_range("nlos_reflection_loss_db", self.nlos_reflection_loss_db, 0.0, 40.0)
+        check_choice("facade_material", self.facade_material, tuple(FACADE_MATERIALS))
+        ar = self.antenna_axial_ratio_db
+        if not isinstance(ar, tuple) or len(ar) != 2:
+            raise ScenarioError(
+                "antenna_axial_ratio_db", f"must be two numbers (zenith, horizon), got {ar!r}"
+            )
+        check_range("antenna_axial_ratio_db[0]", ar[0], 0.0, 40.0)
+        check_range("antenna_axial_ratio_db[1]", ar[1], ar[0], 40.0)
         if not isinstance(self.raim_fde, bool):
             raise ScenarioError("raim_fde", f"must be true or false, got {self.raim_fde!r}")
         check_range("raim_false_alarm", self.raim_false_alarm, 1e-12, 0.5)
@@ -1300,12 +1418,15 @@ class GNSSParams:
             float(self.multipath_sigma_m),
             WEIGHTINGS.index(self.weighting),
             bool(self.nlos),
-            float(self.nlos_reflection_loss_db),
+            -1.0 if self.nlos_reflection_loss_db is None else float(self.nlos_reflection_loss_db),
             bool(self.raim_fde),
             raim_thresholds(
                 self.raim_false_alarm, sum(c.n_sats for c in self.constellation_objects())
             ),
             int(self.raim_max_exclusions),
+            facade_permittivity(self.facade_material),
+            float(self.antenna_axial_ratio_db[0]),
+            float(self.antenna_axial_ratio_db[1]),
         )
 
 

@@ -739,11 +739,13 @@ def gnss_fix_geometry(
     own variance, multipath included, ``(G^T W G)^-1``). With ``faults.gnss_jamming``
     configured, satellites below the tracking threshold are lost and the weak ones' variances
     grow with their C/N0 loss. With ``gnss.nlos`` a blocked satellite can be tracked through a
-    reflection, its range biased (the truth's position and velocity give the excess path)."""
+    reflection, its range biased (the truth's position and velocity give the excess path), and
+    the C/N0 model runs too (a jammer or not): the reflection's loss decides whether it is
+    tracked and how much its range is worth."""
     e = k // rc.gps_div
     x = veh.x
     fl = inp.faults
-    if fl.jam_on:
+    if fl.jam_on or gc.nlos:
         ep = gnss_epoch_cn0(
             x[0:3], x[6:9], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
             inp.range_err[e], inp.rate_err[e], inp.multipath[e], sen.err6, sen.cofactor,
