@@ -460,3 +460,29 @@ def test_bad_facade_and_antenna_settings_are_refused():
         GNSSParams(nlos_reflection_loss_db=-3.0)
     assert GNSSParams().consts().nlos_reflection_loss_db == -1.0
     assert GNSSParams(nlos_reflection_loss_db=6.0).consts().nlos_reflection_loss_db == 6.0
+
+
+def test_cn0_template_mask_leaves_out_the_reflection_not_the_direct_signals():
+    """The canyon's reflected satellite arrives 7.9 dB under its template: a 6 dB mask leaves
+    it out (n_masked 1, not used, not in the C/N0 mean), a 9 dB one keeps it; a jammer's loss
+    common to every satellite moves the template with it, so the same satellite is masked and
+    no direct one is; without a mask nothing is."""
+    az, el = _canyon_sky()
+    h, z, thr = 37.0, 47.0, 20.0
+    nom = h + (z - h) * np.sin(el)
+    loss = nlos_loss_db(math.cos(el[0]), el[0], _consts().facade_eps, 3.0, 10.0)
+    for jam in (0.0, 3.0):
+        cc = CN0Consts(jam, h, z, thr, 0.5)
+        ep, _, _ = _epoch(IN_STREET, az, el, CANYON, _consts(loss_db=-1.0)._replace(
+            cn0_mask_db=6.0), cc=cc)  # fmt: skip
+        assert (ep.n_masked, ep.n_nlos, ep.n_visible) == (1, 0, az.size - 1)
+        assert math.isclose(ep.cn0_mean_dbhz, (nom[1:] - jam).mean(), rel_tol=1e-12)
+        ep, _, _ = _epoch(IN_STREET, az, el, CANYON, _consts(loss_db=-1.0)._replace(
+            cn0_mask_db=9.0), cc=cc)  # fmt: skip
+        assert (ep.n_masked, ep.n_nlos, ep.n_visible) == (0, 1, az.size)
+        expect = np.append(nom[1:] - jam, nom[0] - jam - loss).mean()
+        assert math.isclose(ep.cn0_mean_dbhz, expect, rel_tol=1e-12)
+    ep, _, _ = _epoch(IN_STREET, az, el, CANYON, _consts(loss_db=-1.0), cc=cc)
+    assert (ep.n_masked, ep.n_nlos) == (0, 1)
+    with pytest.raises(ScenarioError, match="cn0_mask_db"):
+        GNSSParams(cn0_mask_db=-1.0)

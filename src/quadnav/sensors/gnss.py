@@ -644,6 +644,9 @@ class GNSSConsts(NamedTuple):
     facade_eps: complex = complex(5.24, -0.752)  # facades' relative permittivity at L1
     antenna_ar_zenith_db: float = 3.0  # the antenna's axial ratio at zenith [dB]
     antenna_ar_horizon_db: float = 10.0  # and at the horizon
+    # a tracked satellite more than this below its nominal C/N0 (after a jammer's common loss)
+    # is not used [dB]; < 0: no mask
+    cn0_mask_db: float = -1.0
 
 
 class GNSSEpoch(NamedTuple):
@@ -666,6 +669,7 @@ class GNSSEpoch(NamedTuple):
     raim_statistic: float  # weighted residual sum r^T W r, chi-square(n_visible - 4); NaN below 5
     n_nlos: int  # of n_visible, tracked through a reflection only (GNSSParams.nlos)
     n_excluded: int  # tracked satellites RAIM FDE left out of the fix (GNSSParams.raim_fde)
+    n_masked: int  # tracked satellites below the C/N0 template mask (GNSSParams.cn0_mask_db)
 
 
 # --------------------------------------------------------------------------------------------
@@ -982,8 +986,14 @@ def _track_satellites(
     and range-rate errors), ``w_r``/``w_v`` (the receiver's weights), ``mp_var`` (the
     multipath variance each weight counts) and ``flags`` (the bits :data:`_NEAR_WALL` and
     :data:`_REFLECTED`, for the counts after an exclusion). Returns ``(k, n_near, n_nlos,
-    cn0_sum, vr_sum, vv_sum)``: the counts and the sums of the tracked satellites' C/N0 and
-    variance scales.
+    n_masked, cn0_sum, vr_sum, vv_sum)``: the counts and the sums of the used satellites' C/N0
+    and variance scales.
+
+    With a C/N0 model and ``gc.cn0_mask_db >= 0`` a tracked satellite whose C/N0 is more than
+    that below the receiver's template, its nominal C/N0 at its elevation less the loss common
+    to every satellite (a jammer's, which the receiver sees as its noise floor rising), is
+    counted in ``n_masked`` and not used: a reflection's loss (:func:`nlos_loss_db`) is what
+    such a deficit is, so the mask leaves out the reflections that lost more than it allows.
 
     With ``gc.nlos`` a blocked satellite that has a reflection (:func:`nlos_reflection`) is
     tracked through it: with a C/N0 model its C/N0 is ``gc.nlos_reflection_loss_db`` lower
@@ -996,6 +1006,7 @@ def _track_satellites(
     k = 0
     n_near = 0
     n_nlos = 0
+    n_masked = 0
     model = cc.loss_db >= 0.0
     cn0_sum = 0.0
     vr_sum = 0.0
@@ -1032,6 +1043,9 @@ def _track_satellites(
                     )  # fmt: skip
             if eff < cc.threshold_dbhz:
                 continue  # lost by the tracking loops
+            if gc.cn0_mask_db >= 0.0 and nom - cc.loss_db - eff > gc.cn0_mask_db:
+                n_masked += 1
+                continue  # tracked, but weaker than the template allows: not used
             scale_r = range_var_scale(nom, eff, cc.spacing_chips)
             scale_v = 10.0 ** ((nom - eff) / 10.0)
             cn0_sum += eff
@@ -1068,7 +1082,7 @@ def _track_satellites(
         w_r[k] = 1.0 / var
         w_v[k] = 1.0 / (v2 * scale_v)
         k += 1
-    return k, n_near, n_nlos, cn0_sum, vr_sum, vv_sum
+    return k, n_near, n_nlos, n_masked, cn0_sum, vr_sum, vv_sum
 
 
 @jit
@@ -1099,7 +1113,7 @@ def gnss_epoch_cn0(
     w_v = np.empty(n)
     mp_var = np.zeros(n)  # the multipath variance each weight counts [m^2]
     flags = np.zeros(n, np.int64)
-    k, n_near, n_nlos, cn0_sum, vr_sum, vv_sum = _track_satellites(
+    k, n_near, n_nlos, n_masked, cn0_sum, vr_sum, vv_sum = _track_satellites(
         receiver_pos, receiver_vel, az, el, obstacles, gc, cc, range_error_m,
         range_rate_error_mps, multipath_m, G, er, ev, w_r, w_v, mp_var, flags,
     )  # fmt: skip
@@ -1118,7 +1132,7 @@ def gnss_epoch_cn0(
         out_cofactor[:, :] = nan
         out_cov[:, :, :] = nan
         return GNSSEpoch(
-            k, n_near, nan, nan, nan, nan, nan, False, cn0_mean, vr, vv, nan, n_nlos, 0
+            k, n_near, nan, nan, nan, nan, nan, False, cn0_mean, vr, vv, nan, n_nlos, 0, n_masked
         )  # fmt: skip
     xv = np.empty(4)
     k, raim, n_excluded = _fde_solution(
@@ -1154,6 +1168,7 @@ def gnss_epoch_cn0(
         raim,
         n_nlos,
         n_excluded,
+        n_masked,
     )
 
 
@@ -1311,6 +1326,17 @@ class GNSSParams:
         3 dB or less at zenith, and a patch's axial ratio grows towards the horizon). It sets
         how much of a reflection's reversed polarisation the antenna rejects
         (:func:`cross_polar_ratio`).
+    cn0_mask_db : float or None
+        The receiver's C/N0 template mask [dB], 0-40, or None (default: no mask). A tracked
+        satellite whose C/N0 is more than this below its template, the nominal C/N0 at its
+        elevation less a jammer's loss common to all, is not used (counted in
+        ``GNSSEpoch.n_masked``); it acts with the C/N0 model (``nlos`` or a jammer). A
+        reflection is what such a deficit is: on concrete a reflection costs 8-20 dB except
+        within about 20 deg of grazing (where its excess path, ``2 d sin(psi)``, is short
+        too), so a 6 dB mask leaves out most of the tracked reflections and none of the direct
+        signals (the model's C/N0 has no scatter of its own, so the mask never takes a direct
+        one; a real receiver's C/N0 scatters by a few dB and its mask misses some
+        reflections and drops some direct signals).
     raim_fde : bool
         RAIM fault detection and exclusion (off by default: every output is then the same as
         without it). When a fix of ``n >= 6`` satellites fails the RAIM test (``r^T W r``
@@ -1361,6 +1387,7 @@ class GNSSParams:
     nlos_reflection_loss_db: float | None = None
     facade_material: str = "concrete"
     antenna_axial_ratio_db: tuple[float, float] = (3.0, 10.0)
+    cn0_mask_db: float | None = None
     raim_fde: bool = False
     raim_false_alarm: float = 1e-3
     raim_max_exclusions: int = 100
@@ -1400,6 +1427,8 @@ class GNSSParams:
             )
         check_range("antenna_axial_ratio_db[0]", ar[0], 0.0, 40.0)
         check_range("antenna_axial_ratio_db[1]", ar[1], ar[0], 40.0)
+        if self.cn0_mask_db is not None:
+            check_range("cn0_mask_db", self.cn0_mask_db, 0.0, 40.0)
         if not isinstance(self.raim_fde, bool):
             raise ScenarioError("raim_fde", f"must be true or false, got {self.raim_fde!r}")
         check_range("raim_false_alarm", self.raim_false_alarm, 1e-12, 0.5)
@@ -1427,6 +1456,7 @@ class GNSSParams:
             facade_permittivity(self.facade_material),
             float(self.antenna_axial_ratio_db[0]),
             float(self.antenna_axial_ratio_db[1]),
+            -1.0 if self.cn0_mask_db is None else float(self.cn0_mask_db),
         )
 
 
