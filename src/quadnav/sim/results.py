@@ -131,10 +131,10 @@ class SimulationResult:
     end_reason : ``"completed"`` or the terminal event's kind
     saturation_fraction : share of control steps in which a motor sat on a limit
     scenario, seed : what produced this result
-    cn0_dbhz : (N,) mean C/N0 of the tracked satellites [dB-Hz] (NaN unless
-        ``faults.gnss_jamming`` is configured); fix_type : (N,) 0 none, 2 two-dimensional, 3
-        three-dimensional (``docs/threats.md``; both in the exported columns only with a GNSS
-        threat)
+    cn0_dbhz : (N,) mean C/N0 of the satellites used [dB-Hz] (NaN unless the receiver's
+        C/N0 model runs: ``faults.gnss_jamming`` configured, or ``gnss.nlos``); fix_type :
+        (N,) 0 none, 2 two-dimensional, 3 three-dimensional (``docs/threats.md``; both in the
+        exported columns only with a GNSS threat)
     eph, epv : (N,) the receiver's reported horizontal accuracy (RMS) and vertical standard
         deviation of its latest output [m] (``gnss.accuracy_scale`` times its covariance's;
         NaN without a fix; exported as ``eph_m``, ``epv_m`` with the geometry receiver)
