@@ -46,10 +46,13 @@ NLOS reception (``GNSSParams.nlos``, off by default): a blocked satellite is the
 through a single specular reflection off a vertical face of an obstacle when one exists
 (:func:`nlos_reflection`), with a range error longer by the excess path ``2 d (u . n)`` (``d``
 the receiver's distance from the face, ``u . n`` the cosine between the satellite direction and
-the face's normal) and a range-rate error changed by its rate ``2 (n . v) (u . n)``. The
-receiver cannot tell: it weights such a satellite as a near-wall one, so its reported
-covariance and RAIM weights leave the bias out, and RAIM and the filters' innovation tests have
-to find it. Without it a blocked satellite is simply lost.
+the face's normal) and a range-rate error changed by its rate ``2 (n . v) (u . n)``, and
+weaker by the reflection's loss (:func:`nlos_loss_db`: the face's Fresnel coefficients and the
+antenna's rejection of the reversed circular polarisation). The receiver cannot tell a
+reflection from its geometry: it weights such a satellite as a near-wall one, so its reported
+covariance and RAIM weights leave the bias out, and RAIM, a C/N0 template mask
+(``GNSSParams.cn0_mask_db``) and the filters' innovation tests have to find it. Without it a
+blocked satellite is simply lost.
 
 RAIM fault detection and exclusion (``GNSSParams.raim_fde``, off by default): when the fix
 fails its chi-square test the satellite of the largest normalised residual is excluded and the
