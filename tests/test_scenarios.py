@@ -147,3 +147,16 @@ def test_every_parameter_field_is_documented():
 def test_scenario_from_dict_matches_defaults():
     assert scenario_from_dict({}) == Scenario()
     assert quadnav.Scenario().physics.rate_hz == 1000.0
+
+
+@pytest.mark.parametrize("digits", [102, 401])
+def test_an_integer_beyond_a_float_is_refused_in_a_file_and_in_a_set(tmp_path, digits):
+    """An integer literal of hundreds of digits cannot become a float: a ScenarioError naming
+    the field, not an OverflowError (in a scenario file and as an override)."""
+    big = "1" + "0" * (digits - 1)
+    with pytest.raises(ScenarioError, match=r"physics\.duration_s: .*integer of \d+ digits"):
+        quadnav.load_scenario("fig7-gps", {"physics.duration_s": int(big)})
+    path = tmp_path / "big.toml"
+    path.write_text(f'name = "big"\n[physics]\nduration_s = {big}\n')
+    with pytest.raises(ScenarioError, match=r"physics\.duration_s"):
+        quadnav.load_scenario(path)

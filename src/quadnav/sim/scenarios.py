@@ -451,6 +451,11 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(path, f"must be a number, got {value!r}")
+        if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:
+            # before isfinite, which cannot take an integer beyond a float's range
+            digits = len(str(abs(value)))
+            got = f"got an integer of {digits} digits"
+            raise ScenarioError(path, f"must be at most {MAX_MAGNITUDE:g} in size, {got}")
         if not math.isfinite(value):
             raise ScenarioError(path, f"must be a finite number, got {value!r}")
         if abs(value) > MAX_MAGNITUDE:
