@@ -486,3 +486,50 @@ def test_cn0_template_mask_leaves_out_the_reflection_not_the_direct_signals():
     assert (ep.n_masked, ep.n_nlos) == (0, 1)
     with pytest.raises(ScenarioError, match="cn0_mask_db"):
         GNSSParams(cn0_mask_db=-1.0)
+
+
+def test_cn0_scatter_moves_the_mask_both_ways():
+    """The scatter is added to each satellite's C/N0: 2 dB less on the canyon's 7.9 dB
+    reflection puts it beyond a 9 dB mask (a detection the exact C/N0 misses), 7 dB less on a
+    direct satellite puts it beyond a 6 dB one (a direct signal dropped), and a scatter of
+    zeros is the same epoch as none."""
+    az, el = _canyon_sky()
+    h, z, thr = 37.0, 47.0, 20.0
+    gc = _consts(loss_db=-1.0)
+
+    def epoch(mask, scatter):
+        cc = CN0Consts(0.0, h, z, thr, 0.5, np.asarray(scatter, dtype=float))
+        return _epoch(IN_STREET, az, el, CANYON, gc._replace(cn0_mask_db=mask), cc=cc)[0]
+
+    none = np.zeros(0)
+    assert (epoch(9.0, none).n_masked, epoch(9.0, none).n_nlos) == (0, 1)
+    assert epoch(9.0, np.zeros(az.size)) == epoch(9.0, none)
+    reflected_weaker = np.zeros(az.size)
+    reflected_weaker[0] = -2.0
+    assert (epoch(9.0, reflected_weaker).n_masked, epoch(9.0, reflected_weaker).n_nlos) == (1, 0)
+    direct_weaker = np.zeros(az.size)
+    direct_weaker[3] = -7.0
+    ep = epoch(6.0, direct_weaker)
+    assert (ep.n_masked, ep.n_nlos, ep.n_visible) == (2, 0, az.size - 2)
+
+
+def test_cn0_scatter_is_drawn_last_with_its_sigma_and_correlation():
+    """gnss.cn0_sigma_db draws one more (n, s) array after the others, so the range, rate and
+    multipath errors are the same with or without it; the scatter has the set standard
+    deviation and the Gauss-Markov lag-one correlation exp(-T / tau)."""
+    n, s, rate = 400, 60, 10.0
+    off = gnss_noise(GNSSParams(), n, s, rate, np.random.default_rng(7))
+    on = gnss_noise(GNSSParams(cn0_sigma_db=2.0, cn0_correlation_time_s=1.0), n, s, rate,
+                    np.random.default_rng(7))  # fmt: skip
+    assert off.cn0_db.shape == (0, 0) and on.cn0_db.shape == (n, s)
+    for a, b in ((off.range_m, on.range_m), (off.range_rate_mps, on.range_rate_mps),
+                 (off.multipath_m, on.multipath_m)):  # fmt: skip
+        np.testing.assert_array_equal(a, b)
+    c = on.cn0_db
+    assert abs(c.std() / 2.0 - 1.0) < 0.05
+    phi = np.sum(c[1:] * c[:-1]) / np.sum(c[:-1] ** 2)
+    assert abs(phi - math.exp(-0.1)) < 0.01
+    with pytest.raises(ScenarioError, match="cn0_sigma_db"):
+        GNSSParams(cn0_sigma_db=-1.0)
+    with pytest.raises(ScenarioError, match="cn0_correlation_time_s"):
+        GNSSParams(cn0_correlation_time_s=0.0)

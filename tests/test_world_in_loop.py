@@ -178,22 +178,24 @@ def test_fused_strategy_needs_an_imu():
 
 
 def test_urban_receiver_with_reflections_mask_and_fde_is_what_the_loop_flies():
-    """urban-delivery's receiver as shipped (NLOS reception, a 6 dB C/N0 mask, RAIM FDE): the
-    loop's satellite count and mean C/N0 at every epoch are the receiver model's, replayed on
-    the flown truth with the C/N0 model that NLOS reception runs without a jammer; over the
-    street reflections are both used and masked, and FDE acts."""
+    """urban-delivery's receiver as shipped (NLOS reception, 2 dB C/N0 scatter, a 6 dB C/N0
+    mask, RAIM FDE): the loop's satellite count and mean C/N0 at every epoch are the receiver
+    model's, replayed on the flown truth with the C/N0 model that NLOS reception runs without a
+    jammer and the run's scatter; over the street reflections are both used and masked, and
+    FDE acts."""
     sc = quadnav.load_scenario("urban-delivery", {"physics.duration_s": 70.0})
     assert sc.gnss.nlos and sc.gnss.raim_fde and sc.gnss.cn0_mask_db == 6.0
+    assert sc.gnss.cn0_sigma_db == 2.0
     res = quadnav.simulate(sc, seed=1)
     inp = prepare(sc, 1).inputs
     gc = sc.gnss.consts()
     fl = inp.faults
-    cc = CN0Consts(0.0, fl.cn0_horizon_dbhz, fl.cn0_zenith_dbhz, fl.cn0_threshold_dbhz,
-                   fl.dll_spacing_chips)  # fmt: skip
     per_epoch = round(sc.log.rate_hz / sc.gps.rate_hz)
     used = masked = excluded = 0
     for i in range(0, res.time.size, per_epoch):
         e = i // per_epoch
+        cc = CN0Consts(0.0, fl.cn0_horizon_dbhz, fl.cn0_zenith_dbhz, fl.cn0_threshold_dbhz,
+                       fl.dll_spacing_chips, inp.cn0_scatter[e])  # fmt: skip
         ep = gnss_epoch_cn0(
             res.state[i, :3], res.state[i, 6:9], inp.sky_az[e], inp.sky_el[e], inp.obstacles,
             gc, inp.range_err[e], inp.rate_err[e], inp.multipath[e], np.zeros(6),

@@ -81,6 +81,7 @@ Sources of the constellation figures
 from __future__ import annotations
 
 import cmath
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -699,6 +700,9 @@ class CN0Consts(NamedTuple):
     zenith_dbhz: float  # at elevation 90 deg
     threshold_dbhz: float  # tracking threshold
     spacing_chips: float  # DLL early-late spacing [chips]
+    # (S,) this epoch's C/N0 scatter per satellite [dB] (GNSSParams.cn0_sigma_db), added to
+    # every satellite's C/N0; empty: none
+    scatter_db: np.ndarray = np.zeros(0)
 
 
 @jit
@@ -846,7 +850,7 @@ def gnss_epoch(
     GNSSEpoch
         Without a C/N0 model (this function; :func:`gnss_epoch_cn0` has one).
     """
-    cc = CN0Consts(-1.0, 0.0, 0.0, 0.0, 0.5)
+    cc = CN0Consts(-1.0, 0.0, 0.0, 0.0, 0.5, np.zeros(0))
     return gnss_epoch_cn0(
         receiver_pos, receiver_vel, az, el, obstacles, gc, range_error_m, range_rate_error_mps,
         multipath_m, out_error, out_cofactor, out_cov, cc,
@@ -1036,6 +1040,8 @@ def _track_satellites(
         if model:
             nom = cn0_nominal_dbhz(el[i], cc.horizon_dbhz, cc.zenith_dbhz)
             eff = nom - cc.loss_db
+            if cc.scatter_db.shape[0] > 0:
+                eff += cc.scatter_db[i]  # fading: the signal itself, not only its estimate
             if reflected:
                 if gc.nlos_reflection_loss_db >= 0.0:
                     eff -= gc.nlos_reflection_loss_db
@@ -1329,6 +1335,18 @@ class GNSSParams:
         3 dB or less at zenith, and a patch's axial ratio grows towards the horizon). It sets
         how much of a reflection's reversed polarisation the antenna rejects
         (:func:`cross_polar_ratio`).
+    cn0_sigma_db : float
+        Standard deviation of every satellite's C/N0 about the model's [dB], 0-20, a
+        Gauss-Markov sequence per satellite of correlation time ``cn0_correlation_time_s``;
+        it acts with the C/N0 model (``nlos`` or a jammer) on the signal itself (tracking,
+        noise, weights, the mask). 0 (default): the C/N0 is the model's exactly. What moves a
+        real receiver's C/N0 by a few dB (fading of the direct signal among reflections, the
+        antenna's pattern, the airframe) is not modelled one by one; ``urban-delivery`` sets
+        2 dB (ASSUMED).
+    cn0_correlation_time_s : float
+        Its correlation time [s] (> 0; ASSUMED 1 s: a receiver's C/N0 estimate averages over
+        about a second, within which fast fading, half a wavelength (10 cm) in 0.05 s at
+        2 m/s, averages out; what is left moves with the geometry).
     cn0_mask_db : float or None
         The receiver's C/N0 template mask [dB], 0-40, or None (default: no mask). A tracked
         satellite whose C/N0 is more than this below its template, the nominal C/N0 at its
@@ -1390,6 +1408,8 @@ class GNSSParams:
     nlos_reflection_loss_db: float | None = None
     facade_material: str = "concrete"
     antenna_axial_ratio_db: tuple[float, float] = (3.0, 10.0)
+    cn0_sigma_db: float = 0.0
+    cn0_correlation_time_s: float = 1.0
     cn0_mask_db: float | None = None
     raim_fde: bool = False
     raim_false_alarm: float = 1e-3
@@ -1430,6 +1450,8 @@ class GNSSParams:
             )
         check_range("antenna_axial_ratio_db[0]", ar[0], 0.0, 40.0)
         check_range("antenna_axial_ratio_db[1]", ar[1], ar[0], 40.0)
+        check_range("cn0_sigma_db", self.cn0_sigma_db, 0.0, 20.0)
+        check_positive("cn0_correlation_time_s", self.cn0_correlation_time_s)
         if self.cn0_mask_db is not None:
             check_range("cn0_mask_db", self.cn0_mask_db, 0.0, 40.0)
         if not isinstance(self.raim_fde, bool):
@@ -1503,6 +1525,8 @@ class GNSSNoise:
     range_m: np.ndarray
     range_rate_mps: np.ndarray
     multipath_m: np.ndarray
+    #: C/N0 scatter [dB] (GNSSParams.cn0_sigma_db); (0, 0) when that is 0
+    cn0_db: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
 
 
 def gnss_noise(
@@ -1511,7 +1535,8 @@ def gnss_noise(
     """Draw the range, range-rate and multipath errors from the GNSS stream.
 
     Draw order (sizes independent of the parameter values): range (n, s), range rate (n, s),
-    multipath (n, s).
+    multipath (n, s); then, only with ``cn0_sigma_db > 0``, the C/N0 scatter (n, s), last, so
+    that it moves none of the others.
     """
     shape = (n_epochs, n_sats)
     z_r = rng.standard_normal(shape)
@@ -1524,4 +1549,11 @@ def gnss_noise(
     mp = gauss_markov_sequence(
         params.multipath_sigma_m, params.multipath_correlation_time_s, rate_hz, z_m
     )
-    return GNSSNoise(rng_err, params.range_rate_noise_mps * z_v, mp)
+    if params.cn0_sigma_db > 0.0:
+        cn0 = gauss_markov_sequence(
+            params.cn0_sigma_db, params.cn0_correlation_time_s, rate_hz,
+            rng.standard_normal(shape),
+        )  # fmt: skip
+    else:
+        cn0 = np.zeros((0, 0))
+    return GNSSNoise(rng_err, params.range_rate_noise_mps * z_v, mp, cn0)

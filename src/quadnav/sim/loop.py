@@ -376,6 +376,7 @@ class PreparedRun(NamedTuple):
 
 _EMPTY2 = np.zeros((1, 1))
 _EMPTY1 = np.zeros(0)
+_NO_SCATTER = np.zeros((0, 0))  # no C/N0 scatter (RunInputs.cn0_scatter)
 
 
 def _with_aid_states(x: np.ndarray, n_aid: int) -> np.ndarray:
@@ -513,9 +514,11 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         noise = gnss_noise(s.gnss, n_gps, sky.az_rad.shape[1], 1.0 / gps_period, rng["gnss"])
         sky_az, sky_el = sky.az_rad, sky.el_rad
         range_err, rate_err, multipath = noise.range_m, noise.range_rate_mps, noise.multipath_m
+        cn0_scatter = noise.cn0_db
         obstacles = s.world.obstacles()
     else:
         sky_az = sky_el = range_err = rate_err = multipath = _EMPTY2
+        cn0_scatter = _NO_SCATTER
         obstacles = (
             s.world.obstacles() if s.world.buildings or s.world.bridges else np.zeros((0, 7))
         )
@@ -550,6 +553,7 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         range_err,
         rate_err,
         multipath,
+        cn0_scatter,
         x0,
         s.estimator.initial_covariance(),
         _with_aid_states(

@@ -217,6 +217,7 @@ class RunInputs(NamedTuple):
     range_err: np.ndarray  # (E, S) pseudorange errors [m]
     rate_err: np.ndarray  # (E, S) range-rate errors [m/s]
     multipath: np.ndarray  # (E, S) multipath errors [m]
+    cn0_scatter: np.ndarray  # (E, S) C/N0 scatter [dB] (gnss.cn0_sigma_db), or (0, 0): none
     x0: np.ndarray  # (12,) initial true state
     P0: np.ndarray  # (12, 12) initial UKF covariance
     xf0: np.ndarray  # (n,) initial fused state: 15 core states, then the sources' aid states
@@ -721,11 +722,21 @@ def jamming_loss(t: float, fl: FaultConsts, x: np.ndarray) -> float:
 
 
 @jit_stage
-def cn0_consts(t: float, fl: FaultConsts, x: np.ndarray) -> CN0Consts:
-    """This epoch's C/N0 model for a receiver at ``x[0:3]``."""
+def _scatter_row(scatter: np.ndarray, e: int) -> np.ndarray:
+    """Epoch ``e``'s row of the C/N0 scatter, or an empty row when there is none
+    (``gnss.cn0_sigma_db`` = 0)."""
+    if scatter.shape[0] == 0:
+        return np.zeros(0)
+    return scatter[e]
+
+
+@jit_stage
+def cn0_consts(t: float, fl: FaultConsts, x: np.ndarray, scatter: np.ndarray) -> CN0Consts:
+    """This epoch's C/N0 model for a receiver at ``x[0:3]``, with ``scatter`` (dB per
+    satellite, or empty) added to each satellite's C/N0."""
     return CN0Consts(
         jamming_loss(t, fl, x), fl.cn0_horizon_dbhz, fl.cn0_zenith_dbhz, fl.cn0_threshold_dbhz,
-        fl.dll_spacing_chips,
+        fl.dll_spacing_chips, scatter,
     )  # fmt: skip
 
 
@@ -749,7 +760,7 @@ def gnss_fix_geometry(
         ep = gnss_epoch_cn0(
             x[0:3], x[6:9], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
             inp.range_err[e], inp.rate_err[e], inp.multipath[e], sen.err6, sen.cofactor,
-            sen.gnss_cov, cn0_consts(t, fl, x),
+            sen.gnss_cov, cn0_consts(t, fl, x, _scatter_row(inp.cn0_scatter, e)),
         )  # fmt: skip
     else:
         ep = gnss_epoch(
@@ -778,7 +789,7 @@ def jam_simple(t: float, rc: RunConsts, fl: FaultConsts, veh, sen) -> None:
     C/N0 spread evenly over the elevation range (satellite ``i`` of ``n`` at ``sin(el) = (i +
     1/2) / n``); those still above the threshold are tracked, the fix error grows by their
     mean variance scale, and so does the reported covariance."""
-    cc = cn0_consts(t, fl, veh.x)
+    cc = cn0_consts(t, fl, veh.x, np.zeros(0))  # the paper's receiver: no scatter
     n = sen.sats
     tracked = 0
     cn0_sum = 0.0
