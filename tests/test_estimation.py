@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from quadnav.navigation.paper_ukf import (
+    DEFAULT_SENSOR_NOISE,
     OK,
     REPAIRED,
     UPDATE_SKIPPED,
@@ -11,7 +12,9 @@ from quadnav.navigation.paper_ukf import (
     cholesky_lower,
     make_workspace,
     nav_ukf_predict,
+    nav_ukf_predict_inertial,
     nav_ukf_update,
+    oracle_vertical_scale,
     sigma_points,
     ukf_correct,
     unscented_moments,
@@ -145,6 +148,44 @@ def test_vehicle_ukf_holds_a_hover_with_perfect_measurements():
     np.testing.assert_allclose(x, x_true, atol=0.01)
     np.testing.assert_allclose(P, P.T)
     assert np.linalg.eigvalsh(P).min() > 0
+
+
+def test_oracle_vertical_scale_undoes_the_mean_of_a_noisy_attitude():
+    # E[cos(phi + n) cos(theta + m)] for independent n, m ~ N(0, sigma^2), by Gauss-Hermite
+    # quadrature (exact for this smooth integrand to rounding): the oracle's mean vertical
+    # specific force, which the scale must bring back to the truth's.
+    nodes, weights = np.polynomial.hermite_e.hermegauss(40)
+    weights = weights / weights.sum()
+    for sigma, phi, theta in ((0.01, 0.0, 0.0), (0.05, 0.3, -0.2), (0.2, -0.1, 0.4)):
+        mean_phi = weights @ np.cos(phi + sigma * nodes)
+        mean_theta = weights @ np.cos(theta + sigma * nodes)
+        scaled = mean_phi * mean_theta * oracle_vertical_scale(sigma)
+        assert scaled == pytest.approx(np.cos(phi) * np.cos(theta), rel=1e-12)
+    assert oracle_vertical_scale(0.0) == 1.0
+
+
+def test_oracle_accelerometer_mode_does_not_drift_vertically_at_hover():
+    # The oracle's mean reading at hover, (U1/m) exp(-sigma^2) - g vertically: without the
+    # scale the 15-state prediction would integrate -g (1 - exp(-sigma^2)) = -0.98 mm/s^2
+    # into the vertical velocity (-0.98 mm/s after the 1 s flown here).
+    vp = paper_table1()
+    sigma = 0.01
+    est = EstimatorParams()
+    uc = est.consts(DEFAULT_SENSOR_NOISE._replace(oracle_attitude_noise_rad=sigma))
+    assert uc.oracle_vertical_scale == pytest.approx(np.exp(sigma**2))
+    g = vp.gravity_mps2
+    x = np.zeros(15)
+    x[2] = 10.0
+    P = np.zeros((15, 15))
+    P[:12, :12] = est.initial_covariance()
+    P[12:, 12:] = np.diag(uc.accel_bias_var)
+    u = np.array([vp.mass_kg * g, 0.0, 0.0, 0.0])
+    reading = np.array([0.0, 0.0, g * np.exp(-(sigma**2)) - g])
+    ws, vc, air = make_workspace(), vp.consts(), still_air()
+    for _ in range(100):
+        nav_ukf_predict_inertial(x, P, u, 0.0, reading, True, 0.01, vc, air, uc, ws)
+    assert abs(x[8]) < 1e-9
+    assert est.consts().oracle_vertical_scale == 1.0  # no oracle: the reading is left alone
 
 
 def test_filter_is_consistent_in_gps_flight(paper_results):

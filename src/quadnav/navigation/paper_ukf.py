@@ -72,6 +72,7 @@ class UKFConsts(NamedTuple):
     wc_aug: np.ndarray  # (31,)
     q_aug: np.ndarray  # (15,) its process noise variance rate [unit^2 / s]
     accel_bias_var: np.ndarray  # (3,) prior variance of the accelerometer bias [m^2/s^4]
+    oracle_vertical_scale: float  # the oracle's mean vertical specific force, inverted [-]
 
 
 class SensorNoise(NamedTuple):
@@ -90,6 +91,32 @@ class SensorNoise(NamedTuple):
     # measurement (g times the AHRS's tilt error; 0 for the oracle), added to the velocity
     # process noise over ATTITUDE_BIAS_MEMORY_S
     attitude_bias_accel_mps2: float = 0.0
+    # The paper's oracle accelerometer (eq. 15 on the true attitude plus white noise of this
+    # standard deviation per Euler angle [rad]; 0 for any other source): its vertical reading
+    # is biased, see :func:`oracle_vertical_scale`
+    oracle_attitude_noise_rad: float = 0.0
+
+
+def oracle_vertical_scale(sigma_rad: float) -> float:
+    """The factor ``exp(sigma^2)`` [-] that undoes the mean error of the oracle's vertical
+    specific force, for its attitude noise ``sigma`` [rad] per Euler angle.
+
+    The oracle evaluates eq. (15) on the true attitude plus independent noise ``n_phi, n_theta
+    ~ N(0, sigma^2)``: its world-frame vertical specific force is ``f_z = a_z + g = (U1/m)
+    cos(phi + n_phi) cos(theta + n_theta)``. For a normal ``n``, ``E[cos(x + n)] = cos(x)
+    exp(-sigma^2 / 2)``, so ``E[f_z] = exp(-sigma^2) f_z,true``: a scale factor, not noise.
+    At hover it is a constant vertical acceleration error ``-g (1 - exp(-sigma^2)) ~ -g
+    sigma^2`` (0.98 mm/s^2 for the paper's 0.01 rad), which the accelerometer-mode prediction
+    would integrate into a velocity error growing 1 mm/s every second (measured on
+    ``fig10-ukf``: -30.1 mm/s after its 30 s outage, against a filter sigma of 7 mm/s), with
+    no state or white noise to describe it. Multiplying the reading by ``exp(sigma^2)`` removes
+    the mean; what is left is the white part, ``g sigma^2`` per sample, that
+    :func:`quadnav.sim.tuning.paper_ukf_sensor_noise` gives as the vertical noise density.
+    The horizontal components carry the same kind of factor (``exp(-sigma^2)`` to
+    ``exp(-3 sigma^2 / 2)``) on the horizontal acceleration, a relative 1.5e-4 that stays
+    far below their white noise ``g sigma`` per sample, so they are left as they are.
+    """
+    return math.exp(sigma_rad * sigma_rad)
 
 
 #: The GPS-mode model flies the thrust along its attitude, so an attitude measurement with a
@@ -299,6 +326,7 @@ class EstimatorParams:
             pick("accel_bias_std_mps2", True),
             sensor.accel_bias_random_walk,
             sensor.attitude_bias_accel_mps2,
+            sensor.oracle_attitude_noise_rad,
         )
 
     def consts(self, sensor: SensorNoise = DEFAULT_SENSOR_NOISE) -> np.record:
@@ -350,6 +378,7 @@ class EstimatorParams:
             wc_a,
             q_aug,
             np.asarray(use.accel_bias_std_mps2, dtype=float) ** 2,
+            oracle_vertical_scale(use.oracle_attitude_noise_rad),
         )
         return as_record(consts)
 
@@ -698,7 +727,9 @@ def nav_ukf_predict_inertial(
     where ``accel`` is the mean measured specific force ``f`` over the period (body frame, a
     strapdown accelerometer). With ``accel_in_world`` it is instead a world-frame acceleration
     already (the paper's accelerometer model, eq. 15 evaluated on the true thrust: an oracle
-    that needs no rotation and has no bias). The noise ``uc.q_aug`` comes from the sensor's
+    that needs no rotation and has no bias state), its vertical specific force ``a_z + g``
+    multiplied by ``uc.oracle_vertical_scale`` to remove the mean error its attitude noise
+    makes (:func:`oracle_vertical_scale`). The noise ``uc.q_aug`` comes from the sensor's
     density, so the covariance grows as the inertial error does.
     """
     chi_aug = ws.chi_aug[:]
@@ -714,7 +745,8 @@ def nav_ukf_predict_inertial(
         chi = chi_aug[i]
         end = ends[i]
         if accel_in_world:
-            ax, ay, az = accel[0], accel[1], accel[2]
+            ax, ay = accel[0], accel[1]
+            az = (accel[2] + g) * uc.oracle_vertical_scale - g
         else:
             R = rotation_body_to_world(
                 0.5 * (chi[3] + end[3]),

@@ -90,7 +90,8 @@ def paper_ukf_sensor_noise(s: Scenario) -> SensorNoise:
         walk = 0.0
     else:
         # eq. (15) with attitude noise sigma: the horizontal acceleration error is about
-        # g sigma per sample, the vertical one second order (g sigma^2).
+        # g sigma per sample, the vertical one second order: a mean -g sigma^2, which the
+        # filter removes (paper_ukf.oracle_vertical_scale), and a white part g sigma^2.
         g = s.vehicle.gravity_mps2
         sig = acc.attitude_noise_rad
         h = g * sig / math.sqrt(acc.rate_hz)
@@ -98,6 +99,7 @@ def paper_ukf_sensor_noise(s: Scenario) -> SensorNoise:
         bias = (0.0,) * 3
         walk = 0.0
     bias = tuple(max(b, BIAS_FLOOR_MPS2) for b in bias)
+    oracle_sigma = acc.attitude_noise_rad if source == "oracle" else 0.0
     tilt_accel = 0.0
     if attitude_source(s) == "ahrs":
         att = ahrs_noise(s)
@@ -111,6 +113,7 @@ def paper_ukf_sensor_noise(s: Scenario) -> SensorNoise:
         bias,
         walk,
         tilt_accel,
+        oracle_sigma,
     )
 
 
