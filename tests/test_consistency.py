@@ -15,6 +15,7 @@ from quadnav.navigation.consistency import NEES_GROUPS, TRUTH_INDEX, chi2_bounds
 
 N_SEEDS = 20
 LO, HI = chi2_bounds(3, N_SEEDS)
+LO1, HI1 = chi2_bounds(1, N_SEEDS)  # per axis: the average of 20 chi-square(1) values
 GROUPS = ("position", "velocity", "attitude")
 
 
@@ -105,14 +106,48 @@ def test_paper_ukf_consistent_in_gps_flight_and_through_an_outage():
 
 
 @pytest.mark.slow
-def test_paper_ukf_on_an_ahrs_is_overconfident_as_documented():
+def test_paper_ukf_on_an_ahrs_attitude_is_overconfident_as_documented():
     # With its attitude from the AHRS (the default on a real IMU), the tilt the AHRS carries
     # is the accelerometer's turn-on bias, constant over a flight; the UKF fuses it as white
-    # noise and the GPS-mode model flies the thrust along it (docs/consistency.md: measured
-    # on these 20 seeds, NEES 28 / 59 / 46 in GPS flight). A fix would move these into band.
+    # noise (docs/consistency.md: measured on these 20 seeds, attitude NEES 46 in GPS flight).
+    # A bias state would move it into band. The GPS-mode model flies the thrust along that
+    # tilt; since its vertical share is in the process noise too (tilt_bias_vertical_share),
+    # position and velocity are inside the bounds (they read 28 and 59 with the horizontal
+    # share alone).
     gps, _, _ = _mc_nees({"imu.preset": "icm42688p", "accelerometer.model": "strapdown"})
     assert gps[2] > 3 * HI, f"attitude NEES {gps[2]:.2f}"
-    assert gps[0] > HI and gps[1] > HI
+    for j, g in enumerate(GROUPS[:2]):
+        assert LO <= gps[j] <= HI, f"GPS flight, {g}: average NEES {gps[j]:.2f}"
+
+
+@pytest.mark.slow
+def test_paper_ukf_vertical_velocity_in_band_per_axis():
+    # fig9-multimode as shipped (the oracle attitude and accelerometer) with a 20 s outage.
+    # The 3-dof velocity NEES hid the vertical axis under the horizontal ones. Per axis, with
+    # one velocity process noise for all three axes, the vertical read 0.27 in GPS flight on
+    # these seeds (a white noise on a channel with no true process noise makes the variance
+    # 4x the error, whatever its size: paper_ukf.PROCESS_NOISE_VEL_UP), and through the outage
+    # 2.55 (7.4 at its end): the oracle's mean vertical error, -g sigma^2, grew a velocity
+    # error of -20 mm/s (paper_ukf.oracle_vertical_scale). Now 0.98 and 1.50, horizontal 0.9-1.0.
+    sc = quadnav.load_scenario(
+        "fig9-multimode", {"physics.duration_s": 100.0, "gps.denial.duration_s": 20.0}
+    )
+    runs = [quadnav.simulate(sc, seed=s) for s in range(N_SEEDS)]
+    assert all(r.completed for r in runs)
+    n = min(r.time.size for r in runs)
+    t = runs[0].time[:n]
+    err = np.stack([r.estimate[:n, 6:9] - r.state[:n, 6:9] for r in runs])  # (runs, n, 3)
+    axes = np.nanmean(err**2 / np.stack([r.covariance_diag[:n, 6:9] for r in runs]), axis=0)
+    gps = (t > sc.trajectory.takeoff_end_s) & (t < sc.gps.denial.start_s - 0.1)
+    outage = (t >= sc.gps.denial.start_s) & (t < sc.gps.denial.end_s)
+    for j, axis in enumerate("enu"):
+        nees = axes[gps, j].mean()
+        assert LO1 <= nees <= HI1, f"GPS flight, velocity {axis}: per-axis NEES {nees:.2f}"
+    nees = axes[outage, 2].mean()
+    assert LO1 <= nees <= HI1, f"outage, velocity up: per-axis NEES {nees:.2f}"
+    last = err[:, np.flatnonzero(outage)[-1], 2]  # each run's at the end of the outage
+    se = last.std(ddof=1) / np.sqrt(N_SEEDS)
+    assert abs(last.mean()) < 3 * se, f"vertical velocity error {last.mean():.4f} m/s"
 
 
 @pytest.mark.slow

@@ -3,9 +3,12 @@
 import numpy as np
 import pytest
 
+import quadnav
 from quadnav.navigation.paper_ukf import (
     DEFAULT_SENSOR_NOISE,
     OK,
+    PROCESS_NOISE_VEL_HORIZONTAL,
+    PROCESS_NOISE_VEL_UP,
     REPAIRED,
     UPDATE_SKIPPED,
     EstimatorParams,
@@ -16,10 +19,12 @@ from quadnav.navigation.paper_ukf import (
     nav_ukf_update,
     oracle_vertical_scale,
     sigma_points,
+    tilt_bias_vertical_share,
     ukf_correct,
     unscented_moments,
     unscented_weights,
 )
+from quadnav.validation import ScenarioError
 from quadnav.vehicle.dynamics import paper_table1, still_air
 
 
@@ -186,6 +191,73 @@ def test_oracle_accelerometer_mode_does_not_drift_vertically_at_hover():
         nav_ukf_predict_inertial(x, P, u, 0.0, reading, True, 0.01, vc, air, uc, ws)
     assert abs(x[8]) < 1e-9
     assert est.consts().oracle_vertical_scale == 1.0  # no oracle: the reading is left alone
+
+
+def test_velocity_process_noise_is_per_axis_and_a_set_value_means_every_axis():
+    # Left out: the horizontal and vertical defaults. A scenario's process_noise_vel keeps
+    # meaning every axis (urban-delivery's 0.5 for the wind); process_noise_vel_up sets z alone.
+    assert EstimatorParams().velocity_process_noise() == (
+        PROCESS_NOISE_VEL_HORIZONTAL,
+        PROCESS_NOISE_VEL_HORIZONTAL,
+        PROCESS_NOISE_VEL_UP,
+    )
+    assert EstimatorParams(process_noise_vel=0.5).velocity_process_noise() == (0.5, 0.5, 0.5)
+    up = EstimatorParams(process_noise_vel_up=0.01).velocity_process_noise()
+    assert up == (PROCESS_NOISE_VEL_HORIZONTAL, PROCESS_NOISE_VEL_HORIZONTAL, 0.01)
+    both = EstimatorParams(process_noise_vel=0.5, process_noise_vel_up=0.01)
+    assert both.velocity_process_noise() == (0.5, 0.5, 0.01)
+    urban = quadnav.load_scenario("urban-delivery").estimator
+    assert urban.velocity_process_noise() == (0.5, 0.5, 0.5)
+    q = EstimatorParams().consts().q_diag  # oracle attitude: no tilt-bias share
+    np.testing.assert_allclose(np.sqrt(q[6:9]), EstimatorParams().velocity_process_noise())
+
+
+def test_white_velocity_noise_on_a_noise_free_channel_makes_the_variance_four_times_the_error():
+    # The GPS-mode vertical channel: a double integrator seen through position fixes (noise
+    # density r), no true process noise. A filter assuming a velocity noise q claims the
+    # steady-state P of the Riccati equation; its actual error covariance X is the Lyapunov
+    # solution of the closed loop driven by the fix noise alone. X / P is 1/4 on velocity and
+    # 3/4 on position whatever q and r: the per-axis NEES 0.24 and 0.72 that one velocity
+    # process noise for all three axes gave (PROCESS_NOISE_VEL_UP).
+    from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
+
+    F = np.array([[0.0, 1.0], [0.0, 0.0]])
+    H = np.array([[1.0, 0.0]])
+    for q, r in ((0.002, 0.025), (1e-4, 0.025), (1.0, 3.0)):
+        P = solve_continuous_are(F.T, H.T, np.diag([0.0, q * q]), np.array([[r]]))
+        K = P @ H.T / r
+        X = solve_continuous_lyapunov(F - K @ H, -r * K @ K.T)
+        assert X[1, 1] / P[1, 1] == pytest.approx(0.25, rel=1e-6)
+        assert X[0, 0] / P[0, 0] == pytest.approx(0.75, rel=1e-6)
+
+
+@pytest.mark.parametrize("field", ["process_noise_vel", "process_noise_vel_up"])
+def test_a_negative_velocity_process_noise_is_refused_naming_the_field(field):
+    with pytest.raises(ScenarioError) as e:
+        quadnav.load_scenario("fig9-multimode", {f"estimator.{field}": -0.1})
+    assert str(e.value) == f"estimator.{field}: must be >= 0, got -0.1"
+
+
+def test_tilt_bias_vertical_share_is_the_sensitivity_of_the_vertical_thrust():
+    # d a_z / d(phi, theta) by central differences of a_z = (U1/m) cos(phi) cos(theta) - g,
+    # squared and summed (independent roll and pitch errors), over (g)^2: the share.
+    vp = paper_table1()
+    vc = vp.consts()
+    m, g = vp.mass_kg, vp.gravity_mps2
+    for phi, theta in ((0.0, 0.0), (0.1, -0.05), (-0.3, 0.4)):
+        x = np.zeros(12)
+        x[3], x[4] = phi, theta
+        u1 = m * g / (np.cos(phi) * np.cos(theta))  # level flight
+        h = 1e-6
+
+        def a_z(p, t, u1=u1):
+            return u1 / m * np.cos(p) * np.cos(t) - g
+
+        d_phi = (a_z(phi + h, theta) - a_z(phi - h, theta)) / (2 * h)
+        d_theta = (a_z(phi, theta + h) - a_z(phi, theta - h)) / (2 * h)
+        share = tilt_bias_vertical_share(x, u1, vc)
+        assert share == pytest.approx((d_phi**2 + d_theta**2) / g**2, rel=1e-6, abs=1e-14)
+        assert share == pytest.approx(np.tan(phi) ** 2 + np.tan(theta) ** 2, abs=1e-12)
 
 
 def test_filter_is_consistent_in_gps_flight(paper_results):

@@ -191,7 +191,7 @@ def test_summary_shows_n_and_no_percentiles_for_one_value():
 @pytest.mark.slow
 def test_accel_formulations_figure_reads_and_shows_the_covariance_claims(paper_results):
     """reproduce's fig9-formulations.png: labelled, nothing overlapping, the bands named, and
-    the two formulations' 3-sigma curves diverge in the outage (inertial grows, paper shrinks)."""
+    the two formulations' 3-sigma curves diverge in the outage (inertial grows, paper does not)."""
     from quadnav.analysis.plots import plot_accel_formulations
 
     sc = paper_results["fig9-multimode"].scenario
@@ -212,4 +212,6 @@ def test_accel_formulations_figure_reads_and_shows_the_covariance_claims(paper_r
             start, end = np.searchsorted(t, [t_acc[0], t_acc[-1]])
             growth["inertial" if "inertial" in line.get_label() else "paper"] = y[end] / y[start]
     assert growth["inertial"] > 2.0  # the covariance grows with the inertial error
-    assert growth["paper"] < 1.0  # re-fusing its own estimate: it shrinks while the error grows
+    # Re-fusing its own estimate, it stays put while the error grows: 0.334 -> 0.317 m when the
+    # vertical velocity had the horizontal process noise, 0.299 -> 0.299 m (x 1.001) with its own.
+    assert growth["paper"] < 1.05

@@ -73,6 +73,7 @@ class UKFConsts(NamedTuple):
     q_aug: np.ndarray  # (15,) its process noise variance rate [unit^2 / s]
     accel_bias_var: np.ndarray  # (3,) prior variance of the accelerometer bias [m^2/s^4]
     oracle_vertical_scale: float  # the oracle's mean vertical specific force, inverted [-]
+    tilt_bias_accel_var: float  # (g sigma_b)^2 T [m^2/s^3] of the AHRS tilt (vertical share below)
 
 
 class SensorNoise(NamedTuple):
@@ -89,7 +90,8 @@ class SensorNoise(NamedTuple):
     accel_bias_random_walk: float  # [m/s^2/sqrt(s)], the in-run drift as a random walk
     # The horizontal acceleration error [m/s^2] the process model makes from a biased attitude
     # measurement (g times the AHRS's tilt error; 0 for the oracle), added to the velocity
-    # process noise over ATTITUDE_BIAS_MEMORY_S
+    # process noise over ATTITUDE_BIAS_MEMORY_S (vertically times the tilt's sensitivity:
+    # :func:`tilt_bias_vertical_share`)
     attitude_bias_accel_mps2: float = 0.0
     # The paper's oracle accelerometer (eq. 15 on the true attitude plus white noise of this
     # standard deviation per Euler angle [rad]; 0 for any other source): its vertical reading
@@ -124,8 +126,40 @@ def oracle_vertical_scale(sigma_rad: float) -> float:
 #: horizontal acceleration error ``g sigma``, which the position fixes correct. It enters the
 #: velocity process noise as white noise of that size over this memory [s] (``q^2 += (g
 #: sigma)^2 T``): an approximation chosen by the position and velocity NEES in GPS flight
-#: (docs/consistency.md), not derived.
+#: (docs/consistency.md), not derived. Vertically the same error is scaled by the tilt
+#: (:func:`tilt_bias_vertical_share`).
 ATTITUDE_BIAS_MEMORY_S = 1.0
+
+#: The GPS-mode model's velocity process noise per axis [m/s/sqrt(s)], world frame (x east,
+#: y north, z up), when the scenario sets neither ``estimator.process_noise_vel`` nor
+#: ``process_noise_vel_up``. Why two values:
+#:
+#: * The model (eq. 15 and the drag, driven by the inputs sent to the motors) flown from the
+#:   true state is exact to 5e-6 m/s/sqrt(s) horizontally and 7e-8 vertically (``fig7-gps``,
+#:   the one-step error of every filter period over 20-219 s): neither number is a model error
+#:   the process noise could stand for. The velocity estimate's error comes from the attitude
+#:   estimate's, through the thrust direction: ``d a = g d_eta`` horizontally, but only
+#:   ``d a_z = -g (tan(phi) d_phi + tan(theta) d_theta)`` vertically, which vanishes at the
+#:   level attitude the paper's flights hold (tilt 0.01 rad RMS).
+#: * Horizontally the sigma points carry that error through the attitude covariance, and it
+#:   outweighs q: per-axis NEES 0.92 / 0.96 with q = 0.002, 0.95 / 0.99 with 1e-5 (fig7-gps).
+#: * Vertically nothing else feeds the velocity covariance: the channel is a double
+#:   integrator observed through position fixes, whose true process noise is nil. For that
+#:   channel a white velocity noise of any size q makes the steady-state variance of the
+#:   velocity 4 times its actual error and of the position 4/3 times (continuous-time
+#:   Riccati and Lyapunov solutions: the ratio does not depend on q or on the fix noise), the
+#:   per-axis NEES 0.24 and 0.72 that the vertical read with q = 0.002; halving q moved it to
+#:   0.28. A value close to what the model really gets wrong is the only way in: its own
+#:   second-order error of the thrust direction (the mean of the cosine under the attitude
+#:   covariance, -3e-5 m/s^2 on fig7-gps, and the attitude estimate's lag in manoeuvres),
+#:   which no sensor figure gives. 1e-4 is chosen by the per-axis NEES: vertical velocity
+#:   1.02 / 1.11 / 0.86 in GPS flight of fig7-gps / fig9-multimode / fig10-ukf, seeds
+#:   100-119 (1e-5: 1.56 / 1.70; 2e-4: 0.61 on fig7-gps).
+#:
+#: The horizontal value is the one all three axes had, so the horizontal channel flies as
+#: before.
+PROCESS_NOISE_VEL_HORIZONTAL = 0.002
+PROCESS_NOISE_VEL_UP = 1e-4
 
 #: The default scenario's sensors: the paper GPS (0.3 m horizontal, 0.5 m vertical), gyro
 #: (0.01 rad) and strapdown accelerometer (0.05 m/s^2 per 100 Hz sample, 0.02 m/s^2 bias).
@@ -164,15 +198,24 @@ class EstimatorParams:
         Scaled sigma-point parameters. The defaults (1, 2, 0) put every point at
         ``sqrt(n) sigma`` with non-negative weights, which keeps the covariance positive
         definite; ``alpha = 1e-3`` reproduces the common textbook choice.
-    process_noise_pos, process_noise_att, process_noise_vel, process_noise_rate : float
+    process_noise_pos, process_noise_att, process_noise_rate : float
         Standard deviation of the process noise per square-root second for each state group
-        (m, rad, m/s, rad/s per sqrt(s)); ``Q = diag(q^2) dt``. They describe the process
+        (m, rad, rad/s per sqrt(s)); ``Q = diag(q^2) dt``. They describe the process
         model's error, not a sensor: the model knows the inputs exactly, so they are small. The
         defaults make the filter consistent in GPS flight on ``fig9-multimode`` (average NEES of
         position, velocity and attitude over 20 seeds inside the 95 % chi-square bounds,
         ``docs/consistency.md``); the earlier 0.01 / 0.005 / 0.02 / 0.05 gave a velocity
         covariance about three times too large. In wind the model is wrong (it does not know
         the wind) and the filter is overconfident by design.
+    process_noise_vel : float or None
+        The velocity's process noise on every axis [m/s per sqrt(s)], world frame. ``None``
+        (the default): per axis, :data:`PROCESS_NOISE_VEL_HORIZONTAL` (0.002) on x and y and
+        :data:`PROCESS_NOISE_VEL_UP` (1e-4) on z; the vertical needs far less (the reason is
+        given there). A value set here means what it meant before the split: the same on all
+        three axes (``urban-delivery`` sets 0.5 for the wind the model does not know).
+    process_noise_vel_up : float or None
+        The vertical (z) velocity's alone [m/s per sqrt(s)]; ``None``: ``process_noise_vel``
+        if that is set, else :data:`PROCESS_NOISE_VEL_UP`.
     gps_position_std_m : float or None
         Measurement noise assumed for a GPS position fix [m], the same on every axis. ``None``
         (the default): from the receiver model that feeds the filter -- ``gps.horizontal_noise_m``
@@ -246,7 +289,8 @@ class EstimatorParams:
     kappa: float = 0.0
     process_noise_pos: float = 0.001
     process_noise_att: float = 0.001
-    process_noise_vel: float = 0.002
+    process_noise_vel: float | None = None
+    process_noise_vel_up: float | None = None
     process_noise_rate: float = 0.02
     gps_position_std_m: float | None = None
     accelerometer_update: str = "inertial"
@@ -271,13 +315,11 @@ class EstimatorParams:
         check_range("alpha", self.alpha, 1e-4, 10.0)
         check_range("beta", self.beta, 0.0, 10.0)
         check_range("kappa", self.kappa, -float(N_STATE) + 1e-6, 100.0)
-        for name in (
-            "process_noise_pos",
-            "process_noise_att",
-            "process_noise_vel",
-            "process_noise_rate",
-        ):
+        for name in ("process_noise_pos", "process_noise_att", "process_noise_rate"):
             check_nonnegative(name, getattr(self, name))
+        for name in ("process_noise_vel", "process_noise_vel_up"):
+            if getattr(self, name) is not None:
+                check_nonnegative(name, getattr(self, name))
         check_choice("accelerometer_update", self.accelerometer_update, ACCEL_UPDATES)
         check_choice("attitude_source", self.attitude_source, ATTITUDE_SOURCES)
         check_range("ahrs_kp", self.ahrs_kp, 1e-3, 100.0)
@@ -297,6 +339,18 @@ class EstimatorParams:
             check_positive(name, getattr(self, name))
         check_int_range("substeps", self.substeps, 1, 100)
         check_choice("integrator", self.integrator, ("rk4", "midpoint"))
+
+    def velocity_process_noise(self) -> tuple[float, float, float]:
+        """The velocity process noise per axis (x, y, z) [m/s per sqrt(s)], world frame:
+        the scenario's ``process_noise_vel`` on every axis and ``process_noise_vel_up`` on z
+        where set, else :data:`PROCESS_NOISE_VEL_HORIZONTAL` and :data:`PROCESS_NOISE_VEL_UP`
+        (the AHRS's tilt term comes on top, in :meth:`consts`)."""
+        every = self.process_noise_vel
+        h = PROCESS_NOISE_VEL_HORIZONTAL if every is None else float(every)
+        up = self.process_noise_vel_up
+        if up is None:
+            up = PROCESS_NOISE_VEL_UP if every is None else every
+        return h, h, float(up)
 
     def initial_covariance(self) -> np.ndarray:
         s = np.repeat(
@@ -336,19 +390,17 @@ class EstimatorParams:
         n = N_STATE
         lam, wm, wc = unscented_weights(n, self.alpha, self.beta, self.kappa)
         lam_a, wm_a, wc_a = unscented_weights(N_AUG, self.alpha, self.beta, self.kappa)
-        q = (
-            np.repeat(
-                [
-                    self.process_noise_pos,
-                    self.process_noise_att,
-                    self.process_noise_vel,
-                    self.process_noise_rate,
-                ],
-                3,
-            )
-            ** 2
+        q = np.concatenate(
+            [
+                np.full(3, self.process_noise_pos),
+                np.full(3, self.process_noise_att),
+                self.velocity_process_noise(),
+                np.full(3, self.process_noise_rate),
+            ]
         )
-        q[6:8] += use.attitude_bias_accel_mps2**2 * ATTITUDE_BIAS_MEMORY_S
+        q = q**2
+        tilt_var = use.attitude_bias_accel_mps2**2 * ATTITUDE_BIAS_MEMORY_S
+        q[6:8] += tilt_var  # vertically it depends on the tilt: nav_ukf_predict adds it
         mask = np.zeros(N_AUG, dtype=np.bool_)
         mask[5] = True
         # Accelerometer mode: velocity follows the accelerometer's white noise (variance rate
@@ -379,6 +431,7 @@ class EstimatorParams:
             q_aug,
             np.asarray(use.accel_bias_std_mps2, dtype=float) ** 2,
             oracle_vertical_scale(use.oracle_attitude_noise_rad),
+            float(tilt_var),
         )
         return as_record(consts)
 
@@ -670,6 +723,27 @@ def propagate_points(rows, u, rotor, vp, aero, dt, substeps, midpoint, out, scra
                 row[j] = out[j]
 
 
+@jit
+def tilt_bias_vertical_share(x: np.ndarray, u1: float, vp: VehicleConsts) -> float:
+    """How much of a constant tilt error's acceleration reaches the vertical [-]: the
+    factor on ``(g sigma_b)^2`` (:data:`ATTITUDE_BIAS_MEMORY_S`) that gives the vertical
+    velocity's share of the process noise at attitude ``x[3:5]`` and thrust ``u1`` [N].
+
+    The model's vertical acceleration is ``a_z = (U1/m) cos(phi) cos(theta) - g`` (eq. 15), so
+    roll and pitch errors ``d_phi, d_theta`` (independent, standard deviation ``sigma_b``
+    each) make ``d a_z = -(U1/m) (sin(phi) cos(theta) d_phi + cos(phi) sin(theta) d_theta)``
+    with variance ``(U1/m)^2 sigma_b^2 (sin^2 phi cos^2 theta + cos^2 phi sin^2 theta)``.
+    Divided by ``(g sigma_b)^2`` that is ``tan^2 phi + tan^2 theta`` in level flight (where
+    ``(U1/m) cos(phi) cos(theta) = g``): nil at hover, 1/3 at the 30 deg tilt limit. The
+    horizontal sensitivity is ``g`` to first order at any tilt, which is why the horizontal
+    share is a constant in ``q_diag``.
+    """
+    sp, cp = math.sin(x[3]), math.cos(x[3])
+    st, ct = math.sin(x[4]), math.cos(x[4])
+    a = u1 / (vp.mass_kg * vp.gravity_mps2)
+    return a * a * (sp * sp * ct * ct + cp * cp * st * st)
+
+
 @jit_inline
 def nav_ukf_predict(
     x: np.ndarray,
@@ -690,11 +764,17 @@ def nav_ukf_predict(
     Both predictions are inlined into their caller (the loop's UKF step): they only call the
     compiled steps of the filter, and a level of their own would optimise and turn all of
     those into machine code once more (about 2 s of a first compile each).
+
+    The process noise is ``uc.q_diag dt``, and with a biased attitude source (the AHRS) its
+    vertical velocity share of the tilt error at the estimate's attitude
+    (:func:`tilt_bias_vertical_share`).
     """
+    q = uc.q_diag[:] * dt
+    if uc.tilt_bias_accel_var > 0.0:  # evaluated at the prior estimate, before x is replaced
+        q[8] += uc.tilt_bias_accel_var * tilt_bias_vertical_share(x, u[0], vp) * dt
     chi = ws.chi[:]
     status = sigma_points(x, P, uc.lam, ws.L[:], chi)
     propagate_points(chi, u, rotor, vp, aero, dt, uc.substeps, uc.midpoint, ws.tmp[:], ws.rk4[:])
-    q = uc.q_diag[:] * dt
     mask = uc.angle_mask[:].view(np.bool_)
     unscented_moments(chi, uc.wm[:], uc.wc[:], mask, q, x, P, ws.dev[:])
     return status
