@@ -75,6 +75,7 @@ from ..navigation.paper_ukf import (
     nav_ukf_predict_inertial,
     nav_ukf_update,
 )
+from ..navigation.rotations import _app_t, _mul, _mul_tn, _rot_euler, _rot_exp, _rot_log
 from ..navigation.sources import (
     SEV_NONE,
     SEV_REJECTED,
@@ -323,6 +324,11 @@ VEHICLE_STATE = np.dtype(
         ("on_ground", _B),
         ("touched", _B),  # ground contact since the failsafe last looked (sim.failsafe)
         ("touchdown_mps", _F),  # downward speed at the first of those contacts [m/s]
+        # what ground contacts changed since the last IMU sample, which that sample must sense
+        # (contact_impulse, sense_contact): velocity [m/s] and rotation [rad], body frame
+        ("contact_dv", _F, 3),
+        ("contact_rot", _F, 3),
+        ("contact_pending", _B),  # either is nonzero
     ],
     align=True,
 )
@@ -612,7 +618,9 @@ def sense_imu(
     estimator period (when the IMU drives the estimator: always for the fused filters, for the
     paper's UKF when it feeds accelerometer mode) and for the dead-reckoning step.
 
-    Faults: ``faults.imu_saturation`` clips each axis of the reading to its range;
+    On the ground the reading is that of a vehicle at rest; the sample after a touch-down
+    also carries the ground's impulse (:func:`sense_contact`). Faults:
+    ``faults.imu_saturation`` clips each axis of the reading to its range;
     ``faults.gyro_stuck`` repeats the previous rate on its body axis."""
     i = k // rc.imu_div
     saturated = fl.sat_from <= t < fl.sat_to
@@ -633,6 +641,8 @@ def sense_imu(
     sen.w_imu[0] = x[9] - sth * x[11]
     sen.w_imu[1] = cph * x[10] + sph * cth * x[11]
     sen.w_imu[2] = -sph * x[10] + cph * cth * x[11]
+    if veh.contact_pending:  # the true reading, before the part's errors and its range
+        sense_contact(rc.imu_div * rc.dt, veh, sen)
     for j in range(3):
         sen.f_imu[j] += imu_err[i, j]
         sen.w_imu[j] += imu_err[i, 3 + j]
@@ -652,6 +662,24 @@ def sense_imu(
             sen.f_sum[j] += sen.f_imu[j]
             sen.w_sum[j] += sen.w_imu[j]
         sen.n_sum += 1
+
+
+@jit_inline
+def sense_contact(period_s: float, veh, sen) -> None:
+    """The ground's impulse at a touch-down (:func:`contact_impulse`) in the IMU sample that
+    covers it: an IMU reports the mean specific force and rate over its sample period ``T``
+    [s] (its anti-aliasing filter integrates an impulse, which a point sample would miss), so
+    the reading gains ``dv_b / T`` [m/s^2, body] and ``d / T`` [rad/s]. With a rigid ground
+    the contact takes no time and the mean over one sample is large (0.5 m/s in a 1 ms
+    sample: 500 m/s^2); what a filter integrates, the velocity and the angle, is the
+    truth's."""
+    inv_t = 1.0 / period_s
+    for j in range(3):
+        sen.f_imu[j] += veh.contact_dv[j] * inv_t
+        sen.w_imu[j] += veh.contact_rot[j] * inv_t
+    veh.contact_dv[:] = 0.0
+    veh.contact_rot[:] = 0.0
+    veh.contact_pending = False
 
 
 @jit_inline
@@ -1494,6 +1522,46 @@ def step_true_dynamics(vp: VehicleConsts, air: AeroConsts, dt: float, veh) -> No
 
 
 @jit_inline
+def contact_impulse(
+    phi0: float, theta0: float, vx0: float, vy0: float, vz0: float, veh
+) -> None:  # fmt: skip
+    """Add a touch-down's change of the true state to what the next IMU sample must sense.
+
+    The tick began airborne at roll, pitch ``phi0, theta0`` [rad] and velocity ``v0 = (vx0,
+    vy0, vz0)`` [m/s, world] and ended at rest on the ground: level, stopped
+    (:func:`integrate`). The sample that covers the tick reads a vehicle at rest
+    (:func:`sense_imu`): no change of velocity and, but for the yaw rate it still senses,
+    none of attitude. The ground's impulse did the rest, and an accelerometer and a gyro
+    integrate it like any other force and rotation:
+
+    * rotation ``d = Log(R0^T R1)`` [rad, body], ``R0 = R(phi0, theta0, psi)``, ``R1 = R(0, 0,
+      psi)``, ``psi`` the yaw after the tick (the yaw's own motion is sensed through the
+      rate): ``R1 = R0 Exp(d)``, how the filters integrate a gyro rate
+      (:mod:`quadnav.navigation.fused`);
+    * velocity ``dv = -v0`` [m/s, world], in the body frame ``Rm^T dv`` with ``Rm = R0
+      Exp(d / 2)``: a rigid ground stops and levels the vehicle in no time, so when within
+      that instant the impulse acts is not defined; the midpoint of the rotation is the
+      symmetric choice and the one the filters' strapdown step makes (the period's mean
+      specific force rotated at ``R Exp(w dt / 2)``). At the end of the rotation instead, a
+      13 m/s slide stopped while levelling from 31 degrees of roll and of pitch put 4.8 m/s
+      into the filters' vertical velocity (``threat-spoofing``, fused-ekf, seed 114).
+
+    Without it the filters saw the vehicle stop at touch-down without any force that stopped
+    it: their vertical velocity kept the descent rate (0.5 m/s against a 0.03 m/s standard
+    deviation on ``threat-jamming``) and the controller, holding what it took for a vehicle
+    at rest, climbed at that rate (docs/consistency.md)."""
+    psi = veh.x[5]
+    R0 = _rot_euler(phi0, theta0, psi)
+    d = _rot_log(_mul_tn(R0, _rot_euler(0.0, 0.0, psi)))
+    Rm = _mul(R0, _rot_exp(0.5 * d[0], 0.5 * d[1], 0.5 * d[2]))
+    dv = _app_t(Rm, -vx0, -vy0, -vz0)
+    for j in range(3):
+        veh.contact_dv[j] += dv[j]
+        veh.contact_rot[j] += d[j]
+    veh.contact_pending = True
+
+
+@jit_inline
 def integrate(
     rc: RunConsts, vp: VehicleConsts, air: AeroConsts, obstacles: np.ndarray, x0: np.ndarray,
     veh, nav,
@@ -1503,6 +1571,9 @@ def integrate(
     Returns ``(end_code, value)``: 0 while the flight goes on, else the event that ends it.
     """
     x = veh.x
+    # the tick's start, for what a contact changes (contact_impulse)
+    was_on_ground = veh.on_ground
+    phi0, theta0, vx0, vy0, vz0 = x[3], x[4], x[6], x[7], x[8]
     step_true_dynamics(vp, air, rc.dt, veh)
     copy_into(x, veh.nxt)
     for j in range(4):
@@ -1524,6 +1595,8 @@ def integrate(
             x[2] = 0.0
             for j in (3, 4, 6, 7, 8, 9, 10):
                 x[j] = 0.0
+            if not was_on_ground:  # a touch-down: the ground stopped a moving vehicle
+                contact_impulse(phi0, theta0, vx0, vy0, vz0, veh)
         if crash:
             return EV_CRASH, speed
     dist = math.hypot(x[0] - x0[0], x[1] - x0[1])
