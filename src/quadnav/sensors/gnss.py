@@ -553,6 +553,8 @@ FACADE_MATERIALS = {
     "metal": (1.0, 0.0, 1.0e7, 0.0),
 }
 VACUUM_PERMITTIVITY_F_PER_M = 8.8541878128e-12
+L1_HZ = 1575.42e6  # GPS L1 carrier (IS-GPS-200)
+SPEED_OF_LIGHT_MPS = 299792458.0
 
 
 def facade_permittivity(material: str) -> complex:
@@ -562,6 +564,10 @@ def facade_permittivity(material: str) -> complex:
     f_ghz = L1_HZ / 1e9
     sigma = c * f_ghz**d
     return complex(a * f_ghz**b, -sigma / (2.0 * math.pi * L1_HZ * VACUUM_PERMITTIVITY_F_PER_M))
+
+
+#: The default facade's (GNSSConsts.facade_eps): 5.24 - 0.752j.
+_CONCRETE_EPS = facade_permittivity("concrete")
 
 
 @jit
@@ -645,7 +651,7 @@ class GNSSConsts(NamedTuple):
     # last entry serves any more); the default, all inf, never excludes
     raim_chi2: np.ndarray = _NO_RAIM_THRESHOLDS
     raim_max_exclusions: int = 0  # most satellites excluded per epoch
-    facade_eps: complex = complex(5.24, -0.752)  # facades' relative permittivity at L1
+    facade_eps: complex = _CONCRETE_EPS  # facades' relative permittivity at L1
     antenna_ar_zenith_db: float = 3.0  # the antenna's axial ratio at zenith [dB]
     antenna_ar_horizon_db: float = 10.0  # and at the horizon
     # a tracked satellite more than this below its nominal C/N0 (after a jammer's common loss)
@@ -679,8 +685,6 @@ class GNSSEpoch(NamedTuple):
 # --------------------------------------------------------------------------------------------
 # Carrier-to-noise density, jamming and the DLL's thermal noise (docs/threats.md)
 
-L1_HZ = 1575.42e6  # GPS L1 carrier (IS-GPS-200)
-SPEED_OF_LIGHT_MPS = 299792458.0
 L1_WAVELENGTH_M = SPEED_OF_LIGHT_MPS / L1_HZ  # 0.1903 m
 CA_CHIP_RATE_HZ = 1.023e6  # C/A code chipping rate (IS-GPS-200)
 CA_CHIP_LENGTH_M = SPEED_OF_LIGHT_MPS / CA_CHIP_RATE_HZ  # 293.05 m
@@ -1003,8 +1007,9 @@ def _track_satellites(
     such a deficit is, so the mask leaves out the reflections that lost more than it allows.
 
     With ``gc.nlos`` a blocked satellite that has a reflection (:func:`nlos_reflection`) is
-    tracked through it: with a C/N0 model its C/N0 is ``gc.nlos_reflection_loss_db`` lower
-    (the threshold and the variance scale apply to that), its range error gains the excess
+    tracked through it: with a C/N0 model its C/N0 is lower by the reflection's loss
+    (``gc.nlos_reflection_loss_db`` when that is >= 0, else :func:`nlos_loss_db`; the
+    threshold, the mask and the variance scale apply to that), its range error gains the excess
     path and its range-rate error the excess's rate. The receiver cannot tell: it weights the
     satellite as the near-wall one its blocked ray makes it (the ray meets the grown obstacle),
     and the excess is in no variance it reports. Without ``gc.nlos`` every blocked satellite
@@ -1324,8 +1329,9 @@ class GNSSParams:
     nlos_reflection_loss_db : float or None
         C/N0 lost in a reflection [dB], 0-40. None (default): computed per reflection from the
         facade's Fresnel coefficients at its grazing angle and the antenna's rejection of the
-        reversed circular polarisation at its elevation (:func:`nlos_loss_db`; 10-20 dB on
-        concrete at the street canyon's angles). A number: that loss for every reflection.
+        reversed circular polarisation at its elevation (:func:`nlos_loss_db`; on concrete
+        about 8 dB near Brewster's angle, 14 dB at 41 deg grazing and 40 deg elevation, less
+        than 6 dB within about 15 deg of grazing). A number: that loss for every reflection.
     facade_material : str
         What the obstacles' faces are made of, for the reflection's loss
         (:data:`FACADE_MATERIALS`, ITU-R P.2040-3 Table 3; default ``"concrete"``).
@@ -1352,12 +1358,11 @@ class GNSSParams:
         satellite whose C/N0 is more than this below its template, the nominal C/N0 at its
         elevation less a jammer's loss common to all, is not used (counted in
         ``GNSSEpoch.n_masked``); it acts with the C/N0 model (``nlos`` or a jammer). A
-        reflection is what such a deficit is: on concrete a reflection costs 8-20 dB except
-        within about 20 deg of grazing (where its excess path, ``2 d sin(psi)``, is short
-        too), so a 6 dB mask leaves out most of the tracked reflections and none of the direct
-        signals (the model's C/N0 has no scatter of its own, so the mask never takes a direct
-        one; a real receiver's C/N0 scatters by a few dB and its mask misses some
-        reflections and drops some direct signals).
+        reflection is what such a deficit is: on concrete a reflection costs more than 6 dB
+        except within about 15 deg of grazing (where its excess path, ``2 d sin(psi)``, is
+        shorter too), so a 6 dB mask leaves out most of the tracked reflections. With
+        ``cn0_sigma_db`` = 0 it never takes a direct signal; with a scatter it misses some
+        reflections and drops some direct signals, as a real receiver's mask does.
     raim_fde : bool
         RAIM fault detection and exclusion (off by default: every output is then the same as
         without it). When a fix of ``n >= 6`` satellites fails the RAIM test (``r^T W r``
