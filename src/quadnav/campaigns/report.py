@@ -22,7 +22,7 @@ import numpy as np
 from ..analysis.metrics import ESCAPE_THRESHOLD_M
 from ..analysis.survival import OUTCOMES, SURVIVAL_NUMERIC, plot_survival, survival_summary
 from .spec import METRICS, Campaign, CampaignError, campaign_from_dict, escape_column
-from .storage import CAMPAIGN_FILE, read_runs
+from .storage import CAMPAIGN_FILE, read_runs, row_schema
 
 __all__ = [
     "CampaignResults",
@@ -94,15 +94,18 @@ class CampaignResults:
 def load_results(out: str | Path) -> CampaignResults:
     """Read a campaign folder (complete, or the parts written so far)."""
     out = Path(out)
-    table, complete = read_runs(out)
     from ..fileio import parse_toml, read_text
 
     where = out / CAMPAIGN_FILE
+    if not where.is_file():
+        read_runs(out)  # says what the folder is not
     data = parse_toml(read_text(where, "campaign file", CampaignError), str(where), CampaignError)
     try:
         campaign = campaign_from_dict(data)
     except CampaignError as err:
         raise CampaignError("", f"{where} cannot be used ({err})") from None
+    # the rows are checked against the campaign's columns: a part with others is refused
+    table, complete = read_runs(out, row_schema(campaign))
     names = [n for n in table.column_names if n != "events"]
     cols = {}
     for n in names:

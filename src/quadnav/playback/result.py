@@ -213,7 +213,7 @@ def write_table(cols: dict[str, np.ndarray], path: Path, fmt: str) -> Path:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        pq.write_table(pa.table(cols), path, compression="zstd")
+        pq.write_table(pa.table(cols), path, compression="zstd", write_page_checksum=True)
         return path
     names = list(cols)
     data = np.column_stack([np.asarray(cols[k], dtype=np.float64) for k in names])

@@ -298,7 +298,11 @@ class SimulationResult:
             b"quadnav.scenario": self.scenario.name.encode(),
             b"quadnav.seed": str(self.seed).encode(),
         }
-        pq.write_table(table.replace_schema_metadata(meta), path, compression="zstd")
+        # a CRC-32 on every data page, so that a reader that checks them
+        # (page_checksum_verification=True) refuses a flipped bit instead of reading it
+        pq.write_table(
+            table.replace_schema_metadata(meta), path, compression="zstd", write_page_checksum=True
+        )
         return path
 
     def to_tlog(self, path: str | Path, home=None, **kwargs) -> Path:
