@@ -246,3 +246,245 @@ def test_bit_flips_in_a_saved_result(_campaign_and_result, tmp_path):
             load_scenario(toml)
         except ScenarioError as err:
             assert "\n" not in str(err)
+
+
+# ============================================================================================
+# 4. work that grows without bound from a small input
+
+
+def _scenario_paths(kind) -> list[str]:
+    """Dotted paths of the scenario's fields whose type satisfies ``kind(type)``."""
+    import dataclasses
+    import typing
+
+    from quadnav.sim.scenarios import Scenario
+
+    out = []
+
+    def walk(cls, prefix):
+        for name, tp in typing.get_type_hints(cls).items():
+            if dataclasses.is_dataclass(tp):
+                walk(tp, f"{prefix}{name}.")
+            elif kind(tp):
+                out.append(prefix + name)
+
+    walk(Scenario, "")
+    return out
+
+
+def _is_str(tp) -> bool:
+    return tp is str
+
+
+def _is_list(tp) -> bool:
+    import typing
+
+    args = typing.get_args(tp)
+    return typing.get_origin(tp) is tuple and len(args) == 2 and args[1] is Ellipsis
+
+
+@pytest.mark.parametrize("path", _scenario_paths(_is_str))
+def test_every_string_of_a_scenario_has_a_limit(path):
+    """Before: a 1 MB name was accepted (and a 4 s run took 154 s and 820 MB); a 1 MB choice
+    was refused with the megabyte in the message."""
+    import time
+
+    from quadnav.sim.scenarios import MAX_CHOICE_CHARS, MAX_TEXT_CHARS, load_scenario
+
+    most = MAX_TEXT_CHARS.get(path, MAX_CHOICE_CHARS)
+    t0 = time.perf_counter()
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("fig7-gps", {path: "x" * 1_000_000})
+    assert time.perf_counter() - t0 < 1.0
+    assert err.value.field == path and f"at most {most} characters" in str(err.value)
+    assert len(str(err.value)) < 200
+    if path in MAX_TEXT_CHARS:  # free text: the limit itself is accepted
+        assert getattr(load_scenario("fig7-gps", {path: "é" * most}), path) == "é" * most
+
+
+@pytest.mark.parametrize("path", _scenario_paths(_is_list))
+def test_every_list_of_a_scenario_has_a_limit(path):
+    """Before: a list was read item by item whatever its length (a million waypoints)."""
+    import time
+
+    from quadnav.sim.scenarios import MAX_LIST_ITEMS, MAX_LIST_ITEMS_OF, load_scenario
+
+    most = MAX_LIST_ITEMS_OF.get(path, MAX_LIST_ITEMS)
+    t0 = time.perf_counter()
+    with pytest.raises(ScenarioError, match=f"at most {most} items, got 1000000") as err:
+        load_scenario("fig7-gps", {path: [[0.0]] * 1_000_000})
+    assert err.value.field.startswith(path)
+    assert time.perf_counter() - t0 < 2.0
+
+
+@pytest.mark.slow
+def test_a_scenario_at_every_maximum_loads_and_flies_and_plots_in_seconds(tmp_path):
+    """The text at its limits, the most waypoints, buildings and bridges: loaded, flown and
+    drawn (before: 1000 buildings and 1000 bridges were allowed and took 17 s to draw)."""
+    import time
+
+    from quadnav.sim.loop import simulate
+    from quadnav.sim.scenarios import (
+        MAX_LIST_ITEMS,
+        MAX_LIST_ITEMS_OF,
+        MAX_TEXT_CHARS,
+        load_scenario,
+    )
+
+    n_b, n_d = MAX_LIST_ITEMS_OF["world.buildings"], MAX_LIST_ITEMS_OF["world.bridges"]
+    over = {
+        "name": "n" * MAX_TEXT_CHARS["name"],
+        "description": "d" * MAX_TEXT_CHARS["description"],
+        "physics.duration_s": 5.0,
+        "world.buildings": [[10.0 * i, 10.0 * i + 5, 30.0, 35.0, 20.0] for i in range(n_b)],
+        "world.bridges": [[10.0 * i, 10.0 * i + 5, -40.0, -35.0, 5.0, 6.0] for i in range(n_d)],
+        "trajectory.waypoints_m": [[20.0 + 0.01 * i, 0.02 * i] for i in range(MAX_LIST_ITEMS)],
+    }
+    simulate(load_scenario("fig7-gps", {"physics.duration_s": 1.0}))  # compiled, not timed
+    t0 = time.perf_counter()
+    sc = load_scenario("fig7-gps", over)
+    res = simulate(sc)
+    t_fly = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res.save(tmp_path / "o")
+    t_save = time.perf_counter() - t0
+    assert load_scenario(tmp_path / "o" / "scenario.toml") == sc
+    assert t_fly < 20.0 and t_save < 20.0, (t_fly, t_save)
+
+
+def test_toml_files_beyond_their_limit_are_refused_before_parsing(tmp_path, capsys):
+    """Before: a 16 MB scenario file was parsed (~16 s) before its list was refused."""
+    import time
+
+    from quadnav.fileio import MAX_TOML_BYTES
+
+    big = tmp_path / "big.toml"
+    big.write_text('name = "big"\ndescription = "' + "x" * MAX_TOML_BYTES + '"\n')
+    out = ["--out", str(tmp_path / "o")]
+    for argv in (["validate", str(big)], ["campaign", str(big), *out, "--dry-run"]):
+        t0 = time.perf_counter()
+        assert main(argv) == 2
+        assert time.perf_counter() - t0 < 1.0
+        assert "MB are read" in _one_line_error(capsys)
+
+
+@pytest.mark.parametrize("where", ["scenario file", "campaign file", "API"])
+def test_integers_beyond_64_bits_are_one_line(where, tmp_path, capsys):
+    """Before: a literal of more than 4,300 digits was a ValueError traceback (Python's limit
+    on int-to-text), in the TOML parser and in the scenario's own error message."""
+    from quadnav.sim.scenarios import load_scenario
+
+    huge = "9" * 5000
+    if where == "API":
+        for path in ("physics.duration_s", "seed", "physics.rate_hz"):
+            with pytest.raises(ScenarioError, match="digits") as err:
+                load_scenario("fig7-gps", {path: 10**5000})
+            assert len(str(err.value)) < 200
+        return
+    p = tmp_path / "x.toml"
+    if where == "scenario file":
+        p.write_text(f"seed = {huge}\n")
+        assert main(["validate", str(p)]) == 2
+    else:
+        p.write_text(f'scenario = "fig7-gps"\nseeds_per_point = {huge}\n')
+        assert main(["campaign", str(p), "--out", str(tmp_path / "o"), "--dry-run"]) == 2
+    assert "integer too long" in _one_line_error(capsys)
+
+
+def _grid_file(path: Path, n_a: int, n_b: int) -> Path:
+    a = ", ".join(str(1.0 + 0.01 * i) for i in range(n_a))
+    b = ", ".join(str(0.5 + 0.01 * i) for i in range(n_b))
+    path.write_text(
+        'scenario = "fig9-multimode"\nseeds_per_point = 1\n[grid]\n'
+        f'"gps.denial.duration_s" = [{a}]\n"wind.airspeed_mps" = [{b}]\n'
+    )
+    return path
+
+
+def test_campaign_loading_costs_well_under_a_millisecond_a_point(tmp_path):
+    """Before: 6 ms a point (a whole scenario rebuilt through a dict, every annotation
+    evaluated anew), so the allowed maximum took about ten minutes to load."""
+    import time
+
+    from quadnav.campaigns import load_campaign
+
+    f = _grid_file(tmp_path / "g.toml", 50, 40)
+    t0 = time.perf_counter()
+    c = load_campaign(f)
+    per_point = (time.perf_counter() - t0) / c.n_points
+    assert c.n_points == 2000 and per_point < 1e-3, per_point
+
+
+def test_fast_overrides_equal_the_full_round_trip():
+    """Grid points are built by replacing fields in place: the same scenarios, and the same
+    errors, as setting the fields in the dict and loading it."""
+    from quadnav.sim.scenarios import load_scenario, scenario_from_dict, set_dotted
+
+    base = load_scenario("fig9-multimode")
+    cases = [
+        {"gps.denial.duration_s": 7, "wind.airspeed_mps": 3},
+        {"imu.preset": "mpu6000", "estimator.strategy": "fused-ukf"},
+        {"trajectory.waypoints_m": [[1, 2], [3, 4]], "seed": np.int64(4)},
+        {"gps.denial": {"start_s": 80}},  # a table: the full path
+        {"modes.strategy": "multimode"},  # an earlier name
+        {"gps.rate_hz": 7},  # refused
+        {"wind.turbulence": "dryden", "wind.wind_speed_20ft_mps": 1e-300},
+    ]
+    for over in cases:
+        data = base.to_dict()
+        try:
+            for k, v in over.items():
+                set_dotted(data, k.replace("modes.strategy", "modes.selector"), v)
+            want = scenario_from_dict(data)
+        except ScenarioError as err:
+            want = str(err)
+        try:
+            with pytest.warns() if "modes.strategy" in over else _nothing():
+                got = base.with_overrides(over)
+        except ScenarioError as err:
+            got = str(err)
+        assert got == want, over
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shape", ["grid", "cases"])
+def test_a_campaign_at_the_most_points_loads_stores_and_resumes_in_seconds(shape, tmp_path):
+    """MAX_POINTS as a grid and as [[cases]] (the largest resolved campaign.toml): loading,
+    opening its folder (the row schema, the fingerprint) and loading the resolved file back.
+    Before: ~10 min to load 100,000 points; row_schema walked every case once per point
+    (114 s for 20,000 cases)."""
+    import time
+
+    from quadnav.campaigns import load_campaign
+    from quadnav.campaigns.spec import MAX_POINTS
+    from quadnav.campaigns.storage import CampaignStore
+
+    f = tmp_path / "c.toml"
+    if shape == "grid":
+        _grid_file(f, MAX_POINTS // 100, 100)
+    else:
+        f.write_text(
+            'scenario = "fig9-multimode"\nseeds_per_point = 1\n'
+            + "".join(
+                f'[[cases]]\nlabel = "c{i}"\n"gps.denial.duration_s" = {1 + i * 0.001}\n'
+                for i in range(MAX_POINTS)
+            )
+        )
+    t0 = time.perf_counter()
+    c = load_campaign(f)
+    with CampaignStore(tmp_path / "o", c):
+        pass
+    again = load_campaign(tmp_path / "o" / "campaign.toml")
+    with CampaignStore(tmp_path / "o", again):
+        pass
+    took = time.perf_counter() - t0
+    assert c.n_points == MAX_POINTS and again.fingerprint() == c.fingerprint()
+    assert took < 40.0, took  # ~12 s on a loaded 2-core machine

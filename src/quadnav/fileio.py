@@ -23,16 +23,35 @@ from typing import Any
 
 from .validation import ScenarioError
 
-__all__ = ["MAX_INPUT_BYTES", "dumps_json", "dumps_toml", "parse_toml", "read_text", "toml_value"]
+__all__ = [
+    "MAX_INPUT_BYTES",
+    "MAX_TOML_BYTES",
+    "dumps_json",
+    "dumps_toml",
+    "parse_toml",
+    "read_text",
+    "toml_value",
+]
 
-#: Largest input file read [bytes]; a scenario or campaign file is a few kilobytes.
+#: Largest input file read [bytes] (a CSV dataset; a scenario or campaign file is a few KB).
 MAX_INPUT_BYTES = 16 * 1024 * 1024
+#: Largest TOML file read (scenario, campaign, column map) [bytes]. Python's TOML parser reads
+#: about 1 MB/s, and the largest file quadnav writes, the resolved campaign.toml of a campaign
+#: with the most points (campaigns.spec.MAX_POINTS) in [[cases]], stays below this.
+MAX_TOML_BYTES = 4 * 1024 * 1024
 
 
-def read_text(path: str | os.PathLike, what: str = "file", error=ScenarioError) -> str:
-    """UTF-8 text of ``path`` (a leading byte-order mark is dropped), or one-line ``error``."""
+def read_text(
+    path: str | os.PathLike, what: str = "file", error=ScenarioError, max_bytes: int | None = None
+) -> str:
+    """UTF-8 text of ``path`` (a leading byte-order mark is dropped), or one-line ``error``.
+
+    ``max_bytes``: the largest file read (default :data:`MAX_INPUT_BYTES`; TOML readers pass
+    :data:`MAX_TOML_BYTES`)."""
     p = Path(path)
     name = str(p)
+    if max_bytes is None:
+        max_bytes = MAX_INPUT_BYTES
     try:
         st = p.stat()
     except FileNotFoundError:
@@ -48,15 +67,15 @@ def read_text(path: str | os.PathLike, what: str = "file", error=ScenarioError) 
     if not stat.S_ISREG(st.st_mode):
         # a FIFO would block the read and a device could be endless: refuse before opening
         raise error("", f"{what} {name!r} is not a regular file (a device, pipe or socket)")
-    if st.st_size > MAX_INPUT_BYTES:
+    if st.st_size > max_bytes:
         raise error(
             "",
-            f"{what} {name!r} is {st.st_size / 1e6:.0f} MB; at most "
-            f"{MAX_INPUT_BYTES // (1024 * 1024)} MB are read (a {what} is a few KB)",
+            f"{what} {name!r} is {st.st_size / 1e6:.1f} MB; at most "
+            f"{max_bytes / (1024 * 1024):g} MB are read (a {what} is a few KB)",
         )
     try:
         with open(p, "rb") as fh:
-            data = fh.read(MAX_INPUT_BYTES + 1)
+            data = fh.read(max_bytes + 1)
     except PermissionError:
         raise error("", f"{what} {name!r} cannot be read: permission denied") from None
     except OSError as err:
@@ -89,6 +108,10 @@ def parse_toml(text: str, origin: str, error=ScenarioError) -> dict[str, Any]:
         raise error("", f"{origin}: TOML syntax error: {err}") from None
     except RecursionError:
         raise error("", f"{origin}: arrays or tables nested too deeply to read") from None
+    except ValueError:  # an integer literal of more than 4,300 digits (Python's int limit)
+        raise error(
+            "", f"{origin}: holds an integer too long to read (more than 4300 digits)"
+        ) from None
 
 
 # --------------------------------------------------------------------------------------------

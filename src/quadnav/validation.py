@@ -66,3 +66,24 @@ def divisor_of(name: str, rate_hz: float, base_name: str, base_hz: float) -> int
     if n < 1 or abs(ratio - n) > 1e-9 * ratio:
         raise ScenarioError(name, f"{name} = {rate_hz:g} does not divide {base_name} = {base_hz:g}")
     return int(n)
+
+
+def brief(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to about ``limit`` characters, for error messages: a refused value
+    may be a megabyte of text or a list of a million items, and an error is one short line."""
+    if isinstance(value, int) and value.bit_length() > 200:
+        # repr() of an integer of more than 4,300 digits raises ValueError
+        return f"an integer of {digits(value)} digits"
+    if isinstance(value, (str, bytes)) and len(value) > limit:
+        return f"{value[:limit]!r}... ({len(value)} characters)"
+    if isinstance(value, (list, tuple, dict)) and len(value) > 8:
+        return f"a {type(value).__name__} of {len(value)} items"
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def digits(value: int) -> int:
+    """Decimal digits of ``abs(value)`` without ``str()`` (which refuses more than 4,300)."""
+    n = abs(int(value))
+    d = max(1, int(n.bit_length() * 0.30102999566398120))  # log10(2): exact or one short
+    return d + (n >= 10**d)

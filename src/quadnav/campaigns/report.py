@@ -94,12 +94,13 @@ class CampaignResults:
 def load_results(out: str | Path) -> CampaignResults:
     """Read a campaign folder (complete, or the parts written so far)."""
     out = Path(out)
-    from ..fileio import parse_toml, read_text
+    from ..fileio import MAX_TOML_BYTES, parse_toml, read_text
 
     where = out / CAMPAIGN_FILE
     if not where.is_file():
         read_runs(out)  # says what the folder is not
-    data = parse_toml(read_text(where, "campaign file", CampaignError), str(where), CampaignError)
+    text = read_text(where, "campaign file", CampaignError, MAX_TOML_BYTES)
+    data = parse_toml(text, str(where), CampaignError)
     try:
         campaign = campaign_from_dict(data)
     except CampaignError as err:

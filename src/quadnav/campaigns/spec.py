@@ -35,6 +35,7 @@ scheduled.
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import itertools
 import math
@@ -47,14 +48,16 @@ from typing import Any
 import numpy as np
 
 from ..sim.scenarios import (
+    MAX_TEXT_CHARS,
     Scenario,
     current_field,
     dumps_toml,
+    field_value,
     load_scenario,
     scenario_from_dict,
     set_dotted,
 )
-from ..validation import ScenarioError, check_int_range
+from ..validation import ScenarioError, brief, check_int_range
 
 __all__ = [
     "METRICS",
@@ -119,7 +122,14 @@ DEFAULT_METRICS = tuple(METRICS)
 DEFAULT_ESCAPE_THRESHOLDS_M = (1.0, 2.0, 5.0, 10.0)
 
 MAX_RUNS = 10_000_000
-MAX_POINTS = 100_000
+#: Most grid points of a campaign; loading validates each point's scenario, ~0.1 ms a point
+#: (tests/test_hardening_27.py measures a campaign at this maximum).
+MAX_POINTS = 20_000
+#: Most escape-time thresholds (each is a column of every row) and metric names listed.
+MAX_THRESHOLDS = 64
+MAX_METRIC_NAMES = 1000
+#: Longest ``scenario`` name or path [characters] (a path longer than PATH_MAX cannot open).
+MAX_PATH_CHARS = 4096
 _KEYS = (
     "name",
     "description",
@@ -214,9 +224,10 @@ class Campaign:
         """Seed of run ``index`` (see :func:`run_seed`)."""
         return run_seed(self.seed, index)
 
-    @property
+    @functools.cached_property
     def override_paths(self) -> tuple[str, ...]:
-        """Every scenario field that varies between points (cases' keys, then the grid's)."""
+        """Every scenario field that varies between points (cases' keys, then the grid's);
+        computed once (it walks every case, and is asked for once per point)."""
         paths: list[str] = []
         for case in self.cases:
             for p, _ in case.overrides:
@@ -229,8 +240,7 @@ class Campaign:
 
     def point_values(self, point: GridPoint) -> dict[str, Any]:
         """Resolved scenario value of each of :attr:`override_paths` at ``point``."""
-        data = point.scenario.to_dict()
-        return {p: _get_dotted(data, p) for p in self.override_paths}
+        return {p: field_value(point.scenario, p) for p in self.override_paths}
 
     # ------------------------------------------------------------------------ resolved form
     def to_dict(self) -> dict[str, Any]:
@@ -254,15 +264,24 @@ class Campaign:
 
     def to_toml(self) -> str:
         """Resolved campaign as TOML; loading it gives the same points, seeds and runs."""
+        return self._toml
+
+    @functools.cached_property
+    def _toml(self) -> str:
+        # once per campaign: a store asks for the text and the fingerprint several times, and
+        # a campaign of MAX_POINTS cases writes megabytes
         data = self.to_dict()
         cases = data.pop("cases", [])
-        text = dumps_toml(data)
-        for case in cases:
-            text += "\n[[cases]]\n" + dumps_toml(case)
-        return text
+        parts = [dumps_toml(data)]
+        parts += ["\n[[cases]]\n" + dumps_toml(case) for case in cases]
+        return "".join(parts)
 
     def fingerprint(self) -> str:
         """SHA-256 of :meth:`to_toml`; two campaigns with the same fingerprint run the same."""
+        return self._fingerprint
+
+    @functools.cached_property
+    def _fingerprint(self) -> str:
         return hashlib.sha256(self.to_toml().encode("utf-8")).hexdigest()
 
 
@@ -332,7 +351,7 @@ def _check_path(base: dict[str, Any], path: str, where: str) -> None:
 def _table(data: dict[str, Any], key: str) -> dict[str, Any]:
     value = data.get(key, {})
     if not isinstance(value, dict):
-        raise CampaignError(key, f"must be a table of dotted scenario fields, got {value!r}")
+        raise CampaignError(key, f"must be a table of dotted scenario fields, got {brief(value)}")
     return value
 
 
@@ -342,9 +361,11 @@ def _resolve_base(value: Any, origin: Path | None) -> Scenario:
             return scenario_from_dict(value)
         except ScenarioError as err:
             raise CampaignError(f"scenario.{err.field}", err.message) from None
-    if not isinstance(value, str) or not value:
+    if not isinstance(value, str) or not value or len(value) > MAX_PATH_CHARS:
         raise CampaignError(
-            "scenario", f"must be a built-in scenario name, a .toml path or a table, got {value!r}"
+            "scenario",
+            f"must be a built-in scenario name, a .toml path (at most {MAX_PATH_CHARS} "
+            f"characters) or a table, got {brief(value)}",
         )
     if origin is not None and not Path(value).is_absolute():
         local = origin.parent / value
@@ -374,7 +395,10 @@ def campaign_from_dict(data: dict[str, Any], origin: str | Path | None = None) -
     description = data.get("description", "")
     for key, value in (("name", name), ("description", description)):
         if not isinstance(value, str):
-            raise CampaignError(key, f"must be a string, got {value!r}")
+            raise CampaignError(key, f"must be a string, got {brief(value)}")
+        if len(value) > MAX_TEXT_CHARS[key]:  # as a scenario's: they go into the same places
+            most = MAX_TEXT_CHARS[key]
+            raise CampaignError(key, f"must be at most {most} characters, got {len(value)}")
     seed = data.get("seed", 0)
     _check_int("seed", seed, 0, 2**63 - 1)
     if "seeds_per_point" not in data:
@@ -412,7 +436,11 @@ def campaign_from_dict(data: dict[str, Any], origin: str | Path | None = None) -
         _check_path(base_dict, path, "grid")
         if not isinstance(values, list) or not values:
             raise CampaignError(
-                f"grid.{path}", f"must be a non-empty list of values to sweep, got {values!r}"
+                f"grid.{path}", f"must be a non-empty list of values to sweep, got {brief(values)}"
+            )
+        if len(values) > MAX_POINTS:
+            raise CampaignError(
+                f"grid.{path}", f"has {len(values)} values; at most {MAX_POINTS} points are allowed"
             )
         grid.append((path, tuple(values)))
     cases = _cases(data.get("cases", []), base_dict, {p for p, _ in grid})
@@ -463,10 +491,17 @@ def _check_int(name: str, value: Any, lo: int, hi: int) -> None:
 
 def _metrics(value: Any) -> tuple[str, ...]:
     if not isinstance(value, list) or not all(isinstance(m, str) for m in value):
-        raise CampaignError("metrics", f"must be a list of metric names, got {value!r}")
+        raise CampaignError("metrics", f"must be a list of metric names, got {brief(value)}")
+    if len(value) > MAX_METRIC_NAMES:
+        raise CampaignError(
+            "metrics",
+            f"lists {len(value)} names; at most {MAX_METRIC_NAMES} (there are {len(METRICS)})",
+        )
     for m in value:
         if m not in METRICS:
-            raise CampaignError("metrics", f"unknown metric {m!r}; allowed: {', '.join(METRICS)}")
+            raise CampaignError(
+                "metrics", f"unknown metric {brief(m)}; allowed: {', '.join(METRICS)}"
+            )
     # end_reason is always kept: it says how each run ended.
     out = ["end_reason"] + [m for m in value if m != "end_reason"]
     return tuple(dict.fromkeys(out))
@@ -474,12 +509,20 @@ def _metrics(value: Any) -> tuple[str, ...]:
 
 def _thresholds(value: Any) -> tuple[float, ...]:
     if not isinstance(value, list):
-        raise CampaignError("escape_thresholds_m", f"must be a list of distances, got {value!r}")
+        raise CampaignError(
+            "escape_thresholds_m", f"must be a list of distances, got {brief(value)}"
+        )
+    if len(value) > MAX_THRESHOLDS:
+        raise CampaignError(
+            "escape_thresholds_m", f"has {len(value)} distances; at most {MAX_THRESHOLDS}"
+        )
     out = []
     for i, v in enumerate(value):
         ok = isinstance(v, (int, float)) and not isinstance(v, bool)
         if not ok or not math.isfinite(v) or v <= 0:
-            raise CampaignError(f"escape_thresholds_m[{i}]", f"must be a number > 0, got {v!r}")
+            raise CampaignError(
+                f"escape_thresholds_m[{i}]", f"must be a number > 0, got {brief(v)}"
+            )
         out.append(float(v))
     return tuple(sorted(set(out)))
 
@@ -487,19 +530,31 @@ def _thresholds(value: Any) -> tuple[float, ...]:
 def _cases(value: Any, base_dict: dict[str, Any], grid_paths: set[str]) -> list[Case]:
     if not isinstance(value, list) or not all(isinstance(c, dict) for c in value):
         raise CampaignError("cases", "must be an array of tables ([[cases]] entries)")
+    if len(value) > MAX_POINTS:
+        raise CampaignError("cases", f"has {len(value)} cases; at most {MAX_POINTS} points")
     out = []
     labels = set()
+    checked: set[str] = set()  # a path is checked once, however many cases set it
     for i, entry in enumerate(value):
         entry = dict(entry)
         label = entry.pop("label", f"case{i}")
         if not isinstance(label, str) or not label:
-            raise CampaignError(f"cases[{i}].label", f"must be a non-empty string, got {label!r}")
+            raise CampaignError(
+                f"cases[{i}].label", f"must be a non-empty string, got {brief(label)}"
+            )
+        if len(label) > MAX_TEXT_CHARS["name"]:  # a label names a point in reports and figures
+            raise CampaignError(
+                f"cases[{i}].label",
+                f"must be at most {MAX_TEXT_CHARS['name']} characters, got {len(label)}",
+            )
         if label in labels:
             raise CampaignError(f"cases[{i}].label", f"{label!r} is used by an earlier case")
         labels.add(label)
         overrides = _flatten(entry, where=f"cases[{i}]")
         for path in overrides:
-            _check_path(base_dict, path, f"cases[{i}]")
+            if path not in checked:
+                _check_path(base_dict, path, f"cases[{i}]")
+                checked.add(path)
             if path in grid_paths:
                 raise CampaignError(
                     f"cases[{i}].{path}", "is also swept by [grid]; set it in one place only"
@@ -534,7 +589,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     CampaignError
         With a one-line message naming the key, for any invalid input.
     """
-    from ..fileio import parse_toml, read_text
+    from ..fileio import MAX_TOML_BYTES, parse_toml, read_text
 
     if not isinstance(name_or_path, (str, Path)) or not str(name_or_path):
         raise CampaignError(
@@ -543,7 +598,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     p = Path(name_or_path)
     origin: Path | None = p
     if p.suffix == ".toml" or p.exists():
-        text = read_text(p, "campaign file", CampaignError)
+        text = read_text(p, "campaign file", CampaignError, MAX_TOML_BYTES)
     else:
         entry = _campaign_dir() / f"{name_or_path}.toml"
         if not entry.is_file():

@@ -168,9 +168,10 @@ class CampaignStore:
         text = self.campaign.to_toml()
         existing = out / CAMPAIGN_FILE
         if existing.is_file():
-            from ..fileio import read_text
+            from ..fileio import MAX_TOML_BYTES, read_text
 
-            self._check_same(read_text(existing, "campaign file", CampaignError), text)
+            old = read_text(existing, "campaign file", CampaignError, MAX_TOML_BYTES)
+            self._check_same(old, text)
         elif out.is_dir() and any(out.iterdir()):
             raise CampaignError(
                 "--out", f"{str(out)!r} is not empty and holds no campaign; choose a new folder"

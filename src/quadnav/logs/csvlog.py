@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from ..fileio import parse_toml, read_text
+from ..fileio import MAX_TOML_BYTES, parse_toml, read_text
 from ..sensors.imu import G0
 from ..telemetry.geodesy import Home, geodetic_to_local
 from . import align
@@ -150,7 +150,7 @@ def load_column_map(column_map=None, layout: str = "csv") -> tuple[dict, str]:
         cmap, origin = column_map, "column map (dict)"
     else:
         origin = f"column map {str(column_map)!r}"
-        cmap = parse_toml(read_text(column_map, "column map", _err), origin, _err)
+        cmap = parse_toml(read_text(column_map, "column map", _err, MAX_TOML_BYTES), origin, _err)
     for key, value in cmap.items():
         if key in ("name", "description"):
             continue

@@ -426,7 +426,8 @@ def check_faults(s) -> None:
     :class:`~quadnav.sim.scenarios.Scenario`); one-line errors naming the field."""
     f = s.faults
     duration = s.physics.duration_s
-    for name in f.active():
+    active = f.active()  # once: every scenario of a campaign grid passes here
+    for name in active:
         start, _ = _window(getattr(f, name))
         if start >= duration:
             raise ScenarioError(
@@ -435,12 +436,12 @@ def check_faults(s) -> None:
             )
     needs_imu = ("imu_bias", "imu_saturation")
     for name in needs_imu:
-        if name in f.active() and not s.imu.enabled:
+        if name in active and not s.imu.enabled:
             raise ScenarioError(
                 f"faults.{name}",
                 "needs an IMU part: set imu.preset to one of 'icm42688p', 'mpu6000', 'adis16495'",
             )
-    if "wind_gust" in f.active():
+    if "wind_gust" in active:
         d = s.drag
         if not any(d.linear_N_per_mps) and not any(d.quadratic_N_per_mps2):
             raise ScenarioError(
@@ -448,7 +449,7 @@ def check_faults(s) -> None:
                 "the airframe has no drag ([drag] is zero), so wind exerts no force on it; "
                 "set drag.linear_N_per_mps or drag.quadratic_N_per_mps2",
             )
-    if "gnss_latency" in f.active():
+    if "gnss_latency" in active:
         epochs = f.gnss_latency.latency_s * s.gps.rate_hz
         if abs(epochs - round(epochs)) > 1e-6 or round(epochs) >= LATENCY_SLOTS:
             raise ScenarioError(
@@ -456,7 +457,7 @@ def check_faults(s) -> None:
                 f"{f.gnss_latency.latency_s:g} s must be a whole number of GNSS epochs "
                 f"(gps.rate_hz = {s.gps.rate_hz:g}), at most {LATENCY_SLOTS - 1}",
             )
-    if "covariance" in f.active() and not (s.fused or s.estimator.enabled):
+    if "covariance" in active and not (s.fused or s.estimator.enabled):
         raise ScenarioError(
             "faults.covariance",
             "needs an estimator: set estimator.enabled = true or a fused estimator.strategy",

@@ -10,6 +10,7 @@ one line naming the field and what is allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import types
@@ -35,7 +36,7 @@ from ..sensors.magnetometer import MagnetometerParams
 from ..sensors.map_aid import MapParams
 from ..sensors.ranging import RangingParams
 from ..sensors.world import WorldParams
-from ..validation import ScenarioError, check_int_range, check_range, divisor_of
+from ..validation import ScenarioError, brief, check_int_range, check_range, digits, divisor_of
 from ..vehicle.dynamics import VehicleParams
 from ..vehicle.mixer import MotorParams
 from ..vehicle.wind import DragParams, WindParams
@@ -51,6 +52,19 @@ def _no_drag() -> DragParams:
 #: Largest magnitude of any number in a scenario (the products and squares of numbers this
 #: size stay finite).
 MAX_MAGNITUDE = 1e100
+
+#: Longest text of the free-text fields [characters]: a name goes into every figure's title,
+#: progress line and report heading, and a description into reports. Every other string of a
+#: scenario is one of a few choices (at most :data:`MAX_CHOICE_CHARS`). Checked at load, before
+#: the value is looked at further, so that no input makes work that grows with its size.
+MAX_TEXT_CHARS = {"name": 200, "description": 4000}
+MAX_CHOICE_CHARS = 100
+#: Most items of any variable-length list of a scenario (waypoints, buildings, bridges; a
+#: section may allow fewer, e.g. ``ranging.MAX_STATIONS``), checked before its items are read.
+MAX_LIST_ITEMS = 1000
+#: Lists with a lower limit: each obstacle is drawn as a box in the flight figure (~8 ms each),
+#: so 1000 of each kind took 17 s to plot; a city block has a few dozen.
+MAX_LIST_ITEMS_OF = {"world.buildings": 200, "world.bridges": 200}
 
 #: Sections with a ``rate_hz`` that must divide ``physics.rate_hz``.
 RATED_SECTIONS = (
@@ -302,11 +316,91 @@ class Scenario:
                 path = current_field(path)
                 if path in items:
                     raise ScenarioError(path, "is given twice; set each field once")
+                _check_size(path, value)
                 items[path] = value
+        if not items:
+            return scenario_from_dict(self.to_dict())
+        try:
+            # Fields replaced in place: a campaign builds one scenario per grid point (up to
+            # campaigns.spec.MAX_POINTS), and the whole round trip through a dict costs ~100
+            # times more. Anything but plain fields (a table, a renamed or unknown path)
+            # and any refusal take the full path below, which gives the one error message.
+            fast = _replaced(self, items, "")
+        except ScenarioError:
+            fast = None
+        if fast is not None:
+            return fast
         data = self.to_dict()
         for path, value in items.items():
             set_dotted(data, path, value)
         return scenario_from_dict(data)
+
+
+def _check_size(path: str, value: Any) -> None:
+    """Refuse text or a list longer than field ``path`` allows before anything walks it (an
+    override of a million items would otherwise be copied twice first)."""
+    if not isinstance(value, (str, list, tuple, np.ndarray)):
+        return
+    node: Any = Scenario
+    for key in path.split("."):
+        hints = _hints(node) if dataclasses.is_dataclass(node) else {}
+        if key not in hints:
+            return  # not a field: set_dotted says so
+        node = hints[key]
+    if node is str and isinstance(value, str):
+        _convert(path, value, str)
+    elif typing.get_origin(node) is tuple and not isinstance(value, str):
+        most = MAX_LIST_ITEMS_OF.get(path, MAX_LIST_ITEMS)
+        if typing.get_args(node)[-1] is Ellipsis and len(value) > most:
+            raise ScenarioError(path, f"must have at most {most} items, got {len(value)}")
+
+
+def _replaced(obj: Any, items: dict[str, Any], prefix: str) -> Any:
+    """``obj`` (a parameter object) with the fields at dotted ``items`` paths converted and
+    replaced, its own and every changed section's checks run as a load runs them; ``None``
+    when a path does not name a plain field of ``obj``'s sections."""
+    hints = _hints(type(obj))
+    direct: dict[str, Any] = {}
+    nested: dict[str, dict[str, Any]] = {}
+    for path, value in items.items():
+        head, _, rest = path.partition(".")
+        if head not in hints:
+            return None
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            direct[head] = value
+    changes: dict[str, Any] = {}
+    for key, value in direct.items():
+        tp = hints[key]
+        if key in nested or isinstance(value, dict) or dataclasses.is_dataclass(tp):
+            return None
+        changes[key] = _convert(f"{prefix}{key}", value, tp)
+    for key, sub in nested.items():
+        child = getattr(obj, key)
+        if not dataclasses.is_dataclass(child):
+            return None
+        new = _replaced(child, sub, f"{prefix}{key}.")
+        if new is None:
+            return None
+        changes[key] = new
+    # dataclasses.replace, without its per-call walk over the fields' kinds (half the time)
+    kwargs = {name: getattr(obj, name) for name in _init_fields(type(obj)) if name not in changes}
+    return type(obj)(**kwargs, **changes)
+
+
+@functools.cache
+def _init_fields(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls) if f.init)
+
+
+def field_value(scenario: Scenario, path: str) -> Any:
+    """The value of the field at dotted ``path`` as :meth:`Scenario.to_dict` holds it (a list
+    for a tuple, a dict for a section), without building the whole dict."""
+    node: Any = scenario
+    for key in path.split("."):
+        node = getattr(node, key)
+    return _to_plain(dataclasses.asdict(node) if dataclasses.is_dataclass(node) else node)
 
 
 def _leaves(table: dict[Any, Any], prefix: str = "") -> dict[str, Any]:
@@ -422,18 +516,23 @@ def _type_name(tp: Any) -> str:
 
 
 def _convert(path: str, value: Any, tp: Any) -> Any:
-    if isinstance(value, np.generic):
-        value = value.item()
+    if isinstance(value, (np.generic, np.ndarray)):  # np.float32(0.5) -> 0.5, arrays -> lists
+        value = value.tolist() if isinstance(value, np.ndarray) else value.item()
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ScenarioError(path, f"must be a table of {tp.__name__} fields, got {value!r}")
+            raise ScenarioError(
+                path, f"must be a table of {tp.__name__} fields, got {brief(value)}"
+            )
         return _build(tp, value, path)
     origin = typing.get_origin(tp)
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
-            raise ScenarioError(path, f"must be {_type_name(tp)}, got {value!r}")
+            raise ScenarioError(path, f"must be {_type_name(tp)}, got {brief(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
+            most = MAX_LIST_ITEMS_OF.get(path, MAX_LIST_ITEMS)
+            if len(value) > most:
+                raise ScenarioError(path, f"must have at most {most} items, got {len(value)}")
             return tuple(_convert(f"{path}[{i}]", v, args[0]) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ScenarioError(path, f"must be {_type_name(tp)}, got {len(value)} items")
@@ -442,19 +541,22 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
         )
     if tp is bool:
         if not isinstance(value, bool):
-            raise ScenarioError(path, f"must be true or false, got {value!r}")
+            raise ScenarioError(path, f"must be true or false, got {brief(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(path, f"must be an integer, got {value!r}")
+            raise ScenarioError(path, f"must be an integer, got {brief(value)}")
+        if not -(2**63) <= value < 2**63:  # what a TOML file (and a Parquet column) can hold
+            raise ScenarioError(
+                path, f"must be a 64-bit integer (TOML's), got one of {digits(value)} digits"
+            )
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(path, f"must be a number, got {value!r}")
+            raise ScenarioError(path, f"must be a number, got {brief(value)}")
         if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:
             # before isfinite, which cannot take an integer beyond a float's range
-            digits = len(str(abs(value)))
-            got = f"got an integer of {digits} digits"
+            got = f"got an integer of {digits(value)} digits"
             raise ScenarioError(path, f"must be at most {MAX_MAGNITUDE:g} in size, {got}")
         if not math.isfinite(value):
             raise ScenarioError(path, f"must be a finite number, got {value!r}")
@@ -464,7 +566,10 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ScenarioError(path, f"must be a string, got {value!r}")
+            raise ScenarioError(path, f"must be a string, got {brief(value)}")
+        most = MAX_TEXT_CHARS.get(path, MAX_CHOICE_CHARS)
+        if len(value) > most:
+            raise ScenarioError(path, f"must be at most {most} characters, got {len(value)}")
         if any(0xD800 <= ord(c) <= 0xDFFF for c in value):
             raise ScenarioError(path, "must be valid Unicode text (it holds a lone surrogate)")
         return value
@@ -477,10 +582,17 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
     raise ScenarioError(path, f"unsupported field type {tp!r}")
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """A parameter class's field types (``typing.get_type_hints`` evaluates every annotation
+    anew on each call: most of a scenario's load time before this cache)."""
+    return typing.get_type_hints(cls)
+
+
 def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     if not isinstance(data, dict):
         raise ScenarioError(prefix, f"must be a table of fields, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     for key in data:
         if key not in hints:
@@ -524,7 +636,7 @@ def builtin_scenarios() -> dict[str, str]:
 
 def read_scenario_text(name_or_path: str | Path) -> tuple[str, str]:
     """TOML text of a built-in scenario name or a file path, and where it came from."""
-    from ..fileio import read_text
+    from ..fileio import MAX_TOML_BYTES, read_text
 
     if not isinstance(name_or_path, (str, Path)):
         hint = " (build one from a dict with scenario_from_dict)"
@@ -537,7 +649,7 @@ def read_scenario_text(name_or_path: str | Path) -> tuple[str, str]:
         raise ScenarioError("scenario", "is empty; give a built-in name or a .toml path")
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists() or isinstance(name_or_path, Path):
-        return read_text(p, "scenario file"), str(p)
+        return read_text(p, "scenario file", ScenarioError, MAX_TOML_BYTES), str(p)
     entry = _scenario_dir() / f"{name_or_path}.toml"
     if not entry.is_file():
         names = ", ".join(builtin_scenarios())
