@@ -38,6 +38,7 @@ from ..navigation.consistency import NEES_GROUPS, chi2_bounds
 from ..navigation.modes import MODE_FAILSAFE, MODE_GPS, MODE_NAMES
 from ..navigation.paper_ukf import STRATEGIES
 from ..validation import ScenarioError, check_choice, check_int_range
+from .style import plain
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..sim.scenarios import Scenario
@@ -714,7 +715,7 @@ def _finish(fig, axes, title: str) -> None:
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
-    fig.suptitle(title)
+    fig.suptitle(plain(title))
     fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=9)
 
 

@@ -18,6 +18,17 @@ from .metrics import outage_windows, segments
 if TYPE_CHECKING:  # pragma: no cover
     from ..sim.results import SimulationResult
 
+
+def plain(text) -> str:
+    """``text`` (a scenario's or campaign's name, a case label, a log's file name: anything a
+    user wrote) as a figure shows it literally. matplotlib reads ``$...$`` as mathtext, and a
+    name such as ``$\\frobnicate{x}$`` made ``savefig`` raise; every ``$`` is escaped. A legend
+    leaves out a label that starts with ``_``: such text gets a leading space. The one helper
+    for user text in figures (HTML escapes it with :func:`html.escape`)."""
+    text = str(text).replace("$", r"\$")
+    return " " + text if text.startswith("_") else text
+
+
 #: ``key -> (legend label, colour)`` of the shaded bands.
 BANDS = {
     "outage": ("GPS outage (fewer satellites than modes.min_satellites)", "#d62728"),

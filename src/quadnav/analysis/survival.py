@@ -33,6 +33,7 @@ import numpy as np
 
 from ..navigation.modes import MODE_GPS
 from .metrics import distance_to_polyline, outage_windows
+from .style import plain
 
 #: Per-run survival columns of a campaign row, with their types.
 SURVIVAL_COLUMNS: dict[str, type] = {
@@ -177,6 +178,7 @@ def plot_survival(labels: list[str], rows: list[dict[str, Any]]):
     ax0.plot(x, inside, "kD", ms=6, label="stayed in corridor", clip_on=False, zorder=3)
     ax0.set_ylabel("share of runs [%]")
     ax0.set_ylim(0, 100)
+    labels = [plain(label) for label in labels]  # case labels and override values
     ax0.set_xticks(x, labels, rotation=30, ha="right", fontsize=8)
     ax0.set_title("How the runs ended")
     ax0.set_xlim(-0.6, n - 0.4)

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..analysis.metrics import ESCAPE_THRESHOLD_M
+from ..analysis.style import plain
 from ..analysis.survival import OUTCOMES, SURVIVAL_NUMERIC, plot_survival, survival_summary
 from .spec import METRICS, Campaign, CampaignError, campaign_from_dict, escape_column
 from .storage import CAMPAIGN_FILE, read_runs, row_schema
@@ -198,8 +199,8 @@ def plot_metric_vs_parameter(
             hi.append(st["p95"])
         order = np.argsort(xs)
         xs, med, lo, hi = (np.asarray(v, dtype=float)[order] for v in (xs, med, lo, hi))
-        ax.plot(xs, med, "o-", color=color, label=f"{label} (median)")
-        ax.fill_between(xs, lo, hi, color=color, alpha=0.2, label=f"{label} (5-95 %)")
+        ax.plot(xs, med, "o-", color=color, label=f"{plain(label)} (median)")
+        ax.fill_between(xs, lo, hi, color=color, alpha=0.2, label=f"{plain(label)} (5-95 %)")
         all_pos += [v for v in np.concatenate([lo, hi]) if np.isfinite(v) and v > 0]
     drift = []
     if metric == DEVIATION_METRIC:
@@ -212,7 +213,7 @@ def plot_metric_vs_parameter(
     ax.set_xlabel(_axis_label(x_path))
     ax.set_ylabel(_axis_label(metric))
     n = res.campaign.seeds_per_point
-    ax.set_title(f"{c.name}: median and 5-95 % band, {n} seeds per point", fontsize=10)
+    ax.set_title(f"{plain(c.name)}: median and 5-95 % band, {n} seeds per point", fontsize=10)
     ax.grid(True, alpha=0.3)
     if drift:
         # The envelope adds two entries: beside the axes, where they cannot hide a curve.
@@ -295,11 +296,11 @@ def plot_escape_time(res: CampaignResults, threshold_m: float = ESCAPE_THRESHOLD
             np.concatenate([[0.0], ys]),
             where="post",
             color=color,
-            label=f"{_point_label(c, point)} ({frac:.0%} escape)",
+            label=f"{plain(_point_label(c, point))} ({frac:.0%} escape)",
         )
     if never:
         text = f"no run beyond {threshold_m:g} m: " + "; ".join(never)
-        ax.plot([], [], ls="none", label=textwrap.fill(text, 48))
+        ax.plot([], [], ls="none", label=plain(textwrap.fill(text, 48)))
     ax.set_xlabel("time after the outage starts [s]")
     ax.set_ylabel(f"fraction of runs beyond {threshold_m:g} m")
     ax.set_ylim(-0.02, 1.02)
@@ -316,14 +317,16 @@ def plot_escape_time(res: CampaignResults, threshold_m: float = ESCAPE_THRESHOLD
                 xs.append(c.point_values(c.points[p])[x_path])
                 ps.append(np.isfinite(t).mean() if t.size else math.nan)
             order = np.argsort(xs)
-            ax.plot(np.asarray(xs)[order], np.asarray(ps)[order], "o-", color=color, label=label)
+            ax.plot(
+                np.asarray(xs)[order], np.asarray(ps)[order], "o-", color=color, label=plain(label)
+            )
         ax.set_xlabel(_axis_label(x_path))
         ax.set_ylabel(f"P(deviation > {threshold_m:g} m)")
         ax.set_ylim(-0.02, 1.02)
         ax.set_title("probability of escaping")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"{c.name}: {c.seeds_per_point} seeds per point")
+    fig.suptitle(f"{plain(c.name)}: {c.seeds_per_point} seeds per point")
     return fig
 
 

@@ -38,7 +38,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from ..analysis.style import BANDS, OUTAGE_ALPHA
+from ..analysis.style import BANDS, OUTAGE_ALPHA, plain
 from ..logs.flightlog import after_gap, mask_runs
 from .metrics import at_times, chi2_band, reference_at
 
@@ -72,12 +72,6 @@ CHI2 = "\N{GREEK SMALL LETTER CHI}\N{SUPERSCRIPT TWO}"
 
 
 # ------------------------------------------------------------------------------ text, style
-def plain(text) -> str:
-    """``text`` as matplotlib shows it literally: every ``$`` escaped, so that a log's name
-    or a path is never parsed as mathtext."""
-    return str(text).replace("$", r"\$")
-
-
 @contextmanager
 def no_tex():
     """TeX and mathtext-by-TeX off while figures are made and written."""
