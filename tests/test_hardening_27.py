@@ -8,6 +8,7 @@ how). The fault matrix flips bits in every kind of file quadnav stores.
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -488,3 +489,168 @@ def test_a_campaign_at_the_most_points_loads_stores_and_resumes_in_seconds(shape
     took = time.perf_counter() - t0
     assert c.n_points == MAX_POINTS and again.fingerprint() == c.fingerprint()
     assert took < 40.0, took  # ~12 s on a loaded 2-core machine
+
+
+# ============================================================================================
+# 6. text that breaks a writer
+
+TEX = r"$\frobnicate{x}$ _under"  # an even count of $: mathtext
+
+
+def test_a_scenario_name_with_tex_is_drawn_as_text(tmp_path):
+    """Before: matplotlib parsed the name as mathtext and savefig raised (flight.png)."""
+    from quadnav.sim.loop import simulate
+    from quadnav.sim.scenarios import load_scenario
+
+    res = simulate(load_scenario("fig7-gps", {"physics.duration_s": 3.0, "name": TEX}))
+    paths = res.save(tmp_path / "o", timeseries="none")
+    assert (tmp_path / "o" / "flight.png") in paths
+    fig = res.plot()
+    assert fig.get_suptitle() == TEX.replace("$", r"\$")
+    assert load_scenario(tmp_path / "o" / "scenario.toml").name == TEX
+
+
+def test_a_campaign_name_and_case_label_with_tex_are_drawn_as_text(tmp_path, capsys):
+    """Before: ``campaign-report`` crashed in matplotlib on the campaign's name."""
+    from quadnav.campaigns.runner import Batch, RunTask, run_batch
+    from quadnav.campaigns.storage import CampaignStore, rows_to_table
+
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT.replace("12.0", "8.0", 1))
+    c = campaign_from_dict(
+        {
+            "name": TEX,
+            "scenario": str(scenario),
+            "seeds_per_point": 1,
+            "corridor_width_m": 5.0,
+            "cases": [
+                {"label": TEX, "gps.denial.duration_s": 1.0},
+                {"label": "_b$", "gps.denial.duration_s": 2.0},
+            ],
+        }
+    )
+    with CampaignStore(tmp_path / "camp", c) as store:
+        for i in range(c.n_runs):
+            p = c.point_of(i)
+            batch = Batch(
+                (RunTask(i, p, c.seed_of(i)),),
+                {p: c.points[p].scenario},
+                c.metrics,
+                c.escape_thresholds_m,
+                c.corridor_width_m,
+            )
+            store.write_part(rows_to_table(c, run_batch(batch)["rows"], store.schema))
+        store.finish()
+    assert main(["campaign-report", str(tmp_path / "camp"), "--out", str(tmp_path / "r")]) == 0
+    pngs = sorted(p.name for p in (tmp_path / "r").glob("*.png"))
+    assert pngs, capsys.readouterr().err
+
+
+# ============================================================================================
+# 5. numbers that pass validation and crash later
+
+
+def _float_paths() -> list[str]:
+    return _scenario_paths(lambda tp: tp is float or str(tp) == "float | None")
+
+
+@pytest.mark.parametrize("value", [1e-300, -1e-300, 1e-101, 2e100])
+def test_tiny_and_huge_numbers_are_refused_for_every_float_field(value):
+    """Before: 136 fields took 1e-300 or 1e100 (a mass of 1e-300 kg crashed the 3-D plot and
+    the tlog writer; a Dryden W20 of 1e-300 m/s crashed the wind's set-up)."""
+    from quadnav.sim.scenarios import load_scenario
+
+    base = load_scenario("fig9-multimode")
+    accepted = []
+    for path in _float_paths():
+        try:
+            base.with_overrides({path: value})
+        except ScenarioError as err:
+            assert err.field.startswith(path.rsplit(".", 1)[0]), (path, str(err))
+            continue
+        accepted.append(path)
+    assert accepted == []
+
+
+def test_every_bound_names_a_field_and_refuses_beyond_it():
+    from quadnav.sim.bounds import BOUNDS
+    from quadnav.sim.scenarios import load_scenario
+
+    paths = set(_float_paths())
+    base = load_scenario("fig9-multimode")
+    for path, (lo, hi, why) in BOUNDS.items():
+        assert path in paths and why, path
+        for bad in (lo - max(1.0, abs(lo)), hi * 2 + 1):
+            with pytest.raises(ScenarioError, match=path.replace(".", r"\.")):
+                base.with_overrides({path: bad})
+
+
+def _diverged(res, kind: str):
+    """``res`` with the second half of its positions, estimates and the rest gone to 1e300,
+    infinity or NaN, as a flight that diverged faster than its end was detected."""
+    import dataclasses
+
+    val = {"huge": 1e300, "inf": np.inf, "nan": np.nan}[kind]
+    arrays = {}
+    for name in ("state", "estimate", "reference", "motor_speeds", "inputs", "covariance_diag"):
+        a = getattr(res, name).copy()
+        a[len(a) // 2 :] = val
+        arrays[name] = a
+    return dataclasses.replace(res, **arrays, end_reason="nonfinite_state")
+
+
+@pytest.fixture(scope="module")
+def _short_result():
+    from quadnav.sim.loop import simulate
+    from quadnav.sim.scenarios import load_scenario
+
+    return simulate(load_scenario("fig7-gps", {"physics.duration_s": 3.0}))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["huge", "inf", "nan"])
+def test_every_writer_writes_a_diverged_flight_that_loads_back(_short_result, kind, tmp_path):
+    """Before: 1e300 made the 3-D plot singular (LinAlgError, so also ``save``) and the tlog
+    writer overflow packing a float32; infinity and NaN overflowed its int32 fields."""
+    from pymavlink import mavutil
+    from pyulog import ULog
+
+    from quadnav.analysis.report import report_available, write_report
+
+    res = _diverged(_short_result, kind)
+    paths = res.save(tmp_path / "o", timeseries="parquet")
+    assert (tmp_path / "o" / "flight.png") in paths
+    assert pq.read_table(tmp_path / "o" / "timeseries.parquet", page_checksum_verification=True)
+    json.loads((tmp_path / "o" / "metrics.json").read_text())
+    res.to_csv(tmp_path / "t.csv")
+    assert np.genfromtxt(tmp_path / "t.csv", delimiter=",", skip_header=1).shape[0] == len(res.time)
+    conn = mavutil.mavlink_connection(str(res.to_tlog(tmp_path / "t.tlog")))
+    n = 0
+    while conn.recv_match() is not None:
+        n += 1
+    conn.close()
+    assert n > 50  # every message read back (the writer samples the log at 4 Hz)
+    assert ULog(str(res.to_ulog(tmp_path / "t.ulg"))).data_list
+    if report_available():
+        assert write_report(res, tmp_path / "r.html").stat().st_size > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "over",
+    [
+        {"vehicle.mass_kg": 0.01},  # thrust-to-weight of ~500: a rocket
+        {"vehicle.inertia_xx_kgm2": 1e-7, "vehicle.inertia_yy_kgm2": 1e-7},
+        {"control.kp_roll": 1e4, "control.kd_roll": 1e4},
+        {"wind.turbulence": "dryden", "wind.wind_speed_20ft_mps": 1e-100},
+        {"estimator.initial_position_std_m": 1e6, "estimator.process_noise_pos": 1e-100},
+    ],
+)
+def test_the_extremes_that_pass_validation_fly_and_write(over, tmp_path):
+    from quadnav.sim.loop import simulate
+    from quadnav.sim.scenarios import load_scenario
+
+    res = simulate(load_scenario("fig7-gps", {"physics.duration_s": 4.0, **over}))
+    res.save(tmp_path / "o", timeseries="parquet")
+    res.to_tlog(tmp_path / "t.tlog")
+    res.to_ulog(tmp_path / "t.ulg")

@@ -36,6 +36,7 @@ from .style import (
     gnss_band_intervals,
     gnss_band_label,
     obstacles,
+    plain,
     raim_alarm_times,
     satellite_bins,
 )
@@ -235,7 +236,7 @@ def accel_mode_label(res: SimulationResult) -> str:
 
 
 def _label(res: SimulationResult) -> str:
-    return res.scenario.name + ("" if res.completed else f" ({res.end_reason})")
+    return plain(res.scenario.name) + ("" if res.completed else f" ({res.end_reason})")
 
 
 def _equal_3d(ax, points: np.ndarray, zoom: float = 0.9) -> None:
@@ -436,21 +437,44 @@ def _error_panel(err, res: SimulationResult) -> None:
         err.legend(fontsize=7, loc="upper left")
 
 
+#: Farthest a drawn position may be from the origin [m] (beyond any flight's
+#: ``safety.max_distance_m``): a diverged flight's 1e300 m made the 3-D projection singular
+#: (``LinAlgError``); such samples are left out of the figure, as a non-finite one is.
+DISPLAY_LIMIT_M = 1e9
+
+
+def displayable(res: SimulationResult) -> SimulationResult:
+    """``res`` with the samples of its positions and estimates beyond :data:`DISPLAY_LIMIT_M`
+    (or non-finite) set to NaN, so that a figure of a diverged flight shows it up to there."""
+    import dataclasses
+
+    arrays = {}
+    for name in ("state", "estimate", "reference", "covariance_diag"):
+        a = getattr(res, name)
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.abs(a) <= DISPLAY_LIMIT_M)
+        if bad.any():
+            arrays[name] = np.where(bad, np.nan, a)
+    return dataclasses.replace(res, **arrays) if arrays else res
+
+
 def plot_run(res: SimulationResult, title: str | None = None) -> Figure:
     """Overview of one flight: 3-D path, top and side views; errors and satellites over time."""
+    res = displayable(res)
     fig = Figure(figsize=FIGSIZE, layout="constrained")
     gs = fig.add_gridspec(2, 3, height_ratios=(1.1, 1.0))
     ax3, top, _ = _flight_path_row(fig, [gs[0, 0], gs[0, 1], gs[0, 2]], res)
     _error_panel(fig.add_subplot(gs[1, 0:2]), res)
     _satellite_panel(fig.add_subplot(gs[1, 2]), res)
     _figure_legend(fig, (ax3, top), res)
-    fig.suptitle(title or _label(res))
+    fig.suptitle(plain(title) if title else _label(res))
     return fig
 
 
 def plot_side_top(res: SimulationResult, title: str) -> Figure:
     """The paper's Figure 9 in the layout of the others: the path row (3-D, top and side
     views), then (a) positions over time, (b) the distance from the path and the satellites."""
+    res = displayable(res)
     fig = Figure(figsize=FIGSIZE, layout="constrained")
     gs = fig.add_gridspec(2, 3, height_ratios=(1.1, 1.0))
     ax3, top, _ = _flight_path_row(fig, [gs[0, 0], gs[0, 1], gs[0, 2]], res)
@@ -475,7 +499,7 @@ def plot_side_top(res: SimulationResult, title: str) -> Figure:
     c.set_title("(b) deviation from the path", fontsize=10)
     _satellite_panel(fig.add_subplot(gs[1, 2]), res)
     _figure_legend(fig, (ax3, top), res)
-    fig.suptitle(title)
+    fig.suptitle(plain(title))
     return fig
 
 
@@ -565,7 +589,7 @@ def plot_ukf_comparison(
     fluct.legend(fontsize=7, loc="upper right")
     _figure_legend(fig, (ax3, top), with_ukf, without_ukf)
     oracle = accel_mode_label(with_ukf) != "accelerometer mode"
-    fig.suptitle(title + ("\n" + accel_mode_label(with_ukf) if oracle else ""))
+    fig.suptitle(plain(title) + ("\n" + accel_mode_label(with_ukf) if oracle else ""))
     return fig
 
 
@@ -618,5 +642,5 @@ def plot_accel_formulations(
     ax_err.legend(**outside)
     ax_nees.legend(handles=ax_nees.get_legend_handles_labels()[0] + band_handles(inertial),
                    **outside)  # fmt: skip
-    fig.suptitle(f"{title}\n{accel_mode_label(inertial)}", fontsize=11)
+    fig.suptitle(f"{plain(title)}\n{accel_mode_label(inertial)}", fontsize=11)
     return fig

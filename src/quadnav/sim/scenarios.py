@@ -40,6 +40,7 @@ from ..validation import ScenarioError, brief, check_int_range, check_range, dig
 from ..vehicle.dynamics import VehicleParams
 from ..vehicle.mixer import MotorParams
 from ..vehicle.wind import DragParams, WindParams
+from .bounds import check_bounds
 from .failsafe import FailsafeParams
 from .faults import FaultParams, check_faults
 
@@ -52,6 +53,10 @@ def _no_drag() -> DragParams:
 #: Largest magnitude of any number in a scenario (the products and squares of numbers this
 #: size stay finite).
 MAX_MAGNITUDE = 1e100
+#: Smallest magnitude of a number other than zero: squares and inverses of numbers this size
+#: stay normal floats (a Dryden wind of 1e-300 m/s squared to 0 and its covariance was not
+#: positive definite). Field by field bounds: :mod:`quadnav.sim.bounds`.
+MIN_MAGNITUDE = 1e-100
 
 #: Longest text of the free-text fields [characters]: a name goes into every figure's title,
 #: progress line and report heading, and a description into reports. Every other string of a
@@ -261,6 +266,7 @@ class Scenario:
                 f"(physics.duration_s = {self.physics.duration_s:g})",
             )
         _check_combinations(self)
+        check_bounds(self)
         check_faults(self)
         try:
             self.failsafe.check_with(self.safety.crash_speed_mps)
@@ -563,6 +569,10 @@ def _convert(path: str, value: Any, tp: Any) -> Any:
         if abs(value) > MAX_MAGNITUDE:
             # no field needs more, and squaring a larger one overflows before any range check
             raise ScenarioError(path, f"must be at most {MAX_MAGNITUDE:g} in size, got {value!r}")
+        if value != 0 and abs(value) < MIN_MAGNITUDE:
+            raise ScenarioError(
+                path, f"must be 0 or at least {MIN_MAGNITUDE:g} in size, got {value!r}"
+            )
         return float(value)
     if tp is str:
         if not isinstance(value, str):

@@ -137,8 +137,21 @@ def event_text(kind: str, value: float) -> str:
     return text[:50]
 
 
-def _deg_e7(deg: np.ndarray) -> np.ndarray:
-    return np.round(np.asarray(deg) * 1e7).astype(np.int64)
+def _deg_e7(deg: np.ndarray, limit_deg: float = 180.0) -> np.ndarray:
+    # clipped: a diverged flight's position (1e300 m, inf, NaN) must still pack as an int32
+    return _int_clip(np.asarray(deg) * 1e7, -limit_deg * 1e7, limit_deg * 1e7)
+
+
+#: Largest float32, what MAVLink's float fields hold: a larger value (a diverged flight's
+#: 1e300) cannot be packed (OverflowError) and is written as this, keeping its sign.
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _f(x) -> float:
+    """``x`` as a MAVLink float field: NaN and infinities as they are, finite values within
+    float32."""
+    x = float(x)
+    return x if not math.isfinite(x) else max(-_F32_MAX, min(_F32_MAX, x))
 
 
 def _int_clip(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
@@ -256,7 +269,7 @@ def _columns(res: SimulationResult, idx: np.ndarray, home, truth: bool) -> Simpl
     hdop = res.hdop[idx]
 
     lla = local_to_geodetic(est[:, 0:3], home)
-    lat_e7, lon_e7 = _deg_e7(lla[:, 0]), _deg_e7(lla[:, 1])
+    lat_e7, lon_e7 = _deg_e7(lla[:, 0], 90.0), _deg_e7(lla[:, 1])
     alt_mm = _int_clip(lla[:, 2] * 1000.0, -(2**31), 2**31 - 1)
     rel_mm = _int_clip(est[:, 2] * 1000.0, -(2**31), 2**31 - 1)
     v_ned = enu_to_ned(est[:, 6:9])
@@ -264,7 +277,7 @@ def _columns(res: SimulationResult, idx: np.ndarray, home, truth: bool) -> Simpl
     roll, pitch, yaw = euler_enu_flu_to_ned_frd(est[:, 3], est[:, 4], est[:, 5])
     rates = np.column_stack([est[:, 9], -est[:, 10], -est[:, 11]])
     hdg = _int_clip(np.degrees(np.mod(yaw, 2 * math.pi)) * 100.0, 0, 35999)
-    ground = np.hypot(v_ned[:, 0], v_ned[:, 1])
+    ground = _int_clip(np.hypot(v_ned[:, 0], v_ned[:, 1]) * 100.0, 0, _UINT16_UNKNOWN - 1)
     cog = _int_clip(
         np.degrees(np.mod(np.arctan2(v_ned[:, 1], v_ned[:, 0]), 2 * math.pi)) * 100, 0, 35999
     )
@@ -298,29 +311,29 @@ def _put_row(
         int(c.v_cms[r, 0]), int(c.v_cms[r, 1]), int(c.v_cms[r, 2]), int(c.hdg[r]),
     ))  # fmt: skip
     put(ts, mavlink.MAVLink_attitude_message(
-        boot_ms, float(c.roll[r]), float(c.pitch[r]), float(c.yaw[r]),
-        float(c.rates[r, 0]), float(c.rates[r, 1]), float(c.rates[r, 2]),
+        boot_ms, _f(c.roll[r]), _f(c.pitch[r]), _f(c.yaw[r]),
+        _f(c.rates[r, 0]), _f(c.rates[r, 1]), _f(c.rates[r, 2]),
     ))  # fmt: skip
     f = bool(c.fix[r])
     put(ts, mavlink.MAVLink_gps_raw_int_message(
         int(round(ts * 1e6)), 3 if f else 1,
         int(c.lat_e7[r]) if f else 0, int(c.lon_e7[r]) if f else 0, int(c.alt_mm[r]) if f else 0,
         int(c.eph[r]), _UINT16_UNKNOWN,
-        int(min(round(c.ground[r] * 100.0), _UINT16_UNKNOWN - 1)) if f else _UINT16_UNKNOWN,
+        int(c.ground[r]) if f else _UINT16_UNKNOWN,
         int(c.cog[r]) if f else _UINT16_UNKNOWN, int(c.sats[r]),
     ))  # fmt: skip
     put(ts, mavlink.MAVLink_ekf_status_report_message(
         ekf_flags(int(c.mode[r]), glitch),
-        float(c.cov[r, 6] + c.cov[r, 7] + c.cov[r, 8]), float(c.cov[r, 0] + c.cov[r, 1]),
-        float(c.cov[r, 2]), float(c.cov[r, 5]), 0.0,
+        _f(c.cov[r, 6] + c.cov[r, 7] + c.cov[r, 8]), _f(c.cov[r, 0] + c.cov[r, 1]),
+        _f(c.cov[r, 2]), _f(c.cov[r, 5]), 0.0,
     ))  # fmt: skip
     if truth:
         put(ts, mavlink.MAVLink_sim_state_message(
-            *(float(q) for q in c.t_q[r]), float(c.t_rpy[0][r]), float(c.t_rpy[1][r]),
-            float(c.t_rpy[2][r]), 0.0, 0.0, 0.0, *(float(w) for w in c.t_rates[r]),
-            float(c.t_lla[r, 0]), float(c.t_lla[r, 1]), float(c.t_lla[r, 2]), 0.0, 0.0,
-            *(float(v) for v in c.t_vel[r]), int(round(c.t_lla[r, 0] * 1e7)),
-            int(round(c.t_lla[r, 1] * 1e7)),
+            *(_f(q) for q in c.t_q[r]), _f(c.t_rpy[0][r]), _f(c.t_rpy[1][r]),
+            _f(c.t_rpy[2][r]), 0.0, 0.0, 0.0, *(_f(w) for w in c.t_rates[r]),
+            _f(c.t_lla[r, 0]), _f(c.t_lla[r, 1]), _f(c.t_lla[r, 2]), 0.0, 0.0,
+            *(_f(v) for v in c.t_vel[r]), int(_deg_e7(c.t_lla[r, 0], 90.0)),
+            int(_deg_e7(c.t_lla[r, 1])),
         ))  # fmt: skip
 
 
