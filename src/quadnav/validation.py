@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 
 class ScenarioError(ValueError):
     """A scenario, campaign or argument that cannot be used. ``str()`` is one line for users."""
@@ -87,3 +89,21 @@ def digits(value: int) -> int:
     n = abs(int(value))
     d = max(1, int(n.bit_length() * 0.30102999566398120))  # log10(2): exact or one short
     return d + (n >= 10**d)
+
+
+#: Largest seed of a run: what a scenario's ``seed``, a TOML integer and a campaign's int64
+#: ``seed`` column hold, so that every accepted seed is saved and replayed.
+MAX_SEED = 2**63 - 1
+
+
+def check_seed(name: str, seed: object) -> int:
+    """``seed`` as a Python int if it is an integer from 0 to :data:`MAX_SEED` (NumPy integers
+    too), else a one-line :class:`ScenarioError` naming ``name``."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ScenarioError(name, f"must be an integer from 0 to 2**63 - 1, got {brief(seed)}")
+    if not 0 <= int(seed) <= MAX_SEED:
+        got = brief(int(seed))
+        raise ScenarioError(
+            name, f"must be an integer from 0 to 2**63 - 1 (what a scenario saves), got {got}"
+        )
+    return int(seed)

@@ -52,7 +52,7 @@ from ..sim.loop import (
 from ..sim.results import EVENT_NAMES, SimulationResult
 from ..sim.scenarios import Scenario, load_scenario
 from ..sim.stages import STRATEGY_PAPER, make_buffers
-from ..validation import ScenarioError
+from ..validation import ScenarioError, brief, check_seed
 
 #: The observation's entries, in order (units in the names; positions and velocities in the
 #: world frame, x east, y north, z up; attitude as ZYX Euler angles, see quadnav.frames).
@@ -151,6 +151,17 @@ class GNSSDeniedEnv(gym.Env):
         autopilot: bool = False,
     ) -> None:
         super().__init__()
+        for name, value in (
+            ("action_rate_hz", action_rate_hz),
+            ("max_speed_mps", max_speed_mps),
+            ("max_climb_mps", max_climb_mps),
+            ("max_yaw_rate_dps", max_yaw_rate_dps),
+            ("max_lead_m", max_lead_m),
+            ("distance_cap_m", distance_cap_m),
+        ):
+            _check_number(name, value)  # a string rate was a TypeError in the arithmetic
+        if not isinstance(autopilot, (bool, np.bool_)):
+            raise ScenarioError("autopilot", f"must be True or False, got {brief(autopilot)}")
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         check_memory(self.scenario, result_copy=False)  # refuse what cannot fit, as simulate()
         rate = self.scenario.physics.rate_hz
@@ -187,8 +198,11 @@ class GNSSDeniedEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start a run: ``seed`` seeds the flight's random streams (sensor noise, outages of
         the geometry model, wind) as ``quadnav run --seed`` does."""
-        super().reset(seed=seed)
-        sim_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
+        # what a run can save and replay (a seed beyond 2**63 - 1 flew and then could not)
+        sim_seed = check_seed("seed", seed) if seed is not None else None
+        super().reset(seed=sim_seed)
+        if sim_seed is None:
+            sim_seed = int(self.np_random.integers(2**31 - 1))
         pr = prepare(self.scenario, sim_seed)
         buf = make_buffers(pr.n_log)
         # The loop is made ready here (on a first run: compiled, on two cores where there are
@@ -211,7 +225,7 @@ class GNSSDeniedEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if r.clock[CLOCK_DONE]:
             raise RuntimeError("the episode is over: call reset()")
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(4), -1.0, 1.0)
+        a = np.clip(_action(action), -1.0, 1.0)
         r.st.ctrl[0]["cmd"][:] = np.nan_to_num(a) * self.scale
         pr, st = r.pr, r.st
         n = self.ticks_per_step
@@ -316,6 +330,8 @@ class GNSSDeniedEnv(gym.Env):
         r = self._run
         if r is None:
             raise RuntimeError("call reset() first")
+        if int(r.clock[CLOCK_LOGGED]) == 0:  # an empty log has no metrics and saves nothing
+            raise RuntimeError("nothing is logged before the first step(): call step() first")
         ctl = r.st.ctrl[0]
         n_ev, n_happened, end_code = (int(c) for c in r.st.events.count)
         return SimulationResult.from_buffers(
@@ -329,6 +345,31 @@ class GNSSDeniedEnv(gym.Env):
             int(ctl["steps_saturated"]),
             int(ctl["steps"]),
         )
+
+
+def _check_number(name: str, value: Any) -> None:
+    """Refuse a constructor argument that is not a number, naming it (its range is checked
+    where it is used)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise ScenarioError(name, f"must be a number, got {brief(value)}")
+    if isinstance(value, int) and abs(value) > 1e100:  # float(value) would overflow
+        raise ScenarioError(name, f"must be a number of at most 1e100, got {brief(value)}")
+
+
+def _action(action: Any) -> np.ndarray:
+    """``action`` as the (4,) float64 set-point; any other shape (a (2, 2) array was read as
+    a 4-vector) or anything not numeric is a :class:`ScenarioError` naming ``action``."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ScenarioError(
+            "action", f"must be 4 numbers (east, north, up, yaw rate), got {brief(action)}"
+        ) from None
+    if a.shape != (4,):
+        raise ScenarioError(
+            "action", f"must have shape (4,) (east, north, up, yaw rate), got shape {a.shape}"
+        )
+    return a
 
 
 class _Run:
