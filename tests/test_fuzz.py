@@ -21,7 +21,7 @@ from quadnav.cli.main import UsageError, build_parser, main
 from quadnav.fileio import dumps_json, dumps_toml
 from quadnav.sim.scenarios import Scenario
 
-#: Several hundred generated cases, about 8 s: in the full suite, not the quick subset.
+#: Several hundred generated cases, about 30 s: in the full suite, not the quick subset.
 pytestmark = pytest.mark.slow
 
 
@@ -54,13 +54,35 @@ def _collect(table, prefix=""):
 _collect(_FIELDS)
 
 _TEXT = st.text(st.characters(exclude_categories=("Cs",)), max_size=20)
+#: Text past every limit (a name of 1 MB once slowed a run 40-fold; 100 KB here keeps the
+#: examples quick), markup for the figures.
+_LONG_TEXT = st.sampled_from(["x" * 201, "é" * 4001, "y" * 100_000, r"$\frobnicate{x}$", "_"])
+#: Integers past 64 bits and past a float's range (10**5000, past Python's int-to-text limit,
+#: has its own test in test_hardening_27.py: hypothesis cannot print it).
+_BIG_INT = st.one_of(
+    st.integers(-(2**70), 2**70), st.sampled_from([2**63, 2**64, -(2**63) - 1, 10**400])
+)
+#: The smallest and largest floats, subnormal ones, and those just past the limits.
+_EXTREME_FLOAT = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(min_value=-1e-90, max_value=1e-90),  # tiny, subnormal, signed zeros
+    st.sampled_from([5e-324, -5e-324, 1e-300, 1e-101, 1e-100, 1e100, 1.0000001e100, 1e300]),
+)
 _NUMBER = st.one_of(
     st.integers(-(10**20), 10**20),
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([0, 0.0, -1, 1e-300, 1e300, 1e6, 2**63, 0.5]),
+    _BIG_INT,
+    _EXTREME_FLOAT,
 )
 _VALUE = st.recursive(
-    st.one_of(_NUMBER, st.booleans(), _TEXT, st.sampled_from(["paper", "strapdown", "multimode"])),
+    st.one_of(
+        _NUMBER,
+        st.booleans(),
+        _TEXT,
+        _LONG_TEXT,
+        st.sampled_from(["paper", "strapdown", "multimode"]),
+    ),
     lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(_TEXT, inner, max_size=3)),
     max_leaves=8,
 )
@@ -242,3 +264,86 @@ def test_written_json_is_always_strict(data):
 @pytest.fixture(autouse=True)
 def _in_tmp(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # generated relative paths land in a throw-away folder
+
+
+def _numeric_paths() -> list[str]:
+    import dataclasses
+    import typing
+
+    out = []
+
+    def walk(cls, prefix):
+        for name, tp in typing.get_type_hints(cls).items():
+            if dataclasses.is_dataclass(tp):
+                walk(tp, f"{prefix}{name}.")
+            elif tp in (int, float) or str(tp) in ("float | None", "int | None"):
+                out.append(prefix + name)
+
+    walk(Scenario, "")
+    return out
+
+
+_NUMERIC_PATHS = _numeric_paths()
+
+
+@_fuzz(300)
+@given(
+    overrides=st.dictionaries(
+        st.sampled_from(_NUMERIC_PATHS), st.one_of(_BIG_INT, _EXTREME_FLOAT), max_size=3
+    )
+)
+def test_every_numeric_field_on_tiny_huge_and_big_values(overrides):
+    """Each numeric field with the extremes: one short ScenarioError naming a field, or a
+    scenario that writes and loads back equal (what validate accepts is saved)."""
+    import tomllib
+
+    from quadnav import ScenarioError
+    from quadnav.sim.scenarios import load_scenario, scenario_from_dict
+
+    try:
+        sc = load_scenario("fig7-gps", overrides)
+    except ScenarioError as err:
+        assert "\n" not in str(err) and len(str(err)) < 400
+        return
+    assert scenario_from_dict(tomllib.loads(sc.to_toml())) == sc
+
+
+@pytest.fixture(scope="module")
+def _flown():
+    from quadnav.sim.loop import simulate
+    from quadnav.sim.scenarios import load_scenario
+
+    return simulate(load_scenario("fig7-gps", {"physics.duration_s": 2.0}))
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    data=st.data(),
+    value=st.one_of(_EXTREME_FLOAT, st.sampled_from([1e300, -1e300, math.inf, math.nan])),
+)
+def test_the_writers_on_a_flight_gone_wrong(_flown, data, value):
+    """Samples of the state, estimate and motor speeds replaced by an extreme value at
+    random: every writer writes a file that loads back (issue 27, class 5)."""
+    import dataclasses
+
+    import pyarrow.parquet as pq
+    from pymavlink import mavutil
+    from pyulog import ULog
+
+    arrays = {}
+    for name in ("state", "estimate", "motor_speeds", "covariance_diag"):
+        a = getattr(_flown, name).copy()
+        start = data.draw(st.integers(0, len(a) - 1), label=f"{name} from")
+        a[start:] = value
+        arrays[name] = a
+    res = dataclasses.replace(_flown, **arrays)
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d)
+        res.save(out / "o", timeseries="parquet")
+        pq.read_table(out / "o" / "timeseries.parquet", page_checksum_verification=True)
+        json.loads((out / "o" / "metrics.json").read_text())
+        conn = mavutil.mavlink_connection(str(res.to_tlog(out / "t.tlog")))
+        while conn.recv_match() is not None:
+            pass
+        conn.close()
+        ULog(str(res.to_ulog(out / "t.ulg")))

@@ -654,3 +654,77 @@ def test_the_extremes_that_pass_validation_fly_and_write(over, tmp_path):
     res.save(tmp_path / "o", timeseries="parquet")
     res.to_tlog(tmp_path / "t.tlog")
     res.to_ulog(tmp_path / "t.ulg")
+
+
+# ============================================================================================
+# 7. the Python API's edges
+
+
+def test_a_seed_simulate_accepts_is_saved_and_replayed(tmp_path):
+    """Before: ``simulate(sc, seed=2**64)`` flew and then ``save()`` refused the seed."""
+    import quadnav
+    from quadnav.sim.scenarios import load_scenario
+
+    sc = load_scenario("fig7-gps", {"physics.duration_s": 2.0})
+    for bad in (2**64, 2**63, -1, 1.5, "3", True):
+        with pytest.raises(ScenarioError, match="^seed: "):
+            quadnav.simulate(sc, seed=bad)
+    res = quadnav.simulate(sc, seed=np.uint64(2**63 - 1))
+    res.save(tmp_path / "o", plots=False)
+    again = quadnav.simulate(load_scenario(tmp_path / "o" / "scenario.toml"))
+    assert again.seed == 2**63 - 1 and np.array_equal(again.state, res.state)
+
+
+@pytest.fixture(scope="module")
+def _env():
+    gym = pytest.importorskip("gymnasium")
+    import quadnav.gym  # noqa: F401
+
+    env = gym.make("quadnav/GNSSDenied-v0", scenario="fig7-gps").unwrapped
+    yield env
+    env.close()
+
+
+def test_the_gym_env_takes_the_seeds_simulate_takes(_env, tmp_path):
+    """Before: ``reset(seed=2**64)`` flew a seed no result can save."""
+    for bad in (2**64, -1, 1.5):
+        with pytest.raises(ScenarioError, match="^seed: "):
+            _env.reset(seed=bad)
+    _env.reset(seed=2**63 - 1)
+    _env.step(np.zeros(4, dtype=np.float32))
+    res = _env.result()
+    res.save(tmp_path / "o", plots=False)
+    assert res.seed == 2**63 - 1
+
+
+def test_the_gym_env_result_before_a_step_and_odd_actions(_env):
+    """Before: ``result()`` right after ``reset()`` gave a result whose ``metrics()`` and
+    ``save()`` raised IndexError; a (2, 2) action was read as a 4-vector."""
+    _env.reset(seed=1)
+    with pytest.raises(RuntimeError, match="call step"):
+        _env.result()
+    for bad in (np.zeros((2, 2)), np.zeros(3), [[0, 0, 0, 0]], ["a", "b", "c", "d"], None):
+        with pytest.raises(ScenarioError, match="^action: "):
+            _env.step(bad)
+    _env.step([0.0, 0.0, 0.0, 0.0])
+    assert _env.result().metrics()
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"action_rate_hz": "10"},
+        {"max_speed_mps": None},
+        {"distance_cap_m": [1.0]},
+        {"max_lead_m": True},
+        {"autopilot": "yes"},
+        {"max_climb_mps": 10**400},
+    ],
+)
+def test_the_gym_env_constructor_names_a_bad_argument(kwargs):
+    """Before: a string rate was a TypeError from the arithmetic."""
+    pytest.importorskip("gymnasium")
+    from quadnav.gym.env import GNSSDeniedEnv
+
+    with pytest.raises(ScenarioError, match=f"^{next(iter(kwargs))}: "):
+        GNSSDeniedEnv("fig7-gps", **kwargs)
