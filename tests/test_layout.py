@@ -114,3 +114,81 @@ def test_functions_fit_on_a_screen_or_two():
                 if n > MAX_FUNCTION_LINES:
                     long[f"{path.relative_to(PKG).as_posix()}:{node.name}"] = n
     assert set(long) == set(LONG_FUNCTIONS), f"functions over {MAX_FUNCTION_LINES} lines: {long}"
+
+
+def _module_file(target: list[str]) -> Path | None:
+    """The package file a module-level import target loads: the module, the package's
+    ``__init__``, or (for a name imported from a module) that module."""
+    for parts in (target, target[:-1]):
+        if not parts:
+            return None
+        if (PKG.joinpath(*parts[:-1]) / f"{parts[-1]}.py").is_file():
+            return PKG.joinpath(*parts[:-1]) / f"{parts[-1]}.py"
+        if (PKG.joinpath(*parts) / "__init__.py").is_file():
+            return PKG.joinpath(*parts) / "__init__.py"
+    return None
+
+
+#: Cycles still there, each with the issue that removes it. A new cycle fails the test below;
+#: removing one of these makes it fail too, until it leaves the list.
+KNOWN_CYCLES = {
+    # The sources import SourceSetup from the package that imports them, below its definitions
+    # (issue 24, item 2: the sources' hand-written registry becomes a generated dispatcher).
+    (
+        "navigation/sources/__init__.py",
+        "navigation/sources/barometer.py",
+        "navigation/sources/beacons.py",
+        "navigation/sources/magnetometer.py",
+        "navigation/sources/map_aid.py",
+        "navigation/sources/ranging.py",
+    ): "issue 24",
+}
+
+
+def test_no_module_imports_itself_around_a_circle():
+    """No cycle among the modules' top-level imports (``sim/compiling`` and ``sim/loop``,
+    ``sim/results`` and ``analysis``, ...): an import inside a function is the way back up.
+    A cycle works only while the import order happens to suit it."""
+    graph: dict[Path, set[Path]] = {}
+    for path in PKG.rglob("*.py"):
+        deps = {_module_file(t) for t in _module_level_targets(path)}
+        graph[path] = {d for d in deps if d is not None and d != path}
+    # Tarjan's strongly connected components, iteratively.
+    index: dict[Path, int] = {}
+    low: dict[Path, int] = {}
+    stack: list[Path] = []
+    on_stack: set[Path] = set()
+    cycles = []
+    for root in graph:
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(graph.get(child, ())))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                comp = []
+                while True:
+                    m = stack.pop()
+                    on_stack.discard(m)
+                    comp.append(m)
+                    if m == node:
+                        break
+                if len(comp) > 1:
+                    cycles.append(tuple(sorted(p.relative_to(PKG).as_posix() for p in comp)))
+    assert set(cycles) == set(KNOWN_CYCLES), f"import cycles: {cycles}"
