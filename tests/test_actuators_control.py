@@ -5,12 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from quadnav.control.pid import ControlParams, controller_update
+from quadnav.control.pid import ControlParams, pid_update
+from quadnav.control.registry import CONTROLLERS
 from quadnav.vehicle.dynamics import paper_table1, rk4_step, still_air
 from quadnav.vehicle.mixer import MotorParams, forces_to_inputs, mix
 
 VP = paper_table1()
 VC = VP.consts()
+NO_VEL = np.zeros(3)  # the PI-D does not read the reference's velocity
 MC = MotorParams().consts()
 W = VP.mass_kg * VP.gravity_mps2
 AIR = still_air()
@@ -55,9 +57,14 @@ def test_mixer_clips_and_reports_what_is_delivered():
     np.testing.assert_allclose(u, 0.0)
 
 
-def closed_loop(ref, seconds, x0=None, params=None):
-    """Controller on the true state (ideal sensors), 1 kHz physics, 100 Hz control."""
-    cc = (params or ControlParams()).consts()
+def closed_loop(ref, seconds, x0=None, params=None, ref_vel=(0.0, 0.0, 0.0)):
+    """The controller ``params.law`` (the PI-D by default) on the true state (ideal sensors),
+    1 kHz physics, 100 Hz control, toward a fixed ``ref`` moving at ``ref_vel``."""
+    params = params or ControlParams()
+    cc = params.consts()
+    update = CONTROLLERS[params.law].update
+    ref = np.array(ref, dtype=float)
+    ref_vel = np.asarray(ref_vel, dtype=float)
     x = np.zeros(12) if x0 is None else np.array(x0, dtype=float)
     out = np.empty(12)
     scratch = np.empty((5, 12))
@@ -70,11 +77,10 @@ def closed_loop(ref, seconds, x0=None, params=None):
     trace = []
     for k in range(round(seconds * 1000)):
         if k % 10 == 0:
-            controller_update(
-                np.asarray(ref, float), x, integral, 0.01, sat, cc, VC, u_cmd, att_des
-            )
+            update(ref, ref_vel, x, integral, 0.01, sat, cc, VC, u_cmd, att_des)
             sat = mix(u_cmd, VC, MC, omega, u)
         rk4_step(x, u, 0.0, VC, AIR, 1e-3, out, scratch)
+        ref[0:3] += ref_vel * 1e-3
         x[:] = out
         trace.append(x.copy())
     return np.array(trace)
@@ -117,8 +123,17 @@ def test_tilt_limit_bounds_the_desired_attitude():
     nav = np.zeros(12)
     nav[2] = 10.0
     att = np.zeros(3)
-    controller_update(
-        np.array([100.0, 100.0, 10.0, 0.0]), nav, np.zeros(6), 0.01, False, cc, VC, np.zeros(4), att
+    pid_update(
+        np.array([100.0, 100.0, 10.0, 0.0]),
+        NO_VEL,
+        nav,
+        np.zeros(6),
+        0.01,
+        False,
+        cc,
+        VC,
+        np.zeros(4),
+        att,
     )
     assert abs(att[0]) == pytest.approx(math.radians(10.0))
     assert abs(att[1]) == pytest.approx(math.radians(10.0))
@@ -130,8 +145,9 @@ def test_integral_anti_windup():
     nav = np.zeros(12)
     integral = np.zeros(6)
     for _ in range(10000):  # a large, persistent altitude error
-        controller_update(
+        pid_update(
             np.array([0.0, 0.0, 50.0, 0.0]),
+            NO_VEL,
             nav,
             integral,
             0.01,
@@ -143,8 +159,9 @@ def test_integral_anti_windup():
         )
     assert params.ki_z * integral[2] == pytest.approx(params.max_integral_accel_mps2)
     frozen = integral.copy()
-    controller_update(
+    pid_update(
         np.array([0.0, 0.0, -50.0, 0.0]),
+        NO_VEL,
         nav,
         integral,
         0.01,
@@ -165,8 +182,17 @@ def test_controller_sees_only_the_navigation_state():
     outs = []
     for _ in range(2):
         u = np.zeros(4)
-        controller_update(
-            np.array([1.0, 0.0, 10.0, 0.0]), nav, np.zeros(6), 0.01, False, cc, VC, u, np.zeros(3)
+        pid_update(
+            np.array([1.0, 0.0, 10.0, 0.0]),
+            NO_VEL,
+            nav,
+            np.zeros(6),
+            0.01,
+            False,
+            cc,
+            VC,
+            u,
+            np.zeros(3),
         )
         outs.append(u)
     np.testing.assert_array_equal(outs[0], outs[1])

@@ -22,7 +22,6 @@ from quadnav.sim.compiling import AFTER_THE_LOOP, jobs, type_only
 from quadnav.sim.loop import (
     estimator_typing,
     kernel_call,
-    kernel_key,
     make_buffers,
     make_clock,
     prepare,
@@ -37,7 +36,7 @@ def _key_and_types(name: str, overrides: dict) -> tuple:
     kernel, args, _ = kernel_call(
         pr, make_buffers(pr.n_log), make_workspace(), make_fusion_workspace(), make_clock()
     )
-    return kernel_key(pr.rc), tuple(numba.typeof(a) for a in args)
+    return pr.key, tuple(numba.typeof(a) for a in args)
 
 
 @pytest.mark.parametrize(

@@ -11,11 +11,12 @@ each group flies one short run of every variant the tests meet. The groups are t
 families, so that each family's filter (the paper UKF; the fused filters, whose functions
 every size of the fused state shares) compiles in one process only. Group ``paper``: the
 paper scenarios' loop, with a strapdown IMU, with GNSS geometry and an IMU
-(``urban-delivery``), the paper UKF fusing a barometer, the paper loop with a failsafe, and
-the estimator-cost loop of ``quadnav compare``. Group ``fused``: the fused strategies' loop,
-with GNSS geometry, the fused filters' replay, the fused loop with a failsafe, with a
-barometer and with a magnetometer (a source adds states: a loop of its own), and the fused
-estimator-cost loop.
+(``urban-delivery``), the paper UKF fusing a barometer, the paper loop with a failsafe and
+with the geometric controller, and the estimator-cost loop of ``quadnav compare``. Group
+``fused``: the fused strategies' loop, with GNSS geometry (also with the geometric
+controller), the fused filters' replay, the fused loop with a failsafe, with a barometer and
+with a magnetometer (a source adds states: a loop of its own), and the fused estimator-cost
+loop.
 """
 
 import sys
@@ -45,8 +46,10 @@ def paper() -> None:
             }
         )
     )
-    # A paper flight with an autopilot failsafe emulated (KernelKey.failsafe).
+    # A paper flight with an autopilot failsafe emulated (KernelKey.failsafe), and one with
+    # the geometric controller (KernelKey.controller).
     quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "failsafe.kind": "px4"}))
+    quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "control.law": "geometric"}))
     estimator_step_cost_us(
         quadnav.load_scenario("fig7-gps", SHORT), "paper-switching", n_steps=10, repeats=1
     )
@@ -63,6 +66,12 @@ def fused() -> None:
     )
     quadnav.simulate(
         quadnav.load_scenario("urban-delivery", {**SHORT, "estimator.strategy": "fused-ekf"})
+    )
+    quadnav.simulate(
+        quadnav.load_scenario(
+            "urban-delivery",
+            {**SHORT, "estimator.strategy": "fused-ekf", "control.law": "geometric"},
+        )
     )
     params = FusionParams()
     x0 = initial_fused_state(np.zeros(3), np.zeros(3), np.zeros(3))

@@ -12,6 +12,7 @@ Typical use::
     print(res.metrics()["max_deviation_denial_m"])
 """
 
+from .control.registry import register_controller
 from .logs import read_log
 from .playback import replay
 from .sim.loop import simulate
@@ -30,6 +31,7 @@ __all__ = [
     "builtin_scenarios",
     "load_scenario",
     "read_log",
+    "register_controller",
     "replay",
     "simulate",
 ]

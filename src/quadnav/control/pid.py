@@ -9,15 +9,16 @@ estimate), never the true state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
 from .._jit import jit
 from ..frames import wrap_angle
-from ..validation import check_nonnegative, check_positive, check_range
+from ..validation import check_choice, check_nonnegative, check_positive, check_range
 from ..vehicle.dynamics import VehicleConsts
+from .geometric import GeometricParams
 
 
 class ControlConsts(NamedTuple):
@@ -32,13 +33,18 @@ class ControlConsts(NamedTuple):
 
 @dataclass(frozen=True)
 class ControlParams:
-    """Gains (defaults: the paper's Table 1), limits and rate of the PI-D controller.
+    """The controller: which law flies (``law``), the PI-D's gains (defaults: the paper's
+    Table 1), the limits every law shares, and the rate.
 
     Gains are ordered per axis; position gains map errors in m to desired accelerations in
     m/s^2 (eqs. 27-29), attitude gains map errors in rad to torques in N m (eqs. 24-26).
 
     Parameters
     ----------
+    law : str
+        The controller (:data:`quadnav.control.registry.CONTROLLERS`): ``"pid"``, the paper's
+        cascaded PI-D (eqs. 22-31, the gains below), or ``"geometric"``, geometric tracking
+        on SE(3) (:mod:`quadnav.control.geometric`, gains in ``geometric``).
     rate_hz : float
         Controller update rate [Hz]; must divide ``physics.rate_hz``.
     kp_x, ki_x, kd_x, kp_y, ki_y, kd_y : float
@@ -62,8 +68,13 @@ class ControlParams:
     min_thrust_g : float
         Lower bound on the vertical specific-force demand ``g + z_dd_d`` as a fraction of g, so
         that eqs. (23), (30) and (31) stay defined when the vehicle is asked to fall fast.
+    geometric : GeometricParams
+        The geometric controller's gains, ``[control.geometric]`` (with ``law = "geometric"``;
+        it shares ``tilt_limit_deg``, ``min_thrust_g`` and
+        ``freeze_integral_on_saturation``).
     """
 
+    law: str = "pid"
     rate_hz: float = 100.0
     kp_x: float = 2.0
     ki_x: float = 0.0088
@@ -88,8 +99,12 @@ class ControlParams:
     max_integral_torque_Nm: float = 0.05
     freeze_integral_on_saturation: bool = True
     min_thrust_g: float = 0.2
+    geometric: GeometricParams = field(default_factory=GeometricParams)
 
     def __post_init__(self) -> None:
+        from .registry import controller_names  # the registry imports this module
+
+        check_choice("law", self.law, controller_names())
         check_range("rate_hz", self.rate_hz, 1.0, 100000.0)
         for name in self._gain_names():
             check_nonnegative(name, getattr(self, name))
@@ -104,7 +119,14 @@ class ControlParams:
             f"{g}_{a}" for a in ("x", "y", "z", "roll", "pitch", "yaw") for g in ("kp", "ki", "kd")
         ]
 
-    def consts(self) -> ControlConsts:
+    def consts(self) -> tuple:
+        """The constants record of the controller ``law`` names, for compiled code."""
+        from .registry import get_controller
+
+        return get_controller(self.law).consts(self)
+
+    def pid_consts(self) -> ControlConsts:
+        """The PI-D's constants record."""
         axes = ("x", "y", "z", "roll", "pitch", "yaw")
         kp = np.array([getattr(self, f"kp_{a}") for a in axes], dtype=np.float64)
         ki = np.array([getattr(self, f"ki_{a}") for a in axes], dtype=np.float64)
@@ -137,8 +159,9 @@ def _integrate(
 
 
 @jit
-def controller_update(
+def pid_update(
     ref: np.ndarray,
+    ref_vel: np.ndarray,
     nav: np.ndarray,
     integral: np.ndarray,
     dt: float,
@@ -148,13 +171,15 @@ def controller_update(
     u_cmd: np.ndarray,
     att_des: np.ndarray,
 ) -> None:
-    """One PI-D step.
+    """One PI-D step, in the controllers' interface (:mod:`quadnav.control`).
 
     Parameters
     ----------
     ref : (4,) desired x, y, z [m] and yaw [rad].
+    ref_vel : (3,) desired velocity [m/s]: not used (the paper's derivative acts on the
+        measured velocity alone, eqs. 27-29).
     nav : (12,) navigation state the controller acts on (measured or estimated).
-    integral : (6,) integrated errors, updated in place (m s, rad s).
+    integral : (6,) the controller's memory: integrated errors, updated in place (m s, rad s).
     dt : controller period [s].
     saturated : whether the mixer clipped the previous command (anti-windup).
     u_cmd : (4,) output (U1 [N], U2..U4 [N m]).

@@ -119,3 +119,18 @@ def reference_at(
     for j in range(3):
         out[j] = knot_p[i, j] + s * (knot_p[i + 1, j] - knot_p[i, j])
     return i
+
+
+@jit
+def reference_velocity(knot_t: np.ndarray, knot_p: np.ndarray, hint: int, out: np.ndarray) -> None:
+    """The reference's velocity [m/s] on segment ``hint`` (the index :func:`reference_at`
+    returned) into ``out`` (3,): the segment's slope, zero after the last knot and on a
+    segment of no duration (the path holds there)."""
+    K = knot_t.shape[0]
+    if hint >= K - 1 or knot_t[hint + 1] <= knot_t[hint]:
+        for j in range(3):
+            out[j] = 0.0
+        return
+    inv = 1.0 / (knot_t[hint + 1] - knot_t[hint])
+    for j in range(3):
+        out[j] = (knot_p[hint + 1, j] - knot_p[hint, j]) * inv

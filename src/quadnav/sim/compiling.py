@@ -149,9 +149,11 @@ def _on_compile(dispatcher, action):
 _READY: set = set()
 
 
-def compile_kernel(kernel, key: tuple, args: tuple, layout: tuple) -> None:
+def compile_kernel(kernel, key: tuple, args: tuple, layout: tuple, helper: bool = True) -> None:
     """Make ``kernel`` ready for ``args``: compiled already, loaded from the cache, or
-    compiled, its callees on two cores when :func:`jobs` allows (module docstring).
+    compiled, its callees on two cores when :func:`jobs` and ``helper`` allow (module
+    docstring; ``helper`` False: this process alone, e.g. for a component registered at run
+    time, which a helper process would not know).
 
     ``layout`` (hashable: the state bundles' record dtypes) stands for the argument types, so
     that a run whose loop is ready costs a set lookup: typing the arguments themselves takes
@@ -161,7 +163,7 @@ def compile_kernel(kernel, key: tuple, args: tuple, layout: tuple) -> None:
         return
     sig = tuple(numba.typeof(a) for a in args)
     if sig not in kernel.overloads:
-        if jobs() < 2:
+        if jobs() < 2 or not helper:
             kernel.compile(sig)
         else:
             with _on_compile(kernel, lambda: _compile_callees(key, sig)):

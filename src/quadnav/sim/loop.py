@@ -32,12 +32,14 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
+import types
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from .._jit import jit_nogil, jit_stage_once
-from ..control.pid import ControlConsts
+from ..control.registry import compile_key, is_builtin_key
 from ..frames import N_STATE
 from ..navigation.fused import (
     N_FUSED,
@@ -151,10 +153,12 @@ class KernelKey(NamedTuple):
     geometry: bool  # GNSS from satellite geometry, not the paper's simple receiver
     paper_sources: bool  # the paper UKF fuses the measurement sources (estimator.fuse_sources)
     failsafe: bool  # an autopilot failsafe is emulated ([failsafe] kind, quadnav.sim.failsafe)
+    controller: str  # control.law's compile key (quadnav.control.registry.compile_key)
 
 
-def kernel_key(rc: RunConsts) -> KernelKey:
-    """The variant of the loop a run needs."""
+def kernel_key(rc: RunConsts, controller: str) -> KernelKey:
+    """The variant of the loop a run needs (``controller``: the compile key of its
+    ``control.law``, :func:`quadnav.control.registry.compile_key`)."""
     fused = rc.strategy != STRATEGY_PAPER
     return KernelKey(
         fused,
@@ -162,12 +166,13 @@ def kernel_key(rc: RunConsts) -> KernelKey:
         bool(rc.gnss_geometry),
         not fused and bool(rc.paper_sources),
         rc.failsafe.kind != 0,
+        str(controller),
     )
 
 
 def _make_kernel(
     FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
-    decorate=jit_nogil,
+    CONTROLLER: str, decorate=jit_nogil,
 ):  # fmt: skip
     """The loop body, compiled for the stages a scenario uses (:class:`KernelKey`, whose
     fields are these closure constants: only what can run is compiled; a closure constant
@@ -176,7 +181,7 @@ def _make_kernel(
 
     @decorate
     def run_kernel(
-        rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: ControlConsts, uc: UKFConsts,
+        rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: tuple, uc: UKFConsts,
         ac: AccelConsts, gc: GNSSConsts, fc: FusionConsts, air0: AeroConsts,
         air_model: AeroConsts, ws: UKFWorkspace, fws: FusionWorkspace, inp: RunInputs,
         buf: LogBuffers, vehicle: np.ndarray, sensors: np.ndarray, navigation: np.ndarray,
@@ -193,7 +198,8 @@ def _make_kernel(
         Ctrl-C) stops the run there with an ``interrupted`` event.
 
         ``air0`` holds the airframe's drag (the wind comes from ``inp.wind`` each tick),
-        ``air_model`` is the estimator's model of the air (drag, no wind).
+        ``air_model`` is the estimator's model of the air (drag, no wind). ``cc`` is the
+        constants record of the controller ``CONTROLLER`` (``control.law``).
         """
         veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
         if clock[CLOCK_DONE] != 0:
@@ -248,7 +254,9 @@ def _make_kernel(
                 )  # fmt: skip
             # 4. control, 5. actuate
             if due(ctl, C_CTRL, k, rc.ctrl_div) and ev.count[2] == 0:
-                control_step(t, rc, vp, mc, cc, knot_t, knot_p, nav, ctl, veh, ev, FAILSAFE)
+                control_step(
+                    t, rc, vp, mc, cc, knot_t, knot_p, nav, ctl, veh, ev, FAILSAFE, CONTROLLER
+                )  # fmt: skip
             actuate(t, rc, vp, mc, fl, veh)
             # 6. log
             if due(ctl, C_LOG, k, rc.log_div) and n_log < buf.time.shape[0]:
@@ -305,7 +313,9 @@ def type_stages(key: tuple, sig: tuple) -> None:
         estimate_fused, estimate_paper = stages
 
 
-def estimator_typing(FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool):
+def estimator_typing(
+    FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool, CONTROLLER: str
+):  # fmt: skip
     """The loop's estimate stage of variant ``key`` alone, called as the loop calls it (the
     same arguments from the same expressions), to be typed only (:mod:`quadnav.sim.compiling`):
     typing it compiles the estimator's callees with the loop's argument types."""
@@ -341,29 +351,49 @@ def make_clock() -> np.ndarray:
     return np.zeros(5, dtype=np.int64)
 
 
-def kernel_for(rc: RunConsts):
+def kernel_for(key: KernelKey):
     """The compiled loop for a run's :func:`kernel_key` (built once per process)."""
-    key = kernel_key(rc)
     if key not in _KERNELS:
-        _KERNELS[key] = _make_kernel(*key)
+        if is_builtin_key(key.controller):
+            _KERNELS[key] = _make_kernel(*key)
+        else:
+            _KERNELS[key] = _uncached_kernel(key)
     return _KERNELS[key]
 
 
-def family_workspaces(rc: RunConsts, ws: UKFWorkspace, fws: FusionWorkspace) -> tuple:
+def _uncached_kernel(key: KernelKey):
+    """The loop for a controller registered from outside the package, compiled without the
+    cache: Numba keeps every compiled signature of a function in one index file, and one that
+    names a user's type (their constants record) would make that file unreadable to every
+    process without their module. The loop and its control stage are compiled in this process
+    for the run; every other stage still comes from the cache. Same code, same results."""
+    plain = _make_kernel(*key, decorate=lambda f: f)
+    names = dict(plain.__globals__)
+    names["control_step"] = numba.njit(
+        cache=False, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
+    )(control_step.py_func)
+    fn = types.FunctionType(
+        plain.__code__, names, plain.__name__, plain.__defaults__, plain.__closure__
+    )
+    return numba.njit(cache=False, error_model="numpy", nogil=True, no_cfunc_wrapper=True)(fn)
+
+
+def family_workspaces(key: KernelKey, ws: UKFWorkspace, fws: FusionWorkspace) -> tuple:
     """The work arrays the run's loop uses, ``None`` for the other family's: the paper loop
     never touches the fused filters' and the other way round, and a ``None`` costs the loop's
     entry from Python nothing to unpack (the fused workspace alone is 31 arrays, each a few
     hundred instructions of the compiled entry point)."""
-    return (None, fws) if kernel_key(rc).fused else (ws, None)
+    return (None, fws) if key.fused else (ws, None)
 
 
 class PreparedRun(NamedTuple):
     """Everything the kernel needs for one (scenario, seed), built in NumPy."""
 
+    key: KernelKey  # the loop's variant (kernel_key)
     rc: RunConsts
     vp: VehicleConsts
     mc: MotorConsts
-    cc: ControlConsts
+    cc: tuple  # the controller's constants record (control.law)
     uc: UKFConsts
     ac: AccelConsts
     gc: GNSSConsts
@@ -568,6 +598,7 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         srcs.bank,
     )
     return PreparedRun(
+        kernel_key(rc, compile_key(s.control.law)),
         rc,
         s.vehicle.consts(),
         s.motors.consts(),
@@ -594,13 +625,13 @@ def kernel_call(
     n_fused = pr.inputs.xf0.shape[0]
     if fws.d.shape[0] != n_fused:  # aid states: work arrays of their size
         fws = make_fusion_workspace(n_fused)
-    ws, fws = family_workspaces(pr.rc, ws, fws)
+    ws, fws = family_workspaces(pr.key, ws, fws)
     args = (
         pr.rc, pr.vp, pr.mc, pr.cc, pr.uc, pr.ac, pr.gc, pr.fc, pr.air, pr.air_model, ws, fws,
         pr.inputs, buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events, clock,
         pr.rc.n_ticks + 1,
     )  # fmt: skip
-    return kernel_for(pr.rc), args, st
+    return kernel_for(pr.key), args, st
 
 
 def ready_kernel_call(
@@ -610,7 +641,8 @@ def ready_kernel_call(
     from the cache, or compiled now (a first run: on two cores, :func:`compile_kernel`)."""
     run_kernel, args, st = kernel_call(pr, buf, ws, fws, clock)
     layout = tuple(a.dtype for a in (st.vehicle, st.sensors, st.nav, st.ctrl))
-    compile_kernel(run_kernel, kernel_key(pr.rc), args, layout)
+    # A controller registered from outside the package is unknown to a helper process.
+    compile_kernel(run_kernel, pr.key, args, layout, is_builtin_key(pr.key.controller))
     return run_kernel, args, st
 
 

@@ -30,8 +30,8 @@ from numba.core import types
 from numba.extending import overload
 
 from .._jit import jit, jit_inline, jit_stage, jit_stage_once
-from ..control.pid import ControlConsts, controller_update
-from ..control.reference import reference_at
+from ..control.reference import reference_at, reference_velocity
+from ..control.registry import controller_step
 from ..frames import N_STATE, rotation_body_to_world, wrap_angle
 from ..navigation.ahrs import ahrs_align, ahrs_step, gnss_tilt_error, quat_euler
 from ..navigation.consistency import TRUTH_INDEX, nees_groups
@@ -438,6 +438,7 @@ CTRL_STATE = np.dtype(
         ("integral", _F, 6),
         ("u_cmd", _F, 4),
         ("ref", _F, 4),  # x, y, z [m], yaw [rad]
+        ("ref_vel", _F, 3),  # the reference's velocity [m/s] (world)
         ("att_des", _F, 3),
         ("hint", _I),  # reference segment
         ("saturated", _B),
@@ -1448,38 +1449,46 @@ def _failsafe_emulation(t, dt, fs, nav, veh, ctl, ev, ref, emulate):
 
 @jit_stage
 def control_step(
-    t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: ControlConsts,
-    knot_t: np.ndarray, knot_p: np.ndarray, nav, ctl, veh, ev: EventLog, emulate: bool,
+    t: float, rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc, knot_t: np.ndarray,
+    knot_p: np.ndarray, nav, ctl, veh, ev: EventLog, emulate: bool, law: str,
 ) -> None:  # fmt: skip
-    """PI-D control (eqs. 22-31) toward the path (or an agent's set-point, ``ctl.agent``), or
-    a failsafe's set-point, then the mixer (eq. 16) turns U into motor speeds within their
-    limits. With a ``[failsafe]`` table (``emulate``, a compile-time constant of the loop's
-    variant) its emulation (:mod:`quadnav.sim.failsafe`) decides instead of
-    ``modes.failsafe``; it may end the run (``landed``)."""
-    ref = ctl.ref
+    """The controller ``law`` (``control.law``, a compile-time constant of the loop's variant:
+    :mod:`quadnav.control.registry`; the paper's PI-D, eqs. 22-31, by default) toward the path
+    (or an agent's set-point, ``ctl.agent``), or a failsafe's set-point, then the mixer (eq. 16)
+    turns U into motor speeds within their limits. With a ``[failsafe]`` table (``emulate``,
+    also a compile-time constant) its emulation (:mod:`quadnav.sim.failsafe`) decides instead
+    of ``modes.failsafe``; it may end the run (``landed``). The reference's velocity
+    (``ctl.ref_vel``) is the path's slope, an agent's set-point, or zero where a failsafe holds
+    (its descent rate while it descends)."""
+    ref, ref_vel = ctl.ref, ctl.ref_vel
     dt_ctrl = rc.ctrl_div * rc.dt
-    if rc.failsafe.kind != 0:
-        if failsafe_emulation(t, dt_ctrl, rc.failsafe, nav, veh, ctl, ev, ref, emulate):
-            if ev.count[2] != 0:
-                return
-        elif ctl.agent:
-            agent_reference(dt_ctrl, nav, ctl)
-        else:
-            ctl.hint = reference_at(t, knot_t, knot_p, ctl.hint, ref[0:3])
-    elif nav.mode == MODE_FAILSAFE:
+    if rc.failsafe.kind != 0 and failsafe_emulation(
+        t, dt_ctrl, rc.failsafe, nav, veh, ctl, ev, ref, emulate
+    ):
+        if ev.count[2] != 0:
+            return
+        ref_vel[:] = 0.0
+    elif rc.failsafe.kind == 0 and nav.mode == MODE_FAILSAFE:
         # No trustworthy position: hold where the estimate last was, and descend.
         ref[0] = nav.hold[0]
         ref[1] = nav.hold[1]
         ref[2] = nav.hold[2]
+        ref_vel[:] = 0.0
         if rc.failsafe_descend:
             ref[2] = max(0.0, nav.hold[2] - rc.failsafe_descent_mps * (t - nav.t_failsafe))
+            if ref[2] > 0.0:
+                ref_vel[2] = -rc.failsafe_descent_mps
     elif ctl.agent:
-        agent_reference(rc.ctrl_div * rc.dt, nav, ctl)
+        agent_reference(dt_ctrl, nav, ctl)
+        for j in range(3):
+            ref_vel[j] = ctl.cmd[j]
     else:
         ctl.hint = reference_at(t, knot_t, knot_p, ctl.hint, ref[0:3])
-    controller_update(
-        ref, nav.nav, ctl.integral, dt_ctrl, ctl.saturated, cc, vp, ctl.u_cmd, ctl.att_des
-    )
+        reference_velocity(knot_t, knot_p, ctl.hint, ref_vel)
+    controller_step(
+        law, ref, ref_vel, nav.nav, ctl.integral, dt_ctrl, ctl.saturated, cc, vp, ctl.u_cmd,
+        ctl.att_des,
+    )  # fmt: skip
     ctl.saturated = mix(ctl.u_cmd, vp, mc, veh.omega_cmd, veh.u_mix)
     ctl.steps += 1
     if ctl.saturated:
