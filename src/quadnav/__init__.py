@@ -12,8 +12,7 @@ Typical use::
     print(res.metrics()["max_deviation_denial_m"])
 """
 
-import functools as _functools
-
+from .control.registry import register_controller
 from .logs import read_log
 from .playback import replay
 from .sim.loop import simulate as _simulate
@@ -42,6 +41,7 @@ __all__ = [
     "builtin_scenarios",
     "load_scenario",
     "read_log",
+    "register_controller",
     "replay",
     "simulate",
 ]
