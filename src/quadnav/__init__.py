@@ -12,6 +12,8 @@ Typical use::
     print(res.metrics()["max_deviation_denial_m"])
 """
 
+import functools as _functools
+
 from .control.registry import register_controller
 from .logs import read_log
 from .playback import replay
