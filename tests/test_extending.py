@@ -49,8 +49,8 @@ def test_registration_is_checked_at_the_door(clean_registry):
         register_controller("My Law", _hold, ())
     with pytest.raises(ValueError, match="built in"):
         register_controller("pid", _hold, ())
-    with pytest.raises(TypeError, match="njit"):
-        register_controller("plain", lambda *a: None, ())
+    with pytest.raises(TypeError, match="must be a function"):
+        register_controller("plain", 42, ())
     register_controller("hold", _hold, (), "thrust for the weight, no torque")
     key = CONTROLLERS["hold"].key
     assert key.startswith("hold@") and not registry.is_builtin_key(key)
@@ -84,6 +84,10 @@ def test_the_docs_controller_flies_from_python(clean_registry, capsys):
     assert printed[0] == "completed"
     again = quadnav.simulate(namespace["sc"], seed=1)
     np.testing.assert_array_equal(again.state, res.state)
+    # The same function in Python, through objmode: the same flight to rounding.
+    res_py = namespace["res_py"]
+    assert res_py.end_reason == "completed" and printed[2] == "completed"
+    np.testing.assert_allclose(res_py.state, res.state, rtol=0, atol=1e-9)
 
 
 @pytest.mark.slow

@@ -12,25 +12,13 @@ Typical use::
     print(res.metrics()["max_deviation_denial_m"])
 """
 
-import functools as _functools
-
 from .control.registry import register_controller
 from .logs import read_log
 from .playback import replay
-from .sim.loop import simulate as _simulate
+from .sim.loop import simulate
 from .sim.results import Event, SimulationResult
 from .sim.scenarios import Scenario, builtin_scenarios, load_scenario
-from .validation import ScenarioError, check_seed
-
-
-@_functools.wraps(_simulate)
-def simulate(scenario, seed=None, progress=False):
-    # The seed is checked before flying: one beyond 2**63 - 1 flew, and then the result's
-    # scenario.toml could not hold it (save() refused). What simulate accepts, save() writes.
-    if seed is not None:
-        check_seed("seed", seed)
-    return _simulate(scenario, seed, progress)
-
+from .validation import ScenarioError
 
 __version__ = "0.1.0"
 

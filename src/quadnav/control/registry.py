@@ -101,9 +101,9 @@ _register(
 
 
 def _code_hash(update) -> str:
-    """A hash of the code behind a compiled ``update``: its source file when it has one (the
-    helpers it calls from that file included), else its bytecode."""
-    py = update.py_func
+    """A hash of the code behind ``update`` (compiled or not): its source file when it has one
+    (the helpers it calls from that file included), else its bytecode."""
+    py = getattr(update, "py_func", update)
     h = hashlib.sha1(marshal.dumps(py.__code__))
     try:
         path = inspect.getsourcefile(py)
@@ -123,9 +123,14 @@ def register_controller(name: str, update, consts, summary: str = "") -> None:
     ----------
     name : str
         Lower-case letters, digits, ``-`` and ``_``, at most 32 characters, not a built-in's.
-    update : numba dispatcher
-        A function compiled with ``numba.njit`` of the controllers' signature (module
-        docstring); it is called at ``control.rate_hz`` from inside the compiled loop.
+    update : numba dispatcher or Python function
+        A function of the controllers' signature (module docstring), called at
+        ``control.rate_hz`` from inside the compiled loop. Compiled with ``numba.njit`` it
+        runs at the loop's speed. A plain Python function (NumPy, FilterPy, anything) is the
+        prototyping path: the loop calls it through ``numba.objmode`` once per control period,
+        with the arrays shared (what it writes into ``u_cmd``, ``att_des`` and ``memory`` is
+        what the loop reads), at a cost of some microseconds a call plus the function's own
+        time (docs/extending.md gives the measured figure).
     consts : callable or tuple
         ``consts(control_params)`` returning the constants record ``update`` receives (a
         ``NamedTuple`` of floats and NumPy arrays), built from the scenario's
@@ -146,13 +151,31 @@ def register_controller(name: str, update, consts, summary: str = "") -> None:
     old = CONTROLLERS.get(name)
     if old is not None and old.builtin:
         raise ValueError(f"controller {name!r} is built in and cannot be replaced")
-    if not (hasattr(update, "py_func") and hasattr(update, "compile")):
-        raise TypeError(f"controller {name!r}: update must be a numba.njit function")
+    compiled = hasattr(update, "py_func") and hasattr(update, "compile")
+    if not compiled and not inspect.isfunction(update):
+        raise TypeError(
+            f"controller {name!r}: update must be a function (numba.njit for speed), "
+            f"got {type(update).__name__}"
+        )
     build = consts if callable(consts) else (lambda _params, record=consts: record)
     if old is not None:
         del CONTROLLERS[name]
         _BY_KEY.pop(old.key, None)
-    _register(name, update, build, summary, key=f"{name}@{_code_hash(update)}")
+    key = f"{name}@{_code_hash(update)}"
+    _register(name, update if compiled else _through_objmode(update), build, summary, key=key)
+
+
+def _through_objmode(fn):
+    """A compiled controller that calls the Python function ``fn`` in object mode (with the
+    GIL), its arguments boxed: the arrays as NumPy views of the loop's own memory."""
+    import numba
+
+    @numba.njit(cache=False)
+    def update(ref, ref_vel, nav, memory, dt, saturated, consts, vp, u_cmd, att_des):
+        with numba.objmode():
+            fn(ref, ref_vel, nav, memory, dt, saturated, consts, vp, u_cmd, att_des)
+
+    return update
 
 
 def controller_names() -> tuple[str, ...]:

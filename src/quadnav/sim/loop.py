@@ -56,7 +56,7 @@ from ..progress import RunProgress, StopOnInterrupt
 from ..sensors.basic import AccelConsts, accel_samples, gps_epochs, gyro_samples
 from ..sensors.gnss import GNSSConsts, gnss_noise, gnss_sky
 from ..sensors.imu import imu_error_rows
-from ..validation import ScenarioError
+from ..validation import check_seed
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
@@ -673,8 +673,9 @@ def simulate(
     scenario : Scenario or str
         A scenario object, a built-in scenario name or a path to a TOML file.
     seed : int, optional
-        Seed of the run's random streams; defaults to ``scenario.seed``. The same scenario and
-        seed give bit-for-bit identical results.
+        Seed of the run's random streams, an integer from 0 to 2**63 - 1 (what a saved result's
+        scenario holds; another is a :class:`~quadnav.validation.ScenarioError`); defaults to
+        ``scenario.seed``. The same scenario and seed give bit-for-bit identical results.
     progress : bool or str
         Show progress on stderr if the run takes longer than a second (a string is the label).
     """
@@ -682,9 +683,8 @@ def simulate(
         scenario = load_scenario(scenario)
     if seed is None:
         seed = scenario.seed
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ScenarioError("seed", f"must be a non-negative integer, got {seed!r}")
-    seed = int(seed)
+    # Checked before flying: what simulate accepts, the result's scenario.toml can hold.
+    seed = check_seed("seed", seed)
     from .budget import check_memory  # before any allocation: refuse what cannot fit
 
     check_memory(scenario)
