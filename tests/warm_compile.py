@@ -17,9 +17,15 @@ with the geometric controller, and the estimator-cost loop of ``quadnav compare`
 controller), the fused filters' replay, the fused loop with a failsafe, with a barometer and
 with a magnetometer (a source adds states: a loop of its own), and the fused estimator-cost
 loop.
+
+Each variant prints one line on standard error when it is ready (``warm_compile[paper]:
+fig7-gps (paper) ready in 41.2 s``), flushed: on a fresh machine the minutes before the first
+test are otherwise silent. ``pytest_sessionstart`` runs before pytest captures anything, so
+the lines reach the terminal with or without ``-s``.
 """
 
 import sys
+import time
 
 import numpy as np
 
@@ -28,30 +34,54 @@ import quadnav
 SHORT = {"physics.duration_s": 1.0}
 #: For a scenario whose GPS denial would end after the short run.
 NO_DENIAL = {"gps.denial.duration_s": 0.0}
+#: The group this process compiles (the label of its progress lines).
+GROUP = ""
+
+
+def ready(label: str, build, *args, **kwargs):
+    """Run ``build`` (one loop variant: compiled, or loaded from the cache) and say on
+    standard error how long it took, so that a fresh machine's minutes of compiling show."""
+    t0 = time.perf_counter()
+    out = build(*args, **kwargs)
+    print(
+        f"warm_compile[{GROUP}]: {label} ready in {time.perf_counter() - t0:.1f} s",
+        file=sys.stderr,
+        flush=True,
+    )
+    return out
+
+
+def fly(label: str, name: str, overrides: dict) -> None:
+    """Fly one short run of scenario ``name`` with ``overrides`` (its loop variant)."""
+    ready(label, quadnav.simulate, quadnav.load_scenario(name, overrides))
 
 
 def paper() -> None:
     from quadnav.analysis.compare import estimator_step_cost_us
 
-    quadnav.simulate(quadnav.load_scenario("fig7-gps", SHORT))
-    quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "imu.preset": "icm42688p"}))
-    quadnav.simulate(quadnav.load_scenario("urban-delivery", SHORT))
+    fly("fig7-gps (paper)", "fig7-gps", SHORT)
+    fly("fig7-gps (paper, strapdown IMU)", "fig7-gps", {**SHORT, "imu.preset": "icm42688p"})
+    fly("urban-delivery (paper, GNSS geometry)", "urban-delivery", SHORT)
     baro = quadnav.load_scenario("outage-barometer", {**SHORT, **NO_DENIAL})
-    quadnav.simulate(
-        baro.with_overrides(
-            {
-                "estimator.strategy": "paper-switching",
-                "estimator.fuse_sources": True,
-                "accelerometer.model": "strapdown",
-            }
-        )
+    baro = baro.with_overrides(
+        {
+            "estimator.strategy": "paper-switching",
+            "estimator.fuse_sources": True,
+            "accelerometer.model": "strapdown",
+        }
     )
+    ready("outage-barometer (paper UKF + barometer)", quadnav.simulate, baro)
     # A paper flight with an autopilot failsafe emulated (KernelKey.failsafe), and one with
     # the geometric controller (KernelKey.controller).
-    quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "failsafe.kind": "px4"}))
-    quadnav.simulate(quadnav.load_scenario("fig7-gps", {**SHORT, "control.law": "geometric"}))
-    estimator_step_cost_us(
-        quadnav.load_scenario("fig7-gps", SHORT), "paper-switching", n_steps=10, repeats=1
+    fly("fig7-gps (paper, px4 failsafe)", "fig7-gps", {**SHORT, "failsafe.kind": "px4"})
+    fly("fig7-gps (paper, geometric)", "fig7-gps", {**SHORT, "control.law": "geometric"})
+    ready(
+        "estimator cost (paper-switching)",
+        estimator_step_cost_us,
+        quadnav.load_scenario("fig7-gps", SHORT),
+        "paper-switching",
+        n_steps=10,
+        repeats=1,
     )
 
 
@@ -59,35 +89,41 @@ def fused() -> None:
     from quadnav.analysis.compare import estimator_step_cost_us
     from quadnav.navigation.fused import FusionParams, initial_fused_state, replay
 
-    quadnav.simulate(
-        quadnav.load_scenario(
-            "fig7-gps", {**SHORT, "estimator.strategy": "fused-ekf", "imu.preset": "icm42688p"}
-        )
-    )
-    quadnav.simulate(
-        quadnav.load_scenario("urban-delivery", {**SHORT, "estimator.strategy": "fused-ekf"})
-    )
-    quadnav.simulate(
-        quadnav.load_scenario(
-            "urban-delivery",
-            {**SHORT, "estimator.strategy": "fused-ekf", "control.law": "geometric"},
-        )
+    ekf = {**SHORT, "estimator.strategy": "fused-ekf"}
+    fly("fig7-gps (fused-ekf)", "fig7-gps", {**ekf, "imu.preset": "icm42688p"})
+    fly("urban-delivery (fused-ekf, GNSS geometry)", "urban-delivery", ekf)
+    fly(
+        "urban-delivery (fused-ekf, geometric)",
+        "urban-delivery",
+        {**ekf, "control.law": "geometric"},
     )
     params = FusionParams()
     x0 = initial_fused_state(np.zeros(3), np.zeros(3), np.zeros(3))
     f = np.tile([0.0, 0.0, 9.81], (10, 1))
     flags = np.zeros(10, dtype=np.int64)
-    replay(params, "fused-ekf", x0, params.initial_covariance(), f, np.zeros((10, 3)), flags,
-           np.zeros((10, 3)), np.ones((10, 3)))  # fmt: skip
+    ready("fused replay", replay, params, "fused-ekf", x0, params.initial_covariance(), f,
+          np.zeros((10, 3)), flags, np.zeros((10, 3)), np.ones((10, 3)))  # fmt: skip
     # The fused loop with the failsafe emulation (tests/test_failsafe.py), with a barometer
     # and with a magnetometer (their aid states: fused states of their own sizes).
-    quadnav.simulate(quadnav.load_scenario("failsafe-px4", {**SHORT, **NO_DENIAL}))
-    quadnav.simulate(quadnav.load_scenario("outage-barometer", {**SHORT, **NO_DENIAL}))
-    quadnav.simulate(quadnav.load_scenario("outage-magnetometer", {**SHORT, **NO_DENIAL}))
-    estimator_step_cost_us(
-        quadnav.load_scenario("fig7-gps", SHORT), "fused-ekf", n_steps=10, repeats=1
+    fly("failsafe-px4 (fused, failsafe)", "failsafe-px4", {**SHORT, **NO_DENIAL})
+    fly("outage-barometer (fused + barometer)", "outage-barometer", {**SHORT, **NO_DENIAL})
+    fly("outage-magnetometer (fused + magnetometer)", "outage-magnetometer", {**SHORT, **NO_DENIAL})
+    ready(
+        "estimator cost (fused-ekf)",
+        estimator_step_cost_us,
+        quadnav.load_scenario("fig7-gps", SHORT),
+        "fused-ekf",
+        n_steps=10,
+        repeats=1,
     )
 
 
 if __name__ == "__main__":
-    {"paper": paper, "fused": fused}[sys.argv[1]]()
+    GROUP = sys.argv[1]
+    t_start = time.perf_counter()
+    {"paper": paper, "fused": fused}[GROUP]()
+    print(
+        f"warm_compile[{GROUP}]: all ready in {time.perf_counter() - t_start:.1f} s",
+        file=sys.stderr,
+        flush=True,
+    )
