@@ -37,6 +37,12 @@ def pytest_sessionstart(session):
         return
     here = os.path.dirname(__file__)
     groups = ("paper", "fused")
+    # Before pytest captures anything: this line and the groups' own reach the terminal.
+    print(
+        "warm_compile: compiling or loading the suite's loops (groups paper, fused) ...",
+        file=sys.stderr,
+        flush=True,
+    )
     procs = [
         subprocess.Popen([sys.executable, os.path.join(here, "warm_compile.py"), g]) for g in groups
     ]
