@@ -227,3 +227,33 @@ def test_progress_line_shows_done_rate_and_time_left():
     assert "left 00:0" in line  # 70 runs at that rate: a few seconds
     bar.update(70)
     assert "100/100 runs" in stream.getvalue().splitlines()[-1]
+
+
+def test_cluster_start_is_announced_before_the_bar(monkeypatch):
+    """Issue 26: a local cluster's seconds of starting showed only ``0/200 runs 0.00 runs/s``
+    (or nothing); the engine now says what it starts and when it is ready, on the bar's
+    stream, and nothing with the bar off. A remote scheduler says nothing before it answers
+    (its connection errors stay one line)."""
+    import io
+
+    from quadnav.campaigns import engine
+    from quadnav.campaigns.progress import CampaignProgress
+
+    monkeypatch.setattr(engine, "_connect", lambda *a: ("client", "cluster"))
+    stream = io.StringIO()
+    bar = CampaignProgress("demo", total=200, stream=stream)
+    assert engine._start(bar, None, 2, None, None) == ("client", "cluster")
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "demo: starting a local cluster of 2 workers ..."
+    assert lines[1].startswith("demo: cluster ready in ") and lines[1].endswith(" s")
+    assert len(lines) == 2
+
+    stream = io.StringIO()
+    bar = CampaignProgress("demo", total=200, stream=stream)
+    engine._start(bar, "tls://10.0.0.5:8786", None, None, 5.0)
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("demo: connected to tls://10.0.0.5:8786 in ")
+
+    quiet = io.StringIO()
+    engine._start(CampaignProgress("demo", 200, stream=quiet, enabled=False), None, 2, None, None)
+    assert quiet.getvalue() == ""

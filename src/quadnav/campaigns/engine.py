@@ -207,6 +207,20 @@ def _connect(scheduler: str | None, workers: int | None, security=None, timeout_
     return _connect_remote(scheduler, security, timeout_s or CONNECT_TIMEOUT_S)
 
 
+def _start(bar: CampaignProgress, scheduler, workers, security, timeout_s):
+    """:func:`_connect`, saying on the progress stream what it starts and when it is ready:
+    a local cluster takes seconds to start (tens on a loaded machine), during which nothing
+    else would show."""
+    t0 = time.perf_counter()
+    if scheduler is None:
+        bar.note(f"starting a local cluster of {workers or os.cpu_count() or 1} workers ...")
+    client, cluster = _connect(scheduler, workers, security, timeout_s)
+    # A remote scheduler says nothing before it answers: a failed connection stays one line.
+    what = "cluster ready" if scheduler is None else f"connected to {scheduler}"
+    bar.note(f"{what} in {time.perf_counter() - t0:.1f} s")
+    return client, cluster
+
+
 @contextlib.contextmanager
 def _sigint_ignored():
     """SIGINT ignored while worker processes start (an ignored signal stays ignored in a child,
@@ -393,20 +407,22 @@ def run_campaign(
             return CampaignRun(
                 out, campaign.n_runs, resumed, 0, True, 0, {"finish_s": time.perf_counter() - t0}
             )
+        bar = CampaignProgress(
+            campaign.name, campaign.n_runs, resumed, stream=stream, enabled=progress
+        )
         try:
-            client, cluster = _connect(scheduler, workers, security, timeout_s)
+            client, cluster = _start(bar, scheduler, workers, security, timeout_s)
         except CampaignError:
             store.discard_new()  # leave no trace of a campaign that never started
             raise
         try:
             t_cluster = time.perf_counter() - t_start
             t0 = time.perf_counter()
+            bar.note("warming the workers up (loading the compiled simulation) ...")
             warm, n_workers, n_threads = _warm_up(client, scheduler)
             t_warm = time.perf_counter() - t0
+            bar.note(f"{n_workers} workers ready in {t_warm:.1f} s")
             size = batch_size or auto_batch_size(campaign, len(todo), n_threads)
-            bar = CampaignProgress(
-                campaign.name, campaign.n_runs, resumed, stream=stream, enabled=progress
-            )
             t_run0 = time.perf_counter()
             bar.start()
             try:

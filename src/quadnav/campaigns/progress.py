@@ -69,6 +69,15 @@ class CampaignProgress:
             f"elapsed {_clock(elapsed)}  left {_clock(left)}"
         )
 
+    def note(self, text: str) -> None:
+        """One line of what happens before the first run (``name: starting a local cluster of
+        2 workers ...``): the seconds of starting and warming a cluster up otherwise show only
+        a bar at 0 runs/s, or nothing."""
+        if not self.enabled:
+            return
+        self.stream.write(("\r\033[K" if self.tty else "") + f"{self.label}: {text}\n")
+        self.stream.flush()
+
     def update(self, n: int) -> None:
         self.done += n
         self.show(force=self.done >= self.total)
