@@ -403,3 +403,27 @@ def test_reproduce_no_plots_no_report_quiet(tmp_path, capsys):
     assert capsys.readouterr().out == ""
     assert (out / "summary.json").exists() and (out / "fig9-multimode" / "metrics.json").exists()
     assert not list(out.rglob("*.png")) and not list(out.rglob("*.html"))
+
+
+def test_written_summary_counts_files_and_sizes_per_folder(tmp_path):
+    """Issue 26: ``quadnav reproduce`` wrote ~145 MB without saying so; it now ends with one
+    line per folder (files at the top, then each sub-folder with everything under it) and a
+    total, in sizes a person reads. The marker dot file is not counted."""
+    from quadnav.cli.output import human_size, written_summary
+
+    assert [human_size(n) for n in (0, 812, 4_100, 27_300_000, 1.2e9)] == [
+        "0 B", "812 B", "4.1 kB", "27.3 MB", "1.2 GB"
+    ]  # fmt: skip
+    out = tmp_path / "out"
+    (out / "fig7-gps" / "plots").mkdir(parents=True)
+    (out / "empty").mkdir()
+    (out / "summary.json").write_bytes(b"x" * 10)
+    (out / ".quadnav-output.json").write_bytes(b"{}")
+    (out / "fig7-gps" / "flight.npz").write_bytes(b"0" * 2_500_000)
+    (out / "fig7-gps" / "plots" / "a.png").write_bytes(b"0" * 500_000)
+    lines = written_summary(out)
+    assert [ln.split()[0] for ln in lines] == [f"{out}/", f"{out}/fig7-gps/", "total"]
+    assert lines[0].split()[1:] == ["1", "file", "10", "B"]
+    assert lines[1].split()[1:] == ["2", "files", "3.0", "MB"]
+    assert lines[2].split()[1:] == ["3", "files", "3.0", "MB"]
+    assert written_summary(tmp_path / "nothing") == []

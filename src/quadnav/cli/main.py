@@ -33,7 +33,7 @@ from .options import (
     show_progress,
     warn,
 )
-from .output import OutputError, OutputFolder
+from .output import OutputError, OutputFolder, written_summary
 from .report import keep_trace, write_compare_report, write_reproduce_index, write_run_report
 
 #: The paper's experiments, in the order ``reproduce`` runs them.
@@ -277,6 +277,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         with _staged(args, "reproduce") as tmp:
             names = _reproduce_table2(args, tmp, camp, t2_seeds)
         print(f"wrote {args.out}/" + ", ".join(names))
+        print("\n".join(written_summary(args.out)))
         return 0
     from ..analysis.plots import (
         plot_accel_formulations,
@@ -349,8 +350,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         + ("" if index is None else ", index.html")
         + (", table2.md, table2.json" if camp is not None else "")
         + (", table2.png" if camp is not None and not args.no_plots else "")
-        + " and one folder per experiment"
+        + " and one folder per experiment:"
     )
+    print("\n".join(written_summary(out)))
     return 0
 
 

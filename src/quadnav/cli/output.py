@@ -32,12 +32,54 @@ from typing import Any
 
 from .. import __version__
 
-__all__ = ["MARKER", "OutputFolder", "check_out_path"]
+__all__ = ["MARKER", "OutputFolder", "check_out_path", "human_size", "written_summary"]
 
 #: File that marks a folder as written by quadnav (and so replaceable without ``--force``).
 MARKER = ".quadnav-output.json"
 _STAGING = re.compile(r"\.quadnav-(\d+)-[A-Za-z0-9_]+")
 _VIRTUAL = ("/proc", "/sys", "/dev")
+
+
+def human_size(n: float) -> str:
+    """``n`` bytes for a person: ``812 B``, ``4.1 kB``, ``27.3 MB``, ``1.2 GB`` (powers of
+    1000, as file managers and ``df -H`` count)."""
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{int(n)} B"
+
+
+def written_summary(root: str | Path) -> list[str]:
+    """What a command left in ``root``, one line per folder (files at its top, then each
+    sub-folder with everything under it) and a total: files counted and their size.
+
+    ``quadnav reproduce`` writes some 145 MB; it says so, and where, instead of leaving the
+    user to find out with ``du``. The quadnav marker file (a dot file) is not counted."""
+    root = Path(root)
+    groups: dict[str, list[int]] = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames.sort()
+        rel = Path(dirpath).relative_to(root).parts
+        key = f"{root}/{rel[0]}/" if rel else f"{root}/"
+        tally = groups.setdefault(key, [0, 0])
+        for name in filenames:
+            if name.startswith("."):
+                continue
+            try:
+                size = (Path(dirpath) / name).stat().st_size
+            except OSError:
+                continue
+            tally[0] += 1
+            tally[1] += size
+    groups = {k: v for k, v in groups.items() if v[0]}
+    if not groups:
+        return []
+    groups["total"] = [sum(v[0] for v in groups.values()), sum(v[1] for v in groups.values())]
+    width = max(len(k) for k in groups)
+    return [
+        f"  {k:<{width}}  {n:4d} file{'' if n == 1 else 's'}  {human_size(b):>9}"
+        for k, (n, b) in groups.items()
+    ]
 
 
 class OutputError(Exception):
