@@ -221,3 +221,53 @@ def test_run_tlog_of_a_flight(tmp_path, capsys):
     assert len(msgs["GLOBAL_POSITION_INT"]) == 30 * 10 + 1
     sats = [m.satellites_visible for m in msgs["GPS_RAW_INT"]]
     assert min(sats) < 4 <= max(sats)
+    assert msgs["HOME_POSITION"] and res.eph is not None
+    # The receiver's accuracies, at the rows written (10 Hz from the run's log).
+    from quadnav.telemetry.tlog import DEFAULT_RATE_HZ, _rows
+
+    eph = res.eph[_rows(res, DEFAULT_RATE_HZ)]
+    h_acc = np.array([m.h_acc for m in msgs["GPS_RAW_INT"]], dtype=float)
+    known = np.isfinite(eph) & (np.array(sats) >= 4)
+    assert known.any() and h_acc[known] == pytest.approx(eph[known] * 1000, abs=0.51)
+
+
+def test_tlog_has_home_and_the_receivers_accuracies(tmp_path):
+    """Issue 26: ground stations place home from ``HOME_POSITION`` (the tlog had none) and read
+    the receiver's accuracy from ``GPS_RAW_INT``: ``eph``/``epv`` are HDOP/VDOP x 100 (MAVLink's
+    definition; no VDOP is logged: 65535), the accuracies themselves go to the MAVLink 2
+    extensions ``h_acc``/``v_acc`` [mm] from the run's ``eph``/``epv`` [m] (0, unknown,
+    without a fix, where not finite, or in a result without them)."""
+    import dataclasses
+
+    res = synthetic_result()
+    n = res.time.shape[0]
+    fix = res.satellites >= 4
+    eph = np.where(fix, 1.5 + 0.01 * np.arange(n), np.nan)
+    epv = np.where(fix, 2.5 + 0.02 * np.arange(n), np.nan)
+    eph[5], epv[6] = np.nan, 1e300  # a missing value and a diverged one still pack
+    res = dataclasses.replace(res, eph=eph, epv=epv)
+    msgs = read_tlog(res.to_tlog(tmp_path / "run.tlog", home=(47.0, 8.0, 400.0), rate_hz=None))
+
+    homes = msgs["HOME_POSITION"]
+    assert len(homes) == len(msgs["HEARTBEAT"]) == 31  # with each heartbeat: 1 Hz
+    h = homes[0]
+    assert (h.latitude, h.longitude, h.altitude) == (470_000_000, 80_000_000, 400_000)
+    assert (h.x, h.y, h.z) == (0.0, 0.0, 0.0) and list(h.q) == [1.0, 0.0, 0.0, 0.0]
+
+    gps = msgs["GPS_RAW_INT"]
+    assert len(gps) == n
+    h_acc = np.array([m.h_acc for m in gps], dtype=float)
+    v_acc = np.array([m.v_acc for m in gps], dtype=float)
+    ok = fix & np.isfinite(eph)
+    assert h_acc[ok] == pytest.approx(eph[ok] * 1000, abs=0.51)
+    assert h_acc[5] == 0 and not np.any(h_acc[~fix])
+    assert v_acc[6] == 2**32 - 1  # clipped, not an OverflowError
+    keep = fix & (np.arange(n) != 6)
+    assert v_acc[keep] == pytest.approx(epv[keep] * 1000, abs=0.51)
+    assert not np.any(v_acc[~fix])
+    assert {m.eph for m in gps[:100]} == {137}  # HDOP 1.37, as before
+    assert {m.epv for m in gps} == {65535} and {m.vel_acc for m in gps} == {0}
+
+    bare = read_tlog(synthetic_result().to_tlog(tmp_path / "bare.tlog"))  # no eph/epv arrays
+    assert {(m.h_acc, m.v_acc) for m in bare["GPS_RAW_INT"]} == {(0, 0)}
+    assert len(bare["HOME_POSITION"]) == 31

@@ -13,6 +13,9 @@ What is written (``docs/ecosystem.md`` has the table), at ``rate_hz`` from the r
   1 accelerometer, 2 failsafe), armed once airborne, ``system_status`` CRITICAL after a
   terminal event;
 * ``SYSTEM_TIME`` (1 Hz): the Unix time and time since boot;
+* ``HOME_POSITION`` (1 Hz, with the heartbeat): *home*, the local frame's origin (latitude,
+  longitude [1e-7 deg], altitude AMSL [mm]; local position 0), where a ground station puts
+  its home marker and measures the distance from;
 * ``GLOBAL_POSITION_INT``: the **navigation estimate** (what an autopilot reports), as
   latitude/longitude [1e-7 deg], altitude AMSL and above home [mm], NED velocity [cm/s],
   heading [cdeg];
@@ -20,8 +23,12 @@ What is written (``docs/ecosystem.md`` has the table), at ``rate_hz`` from the r
   forward-right-down body axes [rad, rad/s];
 * ``GPS_RAW_INT``: the receiver's status: fix type (3-D fix with at least four satellites,
   else no fix), ``satellites_visible``, ``eph`` = HDOP x 100 (65535 where the GNSS model has
-  no geometry). quadnav's log does not keep the raw fix itself, so the position fields hold
-  the navigation estimate while there is a fix and 0 without one;
+  no geometry), ``epv`` = VDOP x 100: 65535, unknown (the log keeps no VDOP). The MAVLink 2
+  extensions ``h_acc`` and ``v_acc`` [mm] carry the receiver's reported accuracies (the run's
+  ``eph`` and ``epv`` [m], where it has them and there is a fix; 0, MAVLink's "unknown",
+  otherwise); ``vel_acc`` is 0 (the log keeps no speed accuracy). quadnav's log does not keep
+  the raw fix itself, so the position fields hold the navigation estimate while there is a
+  fix and 0 without one;
 * ``EKF_STATUS_REPORT``: flags from the navigation mode (see :func:`ekf_flags`), the
   estimator's variances (not ArduPilot's normalised test ratios): velocity = sum of the
   three velocity variances [m^2/s^2], horizontal position = var x + var y [m^2], vertical =
@@ -67,6 +74,8 @@ DEFAULT_RATE_HZ = 10.0
 MIN_SATS_3D_FIX = 4
 
 _UINT16_UNKNOWN = 65535
+#: Largest ``GPS_RAW_INT.h_acc``/``v_acc`` written [mm] (uint32; 0 means unknown).
+_UINT32_MAX = 2**32 - 1
 
 #: STATUSTEXT severity per event kind (MAV_SEVERITY: 2 critical, 4 warning, 5 notice, 6 info).
 _SEVERITY = {
@@ -246,6 +255,7 @@ def write_tlog(
                 int(mode[r]), status, 3,
             ))  # fmt: skip
             put(ts, mavlink.MAVLink_system_time_message(start_us + int(round(ts * 1e6)), boot_ms))
+            put(ts, _home_position(mavlink, home, ts))
             next_beat = math.floor(ts) + 1.0
         glitch = bool(np.any((glitch_t > prev_t) & (glitch_t <= ts)))
         _put_row(put, mavlink, c, r, ts, boot_ms, glitch, truth)
@@ -255,6 +265,28 @@ def write_tlog(
         put(e.time_s, mavlink.MAVLink_statustext_message(_SEVERITY.get(e.kind, 6), text))
     path.write_bytes(bytes(out))
     return path
+
+
+def _home_position(mavlink, home: Home, ts: float):
+    """``HOME_POSITION``: ``home`` (the local frame's origin, where the run starts from) at
+    local position 0, level, with no approach vector; ``time_usec`` since boot."""
+    return mavlink.MAVLink_home_position_message(
+        int(_deg_e7(home.lat_deg, 90.0)), int(_deg_e7(home.lon_deg)),
+        int(_int_clip(home.alt_m * 1000.0, -(2**31), 2**31 - 1)),
+        0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(round(ts * 1e6)),
+    )  # fmt: skip
+
+
+def _accuracy_mm(res: SimulationResult, name: str, idx: np.ndarray, fix: np.ndarray):
+    """The run's reported accuracy ``name`` (``eph`` or ``epv`` [m]) at rows ``idx`` in mm for
+    ``GPS_RAW_INT.h_acc``/``v_acc``: 0 (unknown) without the array, without a fix, or where
+    it is not finite."""
+    values = getattr(res, name, None)
+    if values is None:
+        return np.zeros(len(idx), dtype=np.int64)
+    m = np.asarray(values, dtype=np.float64)[idx]
+    ok = fix & np.isfinite(m)
+    return np.where(ok, _int_clip(np.where(ok, m, 0.0) * 1000.0, 1, _UINT32_MAX), 0)
 
 
 def _columns(res: SimulationResult, idx: np.ndarray, home, truth: bool) -> SimpleNamespace:
@@ -289,7 +321,8 @@ def _columns(res: SimulationResult, idx: np.ndarray, home, truth: bool) -> Simpl
     c = SimpleNamespace(
         t=t, cov=cov, mode=mode, sats=sats, lat_e7=lat_e7, lon_e7=lon_e7, alt_mm=alt_mm,
         rel_mm=rel_mm, v_cms=v_cms, roll=roll, pitch=pitch, yaw=yaw, rates=rates, hdg=hdg,
-        ground=ground, cog=cog, eph=eph, fix=fix,
+        ground=ground, cog=cog, eph=eph, fix=fix, h_acc=_accuracy_mm(res, "eph", idx, fix),
+        v_acc=_accuracy_mm(res, "epv", idx, fix),
         airborne=np.maximum.accumulate(res.state[idx, 2] > 0.5) if len(idx) else idx,
     )  # fmt: skip
     if truth:
@@ -321,6 +354,7 @@ def _put_row(
         int(c.eph[r]), _UINT16_UNKNOWN,
         int(c.ground[r]) if f else _UINT16_UNKNOWN,
         int(c.cog[r]) if f else _UINT16_UNKNOWN, int(c.sats[r]),
+        0, int(c.h_acc[r]), int(c.v_acc[r]), 0, 0, 0,
     ))  # fmt: skip
     put(ts, mavlink.MAVLink_ekf_status_report_message(
         ekf_flags(int(c.mode[r]), glitch),
