@@ -191,3 +191,33 @@ def test_an_event_that_ends_the_run_terminates_with_the_time_left_charged():
     assert left > 20.0
     assert rewards[-1] < -10.0 * left  # the cap times the time left, and the last step's own
     assert env.result().end_reason == "diverged"
+
+
+def test_the_docs_observation_table_is_the_spaces_bounds():
+    """docs/ecosystem.md said ``Box(-inf, inf)`` while the space is finite (issue 26): its
+    observation table now gives each entry's bounds, and this checks them, the entries' count
+    and the headline against :func:`quadnav.gym.env.observation_bounds` (no flight)."""
+    import re
+    from pathlib import Path
+
+    from quadnav.gym.env import N_OBS, OBS_LIMIT, observation_bounds
+
+    doc = (Path(__file__).parents[1] / "docs" / "ecosystem.md").read_text()
+    section = doc.split("### Observation: what the flight computer knows")[1].split("###")[0]
+    assert f"`Box(low, high, shape=({N_OBS},), float32)`" in section
+    assert "Box(-inf" not in section
+    duration = 123.0
+    low, high = observation_bounds(duration)
+    seen = []
+    for first, last, lo, hi in re.findall(
+        r"^\| (\d+)(?:-(\d+))? \|.*\| \[([^,\]]+), ([^\]]+)\] \|$", section, flags=re.M
+    ):
+        rows = range(int(first), int(last or first) + 1)
+        seen.extend(rows)
+        lo_v = float(lo)
+        hi_v = duration if hi == "duration" else float(hi)
+        for j in rows:
+            assert low[j] == pytest.approx(lo_v, rel=0.02), (j, OBS_NAMES[j])
+            assert high[j] == pytest.approx(hi_v, rel=0.02), (j, OBS_NAMES[j])
+    assert seen == list(range(N_OBS))
+    assert float(np.float32(OBS_LIMIT)) == pytest.approx(3e38, rel=0.02)
