@@ -332,3 +332,77 @@ def test_no_time_out_never_gives_up_over_a_long_denial_and_5_s_lands_6_s_after_t
         # landing at MPC_LAND_SPEED from the fire: down by the judgement (or on the ground)
         descent = 0.7 * (route.judge_s - px4["failsafe_s"])
         assert px4["final_height_m"] < table2.ALTITUDE_M - 0.5 * min(descent, 9.0)
+
+
+def _row(method, env, d, seed=0, **failed):
+    """A synthetic run of ``table2_row``'s shape (no flight): a success unless ``failed`` says
+    which conditions it broke (ended, corridor, position, destination)."""
+    row = {
+        "method": method,
+        "environment": env,
+        "distance_m": d,
+        "seed": seed,
+        "outcome": "crash" if failed.get("ended") else "completed",
+        "stayed_in_corridor": not failed.get("corridor"),
+        "failsafe_at_end": bool(failed.get("position")),
+        "final_error_m": 40.0 if failed.get("destination") else 1.0,
+        "max_deviation_m": 2.2,
+        "escape_time_s": math.nan,
+        "gnss_lost_s": 10.0 if failed.get("position") else math.nan,
+        "gave_up_s": 15.9 if failed.get("position") else math.nan,
+    }
+    row["success"] = not table2.failed_conditions(row)
+    return row
+
+
+def test_a_failing_cell_says_which_condition_of_the_success_rule_failed():
+    """Issue 26: a cell at 0 % with a 2.2 m worst deviation did not say why; each cell now
+    counts its failed runs by the first condition of the rule they failed, cause before effect
+    (a crash is the reason, not the distance from the destination it leaves; a position given
+    up, not the landing it leads to), and says the commonest."""
+    assert table2.failed_conditions(_row("m", "open", 50.0)) == []
+    r = _row("m", "open", 50.0, ended=True, destination=True)
+    assert table2.failed_conditions(r) == ["ended", "destination"] and not r["success"]
+    landed = {**_row("m", "open", 50.0, position=True), "outcome": "landed"}
+    assert table2.failed_conditions(landed) == ["position", "ended"]
+    nan_end = {**_row("m", "open", 50.0), "final_error_m": math.nan}
+    assert table2.failed_conditions(nan_end) == ["destination"]
+
+    rows = [_row("searchlights+5s", "open", 50.0, seed=k) for k in range(3)]
+    rows += [_row("searchlights+5s", "open", 200.0, seed=k, position=True, destination=True)
+             for k in range(3)]  # fmt: skip
+    rows += [_row("searchlights+5s", "open", 500.0, seed=0, ended=True, destination=True)]
+    rows += [_row("searchlights+5s", "open", 500.0, seed=k, corridor=True) for k in (1, 2)]
+    cells = {c["distance_m"]: c for c in table2.summarise(rows)}
+    assert cells[50.0]["failures"] == {} and cells[50.0]["failed_most"] is None
+    assert cells[200.0]["failures"] == {"position": 3} and cells[200.0]["failed_most"] == "position"
+    assert cells[500.0]["failures"] == {"ended": 1, "corridor": 2}
+    assert cells[500.0]["failed_most"] == "corridor"
+    assert table2.failure_text(cells[200.0]) == "gave up its position (3 of 3 runs)"
+    text = table2._cell_text(cells[200.0])
+    assert text.startswith("**0 %** · 2.2 m")
+    assert text.endswith(" · fails: gave up its position (100 %)")
+    assert "fails" not in table2._cell_text(cells[50.0])
+
+
+def test_the_console_summary_says_nowhere_and_why():
+    """Issue 26: ``reproduce`` printed "in the open up to 0 m" where table2.md says
+    "nowhere"; it now says nowhere, and why the method stops working in the open."""
+    rows = [_row("multimode+5s", "open", d, seed=k, position=True, destination=True)
+            for d in (50.0, 200.0) for k in range(2)]  # fmt: skip
+    rows += [_row("searchlights+5s", "open", 50.0, seed=k) for k in range(2)]
+    rows += [_row("searchlights+5s", "open", 200.0, seed=k, destination=True) for k in range(2)]
+    rows += [_row("rf-station+5s", "open", d, seed=k) for d in (50.0, 200.0) for k in range(2)]
+    data = table2.table2_data(rows, seeds=2)
+    lines = {ln.split(":")[0]: ln for ln in table2.console_lines(data)}
+    mm = lines["table2 multimode+5s"]
+    assert "in the open nowhere (paper: Large)" in mm and "up to 0 m" not in mm
+    assert mm.endswith("; at 50 m: gave up its position (2 of 2 runs)")
+    sl = lines["table2 searchlights+5s"]
+    assert "in the open up to 50 m" in sl
+    assert sl.endswith("; at 200 m: not within 5 m of the destination (2 of 2 runs)")
+    rf = lines["table2 rf-station+5s"]
+    assert "in the open up to 200 m" in rf and "; at" not in rf  # works at every distance flown
+    md = table2.markdown(data["cells"], data["claims"], 2)
+    assert "| nowhere |" in md and "up to 0 m" not in md
+    assert data["definition"]["success_conditions"]["position"] == "gave up its position"

@@ -622,6 +622,34 @@ def load_table2_campaign():
     return load_campaign("table2")
 
 
+#: The conditions of the success rule (module docstring): a key and what a run that failed it
+#: did, in the order a failed run is attributed to the first it failed, cause before effect:
+#: the position given up (the failsafe then lands the vehicle: the landing follows from it),
+#: the run not completed (a crash also leaves the vehicle away from the destination), the
+#: corridor left, the destination missed.
+SUCCESS_CONDITIONS = {
+    "position": "gave up its position",
+    "ended": "did not complete (landed, crashed, collided or lost)",
+    "corridor": f"left the {CORRIDOR_WIDTH_M:g} m corridor",
+    "destination": f"not within {SUCCESS_RADIUS_M:g} m of the destination",
+}
+
+
+def failed_conditions(row: dict[str, Any]) -> list[str]:
+    """The keys of :data:`SUCCESS_CONDITIONS` that the run ``row`` (:func:`table2_row`)
+    failed, in that order; empty exactly when the run succeeded."""
+    failed = []
+    if row["failsafe_at_end"]:
+        failed.append("position")
+    if row["outcome"] != "completed":
+        failed.append("ended")
+    if not row["stayed_in_corridor"]:
+        failed.append("corridor")
+    if not row["final_error_m"] <= SUCCESS_RADIUS_M:  # NaN fails too
+        failed.append("destination")
+    return failed
+
+
 def table2_row(res, method: str, env: str, distance_m: float) -> dict[str, Any]:
     """One run reduced to what the table needs (all horizontal distances)."""
     from .metrics import outage_windows
@@ -645,9 +673,8 @@ def table2_row(res, method: str, env: str, distance_m: float) -> dict[str, Any]:
     inside = bool(not np.any(dist > 0.5 * CORRIDOR_WIDTH_M))
     events = [e for e in res.events if e.time_s <= route.judge_s + 1e-9]
     invalid_s, failsafe_s, gave_up = given_up(events)
-    success = outcome == "completed" and inside and not gave_up and final_err <= SUCCESS_RADIUS_M
     m = _METHOD[method]
-    return {
+    row = {
         "method": method,
         "base_method": m.method,
         "timeout": m.timeout,
@@ -656,7 +683,7 @@ def table2_row(res, method: str, env: str, distance_m: float) -> dict[str, Any]:
         "seed": int(res.seed),
         "end_reason": res.end_reason,
         "outcome": outcome,
-        "success": bool(success),
+        "success": False,  # set below, from the rule's conditions
         "stayed_in_corridor": inside,
         "final_error_m": final_err,
         "final_height_m": float(final[2]),
@@ -669,6 +696,8 @@ def table2_row(res, method: str, env: str, distance_m: float) -> dict[str, Any]:
         "gave_up_s": _first(invalid_s, failsafe_s),
         "failsafe_at_end": gave_up,
     }
+    row["success"] = not failed_conditions(row)
+    return row
 
 
 def _first(*times: float) -> float:
@@ -784,6 +813,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 for r in sel:
                     outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
                 gave_up = [r["gave_up_s"] - r["gnss_lost_s"] for r in sel]
+                failures = _failures(sel)
                 cells.append(
                     {
                         "method": m,
@@ -803,9 +833,62 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                         "gave_up_fraction": sum(math.isfinite(r["gave_up_s"]) for r in sel)
                         / len(sel),
                         "gave_up_after_loss_median_s": _median(gave_up),
+                        "failures": failures,
+                        "failed_most": max(failures, key=failures.get) if failures else None,
                     }
                 )
     return cells
+
+
+def _failures(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """Failed runs of ``rows`` per the first condition of the success rule they failed (keys of
+    :data:`SUCCESS_CONDITIONS`, in its order; only those that occur). A cell at 0 % with
+    a small deviation then says why: e.g. every run gave up its position."""
+    counts = dict.fromkeys(SUCCESS_CONDITIONS, 0)
+    for r in rows:
+        failed = failed_conditions(r)
+        if failed:
+            counts[failed[0]] += 1
+    return {k: n for k, n in counts.items() if n}
+
+
+def failure_text(cell: dict[str, Any]) -> str:
+    """What most failed runs of ``cell`` (:func:`summarise`) did, with their share of its runs
+    (``gave up its position (10 of 10 runs)``); empty when every run succeeded."""
+    key = cell.get("failed_most")
+    if not key:
+        return ""
+    return f"{SUCCESS_CONDITIONS[key]} ({cell['failures'][key]} of {cell['runs']} runs)"
+
+
+def _reach_text(distance_m: float) -> str:
+    """The open-field reach of a claim: ``500 m``, or ``nowhere`` when it works at no distance."""
+    return f"{distance_m:g} m" if distance_m else "nowhere"
+
+
+def console_lines(data: dict[str, Any]) -> list[str]:
+    """``quadnav reproduce``'s summary of a ``table2.json``: per method, where it works beside
+    the paper's claim and, where it stops working in the open, why (the condition of the
+    success rule most runs failed at the first distance that fails)."""
+    cells = data["cells"]
+    lines = []
+    for c in data["claims"]:
+        reach = _reach_text(c["distance_measured_m"])
+        line = (
+            f"table2 {c['method']}: works in {', '.join(c['environments_measured']) or 'none'}"
+            f" (paper: {c['environments_claim'] or '-'}), in the open "
+            + (f"up to {reach}" if c["distance_measured_m"] else reach)
+            + f" (paper: {c['distance_claim'] or '-'})"
+        )
+        beyond = sorted(
+            (x for x in cells if x["method"] == c["method"] and x["environment"] == "open"),
+            key=lambda x: x["distance_m"],
+        )
+        stop = next((x for x in beyond if x["distance_m"] > c["distance_measured_m"]), None)
+        if stop is not None and failure_text(stop):
+            line += f"; at {stop['distance_m']:g} m: {failure_text(stop)}"
+        lines.append(line)
+    return lines
 
 
 def _works(cells, method: str, env: str, d: float) -> bool | None:
@@ -918,7 +1001,7 @@ def _claims_lines(claims) -> list[str]:
     ]
     for c in claims:
         envs = ", ".join(c["environments_measured"]) or "none"
-        reach = f"{c['distance_measured_m']:g} m" if c["distance_measured_m"] else "nowhere"
+        reach = _reach_text(c["distance_measured_m"])
         lines.append(
             f"| {c['label']} | {TIMEOUT_LABELS[c['timeout']]} | "
             f"{c['paper_column'] or '(reference)'} | "
@@ -940,6 +1023,9 @@ def _cell_text(c) -> str:
         text += (
             f" · gave up {_m(c['gave_up_after_loss_median_s'])} s ({_pct(c['gave_up_fraction'])})"
         )
+    if c.get("failed_most"):  # a table2.json of an earlier version has no failures
+        n = c["failures"][c["failed_most"]]
+        text += f" · fails: {SUCCESS_CONDITIONS[c['failed_most']]} ({_pct(n / c['runs'])})"
     return text
 
 
@@ -954,7 +1040,9 @@ def _environment_lines(cells, env: str, dists) -> list[str]:
         "Success rate; worst horizontal deviation from the route (median over the runs "
         f"[m]); escape time (median time from the GNSS loss to {ESCAPE_M:g} m off the "
         "route, over the runs that escaped [s], with the share that escaped); where the "
-        "position was given up, when (median time from the GNSS loss [s], with the share).",
+        "position was given up, when (median time from the GNSS loss [s], with the share); "
+        "where runs failed, the condition of the success rule most of them failed first "
+        "(with the share of the runs).",
         "",
         "| method | time-out | " + " | ".join(f"{d:g} m" for d in dists) + " |",
         "|---|---|" + "---|" * len(dists),
@@ -1075,6 +1163,7 @@ def table2_data(rows, seeds: int) -> dict[str, Any]:
             "corridor, no failsafe active at the end (position valid), and within "
             "success_radius_m (3-D) of the hover point over the destination at the end of the "
             "run",
+            "success_conditions": SUCCESS_CONDITIONS,
             "success_radius_m": SUCCESS_RADIUS_M,
             "corridor_width_m": CORRIDOR_WIDTH_M,
             "dwell_s": DWELL_S,

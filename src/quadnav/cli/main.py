@@ -371,12 +371,8 @@ def _reproduce_table2(args: argparse.Namespace, tmp: Path, camp, seeds: int) -> 
     rows = table2.fly_table2(seeds, campaign=camp, progress=tick)
     names = table2.write_table2(tmp, rows, seeds, plots=not args.no_plots)
     data = table2.load_table2(tmp / "table2.json")
-    for c in data["claims"]:
-        print(
-            f"table2 {c['method']}: works in {', '.join(c['environments_measured']) or 'none'}"
-            f" (paper: {c['environments_claim'] or '-'}), in the open up to "
-            f"{c['distance_measured_m']:g} m (paper: {c['distance_claim'] or '-'})"
-        )
+    for line in table2.console_lines(data):
+        print(line)
     return names
 
 
