@@ -254,6 +254,10 @@ def test_cluster_start_is_announced_before_the_bar(monkeypatch):
     lines = stream.getvalue().splitlines()
     assert len(lines) == 1 and lines[0].startswith("demo: connected to tls://10.0.0.5:8786 in ")
 
+    stream = io.StringIO()
+    engine._start(CampaignProgress("demo", 200, stream=stream), None, 1, None, None)
+    assert stream.getvalue().startswith("demo: starting a local cluster of 1 worker ...\n")
+
     quiet = io.StringIO()
     engine._start(CampaignProgress("demo", 200, stream=quiet, enabled=False), None, 2, None, None)
     assert quiet.getvalue() == ""

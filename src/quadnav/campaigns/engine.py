@@ -213,7 +213,8 @@ def _start(bar: CampaignProgress, scheduler, workers, security, timeout_s):
     else would show."""
     t0 = time.perf_counter()
     if scheduler is None:
-        bar.note(f"starting a local cluster of {workers or os.cpu_count() or 1} workers ...")
+        n = workers or os.cpu_count() or 1
+        bar.note(f"starting a local cluster of {n} worker{'s' if n != 1 else ''} ...")
     client, cluster = _connect(scheduler, workers, security, timeout_s)
     # A remote scheduler says nothing before it answers: a failed connection stays one line.
     what = "cluster ready" if scheduler is None else f"connected to {scheduler}"
@@ -421,7 +422,7 @@ def run_campaign(
             bar.note("warming the workers up (loading the compiled simulation) ...")
             warm, n_workers, n_threads = _warm_up(client, scheduler)
             t_warm = time.perf_counter() - t0
-            bar.note(f"{n_workers} workers ready in {t_warm:.1f} s")
+            bar.note(f"{n_workers} worker{'s' if n_workers != 1 else ''} ready in {t_warm:.1f} s")
             size = batch_size or auto_batch_size(campaign, len(todo), n_threads)
             t_run0 = time.perf_counter()
             bar.start()
