@@ -612,3 +612,43 @@ def test_a_damaged_campaign_toml_is_one_line(tiny_campaign, capsys):
     (tiny_campaign / "campaign.toml").write_bytes(b"\xff\xfe garbage [")
     assert main(["campaign-report", str(tiny_campaign)]) == 2
     assert "campaign.toml" in _one_line_error(capsys)
+
+
+# ============================================================================================
+# Issue 27, class 8: exit status and messages. A problem with a path the user gave is exit 2
+# and one line naming the path; a refused value's message states the range exactly.
+
+
+def test_a_bound_nudged_off_a_round_number_is_said_to_be_exclusive(capsys):
+    """kappa = -12 was refused with "must be between -12 and 100, got -12.0" (the check's
+    bound is -12 + 1e-6, printed rounded)."""
+    from quadnav.validation import check_range, range_words
+
+    assert main(["validate", "fig9-multimode", "--set", "estimator.kappa=-12"]) == 2
+    line = _one_line_error(capsys)
+    assert "greater than -12" in line and "between -12 and" not in line
+    assert range_words(0.1, 1000.0) == "between 0.1 and 1000"  # an inclusive range as before
+    assert range_words(0.0, 1.0, lo_open=True) == "greater than 0 and at most 1"
+    assert range_words(0.0, 1.0, hi_open=True) == "at least 0 and less than 1"
+    for value, lo, hi in [(-12.0, -12 + 1e-6, 100.0), (1.0, 0.0, 1 - 1e-9), (2.0, 0.0, 1.0)]:
+        with pytest.raises(ScenarioError) as err:
+            check_range("x", value, lo, hi)
+        # the refused value is never named as a bound that is allowed
+        message = str(err.value)
+        assert f"between {value:g} and" not in message and f"and {value:g}," not in message
+        assert f"at least {value:g} " not in message and f"at most {value:g}," not in message
+    with pytest.raises(ScenarioError, match="greater than 0 and at most 1, got 0.0"):
+        check_range("x", 0.0, 0.0, 1.0, lo_open=True)
+    check_range("x", 1.0, 0.0, 1.0, lo_open=True)
+
+
+def test_a_comparison_between_two_fields_shows_both_numbers_exactly():
+    """min_speed_radps = 1000.0000001 against max 1000.0000002 read "must be below ... =
+    1000, got 1000"."""
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(
+            "fig9-multimode",
+            {"motors.min_speed_radps": 1000.0000002, "motors.max_speed_radps": 1000.0000001},
+        )
+    assert "= 1000.0000001, got 1000.0000002" in str(err.value)
+

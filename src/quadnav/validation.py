@@ -40,10 +40,55 @@ def check_nonnegative(name: str, value: float) -> None:
         raise ScenarioError(name, f"must be >= 0, got {value!r}")
 
 
-def check_range(name: str, value: float, lo: float, hi: float) -> None:
+def check_range(
+    name: str, value: float, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False
+) -> None:
+    """``lo <= value <= hi`` (``lo < value`` with ``lo_open``, ``value < hi`` with ``hi_open``),
+    else a :class:`ScenarioError` whose message states the bounds as checked (see
+    :func:`range_words`)."""
     _finite(name, value)
-    if not lo <= value <= hi:
-        raise ScenarioError(name, f"must be between {lo:g} and {hi:g}, got {value!r}")
+    low_ok = value > lo if lo_open else value >= lo
+    high_ok = value < hi if hi_open else value <= hi
+    if not (low_ok and high_ok):
+        raise ScenarioError(name, f"must be {range_words(lo, hi, lo_open, hi_open)}, got {value!r}")
+
+
+def exact_number(x: float) -> str:
+    """``x`` as short as it still reads back exactly (``0.05``, ``1e+06``, ``-11.999999``), for
+    bounds and limits in messages: a bound rounded for the message could name a refused value
+    as allowed (``must be below 1, got 1``)."""
+    short = f"{x:g}"
+    return short if float(short) == x else repr(float(x))
+
+
+def _nudged(x: float, outward: float) -> float | None:
+    """The round number a bound is a tiny offset from, when ``x`` rounded to six significant
+    digits lands on it on the side ``outward`` (-1 below a lower bound, +1 above an upper one):
+    ``-12 + 1e-6`` is ``-12`` excluded, written so because the checks compare inclusively."""
+    short = float(f"{x:g}")
+    return short if short != x and (short - x) * outward > 0 else None
+
+
+def range_words(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> str:
+    """The allowed range in words, with every bound exact and its kind said: ``between 0.1 and
+    1000`` (both included), ``greater than 0 and at most 1``, and for a bound written as a round
+    number nudged inside (``-12 + 1e-6``) ``greater than -12 (at least -11.999999) ...``."""
+    lo_round, hi_round = _nudged(lo, -1.0), _nudged(hi, +1.0)
+    if not (lo_open or hi_open or lo_round is not None or hi_round is not None):
+        return f"between {exact_number(lo)} and {exact_number(hi)}"
+    if lo_open:
+        low = f"greater than {exact_number(lo)}"
+    elif lo_round is not None:
+        low = f"greater than {lo_round:g} (at least {exact_number(lo)})"
+    else:
+        low = f"at least {exact_number(lo)}"
+    if hi_open:
+        high = f"less than {exact_number(hi)}"
+    elif hi_round is not None:
+        high = f"less than {hi_round:g} (at most {exact_number(hi)})"
+    else:
+        high = f"at most {exact_number(hi)}"
+    return f"{low} and {high}"
 
 
 def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:

@@ -98,6 +98,7 @@ from ..validation import (
     check_nonnegative,
     check_positive,
     check_range,
+    exact_number,
 )
 
 WGS84_A_M = 6378137.0
@@ -303,9 +304,13 @@ def _check_rect(o) -> None:
     for name in ("x_min", "x_max", "y_min", "y_max"):
         check_range(name, getattr(o, name), -1e6, 1e6)
     if o.x_min >= o.x_max:
-        raise ScenarioError("x_min", f"must be below x_max = {o.x_max:g}, got {o.x_min:g}")
+        raise ScenarioError(
+            "x_min", f"must be below x_max = {exact_number(o.x_max)}, got {exact_number(o.x_min)}"
+        )
     if o.y_min >= o.y_max:
-        raise ScenarioError("y_min", f"must be below y_max = {o.y_max:g}, got {o.y_min:g}")
+        raise ScenarioError(
+            "y_min", f"must be below y_max = {exact_number(o.y_max)}, got {exact_number(o.y_min)}"
+        )
 
 
 @dataclass(frozen=True)
@@ -346,7 +351,9 @@ class Deck:
         check_range("top_m", self.top_m, 0.0, 10000.0)
         if self.bottom_m >= self.top_m:
             raise ScenarioError(
-                "bottom_m", f"must be below top_m = {self.top_m:g}, got {self.bottom_m:g}"
+                "bottom_m",
+                f"must be below top_m = {exact_number(self.top_m)}, "
+                f"got {exact_number(self.bottom_m)}",
             )
 
     def row(self) -> tuple:

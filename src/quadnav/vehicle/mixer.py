@@ -18,7 +18,13 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit
-from ..validation import ScenarioError, check_nonnegative, check_positive, check_range
+from ..validation import (
+    ScenarioError,
+    check_nonnegative,
+    check_positive,
+    check_range,
+    exact_number,
+)
 from .dynamics import VehicleConsts
 
 
@@ -55,8 +61,8 @@ class MotorParams:
         if self.min_speed_radps >= self.max_speed_radps:
             raise ScenarioError(
                 "min_speed_radps",
-                f"must be below max_speed_radps = {self.max_speed_radps:g}, "
-                f"got {self.min_speed_radps:g}",
+                f"must be below max_speed_radps = {exact_number(self.max_speed_radps)}, "
+                f"got {exact_number(self.min_speed_radps)}",
             )
 
         check_range("time_constant_s", self.time_constant_s, 0.0, 10.0)
