@@ -209,6 +209,43 @@ def test_bad_set_is_one_line_exit_2_and_nothing_written(
     _nothing_written(tmp_path, out)
 
 
+@pytest.mark.parametrize(
+    ("setting", "field", "value"),
+    [
+        ("faults.covariance.kind=nan", "faults.covariance.kind", "nan"),  # a documented value
+        ("name=true", "name", "true"),
+        ("name=inf", "name", "inf"),
+        ("description=80", "description", "80"),
+        ('name="nan"', "name", "nan"),  # quoted: a string as before
+    ],
+)
+def test_a_bare_word_for_a_string_field_is_that_string(setting, field, value, capsys):
+    """Issue 27: ``--set faults.covariance.kind=nan`` was read as the float NaN and refused
+    ("must be a string, got nan"), though a bare word is documented to be a string."""
+    from quadnav.cli.options import apply_sets
+
+    argv = ["validate", "fig9-multimode", "--set", setting]
+    assert main(argv) == 0, capsys.readouterr().err
+    sc = apply_sets(load_scenario("fig9-multimode"), build_parser().parse_args(argv).set)
+    node = sc
+    for key in field.split("."):
+        node = getattr(node, key)
+    assert node == value
+
+
+def test_a_bare_word_for_a_number_field_is_still_a_number(capsys):
+    assert main(["validate", "fig9-multimode", "--set", "gps.rate_hz=nan"]) == 2
+    _one_error_line(capsys, "--set gps.rate_hz", "finite number")
+
+
+@pytest.mark.parametrize("setting", ["gps.rate_hz=5\nphysics.rate_hz=1", "name=a\nb", "name=a\r"])
+def test_a_set_with_a_line_break_is_refused(setting, capsys):
+    """Issue 27: TOML ended the value at the line break and dropped the rest unread
+    (``gps.rate_hz=5\\nphysics.rate_hz=1`` set the GPS rate and said nothing)."""
+    assert main(["validate", "fig9-multimode", "--set", setting]) == 2
+    _one_error_line(capsys, "argument --set", "line break")
+
+
 def test_set_twice_is_refused(capsys):
     argv = ["validate", "fig9-multimode", "--set", "gps.rate_hz=5", "--set", "gps.rate_hz=10"]
     assert main(argv) == 2

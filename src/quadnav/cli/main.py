@@ -798,13 +798,13 @@ def _check_environment() -> None:
 
 #: Characters str.splitlines() breaks at: an echoed key or value holding one would split the
 #: error over lines.
-_LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
 
 
 def one_line(message: object) -> str:
     """``message`` as one line: line breaks in echoed user text are shown escaped."""
     text = str(message)
-    return "".join(repr(c)[1:-1] if c in _LINE_BREAKS else c for c in text)
+    return "".join(repr(c)[1:-1] if c in LINE_BREAKS else c for c in text)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -23,6 +23,7 @@ from typing import Any
 
 __all__ = [
     "DeprecatedAlias",
+    "SetItem",
     "add_out",
     "add_output_flags",
     "add_set",
@@ -94,12 +95,35 @@ def add_output_flags(
     )
 
 
-def parse_set(text: str) -> tuple[str, Any]:
+class SetItem(tuple):
+    """One ``--set``: the pair ``(field, value)``, and in :attr:`word` the value as typed when
+    it was not quoted and TOML read it as something other than a string (``nan``, ``inf``,
+    ``true``, ``80``): :func:`apply_sets` gives a string field that word, since a bare word is
+    documented to be a string (``faults.covariance.kind=nan``)."""
+
+    word: str | None
+
+    def __new__(cls, field: str, value: Any, word: str | None = None) -> SetItem:
+        item = super().__new__(cls, (field, value))
+        item.word = word
+        return item
+
+
+def parse_set(text: str) -> SetItem:
     """``FIELD=VALUE`` with VALUE a TOML value: ``80``, ``false``, ``"icm42688p"``,
     ``[1, 2, 3]``, ``{start_s = 80, duration_s = 10}``. A VALUE that is not valid TOML is
-    taken as a string, so ``imu.preset=icm42688p`` needs no quotes."""
+    taken as a string, so ``imu.preset=icm42688p`` needs no quotes; for a string field, so is
+    an unquoted word TOML reads otherwise (``nan``, ``true``; see :class:`SetItem`).
+
+    A line break is refused: TOML would end the value there and drop the rest unread."""
     import tomllib
 
+    from .main import LINE_BREAKS
+
+    if any(c in LINE_BREAKS for c in text):
+        raise argparse.ArgumentTypeError(
+            f"must be one line FIELD=VALUE, without line breaks, got {text!r}"
+        )
     field, sep, raw = text.partition("=")
     field, raw = field.strip(), raw.strip()
     if not sep or not field or not raw:
@@ -110,7 +134,8 @@ def parse_set(text: str) -> tuple[str, Any]:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
-    return field, value
+    bare = not isinstance(value, (str, list, dict)) and raw[0] not in "\"'[{"
+    return SetItem(field, value, raw if bare else None)
 
 
 def add_set(p: argparse.ArgumentParser) -> None:
@@ -122,7 +147,8 @@ def add_set(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="FIELD=VALUE",
         help="change a scenario field, typed and checked as in a scenario file; VALUE is a "
-        "TOML value, a bare word is a string: --set gps.denial.start_s=80 "
+        "TOML value, a bare word is a string (for a string field, any unquoted value is): "
+        "--set gps.denial.start_s=80 "
         "--set estimator.enabled=false --set imu.preset=icm42688p (repeatable)",
     )
 
@@ -138,7 +164,11 @@ def apply_sets(scenario, sets: list[tuple[str, Any]]):
     if not sets:
         return scenario
     overrides: dict[str, Any] = {}
-    for field, value in sets:
+    for item in sets:
+        field, value = item
+        word = getattr(item, "word", None)
+        if word is not None and _is_string_field(field):
+            value = word
         if field in overrides:
             raise ScenarioError(f"--set {field}", "is given twice; set each field once")
         overrides[field] = value
@@ -146,3 +176,22 @@ def apply_sets(scenario, sets: list[tuple[str, Any]]):
         return scenario.with_overrides(overrides)
     except ScenarioError as err:
         raise ScenarioError(f"--set {err.field}" if err.field else "--set", err.message) from None
+
+
+def _is_string_field(path: str) -> bool:
+    """Whether the scenario field at dotted ``path`` holds a string (``str`` or ``str | None``);
+    False for a table or a path that names no field (the scenario's checks then say so)."""
+    import dataclasses
+    import typing
+
+    from ..sim.scenarios import RENAMED_FIELDS, Scenario
+
+    tp: Any = Scenario
+    for key in RENAMED_FIELDS.get(path, path).split("."):
+        if not dataclasses.is_dataclass(tp):
+            return False
+        hints = typing.get_type_hints(tp)
+        if key not in hints:
+            return False
+        tp = hints[key]
+    return tp is str or str in typing.get_args(tp)
