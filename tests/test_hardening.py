@@ -652,3 +652,59 @@ def test_a_comparison_between_two_fields_shows_both_numbers_exactly():
         )
     assert "= 1000.0000001, got 1000.0000002" in str(err.value)
 
+
+@pytest.mark.parametrize("command", ["run", "campaign"])
+def test_a_file_name_too_long_is_one_line_exit_2(command, short_file, tmp_path, capsys):
+    """exit 1, "File name too long (...)" without the option, from a probe of the path."""
+    out = tmp_path / ("x" * 300)
+    argv = {"run": ["run", str(short_file)], "campaign": ["campaign", "outage-duration"]}[command]
+    assert main([*argv, "--out", str(out)]) == 2
+    line = _one_line_error(capsys)
+    assert "--out" in line and "too long" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["short.toml"]
+
+
+def test_a_full_disk_is_exit_2_naming_the_output_folder(short_file, tmp_path, capsys, monkeypatch):
+    """exit 1 and "No space left on device" alone: a failed write names no file."""
+    import errno
+    import importlib
+
+    cli = importlib.import_module("quadnav.cli.main")
+
+    def full(path, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(cli, "_write_json", full)
+    out = tmp_path / "out"
+    assert main(["run", str(short_file), "--out", str(out), "--no-plots", "--no-report"]) == 2
+    line = _one_line_error(capsys)
+    assert os.strerror(errno.ENOSPC) in line and str(out) in line
+    assert not out.exists() and not list(tmp_path.glob(".quadnav-*"))
+
+
+def test_a_quarantine_that_is_a_file_is_one_line_exit_2(tiny_campaign, capsys):
+    """A bad part to set aside and runs/quarantine a file: exit 1 with "File exists"."""
+    (tiny_campaign / "runs.parquet").unlink()
+    part = _part(tiny_campaign)
+    _truncate(part)
+    damaged = part.read_bytes()
+    (tiny_campaign / "runs" / "quarantine").write_text("a file, not a folder")
+    argv = ["campaign", str(tiny_campaign / "campaign.toml"), "--out", str(tiny_campaign)]
+    assert main(argv) == 2
+    line = _one_line_error(capsys)
+    assert "quarantine" in line and "not a folder" in line and part.name in line
+    assert part.read_bytes() == damaged  # left where it was, for the user to see
+
+
+def test_the_quarantine_warning_names_the_part_once(tiny_campaign, capsys):
+    from quadnav.campaigns import load_campaign
+    from quadnav.campaigns.storage import CampaignStore
+
+    (tiny_campaign / "runs.parquet").unlink()
+    part = _part(tiny_campaign)
+    _truncate(part)
+    with CampaignStore(tiny_campaign, load_campaign(tiny_campaign / "campaign.toml")):
+        pass
+    (warning,) = capsys.readouterr().err.strip().splitlines()
+    assert warning.startswith("quadnav: warning: ")
+    assert warning.count(str(part)) == 1 and "moved to" in warning

@@ -163,11 +163,15 @@ class CampaignStore:
                 "--out", f"{str(out)!r} cannot be created ({err.strerror})"
             ) from None
         self._take_lock()
-        self.created = not existing.is_file()
-        if self.created:
-            _write_atomic(existing, text.encode("utf-8"))
-        self.done = self._scan_parts()
-        self.write_manifest("running")
+        try:
+            self.created = not existing.is_file()
+            if self.created:
+                _write_atomic(existing, text.encode("utf-8"))
+            self.done = self._scan_parts()
+            self.write_manifest("running")
+        except BaseException:
+            self.__exit__()  # refused (e.g. a bad part that cannot be set aside): unlock
+            raise
         return self
 
     def __exit__(self, *exc) -> None:
@@ -244,17 +248,31 @@ class CampaignStore:
         return done
 
     def quarantine(self, part: Path, why: str) -> Path:
-        """Move a bad part aside (kept for inspection, never read again)."""
+        """Move a bad part aside (kept for inspection, never read again). ``why`` is the
+        problem, which may start with the part's path (as :func:`read_part_index`'s do): the
+        warning names the path once either way.
+
+        A ``runs/quarantine`` that is not a folder (or cannot be made) is a
+        :class:`CampaignError` naming it: the part stays where it is, nothing is lost."""
         qdir = self.out / PARTS_DIR / QUARANTINE_DIR
-        qdir.mkdir(exist_ok=True)
+        try:
+            qdir.mkdir(exist_ok=True)
+        except OSError as err:
+            what = "is not a folder" if qdir.exists() else f"cannot be made ({err.strerror})"
+            raise CampaignError(
+                "--out",
+                f"{str(qdir)!r} {what}; a bad part ({part.name}) must be set aside there: "
+                "move it away and run again",
+            ) from None
         dest = qdir / part.name
         n = 1
         while dest.exists():
             dest = qdir / f"{part.stem}-{n}{part.suffix}"
             n += 1
         os.replace(part, dest)
+        problem = why if why.startswith(str(part)) else f"{part} {why}"
         print(
-            f"quadnav: warning: {part} {why}; moved to {dest}, its runs are computed again",
+            f"quadnav: warning: {problem}; moved to {dest}, its runs are computed again",
             file=sys.stderr,
         )
         return dest

@@ -759,6 +759,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
+    args = None
     try:
         args = build_parser().parse_args(argv)
         _check_environment()
@@ -781,9 +782,19 @@ def _main(argv: list[str] | None) -> int:
         )
         return 2
     except OSError as err:  # a disk that fills up, a file that vanishes while being read
-        where = f" ({err.filename})" if getattr(err, "filename", None) else ""
-        print(f"quadnav: error: {one_line(f'{err.strerror or err}{where}')}", file=sys.stderr)
-        return 1
+        print(f"quadnav: error: {one_line(os_error_line(err, args))}", file=sys.stderr)
+        return 2
+
+
+def os_error_line(err: OSError, args: argparse.Namespace | None) -> str:
+    """What went wrong and where, for an :class:`OSError` no command turned into a message:
+    the file it names, else the command's output folder (a full disk reports no file: the
+    write that failed was into ``--out``), so the user knows which path to fix. Exit status
+    2, as for any other problem the user can fix before running again."""
+    where = err.filename or getattr(err, "filename2", None)
+    if where is None and getattr(args, "out", None) is not None:
+        where = f"writing --out {str(args.out)!r}"
+    return f"{err.strerror or err}" + (f" ({where})" if where else "")
 
 
 def _check_environment() -> None:

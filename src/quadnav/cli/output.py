@@ -64,6 +64,15 @@ def check_out_path(out: Any, option: str = "--out") -> Path:
     cwd = Path(os.getcwd())
     if target == cwd or target in cwd.parents:
         raise _refuse(option, text, "is the current folder or holds it; give a subfolder")
+    try:
+        return _check_on_disk(target, text, option)
+    except OSError as err:  # a name too long for the file system, a loop of links, ...
+        raise _refuse(option, text, f"cannot be used ({err.strerror or err})") from None
+
+
+def _check_on_disk(target: Path, text: str, option: str) -> Path:
+    """The checks of :func:`check_out_path` that look at the file system (any may raise
+    :class:`OSError`, e.g. ``File name too long``)."""
     real_parent = Path(os.path.realpath(target.parent))
     for v in _VIRTUAL:
         if real_parent == Path(v) or Path(v) in real_parent.parents:
