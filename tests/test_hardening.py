@@ -615,6 +615,132 @@ def test_a_damaged_campaign_toml_is_one_line(tiny_campaign, capsys):
 
 
 # ============================================================================================
+# Issue 27, class 1: the output folder changed while the command runs. The rule "nothing
+# quadnav did not write is deleted without --force" held only when a command started; a file
+# added meanwhile was deleted by the final swap.
+
+
+def _earlier_output(out: Path) -> None:
+    """An earlier quadnav output in ``out``: a file, and a folder of one experiment."""
+    with OutputFolder(out, "reproduce") as tmp:
+        (tmp / "metrics.json").write_text("old")
+        (tmp / "fig9-multimode").mkdir()
+        (tmp / "fig9-multimode" / "metrics.json").write_text("old nested")
+
+
+def _add_notes(out: Path) -> Path:
+    out.mkdir(exist_ok=True)
+    (out / "notes.txt").write_text("mine")
+    return out / "notes.txt"
+
+
+def _add_nested_notes(out: Path) -> Path:
+    (out / "fig9-multimode" / "notes.txt").write_text("mine")
+    return out / "fig9-multimode" / "notes.txt"
+
+
+def _add_link(out: Path) -> Path:
+    (out / "data").symlink_to(out.parent)
+    return out / "data"
+
+
+#: (what was at -o before, the edit made while the command runs)
+CONCURRENT = {
+    "a file added to an earlier output": (_earlier_output, _add_notes),
+    "a file added to a folder of an earlier output": (_earlier_output, _add_nested_notes),
+    "a link added to an earlier output": (_earlier_output, _add_link),
+    "a file added to an empty folder": (lambda out: out.mkdir(), _add_notes),
+    "the folder made, with a file, where there was none": (lambda out: None, _add_notes),
+}
+
+
+def _snapshot(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): ("-> link" if p.is_symlink() else p.read_text())
+        for p in sorted(root.rglob("*"))
+        if p.is_symlink() or p.is_file()
+    }
+
+
+@pytest.mark.parametrize("when", ["while it runs", "at the swap"])
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two renames"])
+@pytest.mark.parametrize("edit", list(CONCURRENT))
+def test_a_file_added_to_the_output_folder_while_a_command_runs_survives(
+    edit, exchange, when, tmp_path, monkeypatch
+):
+    """The user's file survives, the command refuses (exit 2 in the CLI) and the folder is
+    as it was with the file in it; "at the swap": added after the last check before the
+    swap, caught on the old folder once swapped out, and the swap undone."""
+    import quadnav.cli.output as output
+
+    out = tmp_path / "out"
+    before, add = CONCURRENT[edit]
+    before(out)
+    real_exchange, real_lexists = output._exchange, os.path.lexists
+    expected = {}
+
+    def at_the_swap():
+        if when == "at the swap" and not expected:
+            add(out)
+            expected.update(_snapshot(out))
+
+    def swap(a, b):
+        at_the_swap()
+        return real_exchange(a, b) if exchange else False
+
+    def lexists(path):  # no folder yet: one is made just after the commit looked
+        found = real_lexists(path)
+        if not found and Path(path) == out:
+            at_the_swap()
+        return found
+
+    monkeypatch.setattr(output, "_exchange", swap)
+    monkeypatch.setattr(output.os.path, "lexists", lexists)
+    with pytest.raises(OutputError, match="while quadnav ran") as err:
+        with OutputFolder(out, "reproduce") as tmp:
+            (tmp / "metrics.json").write_text("new")
+            if when == "while it runs":
+                add(out)
+                expected.update(_snapshot(out))
+    assert "\n" not in str(err.value) and "nothing was replaced" in str(err.value)
+    assert expected and _snapshot(out) == expected  # as it was, the user's file in it
+    assert not list(tmp_path.glob(".quadnav-*"))
+
+
+def test_with_force_the_folder_is_replaced_whole_even_so(tmp_path):
+    out = tmp_path / "out"
+    _earlier_output(out)
+    with OutputFolder(out, "run", force=True) as tmp:
+        (tmp / "metrics.json").write_text("new")
+        _add_notes(out)
+    assert _snapshot(out) == {MARKER: (out / MARKER).read_text(), "metrics.json": "new"}
+
+
+def test_the_cli_refuses_with_exit_2_when_a_file_is_added_while_it_runs(
+    short_file, tmp_path, capsys, monkeypatch
+):
+    import importlib
+
+    cli = importlib.import_module("quadnav.cli.main")  # quadnav.cli.main is also the function
+    out = tmp_path / "out"
+    argv = ["run", str(short_file), "--out", str(out), "--no-plots", "--no-report", "-q"]
+    assert main(argv) == 0
+    earlier = _snapshot(out)
+    real = cli._write_json
+
+    def write_and_meanwhile(path, data):  # the user saves notes while the run writes
+        real(path, data)
+        _add_notes(out)
+
+    monkeypatch.setattr(cli, "_write_json", write_and_meanwhile)
+    assert main(argv) == 2
+    line = _one_line_error(capsys)
+    assert "notes.txt" in line and "--force" in line
+    assert _snapshot(out) == {**earlier, "notes.txt": "mine"}
+    assert not list(tmp_path.glob(".quadnav-*"))
+
+
+# ============================================================================================
 # Issue 27, class 8: exit status and messages. A problem with a path the user gave is exit 2
 # and one line naming the path; a refused value's message states the range exactly.
 

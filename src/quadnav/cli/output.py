@@ -10,7 +10,10 @@
   folder is removed and the target is left exactly as it was.
 * A target that already exists is replaced only if it is empty or was written by quadnav (it
   holds the marker file ``.quadnav-output.json`` and no file the marker does not list);
-  anything else is refused unless ``--force``.
+  anything else is refused unless ``--force``. The rule holds at the moment of the swap, not
+  only when the command starts: a file added to the target while the command runs (into any
+  of its folders) makes the command refuse at the end, exit status 2, with the target as it
+  was and the file in it.
 * Staging folders left by a killed quadnav (their process is gone) are removed on the next run.
 
 ``quadnav campaign`` is the exception: its folder is resumed in place (see
@@ -139,19 +142,54 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
-def _is_replaceable(target: Path) -> bool:
-    """Empty, or written by quadnav and holding nothing else: every file in it is one the
-    marker lists (a file a user added later is never deleted without ``--force``)."""
+def _entries(folder: Path) -> list[str]:
+    """Every file and symbolic link under ``folder`` (links not followed), as paths relative
+    to it; :class:`OSError` if any part cannot be listed (what cannot be seen is not known to
+    be quadnav's)."""
+
+    def fail(err: OSError) -> None:
+        raise err
+
+    found = []
+    for root, dirs, files in os.walk(folder, onerror=fail):
+        links = [d for d in dirs if os.path.islink(os.path.join(root, d))]
+        for name in files + links:
+            found.append(os.path.relpath(os.path.join(root, name), folder))
+    return sorted(found)
+
+
+def foreign_entries(folder: Path) -> list[str]:
+    """What in ``folder`` quadnav did not write: the files and links its marker does not list
+    (every one of them when there is no readable marker); ``[]`` for a folder with nothing in
+    it but quadnav's files and folders. A file a user adds later is never deleted without
+    ``--force``, whenever it was added; directories count as the files in them."""
     import json
 
+    entries = _entries(folder)
+    if not entries:  # nothing, or a layout of empty folders a user prepared
+        return ["(empty folders)"] if any(folder.iterdir()) else []
     try:
-        if not any(target.iterdir()):
-            return True
-        listed = json.loads((target / MARKER).read_text(encoding="utf-8"))["files"]
-        present = {str(p.relative_to(target)) for p in target.rglob("*") if not p.is_dir()}
+        listed = json.loads((folder / MARKER).read_text(encoding="utf-8"))["files"]
     except (OSError, ValueError, KeyError, TypeError):
+        listed = None
+    if not isinstance(listed, list):
+        return entries
+    mine = set(map(str, listed)) | {MARKER}
+    return [e for e in entries if e not in mine]
+
+
+def _is_replaceable(target: Path) -> bool:
+    """Empty, or written by quadnav and holding nothing else (:func:`foreign_entries`)."""
+    try:
+        return not foreign_entries(target)
+    except OSError:
         return False
-    return isinstance(listed, list) and present - {MARKER} <= set(map(str, listed))
+
+
+def _named(entries: list[str], most: int = 3) -> str:
+    """``a, b, c and 2 more`` (quoted where a name needs it)."""
+    shown = ", ".join(e if e.isprintable() and " " not in e else repr(e) for e in entries[:most])
+    return shown + (f" and {len(entries) - most} more" if len(entries) > most else "")
 
 
 class OutputFolder:
@@ -219,39 +257,105 @@ class OutputFolder:
             return
         try:
             self._commit()
+        except OutputError:
+            self._undo()
+            raise
         except OSError as err:
             self._undo()
             raise _refuse(
                 self.option, str(self.out), f"cannot be written ({err.strerror})"
             ) from None
 
+    def _changed(self, entries: list[str]) -> OutputError:
+        return _refuse(
+            self.option,
+            str(self.out),
+            f"{_named(entries)} appeared in it while quadnav ran (quadnav did not write "
+            f"{'it' if len(entries) == 1 else 'them'}); nothing was replaced: move "
+            f"{'it' if len(entries) == 1 else 'them'} out and run again, or pass --force",
+        )
+
+    def _made_meanwhile(self, what: str) -> OutputError:
+        return _refuse(
+            self.option,
+            str(self.out),
+            f"{what} by something else while quadnav ran; nothing was replaced: choose a "
+            "new folder, or run again",
+        )
+
     def _commit(self) -> None:
+        """Put the staging folder in place of the target. The rule that nothing quadnav did
+        not write is deleted (without ``--force``) is checked again here, at the swap, since a
+        user may add a file to the target while the command runs: before the swap, and again
+        on the old folder once it has been swapped out (a file added in between); if it holds
+        one, the swap is undone and the command refused, the target as it was."""
         from ..fileio import dumps_json
 
         assert self.tmp is not None
-        files = sorted(str(p.relative_to(self.tmp)) for p in self.tmp.rglob("*") if p.is_file())
+        files = _entries(self.tmp)
         marker = {"written_by": f"quadnav {__version__}", "command": self.command, "files": files}
         (self.tmp / MARKER).write_text(dumps_json(marker), encoding="utf-8")
         os.chmod(self.tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a folder as mkdir would
         target = self.target
-        if not target.exists():
-            os.rename(self.tmp, target)
+        if not os.path.lexists(target):
+            try:
+                os.rename(self.tmp, target)  # fails on a target made meanwhile, unless empty
+            except OSError as err:
+                if err.errno in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR):
+                    raise self._made_meanwhile("was created") from None
+                raise
             self.tmp = None
             return
-        # replace the old folder whole: swap it with the staging folder, then remove it
-        if _exchange(self.tmp, target):
-            old = self.tmp
-        else:
-            old = Path(tempfile.mkdtemp(prefix=f".quadnav-{os.getpid()}-", dir=target.parent))
-            os.rmdir(old)
-            os.rename(target, old)
+        if target.is_symlink() or not target.is_dir():
+            raise self._made_meanwhile("was replaced by a file or a link")
+        if not self.force:
+            self._refuse_if_foreign(target)
+        staging = self.tmp
+        old = self._swap(staging, target)  # the old folder is now at ``old``, the new in place
+        if not self.force:
             try:
-                os.rename(self.tmp, target)
+                foreign = foreign_entries(old)
             except OSError:
-                os.rename(old, target)
-                raise
+                foreign = ["(a part that cannot be read)"]
+            if foreign:  # added between the check and the swap: put everything back
+                self._swap_back(staging, old, target)
+                raise self._changed(foreign)
         self.tmp = None
         shutil.rmtree(old, ignore_errors=True)
+
+    def _refuse_if_foreign(self, folder: Path) -> None:
+        try:
+            foreign = foreign_entries(folder)
+        except OSError as err:
+            raise _refuse(
+                self.option, str(self.out), f"cannot be read to replace it ({err.strerror})"
+            ) from None
+        if foreign:
+            raise self._changed(foreign)
+
+    def _swap(self, staging: Path, target: Path) -> Path:
+        """Swap ``staging`` into ``target``'s place; returns where the old target now is."""
+        if _exchange(staging, target):
+            return staging
+        old = Path(tempfile.mkdtemp(prefix=f".quadnav-{os.getpid()}-", dir=target.parent))
+        os.rmdir(old)
+        os.rename(target, old)
+        try:
+            os.rename(staging, target)
+        except OSError:
+            os.rename(old, target)
+            raise
+        return old
+
+    def _swap_back(self, staging: Path, old: Path, target: Path) -> None:
+        """Undo :meth:`_swap`: the old folder in place again, the new one at ``self.tmp`` (for
+        :meth:`_undo` to remove)."""
+        if old == staging:  # exchanged: exchange again
+            _exchange(staging, target)
+        else:
+            os.rename(target, staging)
+            os.rename(old, target)
+        self.tmp = staging
 
 
 def _umask() -> int:
