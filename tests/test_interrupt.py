@@ -69,3 +69,40 @@ def test_sigint_raises_the_stop_flag_and_python_still_sees_the_interrupt():
     assert flag[1] == 1
     assert signal.getsignal(signal.SIGINT) is before
     assert signal.set_wakeup_fd(-1) == -1  # the wake-up descriptor was given back
+
+
+# ============================================================================================
+# Issue 27, class 9: Ctrl-C within half a second everywhere, exit 130, --out as it was. The
+# timing bounds here are loose (a loaded two-core machine); the figures measured are in the
+# report of the change.
+
+
+def test_sigint_stops_runs_in_every_thread_and_runs_that_start_after_it():
+    """reproduce's Table 2 flies on a thread per core, where StopOnInterrupt did nothing: the
+    main thread's Ctrl-C then waited for every thread's flight to end."""
+    from quadnav.interrupts import stop_on_interrupt, watch_interrupts
+
+    running, later = np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64)
+    entered, release = threading.Event(), threading.Event()
+
+    def fly(flag):
+        with StopOnInterrupt(flag):
+            entered.set()
+            release.wait(10)
+
+    thread = threading.Thread(target=fly, args=(running,))
+    with pytest.raises(KeyboardInterrupt), watch_interrupts():
+        thread.start()
+        assert entered.wait(10)
+        signal.raise_signal(signal.SIGINT)
+    deadline = time.monotonic() + 5
+    while running[1] == 0 and time.monotonic() < deadline:
+        time.sleep(0.001)
+    assert running[1] == 1  # the other thread's run was told to stop
+    release.set()
+    thread.join(10)
+    with pytest.raises(KeyboardInterrupt), watch_interrupts():
+        signal.raise_signal(signal.SIGINT)
+        with stop_on_interrupt(later):  # a queued run starting after the Ctrl-C
+            assert later[1] == 1
+    assert signal.set_wakeup_fd(-1) == -1

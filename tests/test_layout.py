@@ -11,7 +11,16 @@ from pathlib import Path
 import quadnav
 
 PKG = Path(quadnav.__file__).resolve().parent
-GROUND = {"frames", "_jit", "bundles", "validation", "progress", "noise", "fileio"}
+GROUND = {
+    "frames",
+    "_jit",
+    "bundles",
+    "validation",
+    "progress",
+    "interrupts",
+    "noise",
+    "fileio",
+}
 #: What each block may import at module level, besides the ground floor.
 ALLOWED = {
     "vehicle": set(),

@@ -4,15 +4,13 @@ stopping them on Ctrl-C.
 The compiled kernel writes the physics tick it has reached into ``counter[0]`` every 4096 ticks
 and stops there when ``counter[1]`` is non-zero. :class:`RunProgress` watches the counter from a
 thread (the kernel releases the GIL) and shows a line once a run has taken longer than a second;
-:class:`StopOnInterrupt` sets the stop flag the moment Ctrl-C arrives, since Python's own
-handler would only run once the compiled loop had returned.
+:class:`StopOnInterrupt` sets the stop flag the moment Ctrl-C arrives (in any thread, see
+:mod:`quadnav.interrupts`), since Python's own handler would only run once the compiled loop
+had returned.
 """
 
 from __future__ import annotations
 
-import contextlib
-import signal
-import socket
 import sys
 import threading
 import time
@@ -122,67 +120,28 @@ class RunProgress:
 
 
 class StopOnInterrupt:
-    """Context manager: while it is active, Ctrl-C (SIGINT) sets ``flag[1] = 1`` at once.
+    """Context manager: while it is active, Ctrl-C (SIGINT) sets ``flag[1] = 1`` at once, in
+    whichever thread the run is (:func:`quadnav.interrupts.stop_on_interrupt` does the work).
 
     Python runs its signal handlers in the main thread between bytecodes, so a Ctrl-C during a
-    compiled loop would wait for the loop to end. The C-level handler does write the signal's
-    number to the wake-up file descriptor (:func:`signal.set_wakeup_fd`) immediately; a thread
-    reading a socket pair set as that descriptor raises the flag, the kernel stops at its next
-    progress check with an ``interrupted`` event, and Python's handler then raises
-    :class:`KeyboardInterrupt` as usual. Does nothing outside the main thread, when SIGINT has
-    no Python handler, or when a wake-up descriptor is already in use (an event loop's).
+    compiled loop would wait for the loop to end; the flag stops the loop at its next progress
+    check with an ``interrupted`` event, and Python's handler then raises
+    :class:`KeyboardInterrupt` as usual. The work is in :mod:`quadnav.interrupts`, imported
+    when a run starts: this module is one the compiled loop's cache depends on, that one not.
     """
 
     def __init__(self, flag: np.ndarray):
         self.flag = flag
-        self._sockets: tuple[socket.socket, socket.socket] | None = None
-        self._thread: threading.Thread | None = None
-        self._closing = False
+        self._inner = None
 
     def __enter__(self) -> StopOnInterrupt:
-        if threading.current_thread() is not threading.main_thread() or self.flag.shape[0] < 2:
-            return self
-        if not callable(signal.getsignal(signal.SIGINT)):
-            return self
-        r, w = socket.socketpair()
-        w.setblocking(False)
-        try:
-            old = signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
-        except (ValueError, OSError):
-            r.close()
-            w.close()
-            return self
-        if old != -1:  # someone else's: leave it in place
-            signal.set_wakeup_fd(old)
-            r.close()
-            w.close()
-            return self
-        self._sockets = (r, w)
-        self._thread = threading.Thread(target=self._watch, daemon=True)
-        self._thread.start()
+        from .interrupts import stop_on_interrupt
+
+        self._inner = stop_on_interrupt(self.flag)
+        self._inner.__enter__()
         return self
 
-    def _watch(self) -> None:
-        r = self._sockets[0]
-        while True:
-            try:
-                data = r.recv(64)
-            except OSError:
-                return
-            if signal.SIGINT in data:
-                self.flag[1] = 1
-            if not data or self._closing:
-                return
-
     def __exit__(self, *exc) -> None:
-        if self._sockets is None:
-            return
-        signal.set_wakeup_fd(-1)
-        self._closing = True
-        r, w = self._sockets
-        with contextlib.suppress(OSError):
-            w.send(b"\0")
-        self._thread.join()
-        r.close()
-        w.close()
-        self._sockets = None
+        inner, self._inner = self._inner, None
+        if inner is not None:
+            inner.__exit__(*exc)

@@ -747,13 +747,23 @@ def fly_table2(
         return {**table2_row(res, m, e, d), "seed_index": k}
 
     # The loop releases the GIL: the runs share the cores as threads. Each run depends on its
-    # scenario and seed only, and the rows come back in the order of ``runs``.
+    # scenario and seed only, and the rows come back in the order of ``runs``. Ctrl-C stops
+    # the runs the threads fly at once (watch_interrupts reaches every thread's run) and
+    # drops the queued ones; nothing waits for a thread still compiling.
+    from ..interrupts import watch_interrupts
+
     rows = []
-    with ThreadPoolExecutor(max_workers=max(1, workers or os.cpu_count() or 1)) as pool:
-        for run, row in zip(runs, pool.map(fly, runs), strict=True):
-            rows.append(row)
-            if progress is not None:
-                progress(len(rows), len(runs), run[0].case)
+    pool = ThreadPoolExecutor(max_workers=max(1, workers or os.cpu_count() or 1))
+    try:
+        with watch_interrupts():
+            for run, row in zip(runs, pool.map(fly, runs), strict=True):
+                rows.append(row)
+                if progress is not None:
+                    progress(len(rows), len(runs), run[0].case)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     return rows
 
 
