@@ -3,11 +3,14 @@ flag checked at the progress interval), prints one line, exits 130 and writes no
 
 from __future__ import annotations
 
+import math
+import os
 import signal
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -106,3 +109,103 @@ def test_sigint_stops_runs_in_every_thread_and_runs_that_start_after_it():
         with stop_on_interrupt(later):  # a queued run starting after the Ctrl-C
             assert later[1] == 1
     assert signal.set_wakeup_fd(-1) == -1
+
+
+STUCK_IN_C = """
+import hashlib, importlib, sys
+cli = importlib.import_module("quadnav.cli.main")
+
+def stuck(args):  # a command whose main thread is in C code for seconds, as LLVM compiling is
+    with cli._staged(args, "run") as tmp:
+        (tmp / "metrics.json").write_text("{}")
+        print("working", file=sys.stderr, flush=True)
+        hashlib.pbkdf2_hmac("sha256", b"p", b"s", 5_000_000)  # seconds, no signal check in there
+    return 0
+
+cli.cmd_run = stuck
+sys.argv = ["quadnav", "run", "fig7-gps", "-o", sys.argv[1]]
+sys.exit(cli.main())
+"""
+
+
+def _interrupt_when(proc, ready: Callable[[], bool], timeout_s: float = 300) -> float:
+    """SIGINT to ``proc``'s process group (as a terminal sends it) once ``ready()``; the time
+    it took to end [s] (inf if it did not within 30 s: then it is killed)."""
+    deadline = time.monotonic() + timeout_s
+    while not ready():
+        assert proc.poll() is None, f"ended before it could be interrupted: {proc.stderr.read()}"
+        assert time.monotonic() < deadline, "never got to the point to interrupt"
+        time.sleep(0.01)
+    t0 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        return math.inf
+    return time.monotonic() - t0
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a process group")
+def test_ctrl_c_ends_a_command_stuck_in_c_code_at_once_leaving_out_as_it_was(tmp_path):
+    """A main thread in C code (LLVM compiling a loop: 11 s once) ran Python's handler only
+    when the code returned; the deadline ends the process after GRACE_S, the staging folder
+    removed, the earlier output in place."""
+    from quadnav.cli.output import OutputFolder
+
+    out = tmp_path / "out"
+    with OutputFolder(out, "run") as tmp:
+        (tmp / "metrics.json").write_text("earlier")
+    before = sorted((p.name, p.read_bytes()) for p in out.iterdir())
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STUCK_IN_C, str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    first = []
+    elapsed = _interrupt_when(proc, lambda: first.append(proc.stderr.readline()) or True)
+    err = first[0] + proc.stderr.read()
+    assert first == ["working\n"], err
+    assert proc.returncode == 130 and elapsed < 2.0, (proc.returncode, elapsed, err)
+    assert err.splitlines()[1:] == ["quadnav: interrupted; no output folder was changed"], err
+    assert sorted((p.name, p.read_bytes()) for p in out.iterdir()) == before
+    assert not list(tmp_path.glob(".quadnav-*"))
+
+
+CLI_COMMANDS = {
+    "compare": ["compare", "fig9-multimode", "--seeds", "30", "--no-report"],
+    "consistency": ["consistency", "fig9-multimode", "--seeds", "40", "--no-plots"],
+    "reproduce paper": ["reproduce", "--only", "paper", "--no-plots", "--no-report"],
+    "reproduce table2": ["reproduce", "--only", "table2", "--no-plots"],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a process group")
+@pytest.mark.parametrize("command", list(CLI_COMMANDS))
+def test_ctrl_c_stops_every_command_at_once_leaving_out_as_it_was(command, tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "quadnav", *CLI_COMMANDS[command], "-o", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    # flying: a second after the staging folder appeared
+    seen: list[float] = []
+
+    def flying() -> bool:
+        if not seen and list(tmp_path.glob(f".quadnav-{proc.pid}-*")):
+            seen.append(time.monotonic())
+        return bool(seen) and time.monotonic() - seen[0] > 1.0
+
+    elapsed = _interrupt_when(proc, flying)
+    err = proc.stderr.read()
+    assert proc.returncode == 130 and elapsed < 2.0, (proc.returncode, elapsed, err)
+    assert err.splitlines()[-1] == "quadnav: interrupted; no output folder was changed", err
+    assert "Traceback" not in err
+    assert not out.exists() and not list(tmp_path.glob(".quadnav-*"))

@@ -753,9 +753,24 @@ _SHOW_WARNING = warnings.showwarning
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` and return its exit status.
+
+    Without ``argv`` (the ``quadnav`` program, ``python -m quadnav``) it runs as the process:
+    on Ctrl-C the process ends within half a second, status 130, without the interpreter's
+    shutdown (:mod:`quadnav.cli.interrupt`). With ``argv`` (from Python, the tests) it only
+    returns the status."""
+    from .interrupt import as_process, end_interrupted, new_command
+
+    new_command()
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
-        return _main(argv)
+        if argv is not None:
+            return _main(argv)
+        with as_process():
+            code = _main(argv)
+        if code == 130:
+            end_interrupted()
+        return code
 
 
 def _main(argv: list[str] | None) -> int:
@@ -773,7 +788,9 @@ def _main(argv: list[str] | None) -> int:
         print(f"quadnav: error: {one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("quadnav: interrupted; no output folder was changed", file=sys.stderr)
+        from .interrupt import say_interrupted
+
+        say_interrupted()
         return 130
     except MemoryError:
         print(

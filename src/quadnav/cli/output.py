@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..interrupts import at_hard_exit
 
 __all__ = ["MARKER", "OutputFolder", "check_out_path"]
 
@@ -206,6 +207,8 @@ class OutputFolder:
         self.option = option
         self.tmp: Path | None = None
         self._made: list[Path] = []
+        self._committing = False
+        self._hard_exit = contextlib.ExitStack()
 
     def check(self) -> Path:
         """Refuse an unusable target before any work; returns the absolute target."""
@@ -240,7 +243,15 @@ class OutputFolder:
             raise _refuse(
                 self.option, str(self.out), f"cannot write there ({err.strerror})"
             ) from None
+        # a process ended at once after Ctrl-C (quadnav.cli.interrupt) removes it all the same
+        self._hard_exit.enter_context(at_hard_exit(self._abandon))
         return self.tmp
+
+    def _abandon(self) -> None:
+        """What a Ctrl-C leaves: nothing, unless the swap has begun (then it completes or is
+        undone by the main thread; its folders are never half removed from another)."""
+        if not self._committing:
+            self._undo()
 
     def _undo(self) -> None:
         if self.tmp is not None:
@@ -252,9 +263,14 @@ class OutputFolder:
         self._made = []
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        with self._hard_exit:
+            self._finish(exc_type)
+
+    def _finish(self, exc_type) -> None:
         if exc_type is not None:
             self._undo()
             return
+        self._committing = True
         try:
             self._commit()
         except OutputError:
