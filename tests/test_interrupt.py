@@ -3,6 +3,7 @@ flag checked at the progress interval), prints one line, exits 130 and writes no
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -209,3 +210,32 @@ def test_ctrl_c_stops_every_command_at_once_leaving_out_as_it_was(command, tmp_p
     assert err.splitlines()[-1] == "quadnav: interrupted; no output folder was changed", err
     assert "Traceback" not in err
     assert not out.exists() and not list(tmp_path.glob(".quadnav-*"))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a process group")
+@pytest.mark.parametrize("when", ["while the cluster starts", "while it runs"])
+def test_ctrl_c_stops_a_campaign_at_once(when, tmp_path):
+    """SIGINT was ignored while the local cluster started (seconds: the Ctrl-C was lost and
+    the campaign ran on), and closing the cluster afterwards took 2-5 s."""
+    out = tmp_path / "camp"
+    cmd = [sys.executable, "-m", "quadnav", "campaign", "outage-duration", "-o", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, "--workers", "2", "--no-progress"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    if when == "while the cluster starts":
+        ready = (out / "manifest.json").is_file
+    else:
+        ready = lambda: bool(list((out / "runs").glob("part-*.parquet")))  # noqa: E731
+    elapsed = _interrupt_when(proc, ready)
+    err = proc.stderr.read()
+    assert proc.returncode == 130 and elapsed < 2.0, (proc.returncode, elapsed, err)
+    assert len(err.strip().splitlines()) == 1 and "the same command resumes" in err, err
+    if when == "while the cluster starts":
+        assert not out.exists()  # no batch was written: nothing left
+    else:
+        assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"

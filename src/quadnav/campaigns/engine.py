@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..interrupts import at_hard_exit, ends_at_once
 from .progress import CampaignProgress
 from .runner import Batch, RunTask, run_batch, worker_info
 from .spec import Campaign, CampaignError
@@ -197,7 +198,7 @@ def _connect(scheduler: str | None, workers: int | None, security=None, timeout_
 
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        with _sigint_ignored():  # worker processes inherit it: Ctrl-C reaches only the client
+        with _workers_ignoring_sigint():  # Ctrl-C reaches only the client, which stops them
             cluster = _local_cluster(n)
         try:
             return Client(cluster, set_as_default=False), cluster
@@ -205,6 +206,39 @@ def _connect(scheduler: str | None, workers: int | None, security=None, timeout_
             cluster.close()
             raise
     return _connect_remote(scheduler, security, timeout_s or CONNECT_TIMEOUT_S)
+
+
+@contextlib.contextmanager
+def _workers_ignoring_sigint():
+    """Start the local cluster's worker processes so that they ignore SIGINT, while this
+    process goes on hearing it.
+
+    An ignored signal stays ignored in a child, so SIGINT used to be ignored here while the
+    cluster started: seconds in which a Ctrl-C was lost and the campaign ran on. Now the
+    workers are forked from a fork server (multiprocessing's ``forkserver``), itself started
+    with SIGINT ignored, which is all that is ignored here: a few milliseconds. Where there is
+    no fork server (Windows), the whole start is as before."""
+    import multiprocessing
+    import multiprocessing.forkserver
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():  # pragma: no cover
+        with _sigint_ignored():
+            yield
+        return
+    import dask
+    from distributed.utils import get_mp_context
+
+    # After a Ctrl-C the command line ends the process at once (quadnav.cli.interrupt); the
+    # resource tracker then removes the cluster's semaphores, as it should, but warns about
+    # each "leak" on the user's screen. It takes its warning filters from these options.
+    quiet = "ignore::UserWarning:multiprocessing.resource_tracker"
+    if quiet not in sys.warnoptions:
+        sys.warnoptions.append(quiet)
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        get_mp_context()  # sets the server's preload and imports it, before the window below
+        with _sigint_ignored():
+            multiprocessing.forkserver.ensure_running()
+        yield
 
 
 @contextlib.contextmanager
@@ -393,40 +427,46 @@ def run_campaign(
             return CampaignRun(
                 out, campaign.n_runs, resumed, 0, True, 0, {"finish_s": time.perf_counter() - t0}
             )
-        try:
-            client, cluster = _connect(scheduler, workers, security, timeout_s)
-        except CampaignError:
-            store.discard_new()  # leave no trace of a campaign that never started
-            raise
-        try:
-            t_cluster = time.perf_counter() - t_start
-            t0 = time.perf_counter()
-            warm, n_workers, n_threads = _warm_up(client, scheduler)
-            t_warm = time.perf_counter() - t0
-            size = batch_size or auto_batch_size(campaign, len(todo), n_threads)
-            bar = CampaignProgress(
-                campaign.name, campaign.n_runs, resumed, stream=stream, enabled=progress
-            )
-            t_run0 = time.perf_counter()
-            bar.start()
+        # a Ctrl-C leaves the folder resumable, or as it was if no batch was written: also
+        # when the command line ends the process at once (quadnav.cli.interrupt)
+        with at_hard_exit(lambda: _interrupted(store)):
             try:
-                computed, stopped = _execute_or_mark(
-                    store,
-                    client,
-                    campaign,
-                    store,
-                    _batches(campaign, todo, size),
-                    n_threads,
-                    bar,
-                    max_batches,
+                client, cluster = _connect(scheduler, workers, security, timeout_s)
+            except CampaignError:
+                store.discard_new()  # leave no trace of a campaign that never started
+                raise
+            except KeyboardInterrupt:
+                _interrupted(store)
+                raise
+            try:
+                t_cluster = time.perf_counter() - t_start
+                t0 = time.perf_counter()
+                warm, n_workers, n_threads = _warm_up(client, scheduler)
+                t_warm = time.perf_counter() - t0
+                size = batch_size or auto_batch_size(campaign, len(todo), n_threads)
+                bar = CampaignProgress(
+                    campaign.name, campaign.n_runs, resumed, stream=stream, enabled=progress
                 )
+                t_run0 = time.perf_counter()
+                bar.start()
+                try:
+                    computed, stopped = _execute(
+                        client, campaign, store, _batches(campaign, todo, size), n_threads, bar,
+                        max_batches,
+                    )  # fmt: skip
+                finally:
+                    bar.close()
+                run_s = time.perf_counter() - t_run0
+            except KeyboardInterrupt:
+                _interrupted(store)
+                if ends_at_once():  # the cluster's workers end with this process, at once
+                    client, cluster = None, None
+                raise
             finally:
-                bar.close()
-            run_s = time.perf_counter() - t_run0
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+                if client is not None:
+                    client.close()
+                if cluster is not None:
+                    cluster.close()
         timing = _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size)
         complete = not stopped and len(store.done) == campaign.n_runs
         if complete:
@@ -438,6 +478,15 @@ def run_campaign(
             store.write_manifest("running", timing)
         timing["total_s"] = round(time.perf_counter() - t_start, 3)
         return CampaignRun(out, campaign.n_runs, resumed, computed, complete, size, timing)
+
+
+def _interrupted(store: CampaignStore) -> None:
+    """What a Ctrl-C leaves of a campaign: nothing of a folder this run created and wrote no
+    batch into; else a manifest saying ``interrupted`` (the same command resumes)."""
+    if store.created and not store.done:
+        store.discard_new()
+    else:
+        store.write_manifest("interrupted")
 
 
 def _check_options(campaign, workers, scheduler, batch_size, security, connect_timeout_s):
@@ -494,15 +543,6 @@ def _check_memory(campaign: Campaign, copies: int) -> None:
     except ValueError as err:  # ScenarioError from the estimate
         field = f"point {biggest.index} ({biggest.describe()})"
         raise CampaignError(field, f"{err}; or pass fewer --workers") from None
-
-
-def _execute_or_mark(store, *args) -> tuple[int, bool]:
-    """:func:`_execute`, leaving the manifest saying ``interrupted`` on Ctrl-C."""
-    try:
-        return _execute(*args)
-    except KeyboardInterrupt:
-        store.write_manifest("interrupted")
-        raise
 
 
 def _execute(client, campaign, store, batches, n_threads, bar, max_batches) -> tuple[int, bool]:

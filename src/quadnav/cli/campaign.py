@@ -104,36 +104,48 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             print(f"  point {point.index}: {point.describe()}")
         return 0
     from ..campaigns.engine import CampaignRunError, run_campaign
+    from ..interrupts import watch_interrupts
+    from .interrupt import interrupt_message, say_interrupted
 
-    # Dask reports a closing cluster at WARNING level; a user needs only errors.
+    # Dask reports a closing cluster at WARNING level; a user needs only errors, and after a
+    # Ctrl-C none (the cluster's closing connections report errors while it ends).
     logging.getLogger("distributed").setLevel(logging.ERROR)
-    try:
-        run = run_campaign(
-            campaign,
-            args.out,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            batch_size=args.batch_size,
-            progress=not args.no_progress,
-            security=security,
-        )
-    except CampaignRunError as err:
-        from .main import one_line
+    message = (
+        f"quadnav: interrupted; finished batches are kept in {args.out}: the same command resumes"
+    )
+    with interrupt_message(message):
+        try:
+            with watch_interrupts(on_interrupt=_silence_dask):
+                run = run_campaign(
+                    campaign,
+                    args.out,
+                    workers=args.workers,
+                    scheduler=args.scheduler,
+                    batch_size=args.batch_size,
+                    progress=not args.no_progress,
+                    security=security,
+                )
+        except CampaignRunError as err:
+            from .main import one_line
 
-        print(f"quadnav: error: campaign failed: {one_line(err)}", file=sys.stderr)
-        print(
-            "quadnav: finished batches are kept; run the command again to resume", file=sys.stderr
-        )
-        return 1
-    except KeyboardInterrupt:
-        print(
-            f"quadnav: interrupted; finished batches are kept in {args.out}: the same command "
-            "resumes",
-            file=sys.stderr,
-        )
-        return 130
+            print(f"quadnav: error: campaign failed: {one_line(err)}", file=sys.stderr)
+            print(
+                "quadnav: finished batches are kept; run the command again to resume",
+                file=sys.stderr,
+            )
+            return 1
+        except KeyboardInterrupt:
+            say_interrupted()
+            return 130
     print(run.summary())
     return 0
+
+
+def _silence_dask() -> None:
+    """Called the moment Ctrl-C arrives: no more of Dask's log lines on the user's screen (nor
+    asyncio's, which reports the client's cancelled waits as never retrieved)."""
+    for name in ("distributed", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 def _security(args: argparse.Namespace):
