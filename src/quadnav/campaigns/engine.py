@@ -210,18 +210,22 @@ def _connect(scheduler: str | None, workers: int | None, security=None, timeout_
 
 @contextlib.contextmanager
 def _workers_ignoring_sigint():
-    """Start the local cluster's worker processes so that they ignore SIGINT, while this
+    """Start the local cluster's worker processes so that they never act on SIGINT, while this
     process goes on hearing it.
 
     An ignored signal stays ignored in a child, so SIGINT used to be ignored here while the
     cluster started: seconds in which a Ctrl-C was lost and the campaign ran on. Now the
-    workers are forked from a fork server (multiprocessing's ``forkserver``), itself started
-    with SIGINT ignored, which is all that is ignored here: a few milliseconds. Where there is
-    no fork server (Windows), the whole start is as before."""
+    workers are forked from a fork server (multiprocessing's ``forkserver``) started while
+    this thread *blocks* SIGINT: the server and every worker forked from it keep it blocked,
+    and a Ctrl-C arriving in those few milliseconds is delivered here once it is unblocked,
+    not lost. Where there is no fork server (Windows), the whole start is as before."""
     import multiprocessing
     import multiprocessing.forkserver
+    import multiprocessing.resource_tracker
 
-    if "forkserver" not in multiprocessing.get_all_start_methods():  # pragma: no cover
+    if "forkserver" not in multiprocessing.get_all_start_methods() or not hasattr(
+        signal, "pthread_sigmask"
+    ):  # pragma: no cover
         with _sigint_ignored():
             yield
         return
@@ -234,11 +238,27 @@ def _workers_ignoring_sigint():
     quiet = "ignore::UserWarning:multiprocessing.resource_tracker"
     if quiet not in sys.warnoptions:
         sys.warnoptions.append(quiet)
-    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+    config = dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
+    try:
         get_mp_context()  # sets the server's preload and imports it, before the window below
-        with _sigint_ignored():
+        # the tracker first: starting, it blocks and then unblocks SIGINT in this thread
+        multiprocessing.resource_tracker.ensure_running()
+        before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
             multiprocessing.forkserver.ensure_running()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, before)
         yield
+    except KeyboardInterrupt:
+        # kept: the cluster's own thread may still be starting workers, which must not be
+        # spawned the default way (they would not block SIGINT, and would report the end
+        # of this process, seconds later, with a traceback)
+        raise
+    except BaseException:
+        config.__exit__(None, None, None)
+        raise
+    else:
+        config.__exit__(None, None, None)
 
 
 @contextlib.contextmanager
