@@ -30,8 +30,10 @@ import signal
 import socket
 import threading
 from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # the command line imports this module before it needs numpy
+    import numpy as np
 
 __all__ = [
     "at_hard_exit",

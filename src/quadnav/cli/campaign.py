@@ -7,6 +7,7 @@ matplotlib) happen only when a campaign command runs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 from collections.abc import Callable
@@ -113,7 +114,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     message = (
         f"quadnav: interrupted; finished batches are kept in {args.out}: the same command resumes"
     )
-    with interrupt_message(message):
+    with interrupt_message(message), _no_abandoned_gathers():
         try:
             with watch_interrupts(on_interrupt=_silence_dask):
                 run = run_campaign(
@@ -139,6 +140,32 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             return 130
     print(run.summary())
     return 0
+
+
+class _AbandonedGather(logging.Filter):
+    """Drops asyncio's "Task exception was never retrieved" for Dask's ``AllExit``: the client
+    raises it inside a gather's wait to end it, and a Ctrl-C that abandons the gather leaves it
+    unread, reported with a traceback as the process ends (before :func:`_silence_dask` can
+    run, sometimes: the report races the watcher thread)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        kind = type(exc)
+        return not (kind.__name__ == "AllExit" and kind.__module__.startswith("distributed"))
+
+
+@contextlib.contextmanager
+def _no_abandoned_gathers():
+    """:class:`_AbandonedGather` on asyncio's log while the block runs and, after a Ctrl-C,
+    until the process ends (the abandoned gathers are reported as their last references go)."""
+    from ..interrupts import ends_at_once
+
+    log = logging.getLogger("asyncio")
+    quiet = _AbandonedGather()
+    log.addFilter(quiet)
+    yield
+    if not ends_at_once():
+        log.removeFilter(quiet)
 
 
 def _silence_dask() -> None:
