@@ -612,3 +612,225 @@ def test_a_damaged_campaign_toml_is_one_line(tiny_campaign, capsys):
     (tiny_campaign / "campaign.toml").write_bytes(b"\xff\xfe garbage [")
     assert main(["campaign-report", str(tiny_campaign)]) == 2
     assert "campaign.toml" in _one_line_error(capsys)
+
+
+# ============================================================================================
+# Issue 27, class 1: the output folder changed while the command runs. The rule "nothing
+# quadnav did not write is deleted without --force" held only when a command started; a file
+# added meanwhile was deleted by the final swap.
+
+
+def _earlier_output(out: Path) -> None:
+    """An earlier quadnav output in ``out``: a file, and a folder of one experiment."""
+    with OutputFolder(out, "reproduce") as tmp:
+        (tmp / "metrics.json").write_text("old")
+        (tmp / "fig9-multimode").mkdir()
+        (tmp / "fig9-multimode" / "metrics.json").write_text("old nested")
+
+
+def _add_notes(out: Path) -> Path:
+    out.mkdir(exist_ok=True)
+    (out / "notes.txt").write_text("mine")
+    return out / "notes.txt"
+
+
+def _add_nested_notes(out: Path) -> Path:
+    (out / "fig9-multimode" / "notes.txt").write_text("mine")
+    return out / "fig9-multimode" / "notes.txt"
+
+
+def _add_link(out: Path) -> Path:
+    (out / "data").symlink_to(out.parent)
+    return out / "data"
+
+
+#: (what was at -o before, the edit made while the command runs)
+CONCURRENT = {
+    "a file added to an earlier output": (_earlier_output, _add_notes),
+    "a file added to a folder of an earlier output": (_earlier_output, _add_nested_notes),
+    "a link added to an earlier output": (_earlier_output, _add_link),
+    "a file added to an empty folder": (lambda out: out.mkdir(), _add_notes),
+    "the folder made, with a file, where there was none": (lambda out: None, _add_notes),
+}
+
+
+def _snapshot(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): ("-> link" if p.is_symlink() else p.read_text())
+        for p in sorted(root.rglob("*"))
+        if p.is_symlink() or p.is_file()
+    }
+
+
+@pytest.mark.parametrize("when", ["while it runs", "at the swap"])
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two renames"])
+@pytest.mark.parametrize("edit", list(CONCURRENT))
+def test_a_file_added_to_the_output_folder_while_a_command_runs_survives(
+    edit, exchange, when, tmp_path, monkeypatch
+):
+    """The user's file survives, the command refuses (exit 2 in the CLI) and the folder is
+    as it was with the file in it; "at the swap": added after the last check before the
+    swap, caught on the old folder once swapped out, and the swap undone."""
+    import quadnav.cli.output as output
+
+    out = tmp_path / "out"
+    before, add = CONCURRENT[edit]
+    before(out)
+    real_exchange, real_lexists = output._exchange, os.path.lexists
+    expected = {}
+
+    def at_the_swap():
+        if when == "at the swap" and not expected:
+            add(out)
+            expected.update(_snapshot(out))
+
+    def swap(a, b):
+        at_the_swap()
+        return real_exchange(a, b) if exchange else False
+
+    def lexists(path):  # no folder yet: one is made just after the commit looked
+        found = real_lexists(path)
+        if not found and Path(path) == out:
+            at_the_swap()
+        return found
+
+    monkeypatch.setattr(output, "_exchange", swap)
+    monkeypatch.setattr(output.os.path, "lexists", lexists)
+    with pytest.raises(OutputError, match="while quadnav ran") as err:
+        with OutputFolder(out, "reproduce") as tmp:
+            (tmp / "metrics.json").write_text("new")
+            if when == "while it runs":
+                add(out)
+                expected.update(_snapshot(out))
+    assert "\n" not in str(err.value) and "nothing was replaced" in str(err.value)
+    assert expected and _snapshot(out) == expected  # as it was, the user's file in it
+    assert not list(tmp_path.glob(".quadnav-*"))
+
+
+def test_with_force_the_folder_is_replaced_whole_even_so(tmp_path):
+    out = tmp_path / "out"
+    _earlier_output(out)
+    with OutputFolder(out, "run", force=True) as tmp:
+        (tmp / "metrics.json").write_text("new")
+        _add_notes(out)
+    assert _snapshot(out) == {MARKER: (out / MARKER).read_text(), "metrics.json": "new"}
+
+
+def test_the_cli_refuses_with_exit_2_when_a_file_is_added_while_it_runs(
+    short_file, tmp_path, capsys, monkeypatch
+):
+    import importlib
+
+    cli = importlib.import_module("quadnav.cli.main")  # quadnav.cli.main is also the function
+    out = tmp_path / "out"
+    argv = ["run", str(short_file), "--out", str(out), "--no-plots", "--no-report", "-q"]
+    assert main(argv) == 0
+    earlier = _snapshot(out)
+    real = cli._write_json
+
+    def write_and_meanwhile(path, data):  # the user saves notes while the run writes
+        real(path, data)
+        _add_notes(out)
+
+    monkeypatch.setattr(cli, "_write_json", write_and_meanwhile)
+    assert main(argv) == 2
+    line = _one_line_error(capsys)
+    assert "notes.txt" in line and "--force" in line
+    assert _snapshot(out) == {**earlier, "notes.txt": "mine"}
+    assert not list(tmp_path.glob(".quadnav-*"))
+
+
+# ============================================================================================
+# Issue 27, class 8: exit status and messages. A problem with a path the user gave is exit 2
+# and one line naming the path; a refused value's message states the range exactly.
+
+
+def test_a_bound_nudged_off_a_round_number_is_said_to_be_exclusive(capsys):
+    """kappa = -12 was refused with "must be between -12 and 100, got -12.0" (the check's
+    bound is -12 + 1e-6, printed rounded)."""
+    from quadnav.validation import check_range, range_words
+
+    assert main(["validate", "fig9-multimode", "--set", "estimator.kappa=-12"]) == 2
+    line = _one_line_error(capsys)
+    assert "greater than -12" in line and "between -12 and" not in line
+    assert range_words(0.1, 1000.0) == "between 0.1 and 1000"  # an inclusive range as before
+    assert range_words(0.0, 1.0, lo_open=True) == "greater than 0 and at most 1"
+    assert range_words(0.0, 1.0, hi_open=True) == "at least 0 and less than 1"
+    for value, lo, hi in [(-12.0, -12 + 1e-6, 100.0), (1.0, 0.0, 1 - 1e-9), (2.0, 0.0, 1.0)]:
+        with pytest.raises(ScenarioError) as err:
+            check_range("x", value, lo, hi)
+        # the refused value is never named as a bound that is allowed
+        message = str(err.value)
+        assert f"between {value:g} and" not in message and f"and {value:g}," not in message
+        assert f"at least {value:g} " not in message and f"at most {value:g}," not in message
+    with pytest.raises(ScenarioError, match="greater than 0 and at most 1, got 0.0"):
+        check_range("x", 0.0, 0.0, 1.0, lo_open=True)
+    check_range("x", 1.0, 0.0, 1.0, lo_open=True)
+
+
+def test_a_comparison_between_two_fields_shows_both_numbers_exactly():
+    """min_speed_radps = 1000.0000001 against max 1000.0000002 read "must be below ... =
+    1000, got 1000"."""
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(
+            "fig9-multimode",
+            {"motors.min_speed_radps": 1000.0000002, "motors.max_speed_radps": 1000.0000001},
+        )
+    assert "= 1000.0000001, got 1000.0000002" in str(err.value)
+
+
+@pytest.mark.parametrize("command", ["run", "campaign"])
+def test_a_file_name_too_long_is_one_line_exit_2(command, short_file, tmp_path, capsys):
+    """exit 1, "File name too long (...)" without the option, from a probe of the path."""
+    out = tmp_path / ("x" * 300)
+    argv = {"run": ["run", str(short_file)], "campaign": ["campaign", "outage-duration"]}[command]
+    assert main([*argv, "--out", str(out)]) == 2
+    line = _one_line_error(capsys)
+    assert "--out" in line and "too long" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["short.toml"]
+
+
+def test_a_full_disk_is_exit_2_naming_the_output_folder(short_file, tmp_path, capsys, monkeypatch):
+    """exit 1 and "No space left on device" alone: a failed write names no file."""
+    import errno
+    import importlib
+
+    cli = importlib.import_module("quadnav.cli.main")
+
+    def full(path, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(cli, "_write_json", full)
+    out = tmp_path / "out"
+    assert main(["run", str(short_file), "--out", str(out), "--no-plots", "--no-report"]) == 2
+    line = _one_line_error(capsys)
+    assert os.strerror(errno.ENOSPC) in line and str(out) in line
+    assert not out.exists() and not list(tmp_path.glob(".quadnav-*"))
+
+
+def test_a_quarantine_that_is_a_file_is_one_line_exit_2(tiny_campaign, capsys):
+    """A bad part to set aside and runs/quarantine a file: exit 1 with "File exists"."""
+    (tiny_campaign / "runs.parquet").unlink()
+    part = _part(tiny_campaign)
+    _truncate(part)
+    damaged = part.read_bytes()
+    (tiny_campaign / "runs" / "quarantine").write_text("a file, not a folder")
+    argv = ["campaign", str(tiny_campaign / "campaign.toml"), "--out", str(tiny_campaign)]
+    assert main(argv) == 2
+    line = _one_line_error(capsys)
+    assert "quarantine" in line and "not a folder" in line and part.name in line
+    assert part.read_bytes() == damaged  # left where it was, for the user to see
+
+
+def test_the_quarantine_warning_names_the_part_once(tiny_campaign, capsys):
+    from quadnav.campaigns import load_campaign
+    from quadnav.campaigns.storage import CampaignStore
+
+    (tiny_campaign / "runs.parquet").unlink()
+    part = _part(tiny_campaign)
+    _truncate(part)
+    with CampaignStore(tiny_campaign, load_campaign(tiny_campaign / "campaign.toml")):
+        pass
+    (warning,) = capsys.readouterr().err.strip().splitlines()
+    assert warning.startswith("quadnav: warning: ")
+    assert warning.count(str(part)) == 1 and "moved to" in warning

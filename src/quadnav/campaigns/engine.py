@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..interrupts import at_hard_exit, ends_at_once
 from .progress import CampaignProgress
 from .runner import Batch, RunTask, run_batch, worker_info
 from .spec import Campaign, CampaignError
@@ -197,7 +198,7 @@ def _connect(scheduler: str | None, workers: int | None, security=None, timeout_
 
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        with _sigint_ignored():  # worker processes inherit it: Ctrl-C reaches only the client
+        with _workers_ignoring_sigint():  # Ctrl-C reaches only the client, which stops them
             cluster = _local_cluster(n)
         try:
             return Client(cluster, set_as_default=False), cluster
@@ -220,6 +221,59 @@ def _start(bar: CampaignProgress, scheduler, workers, security, timeout_s):
     what = "cluster ready" if scheduler is None else f"connected to {scheduler}"
     bar.note(f"{what} in {time.perf_counter() - t0:.1f} s")
     return client, cluster
+
+
+@contextlib.contextmanager
+def _workers_ignoring_sigint():
+    """Start the local cluster's worker processes so that they never act on SIGINT, while this
+    process goes on hearing it.
+
+    An ignored signal stays ignored in a child, so SIGINT used to be ignored here while the
+    cluster started: seconds in which a Ctrl-C was lost and the campaign ran on. Now the
+    workers are forked from a fork server (multiprocessing's ``forkserver``) started while
+    this thread *blocks* SIGINT: the server and every worker forked from it keep it blocked,
+    and a Ctrl-C arriving in those few milliseconds is delivered here once it is unblocked,
+    not lost. Where there is no fork server (Windows), the whole start is as before."""
+    import multiprocessing
+    import multiprocessing.forkserver
+    import multiprocessing.resource_tracker
+
+    if "forkserver" not in multiprocessing.get_all_start_methods() or not hasattr(
+        signal, "pthread_sigmask"
+    ):  # pragma: no cover
+        with _sigint_ignored():
+            yield
+        return
+    import dask
+    from distributed.utils import get_mp_context
+
+    # After a Ctrl-C the command line ends the process at once (quadnav.cli.interrupt); the
+    # resource tracker then removes the cluster's semaphores, as it should, but warns about
+    # each "leak" on the user's screen. It takes its warning filters from these options.
+    quiet = "ignore::UserWarning:multiprocessing.resource_tracker"
+    if quiet not in sys.warnoptions:
+        sys.warnoptions.append(quiet)
+    config = dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
+    try:
+        get_mp_context()  # sets the server's preload and imports it, before the window below
+        # the tracker first: starting, it blocks and then unblocks SIGINT in this thread
+        multiprocessing.resource_tracker.ensure_running()
+        before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            multiprocessing.forkserver.ensure_running()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, before)
+        yield
+    except KeyboardInterrupt:
+        # kept: the cluster's own thread may still be starting workers, which must not be
+        # spawned the default way (they would not block SIGINT, and would report the end
+        # of this process, seconds later, with a traceback)
+        raise
+    except BaseException:
+        config.__exit__(None, None, None)
+        raise
+    else:
+        config.__exit__(None, None, None)
 
 
 @contextlib.contextmanager
@@ -411,39 +465,46 @@ def run_campaign(
         bar = CampaignProgress(
             campaign.name, campaign.n_runs, resumed, stream=stream, enabled=progress
         )
-        try:
-            client, cluster = _start(bar, scheduler, workers, security, timeout_s)
-        except CampaignError:
-            store.discard_new()  # leave no trace of a campaign that never started
-            raise
-        try:
-            t_cluster = time.perf_counter() - t_start
-            t0 = time.perf_counter()
-            bar.note("warming the workers up (loading the compiled simulation) ...")
-            warm, n_workers, n_threads = _warm_up(client, scheduler)
-            t_warm = time.perf_counter() - t0
-            bar.note(f"{n_workers} worker{'s' if n_workers != 1 else ''} ready in {t_warm:.1f} s")
-            size = batch_size or auto_batch_size(campaign, len(todo), n_threads)
-            t_run0 = time.perf_counter()
-            bar.start()
+        # a Ctrl-C leaves the folder resumable, or as it was if no batch was written: also
+        # when the command line ends the process at once (quadnav.cli.interrupt)
+        with at_hard_exit(lambda: _interrupted(store)):
             try:
-                computed, stopped = _execute_or_mark(
-                    store,
-                    client,
-                    campaign,
-                    store,
-                    _batches(campaign, todo, size),
-                    n_threads,
-                    bar,
-                    max_batches,
-                )
+                client, cluster = _start(bar, scheduler, workers, security, timeout_s)
+            except CampaignError:
+                store.discard_new()  # leave no trace of a campaign that never started
+                raise
+            except KeyboardInterrupt:
+                _interrupted(store)
+                raise
+            try:
+                t_cluster = time.perf_counter() - t_start
+                t0 = time.perf_counter()
+                bar.note("warming the workers up (loading the compiled simulation) ...")
+                warm, n_workers, n_threads = _warm_up(client, scheduler)
+                t_warm = time.perf_counter() - t0
+                plural = "s" if n_workers != 1 else ""
+                bar.note(f"{n_workers} worker{plural} ready in {t_warm:.1f} s")
+                size = batch_size or auto_batch_size(campaign, len(todo), n_threads)
+                t_run0 = time.perf_counter()
+                bar.start()
+                try:
+                    computed, stopped = _execute(
+                        client, campaign, store, _batches(campaign, todo, size), n_threads, bar,
+                        max_batches,
+                    )  # fmt: skip
+                finally:
+                    bar.close()
+                run_s = time.perf_counter() - t_run0
+            except KeyboardInterrupt:
+                _interrupted(store)
+                if ends_at_once():  # the cluster's workers end with this process, at once
+                    client, cluster = None, None
+                raise
             finally:
-                bar.close()
-            run_s = time.perf_counter() - t_run0
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+                if client is not None:
+                    client.close()
+                if cluster is not None:
+                    cluster.close()
         timing = _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size)
         complete = not stopped and len(store.done) == campaign.n_runs
         if complete:
@@ -455,6 +516,15 @@ def run_campaign(
             store.write_manifest("running", timing)
         timing["total_s"] = round(time.perf_counter() - t_start, 3)
         return CampaignRun(out, campaign.n_runs, resumed, computed, complete, size, timing)
+
+
+def _interrupted(store: CampaignStore) -> None:
+    """What a Ctrl-C leaves of a campaign: nothing of a folder this run created and wrote no
+    batch into; else a manifest saying ``interrupted`` (the same command resumes)."""
+    if store.created and not store.done:
+        store.discard_new()
+    else:
+        store.write_manifest("interrupted")
 
 
 def _check_options(campaign, workers, scheduler, batch_size, security, connect_timeout_s):
@@ -511,15 +581,6 @@ def _check_memory(campaign: Campaign, copies: int) -> None:
     except ValueError as err:  # ScenarioError from the estimate
         field = f"point {biggest.index} ({biggest.describe()})"
         raise CampaignError(field, f"{err}; or pass fewer --workers") from None
-
-
-def _execute_or_mark(store, *args) -> tuple[int, bool]:
-    """:func:`_execute`, leaving the manifest saying ``interrupted`` on Ctrl-C."""
-    try:
-        return _execute(*args)
-    except KeyboardInterrupt:
-        store.write_manifest("interrupted")
-        raise
 
 
 def _execute(client, campaign, store, batches, n_threads, bar, max_batches) -> tuple[int, bool]:

@@ -751,12 +751,28 @@ _SHOW_WARNING = warnings.showwarning
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` and return its exit status.
+
+    Without ``argv`` (the ``quadnav`` program, ``python -m quadnav``) it runs as the process:
+    on Ctrl-C the process ends within half a second, status 130, without the interpreter's
+    shutdown (:mod:`quadnav.cli.interrupt`). With ``argv`` (from Python, the tests) it only
+    returns the status."""
+    from .interrupt import as_process, end_interrupted, new_command
+
+    new_command()
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
-        return _main(argv)
+        if argv is not None:
+            return _main(argv)
+        with as_process():
+            code = _main(argv)
+        if code == 130:
+            end_interrupted()
+        return code
 
 
 def _main(argv: list[str] | None) -> int:
+    args = None
     try:
         args = build_parser().parse_args(argv)
         _check_environment()
@@ -770,7 +786,9 @@ def _main(argv: list[str] | None) -> int:
         print(f"quadnav: error: {one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("quadnav: interrupted; no output folder was changed", file=sys.stderr)
+        from .interrupt import say_interrupted
+
+        say_interrupted()
         return 130
     except MemoryError:
         print(
@@ -779,9 +797,19 @@ def _main(argv: list[str] | None) -> int:
         )
         return 2
     except OSError as err:  # a disk that fills up, a file that vanishes while being read
-        where = f" ({err.filename})" if getattr(err, "filename", None) else ""
-        print(f"quadnav: error: {one_line(f'{err.strerror or err}{where}')}", file=sys.stderr)
-        return 1
+        print(f"quadnav: error: {one_line(os_error_line(err, args))}", file=sys.stderr)
+        return 2
+
+
+def os_error_line(err: OSError, args: argparse.Namespace | None) -> str:
+    """What went wrong and where, for an :class:`OSError` no command turned into a message:
+    the file it names, else the command's output folder (a full disk reports no file: the
+    write that failed was into ``--out``), so the user knows which path to fix. Exit status
+    2, as for any other problem the user can fix before running again."""
+    where = err.filename or getattr(err, "filename2", None)
+    if where is None and getattr(args, "out", None) is not None:
+        where = f"writing --out {str(args.out)!r}"
+    return f"{err.strerror or err}" + (f" ({where})" if where else "")
 
 
 def _check_environment() -> None:
@@ -796,13 +824,13 @@ def _check_environment() -> None:
 
 #: Characters str.splitlines() breaks at: an echoed key or value holding one would split the
 #: error over lines.
-_LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
 
 
 def one_line(message: object) -> str:
     """``message`` as one line: line breaks in echoed user text are shown escaped."""
     text = str(message)
-    return "".join(repr(c)[1:-1] if c in _LINE_BREAKS else c for c in text)
+    return "".join(repr(c)[1:-1] if c in LINE_BREAKS else c for c in text)
 
 
 if __name__ == "__main__":  # pragma: no cover
