@@ -14,6 +14,7 @@ Typical use::
 
 from .control.registry import register_controller
 from .logs import read_log
+from .navigation.registry import register_estimator
 from .playback import replay
 from .sim.loop import simulate
 from .sim.results import Event, SimulationResult
@@ -32,6 +33,7 @@ __all__ = [
     "load_scenario",
     "read_log",
     "register_controller",
+    "register_estimator",
     "replay",
     "simulate",
 ]

@@ -13,10 +13,12 @@ import math
 import time
 from typing import Any
 
+import numba
 import numpy as np
 
 from .._jit import jit
 from ..navigation.fused import (
+    FILTER_KINDS,
     FUSED_EKF,
     FUSED_UKF,
     as_covariance,
@@ -27,6 +29,21 @@ from ..navigation.fused import (
     make_monitor,
 )
 from ..navigation.paper_ukf import STRATEGIES, make_workspace, nav_ukf_predict, nav_ukf_update
+from ..navigation.registry import (
+    G_NEW,
+    G_POS,
+    G_POS_COV,
+    G_SATS,
+    G_VEL,
+    G_VEL_COV,
+    GNSS_WIDTH,
+    I_FORCE,
+    I_RATE,
+    I_SAMPLES,
+    IMU_WIDTH,
+    estimator_names,
+    get_estimator,
+)
 from ..sim.loop import simulate
 from ..sim.scenarios import Scenario
 from ..sim.tuning import fused_sensor_noise, paper_ukf_sensor_noise
@@ -86,58 +103,18 @@ def estimator_step_cost_us(
 
     A compiled loop of ``n_steps`` periods at a noisy hover, with a GNSS fix every GPS period
     (and, for the paper's UKF, an attitude update every period, as in flight); the best of
-    ``repeats`` timings (the least disturbed by other work), after one warm-up run.
+    ``repeats`` timings (the least disturbed by other work), after one warm-up run. A
+    registered estimator (:mod:`quadnav.navigation.registry`) is called through its
+    interface, with the same inputs in its layout.
     """
-    check_choice("strategy", strategy, STRATEGIES)
+    check_choice("strategy", strategy, estimator_names())
     rng = np.random.default_rng(seed)
-    vp = scenario.vehicle
-    g = vp.gravity_mps2
-    hover = np.array([0.0, 0.0, 10.0])
-    pos = hover + rng.normal(0.0, 0.3, (n_steps, 3))
     if strategy == "paper-switching":
-        est = scenario.estimator
-        dt = 1.0 / est.rate_hz
-        every = max(1, round(est.rate_hz / scenario.gps.rate_hz))
-        att = rng.normal(0.0, 0.01, (n_steps, 3))
-        u = np.array([vp.mass_kg * g, 0.0, 0.0, 0.0])
-        uc = est.consts(paper_ukf_sensor_noise(scenario))
-        args = (vp.consts(), still_air(scenario.drag), uc, make_workspace())
-        x0 = np.concatenate([hover, np.zeros(9)])
-
-        def run():
-            _paper_loop(x0.copy(), est.initial_covariance(), u, dt, pos, att, every, *args)
-
+        run = _paper_run(scenario, n_steps, rng)
+    elif strategy in FILTER_KINDS:
+        run = _fused_run(scenario, strategy, n_steps, rng)
     else:
-        fp = scenario.fusion
-        dt = 1.0 / fp.rate_hz
-        every = max(1, round(fp.rate_hz / scenario.gps.rate_hz))
-        kind = FUSED_EKF if strategy == "fused-ekf" else FUSED_UKF
-        f = np.array([0.0, 0.0, g]) + rng.normal(0.0, 0.05, (n_steps, 3))
-        w = rng.normal(0.0, 0.02, (n_steps, 3))
-        pv = as_covariance(np.tile([0.09, 0.09, 0.25], (n_steps, 1)), n_steps)
-        gv = rng.normal(0.0, 0.1, (n_steps, 3))
-        vv = as_covariance(np.full((n_steps, 3), 0.01), n_steps)
-        fc, ws = fp.consts(fused_sensor_noise(scenario)), make_fusion_workspace()
-        x0 = initial_fused_state(hover, np.zeros(3), np.zeros(3))
-
-        def run():
-            _fused_loop(
-                kind,
-                x0.copy(),
-                fp.initial_covariance(fused_sensor_noise(scenario)),
-                make_monitor(),
-                f,
-                w,
-                dt,
-                pos,
-                pv,
-                gv,
-                vv,
-                every,
-                fc,
-                ws,
-            )
-
+        run = _own_run(scenario, strategy, n_steps, rng)
     run()
     best = math.inf
     for _ in range(repeats):
@@ -145,6 +122,85 @@ def estimator_step_cost_us(
         run()
         best = min(best, time.perf_counter() - t0)
     return best / n_steps * 1e6
+
+
+_HOVER = np.array([0.0, 0.0, 10.0])
+
+
+def _paper_run(scenario: Scenario, n_steps: int, rng):
+    vp, est = scenario.vehicle, scenario.estimator
+    pos = _HOVER + rng.normal(0.0, 0.3, (n_steps, 3))
+    dt = 1.0 / est.rate_hz
+    every = max(1, round(est.rate_hz / scenario.gps.rate_hz))
+    att = rng.normal(0.0, 0.01, (n_steps, 3))
+    u = np.array([vp.mass_kg * vp.gravity_mps2, 0.0, 0.0, 0.0])
+    uc = est.consts(paper_ukf_sensor_noise(scenario))
+    args = (vp.consts(), still_air(scenario.drag), uc, make_workspace())
+    x0 = np.concatenate([_HOVER, np.zeros(9)])
+
+    def run():
+        _paper_loop(x0.copy(), est.initial_covariance(), u, dt, pos, att, every, *args)
+
+    return run
+
+
+def _fused_run(scenario: Scenario, strategy: str, n_steps: int, rng):
+    fp, g = scenario.fusion, scenario.vehicle.gravity_mps2
+    pos = _HOVER + rng.normal(0.0, 0.3, (n_steps, 3))
+    dt = 1.0 / fp.rate_hz
+    every = max(1, round(fp.rate_hz / scenario.gps.rate_hz))
+    kind = FUSED_EKF if strategy == "fused-ekf" else FUSED_UKF
+    f = np.array([0.0, 0.0, g]) + rng.normal(0.0, 0.05, (n_steps, 3))
+    w = rng.normal(0.0, 0.02, (n_steps, 3))
+    pv = as_covariance(np.tile([0.09, 0.09, 0.25], (n_steps, 1)), n_steps)
+    gv = rng.normal(0.0, 0.1, (n_steps, 3))
+    vv = as_covariance(np.full((n_steps, 3), 0.01), n_steps)
+    noise = fused_sensor_noise(scenario)
+    fc, ws = fp.consts(noise), make_fusion_workspace()
+    x0 = initial_fused_state(_HOVER, np.zeros(3), np.zeros(3))
+
+    def run():
+        P0 = fp.initial_covariance(noise)
+        _fused_loop(kind, x0.copy(), P0, make_monitor(), f, w, dt, pos, pv, gv, vv, every, fc, ws)
+
+    return run
+
+
+def _own_run(scenario: Scenario, strategy: str, n_steps: int, rng):
+    """A registered estimator's periods at the same hover, its inputs in the interface's
+    layout (:mod:`quadnav.navigation.registry`)."""
+    from ..sim.loop import own_estimator_start
+
+    fp, g = scenario.fusion, scenario.vehicle.gravity_mps2
+    every = max(1, round(fp.rate_hz / scenario.gps.rate_hz))
+    est = get_estimator(strategy)
+    x0 = np.zeros(12)
+    x0[0:3] = _HOVER
+    consts, x, P = own_estimator_start(scenario, est, x0)
+    imu = np.zeros((n_steps, IMU_WIDTH))
+    imu[:, I_FORCE : I_FORCE + 3] = np.array([0.0, 0.0, g]) + rng.normal(0.0, 0.05, (n_steps, 3))
+    imu[:, I_RATE : I_RATE + 3] = rng.normal(0.0, 0.02, (n_steps, 3))
+    imu[:, I_SAMPLES] = max(1, round(scenario.imu.rate_hz / fp.rate_hz))
+    gnss = np.zeros((n_steps, GNSS_WIDTH))
+    gnss[every - 1 :: every, G_NEW] = 1.0
+    gnss[:, G_POS : G_POS + 3] = _HOVER + rng.normal(0.0, 0.3, (n_steps, 3))
+    gnss[:, G_VEL : G_VEL + 3] = rng.normal(0.0, 0.1, (n_steps, 3))
+    gnss[:, G_POS_COV : G_POS_COV + 9] = np.diag([0.09, 0.09, 0.25]).ravel()
+    gnss[:, G_VEL_COV : G_VEL_COV + 9] = np.diag([0.01, 0.01, 0.01]).ravel()
+    gnss[:, G_SATS] = 12
+    nav, cov = np.zeros(12), np.zeros((12, 12))
+    dt = 1.0 / fp.rate_hz
+
+    def run():
+        _own_loop(est.step, dt, imu, gnss, consts, x.copy(), P.copy(), nav, cov)
+
+    return run
+
+
+@numba.njit(cache=False)  # a user's step is a type of its own: not for the shared cache
+def _own_loop(step, dt, imu, gnss, consts, x, P, nav, cov):
+    for k in range(imu.shape[0]):
+        step((k + 1) * dt, dt, imu[k], gnss[k], consts, x, P, nav, cov)
 
 
 def _mean(values: list[float]) -> float:
@@ -172,7 +228,7 @@ def compare(
     if not strategies:
         raise ScenarioError("strategies", "name at least one of " + ", ".join(STRATEGIES))
     for s in strategies:
-        check_choice("strategies", s, STRATEGIES)
+        check_choice("strategies", s, estimator_names())
     rows = []
     for strategy in strategies:
         overrides: dict[str, Any] = {"estimator.strategy": strategy}

@@ -37,6 +37,7 @@ import numpy as np
 from ..navigation.consistency import NEES_GROUPS, chi2_bounds
 from ..navigation.modes import MODE_FAILSAFE, MODE_GPS, MODE_NAMES
 from ..navigation.paper_ukf import STRATEGIES
+from ..navigation.registry import estimator_names
 from ..validation import ScenarioError, check_choice, check_int_range
 from .style import plain
 
@@ -327,7 +328,7 @@ def aggregate_runs(
 
 def strategy_scenario(scenario: Scenario, strategy: str) -> Scenario:
     """``scenario`` flown with ``strategy``; refuses a combination that has no filter to test."""
-    check_choice("strategies", strategy, STRATEGIES)
+    check_choice("strategies", strategy, estimator_names())
     if strategy != "paper-switching" and not scenario.imu.enabled:
         raise ScenarioError(
             "imu.preset",

@@ -421,13 +421,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _strategy_list(text: str) -> list[str]:
     """One ``--strategies`` word: a strategy name, or several separated by commas."""
+    from ..navigation.registry import estimator_names
+
     names = [s.strip() for s in text.split(",") if s.strip()]
     if not names:
         raise argparse.ArgumentTypeError("name at least one strategy")
+    try:
+        known = estimator_names()  # the built-ins and those registered (QUADNAV_PLUGINS)
+    except ScenarioError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
     for n in names:
-        if n not in STRATEGY_NAMES:
+        if n not in known:
             raise argparse.ArgumentTypeError(
-                f"invalid choice: {n!r} (choose from {', '.join(STRATEGY_NAMES)})"
+                f"invalid choice: {n!r} (choose from {', '.join(known)})"
             )
     return names
 

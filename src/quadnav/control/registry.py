@@ -32,23 +32,15 @@ controller is compiled again instead of loaded from the cache compiled for the o
 
 from __future__ import annotations
 
-import hashlib
-import importlib
-import importlib.util
 import inspect
-import marshal
-import os
 import re
-import sys
-import warnings
 from collections.abc import Callable
-from importlib import metadata
 from typing import NamedTuple
 
 from numba.core import types
 from numba.extending import overload
 
-from ..validation import ScenarioError
+from .. import plugins
 from .geometric import geometric_update
 from .pid import ControlParams, pid_update
 
@@ -71,11 +63,6 @@ CONTROLLERS: dict[str, Controller] = {}
 #: The same by compile key (what the loop's variant carries).
 _BY_KEY: dict[str, Controller] = {}
 _NAME = re.compile(r"[a-z][a-z0-9_-]{0,31}")
-#: The entry-point group whose members register controllers in every process.
-ENTRY_POINT_GROUP = "quadnav.controllers"
-#: The environment variable naming modules (or ``.py`` files) that register components.
-PLUGINS_VARIABLE = "QUADNAV_PLUGINS"
-_plugins_loaded = False
 
 
 def _register(name: str, update, consts, summary: str, key: str | None = None) -> None:
@@ -98,21 +85,6 @@ _register(
     lambda c: c.geometric.consts(c.tilt_limit_deg, c.min_thrust_g, c.freeze_integral_on_saturation),
     "geometric tracking on SE(3) (Lee, Leok, McClamroch 2010), gains in [control.geometric]",
 )
-
-
-def _code_hash(update) -> str:
-    """A hash of the code behind ``update`` (compiled or not): its source file when it has one
-    (the helpers it calls from that file included), else its bytecode."""
-    py = getattr(update, "py_func", update)
-    h = hashlib.sha1(marshal.dumps(py.__code__))
-    try:
-        path = inspect.getsourcefile(py)
-        if path:
-            with open(path, "rb") as f:
-                h.update(f.read())
-    except (OSError, TypeError):
-        pass
-    return h.hexdigest()[:12]
 
 
 def register_controller(name: str, update, consts, summary: str = "") -> None:
@@ -141,7 +113,7 @@ def register_controller(name: str, update, consts, summary: str = "") -> None:
     Registering the same name again replaces that registration (a notebook re-running its
     cell); a built-in cannot be replaced. Another process (a campaign's workers) knows the
     controller only if it registers it too: give it an entry point in the group
-    ``quadnav.controllers`` (:data:`ENTRY_POINT_GROUP`).
+    ``quadnav.controllers`` (:mod:`quadnav.plugins`).
     """
     if not isinstance(name, str) or not _NAME.fullmatch(name):
         raise ValueError(
@@ -161,7 +133,7 @@ def register_controller(name: str, update, consts, summary: str = "") -> None:
     if old is not None:
         del CONTROLLERS[name]
         _BY_KEY.pop(old.key, None)
-    key = f"{name}@{_code_hash(update)}"
+    key = f"{name}@{plugins.code_hash(update)}"
     _register(name, update if compiled else _through_objmode(update), build, summary, key=key)
 
 
@@ -180,13 +152,13 @@ def _through_objmode(fn):
 
 def controller_names() -> tuple[str, ...]:
     """The registered controllers' names, plug-ins loaded (module docstring)."""
-    _load_plugins()
+    plugins.load()
     return tuple(CONTROLLERS)
 
 
 def get_controller(name: str) -> Controller:
     """The registered controller ``name``, plug-ins loaded."""
-    _load_plugins()
+    plugins.load()
     return CONTROLLERS[name]
 
 
@@ -199,46 +171,6 @@ def is_builtin_key(key: str) -> bool:
     """True if ``key`` is a built-in controller's (it can be compiled in a helper process)."""
     c = _BY_KEY.get(key)
     return c is not None and c.builtin
-
-
-def _import_plugin(spec: str) -> None:
-    if spec.endswith(".py"):
-        name = "quadnav_plugin_" + hashlib.sha1(spec.encode()).hexdigest()[:8]
-        loc = importlib.util.spec_from_file_location(name, spec)
-        if loc is None or loc.loader is None:
-            raise ImportError(f"no such file: {spec}")
-        module = importlib.util.module_from_spec(loc)
-        sys.modules[name] = module
-        loc.loader.exec_module(module)
-    else:
-        importlib.import_module(spec)
-
-
-def _load_plugins() -> None:
-    """Import the modules of ``QUADNAV_PLUGINS`` (each registers its components; one that
-    cannot be imported is a :class:`~quadnav.validation.ScenarioError` naming it), then call
-    every entry point of :data:`ENTRY_POINT_GROUP` (one that fails is a warning: an installed
-    package's broken plug-in must not stop quadnav). Once per process."""
-    global _plugins_loaded  # noqa: PLW0603
-    if _plugins_loaded:
-        return
-    _plugins_loaded = True
-    for spec in (s.strip() for s in os.environ.get(PLUGINS_VARIABLE, "").split(",")):
-        if not spec:
-            continue
-        try:
-            _import_plugin(spec)
-        except Exception as exc:  # noqa: BLE001 -- any failure of the user's module
-            raise ScenarioError(
-                PLUGINS_VARIABLE, f"cannot import {spec!r}: {type(exc).__name__}: {exc}"
-            ) from None
-    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-        try:
-            ep.load()()
-        except Exception as exc:  # noqa: BLE001 -- a plug-in's failure is its own
-            warnings.warn(
-                f"controller entry point {ep.name!r} ({ep.value}) failed: {exc}", stacklevel=2
-            )
 
 
 def controller_step(law, ref, ref_vel, nav, memory, dt, saturated, consts, vp, u_cmd, att_des):

@@ -32,8 +32,10 @@ from ..validation import (
 )
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, midpoint_step, rk4_step
 from .modes import dead_reckon
+from .registry import estimator_names
 
-#: Estimation strategies, selectable per scenario (``estimator.strategy``).
+#: The built-in estimation strategies (``estimator.strategy``; a registered estimator's name is
+#: one too: :mod:`quadnav.navigation.registry`).
 STRATEGIES = ("paper-switching", "fused-ukf", "fused-ekf")
 
 # Status bits returned by the filter steps.
@@ -189,7 +191,8 @@ class EstimatorParams:
         ``"paper-switching"``: the paper's mode selector with this UKF. ``"fused-ukf"`` or
         ``"fused-ekf"``: a continuously fused GNSS/INS filter driven by the ``[imu]``
         (:mod:`quadnav.fusion`, tuned by ``[fusion]``); the mode selector and the fields below
-        are then unused.
+        are then unused. The name of an estimator registered with
+        :func:`quadnav.register_estimator` flies that one (:mod:`quadnav.navigation.registry`).
     enabled : bool
         If false the controller acts on the raw measurements (paper Fig. 10, "without UKF").
     rate_hz : float
@@ -310,7 +313,7 @@ class EstimatorParams:
     fuse_sources: bool = False
 
     def __post_init__(self) -> None:
-        check_choice("strategy", self.strategy, STRATEGIES)
+        check_choice("strategy", self.strategy, estimator_names())
         check_range("rate_hz", self.rate_hz, 1.0, 100000.0)
         check_range("alpha", self.alpha, 1e-4, 10.0)
         check_range("beta", self.beta, 0.0, 10.0)

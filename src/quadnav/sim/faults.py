@@ -457,6 +457,11 @@ def check_faults(s) -> None:
                 f"{f.gnss_latency.latency_s:g} s must be a whole number of GNSS epochs "
                 f"(gps.rate_hz = {s.gps.rate_hz:g}), at most {LATENCY_SLOTS - 1}",
             )
+    if "covariance" in active and s.own_estimator:
+        raise ScenarioError(
+            "faults.covariance",
+            f"corrupts a built-in filter's covariance; {s.estimator.strategy!r} keeps its own",
+        )
     if "covariance" in active and not (s.fused or s.estimator.enabled):
         raise ScenarioError(
             "faults.covariance",

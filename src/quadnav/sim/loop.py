@@ -11,14 +11,15 @@ Order within each physics tick ``k`` (time ``t = k / physics.rate_hz``), written
 2. **select mode** -- on a GPS epoch the paper's selector picks GPS or accelerometer mode from
    the satellite count (``select_mode_paper``); each accelerometer sample advances dead
    reckoning (``accelerometer_sample``). The fused filters choose their mode themselves;
-3. **estimate** -- on an estimator tick the paper's UKF (``estimate_paper``) or a fused
-   filter (``estimate_fused``) predicts and corrects (GNSS, then the sources' fresh samples,
-   whose gate rejections become events: ``source_events``), and the NEES of its estimate is
-   taken
-   against the truth; without the UKF the navigation state is the raw measurements
-   (``estimate_raw``);
-4. **control** -- on a control tick the PI-D controller computes U1..U4 from the navigation
-   state and the mixer turns them into motor commands (``control_step``);
+3. **estimate** -- on an estimator tick the paper's UKF (``estimate_paper``), a fused filter
+   (``estimate_fused``) or a registered estimator (``estimate_own``,
+   :mod:`quadnav.navigation.registry`) predicts and corrects (GNSS, then the sources' fresh
+   samples, whose gate rejections become events: ``source_events``), and the NEES of its
+   estimate is taken against the truth; without the paper's UKF the navigation state is the
+   raw measurements (``estimate_raw``);
+4. **control** -- on a control tick the controller (``control.law``: the paper's PI-D by
+   default) computes U1..U4 from the navigation state and the mixer turns them into motor
+   commands (``control_step``);
 5. **actuate** -- the motors follow their commands and deliver U (``actuate``);
 6. **log** -- on a log tick the state at ``t`` and the decisions taken at ``t`` are recorded
    (``log_row``: before integrating, so each row is consistent in time; a campaign's lean
@@ -51,12 +52,20 @@ from ..navigation.fused import (
 )
 from ..navigation.paper_ukf import STRATEGIES as ESTIMATION_STRATEGIES
 from ..navigation.paper_ukf import UKFConsts, UKFWorkspace, make_workspace
+from ..navigation.registry import (
+    FUSED_FAMILY,
+    GNSS_WIDTH,
+    IMU_WIDTH,
+    PAPER_FAMILY,
+    get_estimator,
+    is_builtin_estimator_key,
+)
 from ..navigation.sources import plan_sources, sense_sources, source_streams
 from ..progress import RunProgress, StopOnInterrupt
 from ..sensors.basic import AccelConsts, accel_samples, gps_epochs, gyro_samples
 from ..sensors.gnss import GNSSConsts, gnss_noise, gnss_sky
 from ..sensors.imu import imu_error_rows
-from ..validation import check_seed
+from ..validation import ScenarioError, check_seed
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
@@ -75,9 +84,10 @@ from .stages import (
     C_IMU,
     C_LOG,
     EV_INTERRUPTED,
-    STRATEGY_PAPER,
+    STRATEGY_OWN,
     EventLog,
     LogBuffers,
+    OwnEstimatorWork,
     RunConsts,
     RunInputs,
     accelerometer_sample,
@@ -86,6 +96,7 @@ from .stages import (
     due,
     end_run,
     estimate_fused,
+    estimate_own,
     estimate_paper,
     estimate_raw,
     fused_source_updates,
@@ -125,7 +136,7 @@ STREAMS = tuple(STREAM_INDEX)
 
 __all__ = [
     "LogBuffers",
-    "family_workspaces",
+    "estimator_arguments",
     "make_buffers",
     "make_clock",
     "prepare",
@@ -140,7 +151,8 @@ class KernelKey(NamedTuple):
     The fields are closure constants of :func:`_make_kernel`: Numba prunes the branches that
     cannot run before it types the loop, and the stages take them as compile-time constants
     (``gnss_fix``, ``paper_sources_step``, ``failsafe_emulation`` in :mod:`quadnav.sim.stages`).
-    A paper scenario does not compile the fused filters, a fused one not the paper's UKF;
+    A paper scenario does not compile the fused filters, a fused one not the paper's UKF, a
+    registered estimator neither;
     without an IMU the strapdown sampling is left out, the simple receiver does without the
     satellite geometry and its ray casting, a paper UKF without sources without their update,
     a scenario without ``[failsafe]`` without the emulation. Each variant has its own cache
@@ -148,7 +160,7 @@ class KernelKey(NamedTuple):
     it uses (``benchmarks/bench_compile.py`` times a first run).
     """
 
-    fused: bool  # a fused GNSS/INS filter, not the paper's switching and UKF
+    estimator: str  # the estimator's compile key (quadnav.navigation.registry): its family
     imu: bool  # a strapdown IMU is sampled (``imu.preset`` set)
     geometry: bool  # GNSS from satellite geometry, not the paper's simple receiver
     paper_sources: bool  # the paper UKF fuses the measurement sources (estimator.fuse_sources)
@@ -156,36 +168,39 @@ class KernelKey(NamedTuple):
     controller: str  # control.law's compile key (quadnav.control.registry.compile_key)
 
 
-def kernel_key(rc: RunConsts, controller: str) -> KernelKey:
-    """The variant of the loop a run needs (``controller``: the compile key of its
-    ``control.law``, :func:`quadnav.control.registry.compile_key`)."""
-    fused = rc.strategy != STRATEGY_PAPER
+def kernel_key(rc: RunConsts, estimator: str, controller: str) -> KernelKey:
+    """The variant of the loop a run needs (``estimator``, ``controller``: the compile keys of
+    its ``estimator.strategy`` and ``control.law``, :mod:`quadnav.navigation.registry`,
+    :func:`quadnav.control.registry.compile_key`)."""
     return KernelKey(
-        fused,
+        str(estimator),
         bool(rc.imu_enabled),
         bool(rc.gnss_geometry),
-        not fused and bool(rc.paper_sources),
+        estimator == PAPER_FAMILY and bool(rc.paper_sources),
         rc.failsafe.kind != 0,
         str(controller),
     )
 
 
 def _make_kernel(
-    FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
+    ESTIMATOR: str, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
     CONTROLLER: str, decorate=jit_nogil,
 ):  # fmt: skip
     """The loop body, compiled for the stages a scenario uses (:class:`KernelKey`, whose
     fields are these closure constants: only what can run is compiled; a closure constant
     that is not a plain value would keep the loop out of the cache). ``decorate``: see
     :func:`type_stages`."""
+    PAPER = ESTIMATOR == PAPER_FAMILY  # the estimator's family, as the branches below read it
+    FUSED = ESTIMATOR == FUSED_FAMILY
+    OWN = not (PAPER or FUSED)
 
     @decorate
     def run_kernel(
-        rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: tuple, uc: UKFConsts,
-        ac: AccelConsts, gc: GNSSConsts, fc: FusionConsts, air0: AeroConsts,
-        air_model: AeroConsts, ws: UKFWorkspace, fws: FusionWorkspace, inp: RunInputs,
-        buf: LogBuffers, vehicle: np.ndarray, sensors: np.ndarray, navigation: np.ndarray,
-        control: np.ndarray, ev: EventLog, clock: np.ndarray, n_steps: int,
+        rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: tuple, ec: tuple, ew: tuple,
+        ac: AccelConsts, gc: GNSSConsts, air0: AeroConsts, air_model: AeroConsts,
+        inp: RunInputs, buf: LogBuffers, vehicle: np.ndarray, sensors: np.ndarray,
+        navigation: np.ndarray, control: np.ndarray, ev: EventLog, clock: np.ndarray,
+        n_steps: int,
     ) -> int:  # fmt: skip
         """Fly up to ``n_steps`` ticks from tick ``clock[CLOCK_TICK]``; returns the ticks run.
 
@@ -199,7 +214,11 @@ def _make_kernel(
 
         ``air0`` holds the airframe's drag (the wind comes from ``inp.wind`` each tick),
         ``air_model`` is the estimator's model of the air (drag, no wind). ``cc`` is the
-        constants record of the controller ``CONTROLLER`` (``control.law``).
+        constants record of the controller ``CONTROLLER`` (``control.law``); ``ec`` and ``ew``
+        the estimator's constants and work arrays (:func:`estimator_arguments`: the paper
+        UKF's ``UKFConsts`` and ``UKFWorkspace``, a fused filter's ``FusionConsts`` and
+        ``FusionWorkspace``, or a registered estimator's record and
+        :class:`~quadnav.sim.stages.OwnEstimatorWork`).
         """
         veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
         if clock[CLOCK_DONE] != 0:
@@ -238,19 +257,22 @@ def _make_kernel(
             if (FUSED or PAPER_SOURCES) and k >= src_due:
                 src_due = sense_sources(k, srcs, veh.x, obstacles)  # navigation.sources
             # 2. select mode
-            if not FUSED and new_epoch:
+            if PAPER and new_epoch:
                 select_mode_paper(t, rc, sen, nav, ev)
-            if not FUSED and due(ctl, C_ACC, k, rc.acc_div):
-                accelerometer_sample(k, rc, vp, air, ac, uc.inertial, acc_noise, veh, sen, nav)
+            if PAPER and due(ctl, C_ACC, k, rc.acc_div):
+                accelerometer_sample(k, rc, vp, air, ac, ec.inertial, acc_noise, veh, sen, nav)
             # 3. estimate
             if FUSED:
                 if due(ctl, C_FUS, k, rc.fus_div):
-                    estimate_fused(t, rc, fc, fws, srcs, veh, sen, nav, ev, fl)
+                    estimate_fused(t, rc, ec, ew, srcs, veh, sen, nav, ev, fl)
+            elif OWN:
+                if due(ctl, C_FUS, k, rc.fus_div):
+                    estimate_own(t, rc, ESTIMATOR, ec, ew, veh, sen, nav, ev)
             elif not rc.ukf_enabled:
                 estimate_raw(sen, nav)
             elif due(ctl, C_EST, k, rc.est_div):
                 estimate_paper(
-                    t, rc, vp, air_model, uc, ws, fl, paper_srcs, veh, sen, nav, ev, PAPER_SOURCES
+                    t, rc, vp, air_model, ec, ew, fl, paper_srcs, veh, sen, nav, ev, PAPER_SOURCES
                 )  # fmt: skip
             # 4. control, 5. actuate
             if due(ctl, C_CTRL, k, rc.ctrl_div) and ev.count[2] == 0:
@@ -314,26 +336,29 @@ def type_stages(key: tuple, sig: tuple) -> None:
 
 
 def estimator_typing(
-    FUSED: bool, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool, CONTROLLER: str
+    ESTIMATOR: str, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
+    CONTROLLER: str,
 ):  # fmt: skip
-    """The loop's estimate stage of variant ``key`` alone, called as the loop calls it (the
-    same arguments from the same expressions), to be typed only (:mod:`quadnav.sim.compiling`):
-    typing it compiles the estimator's callees with the loop's argument types."""
+    """The loop's estimate stage of a built-in family's variant alone, called as the loop
+    calls it (the same arguments from the same expressions), to be typed only
+    (:mod:`quadnav.sim.compiling`): typing it compiles the estimator's callees with the loop's
+    argument types."""
+    FUSED = ESTIMATOR == FUSED_FAMILY
 
     @typing_only
     def estimate_only(
-        rc, vp, mc, cc, uc, ac, gc, fc, air0, air_model, ws, fws, inp, buf, vehicle, sensors,
+        rc, vp, mc, cc, ec, ew, ac, gc, air0, air_model, inp, buf, vehicle, sensors,
         navigation, control, ev, clock, n_steps,
     ) -> None:  # fmt: skip
         veh, sen, nav = vehicle[0], sensors[0], navigation[0]
         fl = inp.faults
         t = clock[CLOCK_TICK] * rc.dt
         if FUSED:
-            estimate_fused(t, rc, fc, fws, inp.sources, veh, sen, nav, ev, fl)
+            estimate_fused(t, rc, ec, ew, inp.sources, veh, sen, nav, ev, fl)
         else:
             paper_srcs = inp.sources if PAPER_SOURCES else None
             estimate_paper(
-                t, rc, vp, air_model, uc, ws, fl, paper_srcs, veh, sen, nav, ev, PAPER_SOURCES
+                t, rc, vp, air_model, ec, ew, fl, paper_srcs, veh, sen, nav, ev, PAPER_SOURCES
             )  # fmt: skip
 
     return estimate_only
@@ -351,45 +376,71 @@ def make_clock() -> np.ndarray:
     return np.zeros(5, dtype=np.int64)
 
 
+def builtin_key(key: KernelKey) -> bool:
+    """True if every component of the variant is built in: its loop is cached on disk and a
+    first compile may use a helper process (:mod:`quadnav.sim.compiling`)."""
+    return is_builtin_key(key.controller) and is_builtin_estimator_key(key.estimator)
+
+
 def kernel_for(key: KernelKey):
     """The compiled loop for a run's :func:`kernel_key` (built once per process)."""
     if key not in _KERNELS:
-        if is_builtin_key(key.controller):
+        if builtin_key(key):
             _KERNELS[key] = _make_kernel(*key)
         else:
             _KERNELS[key] = _uncached_kernel(key)
     return _KERNELS[key]
 
 
+def _uncached(fn):
+    """``fn``'s Python function compiled as a stage, but without the cache."""
+    return numba.njit(
+        cache=False, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
+    )(fn.py_func)
+
+
 def _uncached_kernel(key: KernelKey):
-    """The loop for a controller registered from outside the package, compiled without the
+    """The loop for a component registered from outside the package, compiled without the
     cache: Numba keeps every compiled signature of a function in one index file, and one that
     names a user's type (their constants record) would make that file unreadable to every
-    process without their module. The loop and its control stage are compiled in this process
-    for the run; every other stage still comes from the cache. Same code, same results."""
+    process without their module. The loop and the stage that calls the component
+    (``control_step``, ``estimate_own``) are compiled in this process for the run; every other
+    stage still comes from the cache. Same code, same results."""
     plain = _make_kernel(*key, decorate=lambda f: f)
     names = dict(plain.__globals__)
-    names["control_step"] = numba.njit(
-        cache=False, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
-    )(control_step.py_func)
+    if not is_builtin_key(key.controller):
+        names["control_step"] = _uncached(control_step)
+    if not is_builtin_estimator_key(key.estimator):
+        names["estimate_own"] = _uncached(estimate_own)
     fn = types.FunctionType(
         plain.__code__, names, plain.__name__, plain.__defaults__, plain.__closure__
     )
     return numba.njit(cache=False, error_model="numpy", nogil=True, no_cfunc_wrapper=True)(fn)
 
 
-def family_workspaces(key: KernelKey, ws: UKFWorkspace, fws: FusionWorkspace) -> tuple:
-    """The work arrays the run's loop uses, ``None`` for the other family's: the paper loop
-    never touches the fused filters' and the other way round, and a ``None`` costs the loop's
-    entry from Python nothing to unpack (the fused workspace alone is 31 arrays, each a few
-    hundred instructions of the compiled entry point)."""
-    return (None, fws) if key.fused else (ws, None)
+def estimator_arguments(pr: PreparedRun, ws: UKFWorkspace, fws: FusionWorkspace) -> tuple:
+    """The estimator's constants and work arrays the run's loop takes (``ec``, ``ew``): the
+    paper UKF's, a fused filter's (``fws``, or fresh ones of the size of a state with aid
+    states), or a registered estimator's own (fresh state and covariance from its
+    ``start``). Only the family's own: the fused workspace alone is 31 arrays, each a few
+    hundred instructions of the compiled entry point to unpack."""
+    if pr.key.estimator == PAPER_FAMILY:
+        return pr.uc, ws
+    if pr.key.estimator == FUSED_FAMILY:
+        n_fused = pr.inputs.xf0.shape[0]
+        if fws.d.shape[0] != n_fused:  # aid states: work arrays of their size
+            fws = make_fusion_workspace(n_fused)
+        return pr.fc, fws
+    consts, x, P = pr.own
+    work = OwnEstimatorWork(x.copy(), P.copy(), np.zeros(IMU_WIDTH), np.zeros(GNSS_WIDTH))
+    return consts, work
 
 
 class PreparedRun(NamedTuple):
     """Everything the kernel needs for one (scenario, seed), built in NumPy."""
 
     key: KernelKey  # the loop's variant (kernel_key)
+    own: tuple | None  # a registered estimator's (consts, x0, P0) from its start, else None
     rc: RunConsts
     vp: VehicleConsts
     mc: MotorConsts
@@ -470,7 +521,11 @@ def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> 
         s.safety.crash_speed_mps,
         s.safety.max_distance_m,
         math.radians(s.safety.max_tilt_deg),
-        ESTIMATION_STRATEGIES.index(s.estimator.strategy),
+        (
+            ESTIMATION_STRATEGIES.index(s.estimator.strategy)
+            if not s.own_estimator
+            else STRATEGY_OWN
+        ),
         s.imu.enabled,
         geometry,
         geometry and s.estimator.gps_position_std_m is None,
@@ -597,8 +652,10 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         gnss_drop_epochs(s, n_gps, gps_period, rng["gnss_threats"]),
         srcs.bank,
     )
+    estimator = get_estimator(s.estimator.strategy)
     return PreparedRun(
-        kernel_key(rc, compile_key(s.control.law)),
+        kernel_key(rc, estimator.key, compile_key(s.control.law)),
+        own_estimator_start(s, estimator, x0),
         rc,
         s.vehicle.consts(),
         s.motors.consts(),
@@ -614,6 +671,34 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     )
 
 
+def own_estimator_start(s: Scenario, estimator, x0: np.ndarray) -> tuple | None:
+    """A registered estimator's ``(consts, x, P)`` for the run (its ``start``, called with
+    the scenario and the true initial state), checked: ``None`` for a built-in. What is not
+    a state vector and a matching square covariance is a
+    :class:`~quadnav.validation.ScenarioError` naming the estimator."""
+    if estimator.builtin:
+        return None
+    what = f"estimator {estimator.name!r}"
+    try:
+        out = estimator.start(s, x0.copy())
+    except ScenarioError:
+        raise
+    except Exception as exc:  # noqa: BLE001 -- the user's start, whatever it raises
+        raise ScenarioError("estimator.strategy", f"{what}: start failed: {exc}") from None
+    if not (isinstance(out, tuple) and len(out) == 3):
+        raise ScenarioError("estimator.strategy", f"{what}: start must return (consts, x, P)")
+    consts, x, P = out
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    if x.ndim != 1 or P.ndim != 2 or P.shape[0] != P.shape[1]:
+        raise ScenarioError(
+            "estimator.strategy",
+            f"{what}: start gave x of shape {x.shape} and P of shape {P.shape}; "
+            "x must be (n,) and P (m, m) (an error state's size may differ from the state's)",
+        )
+    return consts, x, P
+
+
 def kernel_call(
     pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
 ) -> tuple:
@@ -622,14 +707,10 @@ def kernel_call(
     if (buf.cov_diag.shape[0] != buf.time.shape[0]) != pr.rc.lean_log:
         raise ValueError("lean log buffers need a lean run and the other way round")
     st = make_states(pr.rc, pr.inputs, buf)
-    n_fused = pr.inputs.xf0.shape[0]
-    if fws.d.shape[0] != n_fused:  # aid states: work arrays of their size
-        fws = make_fusion_workspace(n_fused)
-    ws, fws = family_workspaces(pr.key, ws, fws)
+    ec, ew = estimator_arguments(pr, ws, fws)
     args = (
-        pr.rc, pr.vp, pr.mc, pr.cc, pr.uc, pr.ac, pr.gc, pr.fc, pr.air, pr.air_model, ws, fws,
-        pr.inputs, buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events, clock,
-        pr.rc.n_ticks + 1,
+        pr.rc, pr.vp, pr.mc, pr.cc, ec, ew, pr.ac, pr.gc, pr.air, pr.air_model, pr.inputs,
+        buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events, clock, pr.rc.n_ticks + 1,
     )  # fmt: skip
     return kernel_for(pr.key), args, st
 
@@ -641,8 +722,8 @@ def ready_kernel_call(
     from the cache, or compiled now (a first run: on two cores, :func:`compile_kernel`)."""
     run_kernel, args, st = kernel_call(pr, buf, ws, fws, clock)
     layout = tuple(a.dtype for a in (st.vehicle, st.sensors, st.nav, st.ctrl))
-    # A controller registered from outside the package is unknown to a helper process.
-    compile_kernel(run_kernel, pr.key, args, layout, is_builtin_key(pr.key.controller))
+    # A component registered from outside the package is unknown to a helper process.
+    compile_kernel(run_kernel, pr.key, args, layout, builtin_key(pr.key))
     return run_kernel, args, st
 
 

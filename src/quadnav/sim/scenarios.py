@@ -25,9 +25,9 @@ import numpy as np
 
 from ..control.pid import ControlParams
 from ..control.reference import TrajectoryParams
-from ..navigation.fused import FusionParams
+from ..navigation.fused import FILTER_KINDS, FusionParams
 from ..navigation.modes import ModeParams
-from ..navigation.paper_ukf import EstimatorParams
+from ..navigation.paper_ukf import STRATEGIES, EstimatorParams
 from ..sensors.barometer import BarometerParams
 from ..sensors.basic import AccelerometerParams, DenialWindow, GPSParams, GyroParams, IMUParams
 from ..sensors.beacons import BeaconParams
@@ -245,7 +245,7 @@ class Scenario:
         for section in RATED_SECTIONS:
             rate = getattr(self, section).rate_hz
             divisor_of(f"{section}.rate_hz", rate, "physics.rate_hz", base)
-        if self.fused and not self.imu.enabled:
+        if (self.fused or self.own_estimator) and not self.imu.enabled:
             raise ScenarioError(
                 "estimator.strategy",
                 f"{self.estimator.strategy!r} is driven by an IMU: set imu.preset to one of "
@@ -284,8 +284,14 @@ class Scenario:
 
     @property
     def fused(self) -> bool:
-        """True for the continuously fused strategies (``fused-ukf``, ``fused-ekf``)."""
-        return self.estimator.strategy != "paper-switching"
+        """True for the built-in fused strategies (``fused-ukf``, ``fused-ekf``)."""
+        return self.estimator.strategy in FILTER_KINDS
+
+    @property
+    def own_estimator(self) -> bool:
+        """True for an estimator registered from outside the package
+        (:func:`quadnav.register_estimator`): neither the paper's nor a fused filter."""
+        return self.estimator.strategy not in STRATEGIES
 
     def ticks(self, section: str) -> int:
         """Physics ticks per sample of ``section`` (``"gps"``, ``"control"``, ...)."""
@@ -459,6 +465,21 @@ def set_dotted(data: dict[str, Any], path: str, value: Any) -> None:
             node = node[key]
 
 
+def _check_own_estimator_sources(s: Scenario) -> None:
+    """A registered estimator is given the IMU and the GNSS (quadnav.navigation.registry):
+    a measurement source would be sensed and never fused, so it is refused."""
+    e = s.estimator
+    for section, switch, what in (("barometer", "barometer.preset", "a barometer"), *AID_SECTIONS):
+        if getattr(s, section).enabled:
+            raise ScenarioError(
+                switch,
+                f"{what}: the estimator {e.strategy!r} is given the IMU and GNSS only "
+                "(the measurement sources are fused by 'fused-ekf' and 'fused-ukf')",
+            )
+    if e.fuse_sources:
+        raise ScenarioError("estimator.fuse_sources", "is for the paper's UKF; leave it false")
+
+
 def _check_sources(s: Scenario) -> None:
     """Who fuses the measurement sources: the fused strategies always, the paper's UKF only
     with ``estimator.fuse_sources`` (which then needs a source and the UKF)."""
@@ -469,6 +490,9 @@ def _check_sources(s: Scenario) -> None:
                 "estimator.fuse_sources",
                 f"is for the paper's UKF; {e.strategy!r} always fuses the sources (leave it false)",
             )
+        return
+    if s.own_estimator:
+        _check_own_estimator_sources(s)
         return
     for section, switch, what in AID_SECTIONS:
         if getattr(s, section).enabled:

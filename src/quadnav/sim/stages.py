@@ -75,6 +75,18 @@ from ..navigation.paper_ukf import (
     nav_ukf_predict_inertial,
     nav_ukf_update,
 )
+from ..navigation.registry import (
+    G_NEW,
+    G_POS,
+    G_POS_COV,
+    G_SATS,
+    G_VEL,
+    G_VEL_COV,
+    I_FORCE,
+    I_RATE,
+    I_SAMPLES,
+    estimator_step,
+)
 from ..navigation.rotations import _app_t, _mul, _mul_tn, _rot_euler, _rot_exp, _rot_log
 from ..navigation.sources import (
     SEV_NONE,
@@ -134,6 +146,7 @@ EV_SOURCE_BASE = np.int64(SOURCE_EVENT_BASE)
 STRATEGY_PAPER = 0
 STRATEGY_FUSED_UKF = 1
 STRATEGY_FUSED_EKF = 2
+STRATEGY_OWN = 3  # an estimator registered from outside the package (navigation.registry)
 
 #: What feeds accelerometer mode (``RunConsts.accel_source``), in the order of
 #: :data:`quadnav.sim.tuning.ACCEL_SOURCES`: the IMU part, the ``[accelerometer]`` strapdown
@@ -1408,6 +1421,70 @@ def estimate_paper(
     end_paper_ukf_step(t, veh, sen, nav, ev)
 
 
+class OwnEstimatorWork(NamedTuple):
+    """A registered estimator's arrays in the loop (:mod:`quadnav.navigation.registry`): its
+    own state and covariance, and the period's IMU and GNSS inputs handed to it."""
+
+    x: np.ndarray
+    P: np.ndarray
+    imu: np.ndarray
+    gnss: np.ndarray
+
+
+@jit_stage
+def own_estimator_inputs(t: float, rc: RunConsts, sen, imu: np.ndarray, gnss: np.ndarray) -> None:
+    """The period's mean IMU sample and the latest GNSS fix, in the layouts of the estimators'
+    interface (:mod:`quadnav.navigation.registry`), into ``imu`` and ``gnss``; the sums and
+    the fix's freshness consumed as a fused filter consumes them (:func:`estimate_fused`)."""
+    n = sen.n_sum
+    # The sample of tick 0 covers the time before the run (estimate_fused): not handed on.
+    use = n > 0 and t > 0.0
+    for j in range(3):
+        imu[I_FORCE + j] = sen.f_sum[j] / n if use else 0.0
+        imu[I_RATE + j] = sen.w_sum[j] / n if use else 0.0
+    imu[I_SAMPLES] = n if use else 0
+    sen.f_sum[:] = 0.0
+    sen.w_sum[:] = 0.0
+    sen.n_sum = 0
+    new = sen.gps_fresh and sen.gps_fix and sen.fix_type >= 3
+    gnss[G_NEW] = 1.0 if new else 0.0
+    R = np.empty((3, 3))
+    gnss_fix_covariance(sen, rc.gnss_corr_extra, R)
+    for a in range(3):
+        gnss[G_POS + a] = sen.gps_pos[a]
+        gnss[G_VEL + a] = sen.gps_vel[a]
+        for b in range(3):
+            gnss[G_POS_COV + 3 * a + b] = R[a, b]
+            gnss[G_VEL_COV + 3 * a + b] = sen.gps_vel_cov[a, b]
+    gnss[G_SATS] = sen.sats
+    sen.gps_fresh = False
+
+
+@jit_stage
+def estimate_own(
+    t: float, rc: RunConsts, key: str, consts, work: OwnEstimatorWork, veh, sen, nav,
+    ev: EventLog,
+) -> None:  # fmt: skip
+    """3. estimate with a registered estimator (``key``, its compile key: a compile-time
+    constant of the loop's variant): its inputs (:func:`own_estimator_inputs`), its step,
+    then what the loop does after any estimator: the mode (GPS while the receiver has a fix,
+    else accelerometer), a non-finite estimate ends the run, the NEES of what it claims
+    against the truth. It writes ``nav.nav`` and ``nav.P`` (the common 12-state layout)."""
+    own_estimator_inputs(t, rc, sen, work.imu, work.gnss)
+    # Sliced: the record's fields as plain arrays, what the interface promises.
+    estimator_step(
+        key, t, rc.fus_div * rc.dt, work.imu, work.gnss, consts, work.x, work.P, nav.nav[:],
+        nav.P[:],
+    )  # fmt: skip
+    new = MODE_GPS if sen.gps_fix else MODE_ACCEL
+    if new != nav.mode:
+        nav.mode = new
+        record(ev, EV_MODE_SWITCH, t, float(new))
+    if not _all_finite(nav.nav) and ev.count[2] == 0:
+        end_run(ev, EV_ESTIMATOR_DIVERGED, t, 0.0)
+    nees_groups(nav.nav, nav.P, TRUTH_INDEX, veh.x, nav.nees)
+
+
 # --------------------------------------------------------------------------------------------
 # 4. control and 5. actuate
 
@@ -1665,7 +1742,8 @@ def log_row(
         return
     for j in range(N_STATE):
         buf.cov_diag[i, j] = np.nan
-    if rc.strategy != STRATEGY_PAPER:  # fused 15-state: position, velocity, attitude map across
+    if rc.strategy == STRATEGY_FUSED_UKF or rc.strategy == STRATEGY_FUSED_EKF:
+        # fused 15-state: position, velocity, attitude map across
         P = nav.Pf
         for j in range(3):
             buf.cov_diag[i, j] = P[I_POS + j, I_POS + j]
@@ -1674,7 +1752,7 @@ def log_row(
         for a in range(min(P.shape[0] - N_FUSED, MAX_AID)):
             buf.aid_x[i, a] = nav.xf[N_FUSED + a]
             buf.aid_var[i, a] = P[N_FUSED + a, N_FUSED + a]
-    elif rc.ukf_enabled:  # the paper's 12-state UKF: same state order
+    elif rc.ukf_enabled or rc.strategy == STRATEGY_OWN:  # 12 states in the same order
         for j in range(N_STATE):
             buf.cov_diag[i, j] = nav.P[j, j]
     copy_into(buf.att_des[i], ctl.att_des)

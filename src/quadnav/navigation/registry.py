@@ -1,0 +1,189 @@
+"""The estimators the loop can fly, by name (``estimator.strategy``), and the one compiled
+selector that calls a registered one.
+
+The built-ins are the paper's switching with its UKF (``paper-switching``) and the two fused
+GNSS/INS filters (``fused-ukf``, ``fused-ekf``; :mod:`quadnav.navigation.fused`). A user's
+own estimator is a compiled function of one signature (the *estimators' interface*)::
+
+    step(t, dt, imu, gnss, consts, x, P, nav, cov) -> None
+
+called once per ``[fusion] rate_hz`` period from inside the loop, with
+
+``t`` [s] the time at the end of the period and ``dt`` [s] its length;
+``imu`` (:data:`IMU_WIDTH`,) the period's mean IMU sample: specific force [m/s^2] (body
+    frame, :mod:`quadnav.frames`: at rest it reads ``+g`` along body z), angular rate [rad/s]
+    (body frame), and the number of samples averaged (0: none this period, e.g. at ``t = 0``);
+``gnss`` (:data:`GNSS_WIDTH`,) the receiver's latest fix: slot :data:`G_NEW` is 1.0 when a new
+    3-D fix arrived in the period (0.0 otherwise, the rest then stale), position [m] and
+    velocity [m/s] (world frame), their covariances [m^2], [m^2/s^2] as the receiver reports
+    them (row-major 3 x 3; the multipath share inflated for its time correlation exactly as
+    the built-in filters fuse it), and the satellites used;
+``consts`` the estimator's constants record (what its ``start`` returned);
+``x`` (n,), ``P`` (m, m) its own state and covariance, any sizes (an error-state filter's
+    covariance is smaller than its state), carried between calls;
+``nav`` (12,) what it writes for the controller: the state in the common layout of
+    :mod:`quadnav.frames` (position, roll/pitch/yaw, velocity, body rates);
+``cov`` (12, 12) the covariance of that estimate's error in the same layout, which the loop
+    takes the NEES from against the truth and logs; NaN where the estimator makes no claim
+    (the NEES is then NaN, never a pass).
+
+An estimator is registered with that function and a ``start(scenario, x0)`` that returns
+``(consts, x, P)`` for a run: the constants record (a ``NamedTuple`` of floats and NumPy
+arrays, e.g. its gains or noise densities taken from ``scenario.imu.spec()``), the initial
+state and covariance. ``x0`` (12,) is the vehicle's true initial state in the common layout
+(at rest on the start point): the built-in fused filters start from it with a drawn
+alignment error, a registered one decides itself.
+
+The loop is compiled per estimator family (its *compile key* is part of
+:class:`quadnav.sim.loop.KernelKey`): ``paper`` for the paper's, ``fused`` for both fused
+filters (which share their code), a registered estimator's name with a hash of its code.
+:func:`register_estimator` (``quadnav.register_estimator``) registers at run time,
+:mod:`quadnav.plugins` in every process.
+"""
+
+from __future__ import annotations
+
+import inspect
+import re
+from collections.abc import Callable
+from typing import NamedTuple
+
+from numba.core import types
+from numba.extending import overload
+
+from .. import plugins
+
+#: The mean IMU sample handed to a registered estimator: specific force (0..2), rate (3..5),
+#: samples averaged (6).
+IMU_WIDTH = 7
+I_FORCE, I_RATE, I_SAMPLES = 0, 3, 6
+#: The GNSS fix handed to a registered estimator (module docstring), by slot.
+G_NEW, G_POS, G_VEL, G_POS_COV, G_VEL_COV, G_SATS = 0, 1, 4, 7, 16, 25
+GNSS_WIDTH = 26
+
+
+class Estimator(NamedTuple):
+    """A registered estimator: its name, compile key (module docstring), compiled ``step``
+    and ``start`` (``None`` for the built-ins, which the loop calls in their own stages), and
+    one line saying what it is."""
+
+    name: str
+    key: str
+    step: object
+    start: Callable | None
+    summary: str
+    builtin: bool
+
+
+#: Registered estimators by name, in registration order.
+ESTIMATORS: dict[str, Estimator] = {}
+#: A registered estimator by compile key (the built-ins' families are not in it).
+_BY_KEY: dict[str, Estimator] = {}
+_NAME = re.compile(r"[a-z][a-z0-9_-]{0,31}")
+#: The compile keys of the built-in families.
+PAPER_FAMILY, FUSED_FAMILY = "paper", "fused"
+
+for _name, _family, _summary in (
+    ("paper-switching", PAPER_FAMILY, "the paper's GPS/accelerometer switching and UKF"),
+    ("fused-ukf", FUSED_FAMILY, "15-state GNSS/INS error-state UKF on the IMU, with aids"),
+    ("fused-ekf", FUSED_FAMILY, "15-state GNSS/INS error-state EKF on the IMU, with aids"),
+):
+    ESTIMATORS[_name] = Estimator(_name, _family, None, None, _summary, True)
+
+
+def register_estimator(name: str, step, start, summary: str = "") -> None:
+    """Make an estimator of one's own flyable: ``estimator.strategy = name`` then selects it
+    in any scenario with an IMU (``imu.preset``), in :func:`quadnav.simulate`, the command
+    line, ``compare``, ``consistency`` and campaigns.
+
+    Parameters
+    ----------
+    name : str
+        Lower-case letters, digits, ``-`` and ``_``, at most 32 characters, not a built-in's.
+    step : numba dispatcher or Python function
+        A function of the estimators' signature (module docstring), called at
+        ``fusion.rate_hz`` from inside the compiled loop. Compiled with ``numba.njit`` it runs
+        at the loop's speed. A plain Python function (NumPy, FilterPy, anything) is the
+        prototyping path: the loop calls it through ``numba.objmode`` once per period, the
+        arrays shared (what it writes into ``x``, ``P``, ``nav`` and ``cov`` is what the loop
+        reads), at some microseconds a call plus its own time (docs/extending.md).
+    start : callable
+        ``start(scenario, x0) -> (consts, x, P)`` for each run (module docstring).
+    summary : str
+        One line shown where the estimators are listed.
+
+    Registering the same name again replaces that registration (a notebook re-running its
+    cell); a built-in cannot be replaced. Another process knows the estimator only if it
+    registers it too (:mod:`quadnav.plugins`).
+    """
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise ValueError(
+            f"estimator name {name!r}: use 1-32 lower-case letters, digits, '-' or '_', "
+            "starting with a letter"
+        )
+    old = ESTIMATORS.get(name)
+    if old is not None and old.builtin:
+        raise ValueError(f"estimator {name!r} is built in and cannot be replaced")
+    compiled = hasattr(step, "py_func") and hasattr(step, "compile")
+    if not compiled and not inspect.isfunction(step):
+        raise TypeError(
+            f"estimator {name!r}: step must be a function (numba.njit for speed), "
+            f"got {type(step).__name__}"
+        )
+    if not callable(start):
+        raise TypeError(f"estimator {name!r}: start must be callable, got {type(start).__name__}")
+    if old is not None:
+        del ESTIMATORS[name]
+        _BY_KEY.pop(old.key, None)
+    key = f"{name}@{plugins.code_hash(step)}"
+    e = Estimator(name, key, step if compiled else _through_objmode(step), start, summary, False)
+    ESTIMATORS[name] = e
+    _BY_KEY[key] = e
+
+
+def _through_objmode(fn):
+    """A compiled step that calls the Python function ``fn`` in object mode (with the GIL),
+    its arguments boxed: the arrays as NumPy views of the loop's own memory."""
+    import numba
+
+    @numba.njit(cache=False)
+    def step(t, dt, imu, gnss, consts, x, P, nav, cov):
+        with numba.objmode():
+            fn(t, dt, imu, gnss, consts, x, P, nav, cov)
+
+    return step
+
+
+def estimator_names() -> tuple[str, ...]:
+    """The registered estimators' names, plug-ins loaded (:mod:`quadnav.plugins`)."""
+    plugins.load()
+    return tuple(ESTIMATORS)
+
+
+def get_estimator(name: str) -> Estimator:
+    """The registered estimator ``name``, plug-ins loaded."""
+    plugins.load()
+    return ESTIMATORS[name]
+
+
+def is_builtin_estimator_key(key: str) -> bool:
+    """True if ``key`` is a built-in family's (it can be compiled in a helper process)."""
+    return key in (PAPER_FAMILY, FUSED_FAMILY)
+
+
+def estimator_step(key, t, dt, imu, gnss, consts, x, P, nav, cov):
+    """Call the registered estimator of compile key ``key`` (a compile-time constant: the
+    loop's variant) with the estimators' interface (module docstring)."""
+    raise NotImplementedError("estimator_step is called from compiled code only")
+
+
+@overload(estimator_step, prefer_literal=True)
+def _estimator_step(key, t, dt, imu, gnss, consts, x, P, nav, cov):
+    if not isinstance(key, types.StringLiteral):
+        raise TypeError("estimator_step: key must be a compile-time constant")
+    step_fn = _BY_KEY[key.literal_value].step
+
+    def call(key, t, dt, imu, gnss, consts, x, P, nav, cov):
+        step_fn(t, dt, imu, gnss, consts, x, P, nav, cov)
+
+    return call

@@ -1,0 +1,100 @@
+"""Components registered from outside the package, in every process.
+
+:func:`quadnav.register_controller` and :func:`quadnav.register_estimator` make a component
+known to the process that calls them. Another process (a campaign's workers, a first
+compile's helper, a command started from a shell) knows it only if it registers it too, which
+two mechanisms arrange:
+
+* ``QUADNAV_PLUGINS``: module names or ``.py`` paths, comma-separated, imported the first time
+  a component is looked up (each registers what it defines). The worker processes inherit the
+  variable. One that cannot be imported is a :class:`~quadnav.validation.ScenarioError`
+  naming it (the command line's one line, exit status 2).
+* an entry point of an installed package in the group ``quadnav.controllers`` or
+  ``quadnav.estimators`` (:data:`ENTRY_POINT_GROUPS`): a function called with no arguments
+  that registers. One that fails is a warning: an installed package's broken plug-in must not
+  stop quadnav.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import os
+import sys
+import warnings
+from importlib import metadata
+
+from .validation import ScenarioError
+
+#: The environment variable naming modules (or ``.py`` files) that register components.
+PLUGINS_VARIABLE = "QUADNAV_PLUGINS"
+#: The entry-point groups whose members register components in every process.
+ENTRY_POINT_GROUPS = ("quadnav.controllers", "quadnav.estimators")
+_loaded = False
+
+
+def _import(spec: str) -> None:
+    if spec.endswith(".py"):
+        name = "quadnav_plugin_" + hashlib.sha1(spec.encode()).hexdigest()[:8]
+        if name in sys.modules:
+            return
+        loc = importlib.util.spec_from_file_location(name, spec)
+        if loc is None or loc.loader is None:
+            raise ImportError(f"no such file: {spec}")
+        module = importlib.util.module_from_spec(loc)
+        sys.modules[name] = module
+        try:
+            loc.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[name]
+            raise
+    else:
+        importlib.import_module(spec)
+
+
+def load() -> None:
+    """Import the modules of ``QUADNAV_PLUGINS``, then call every entry point of
+    :data:`ENTRY_POINT_GROUPS` (module docstring). Once per process; a registry calls it
+    before it answers which components there are."""
+    global _loaded  # noqa: PLW0603
+    if _loaded:
+        return
+    _loaded = True
+    for spec in (s.strip() for s in os.environ.get(PLUGINS_VARIABLE, "").split(",")):
+        if not spec:
+            continue
+        try:
+            _import(spec)
+        except Exception as exc:  # noqa: BLE001 -- any failure of the user's module
+            raise ScenarioError(
+                PLUGINS_VARIABLE, f"cannot import {spec!r}: {type(exc).__name__}: {exc}"
+            ) from None
+    for group in ENTRY_POINT_GROUPS:
+        for ep in metadata.entry_points(group=group):
+            try:
+                ep.load()()
+            except Exception as exc:  # noqa: BLE001 -- a plug-in's failure is its own
+                warnings.warn(
+                    f"{group} entry point {ep.name!r} ({ep.value}) failed: {exc}", stacklevel=2
+                )
+
+
+def code_hash(fn) -> str:
+    """A hash of the code behind ``fn`` (compiled or not): its source file when it has one
+    (the helpers it calls from that file included), else its bytecode. A registered
+    component's compile key carries it, so that edited code is compiled again instead of
+    loaded from a cache compiled for the old code."""
+    import inspect
+    import marshal
+
+    py = getattr(fn, "py_func", fn)
+    h = hashlib.sha1(marshal.dumps(py.__code__))
+    try:
+        path = inspect.getsourcefile(py)
+        if path:
+            with open(path, "rb") as f:
+                h.update(f.read())
+    except (OSError, TypeError):
+        pass
+    return h.hexdigest()[:12]
