@@ -119,6 +119,16 @@ def _scenario(args: argparse.Namespace, attr: str = "scenario"):
     return apply_sets(load_scenario(getattr(args, attr)), getattr(args, "set", None) or [])
 
 
+def _warn_inert(args: argparse.Namespace, sc, attr: str = "scenario") -> None:
+    """One warning line per rule of :mod:`quadnav.sim.inert` that leaves a field the user set
+    (in their file or with ``--set``) without effect in this run."""
+    from ..sim.inert import given_fields, inert_warnings
+
+    sets = [field for field, _ in getattr(args, "set", None) or []]
+    for line in inert_warnings(sc, given_fields(getattr(args, attr), sets)):
+        warn(line)
+
+
 def _seed_range(args: argparse.Namespace, sc) -> tuple[int, ...]:
     """Seeds ``S .. S + N - 1`` of ``--seeds N --seed-start S`` (S: the scenario's seed)."""
     start = sc.seed if args.seed_start is None else args.seed_start
@@ -192,6 +202,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     sc = _scenario(args, "file")
     check_memory(sc)  # a file that could not run on this machine is not ok
+    _warn_inert(args, sc, "file")
     changed = f" with {len(args.set)} --set" if args.set else ""
     nav = navigation_summary(sc)
     print(f"{args.file}{changed}: ok ({sc.name}, {sc.physics.duration_s:g} s, {nav})")
@@ -231,6 +242,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     sc = _scenario(args)
     if args.log_rate is not None:  # validated like the file's field (it must divide the physics)
         sc = sc.with_overrides({"log.rate_hz": args.log_rate})
+    _warn_inert(args, sc)
     if args.ulog:  # without pyulog: one line, exit 2, before anything is flown or written
         from ..logs.ulog import require_pyulog
 
