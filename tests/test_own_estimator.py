@@ -86,7 +86,9 @@ def test_registration_is_checked_at_the_door(clean_registry):
     register_estimator("recorder", _recorder, _recorder_start)  # again: replaces
     assert ESTIMATORS["recorder"].key == key
     assert _urban().estimator.strategy == "recorder"
-    with pytest.raises(ScenarioError, match="'paper-switching', 'fused-ukf', 'fused-ekf', 'rec"):
+    with pytest.raises(
+        ScenarioError, match="must be one of 'paper-switching', 'fused-ukf', 'fused-ekf'"
+    ):
         quadnav.load_scenario("urban-delivery", {"estimator.strategy": "recorded"})
 
 
@@ -122,7 +124,9 @@ def test_it_is_given_the_imu_and_gnss_as_the_interface_says(clean_registry):
     t, dt, imu, gnss = rec[:, 0], rec[:, 1], rec[:, 2 : 2 + IMU_WIDTH], rec[:, 2 + IMU_WIDTH :]
     np.testing.assert_allclose(t, np.arange(50) / sc.fusion.rate_hz)
     assert np.all(dt == 1.0 / sc.fusion.rate_hz)
-    assert imu[0, I_SAMPLES] == 0 and np.all(imu[1:, I_SAMPLES] == sc.imu.rate_hz / sc.fusion.rate_hz)
+    assert imu[0, I_SAMPLES] == 0 and np.all(
+        imu[1:, I_SAMPLES] == sc.imu.rate_hz / sc.fusion.rate_hz
+    )
     g = sc.vehicle.gravity_mps2
     assert np.all(np.abs(imu[1:5, I_FORCE + 2] - g) < 0.2)  # on the ground, at rest
     assert np.all(imu[1:, I_FORCE + 2] > 0.5 * g)  # then the thrust, along body z
