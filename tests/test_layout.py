@@ -20,6 +20,7 @@ GROUND = {
     "interrupts",
     "noise",
     "fileio",
+    "plugins",  # components registered from outside the package (quadnav.plugins)
 }
 #: What each block may import at module level, besides the ground floor.
 ALLOWED = {

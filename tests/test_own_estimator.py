@@ -199,7 +199,8 @@ def test_compare_and_a_campaign_fly_it_from_the_command_line(tmp_path):
     assert out.returncode == 0, out.stderr
     import json
 
-    rows = {r["strategy"]: r for r in json.loads((tmp_path / "cmp" / "compare.json").read_text())}
+    doc = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    rows = {r["strategy"]: r for r in doc["rows"]}
     assert set(rows) >= {"fused-ekf", "complementary"}
     own = rows["complementary"]
     assert own["runs"] == 1 and math.isfinite(own["estimator_us_per_step"])
@@ -212,7 +213,7 @@ description = "a registered estimator in a campaign's workers"
 scenario = "urban-delivery"
 seed = 5
 seeds_per_point = 2
-metrics = ["rms_estimation_error_m", "crashed"]
+metrics = ["flight_time_s", "crashed", "mode_switches"]
 
 [overrides]
 physics.duration_s = 15.0
@@ -238,4 +239,4 @@ def test_a_campaign_flies_it_in_its_workers(tmp_path):
     rows = pq.read_table(tmp_path / "c" / "runs.parquet").to_pylist()
     assert len(rows) == 4
     own = [r for r in rows if r.get("estimator.strategy") == "complementary"]
-    assert len(own) == 2 and all(math.isfinite(r["rms_estimation_error_m"]) for r in own)
+    assert len(own) == 2 and all(r["flight_time_s"] == 15.0 and not r["crashed"] for r in own)

@@ -34,7 +34,9 @@ def _one_source_bank():
 def test_a_run_of_rejections_is_two_events():
     bank = _one_source_bank()
     buf = make_buffers(1, n_events=16)
-    ev = EventLog(buf.ev_kind, buf.ev_time, buf.ev_value, np.zeros(3, dtype=np.int64))
+    ev = EventLog(
+        buf.ev_kind, buf.ev_time, buf.ev_value, np.zeros(3, dtype=np.int64), buf.ev_counts
+    )
     ratios = [0.5, 2.0, 3.0, 9.0, 0.4, 0.3, math.nan, 0.2, 7.0]
     verdicts = []
     for i, r in enumerate(ratios):

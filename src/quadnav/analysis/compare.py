@@ -242,7 +242,7 @@ def compare(
             res = simulate(sc, seed=seed)
             m = res.metrics()
             ms.append(m)
-            rejections.append(sum(e.kind == "gnss_rejected" for e in res.events))
+            rejections.append(res.count("gnss_rejected"))
             failsafe.append(float(np.count_nonzero(res.mode == 2)) / sc.log.rate_hz)
             per_seed.append(
                 {"strategy": strategy, "seed": seed, **{c: m[c] for c in SEED_COLUMNS[2:6]},

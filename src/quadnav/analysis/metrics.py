@@ -179,7 +179,6 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
         else np.empty(0)
     )
 
-    events = [e.kind for e in res.events]
     consistency = _consistency_means(res, after)
     extra = {}
     if sc.failsafe.enabled:  # only then: a scenario without the table keeps its metrics.json
@@ -206,11 +205,11 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
         "outage_time_s": float(sum(e - s for s, e in windows)),
         "time_in_gps_mode_s": float(np.count_nonzero(res.mode == MODE_GPS) * dt_log),
         "time_in_accelerometer_mode_s": float(np.count_nonzero(accel) * dt_log),
-        "mode_switches": events.count("mode_switch"),
+        "mode_switches": res.count("mode_switch"),
         "fluctuation_m": fluctuation,
         "rms_path_distance_accel_m": _rms(path_dist_h_accel),
-        "covariance_repairs": events.count("covariance_repaired"),
-        "source_rejections": sum(events.count(k) for k in SOURCE_REJECTION_EVENTS),
+        "covariance_repairs": res.count("covariance_repaired"),
+        "source_rejections": sum(res.count(k) for k in SOURCE_REJECTION_EVENTS),
         "motor_saturation_fraction": res.saturation_fraction,
         "final_distance_to_start_m": float(np.linalg.norm(pos[-1, :2] - knot_p[0, :2])),
         "events_dropped": res.events_dropped,
@@ -234,8 +233,8 @@ def _threat_metrics(res: SimulationResult) -> dict[str, Any]:
     start = min((getattr(s.faults, n).start_s for n in threats), default=math.nan)
     after = [t for t in inc + raim if t >= start]
     return {
-        "gnss_inconsistent_detections": len(inc),
-        "raim_alarms": len(raim),
+        "gnss_inconsistent_detections": res.count("gnss_inconsistent"),
+        "raim_alarms": res.count("raim_alarm"),
         "first_gnss_inconsistent_s": min(inc) if inc else math.nan,
         "first_threat_s": float(start),
         "threat_detection_delay_s": min(after) - start if after else math.nan,

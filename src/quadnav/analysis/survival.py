@@ -126,7 +126,7 @@ def failsafe_metrics(res) -> dict[str, Any]:
         "failsafe_trigger": trigger,
         "failsafe_time_s": t_fs,
         "failsafe_actions": ",".join(actions),
-        "failsafes_fired": sum(1 for e in res.events if e.kind == "failsafe"),
+        "failsafes_fired": res.count("failsafe"),
         "landed": bool(landed),
         "touchdown_speed_mps": landed[0].value if landed else math.nan,
         "final_x_m": float(pos[0]),

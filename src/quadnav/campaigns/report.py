@@ -22,6 +22,7 @@ import numpy as np
 from ..analysis.metrics import ESCAPE_THRESHOLD_M
 from ..analysis.style import plain
 from ..analysis.survival import OUTCOMES, SURVIVAL_NUMERIC, plot_survival, survival_summary
+from ..sim.results import TRUNCATED_EVENT
 from .spec import METRICS, Campaign, CampaignError, campaign_from_dict, escape_column
 from .storage import CAMPAIGN_FILE, read_runs, row_schema
 
@@ -116,7 +117,21 @@ def load_results(out: str | Path) -> CampaignResults:
             cols[n] = col.to_numpy()
         except Exception:  # list-valued override columns
             cols[n] = np.array(col.to_pylist(), dtype=object)
+    cols[TRUNCATED_EVENT] = _truncated(table.column("events"))
     return CampaignResults(campaign, cols, complete)
+
+
+def _truncated(events) -> np.ndarray:
+    """Per row: True where the run's event list was truncated (its last entry is the
+    :data:`~quadnav.sim.results.TRUNCATED_EVENT` marker, quadnav.campaigns.runner.run_row)."""
+    out = []
+    for chunk in events.chunks:
+        offsets = chunk.offsets.to_numpy()
+        kinds = chunk.values.field("kind").to_numpy(zero_copy_only=False)
+        last = offsets[1:] - 1
+        has = offsets[1:] > offsets[:-1]
+        out.append(has & (kinds[np.where(has, last, 0)] == TRUNCATED_EVENT) if kinds.size else has)
+    return np.concatenate(out) if out else np.zeros(0, dtype=bool)
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -145,6 +160,8 @@ def summarize(res: CampaignResults) -> list[dict[str, Any]]:
     """One dict per grid point: parameters, run counts, and per metric n/median/p5/p95."""
     c = res.campaign
     rows = []
+    truncated = res.columns.get(TRUNCATED_EVENT, np.zeros(0, dtype=bool))
+    any_truncated = bool(truncated.any())
     for point in c.points:
         idx = res.point_rows(point.index)
         row: dict[str, Any] = {"point": point.index}
@@ -155,6 +172,8 @@ def summarize(res: CampaignResults) -> list[dict[str, Any]]:
         reasons = Counter(str(r) for r in res.columns["end_reason"][idx])
         row["completed_fraction"] = reasons.get("completed", 0) / idx.size if idx.size else math.nan
         row["end_reasons"] = "; ".join(f"{k} {v}" for k, v in sorted(reasons.items()))
+        if any_truncated:  # said only where it happened: runs whose event lists are cut short
+            row["runs_with_events_truncated"] = int(np.count_nonzero(truncated[idx]))
         if "crashed" in res.columns:
             row["crashed_fraction"] = float(np.mean(res.columns["crashed"][idx])) if idx.size else 0
         if _has_survival(res):

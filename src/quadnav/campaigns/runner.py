@@ -27,7 +27,7 @@ from ..analysis.metrics import POST_DENIAL_WINDOW_S, distance_to_polyline, outag
 from ..navigation.fused import make_fusion_workspace
 from ..navigation.paper_ukf import make_workspace
 from ..sim.loop import make_buffers, make_clock, prepare, run_prepared, simulate
-from ..sim.results import COUNTED_EVENTS, SimulationResult
+from ..sim.results import COUNTED_EVENTS, TRUNCATED_EVENT, SimulationResult
 from ..sim.scenarios import Scenario
 from .spec import escape_column
 
@@ -101,10 +101,15 @@ def run_row(
         from ..analysis.survival import survival_row
 
         row.update(survival_row(res, corridor_width_m))
-    kinds = [e.kind for e in res.events]
-    for kind in COUNTED_EVENTS:
-        row[f"events_{kind}"] = kinds.count(kind)
+    for kind in COUNTED_EVENTS:  # exact, whatever the event buffer kept
+        row[f"events_{kind}"] = res.count(kind)
     row["events"] = [{"time_s": e.time_s, "kind": e.kind, "value": e.value} for e in res.events]
+    if res.events_dropped:
+        # The list holds the first events only: its last entry says so, and how many more
+        # happened (the per-kind columns above count them all).
+        row["events"].append(
+            {"time_s": math.nan, "kind": TRUNCATED_EVENT, "value": float(res.events_dropped)}
+        )
     return row
 
 

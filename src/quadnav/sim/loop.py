@@ -213,12 +213,9 @@ def _make_kernel(
         Ctrl-C) stops the run there with an ``interrupted`` event.
 
         ``air0`` holds the airframe's drag (the wind comes from ``inp.wind`` each tick),
-        ``air_model`` is the estimator's model of the air (drag, no wind). ``cc`` is the
-        constants record of the controller ``CONTROLLER`` (``control.law``); ``ec`` and ``ew``
-        the estimator's constants and work arrays (:func:`estimator_arguments`: the paper
-        UKF's ``UKFConsts`` and ``UKFWorkspace``, a fused filter's ``FusionConsts`` and
-        ``FusionWorkspace``, or a registered estimator's record and
-        :class:`~quadnav.sim.stages.OwnEstimatorWork`).
+        ``air_model`` is the estimator's model of the air (drag, no wind). ``cc``: the
+        controller's constants (``control.law``); ``ec``, ``ew``: the estimator's constants
+        and work arrays (:func:`estimator_arguments`).
         """
         veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
         if clock[CLOCK_DONE] != 0:

@@ -53,6 +53,12 @@ SOURCE_REJECTION_EVENTS = tuple(f"{name}_rejected" for name in SOURCE_NAMES)
 #: written before them still resumes and loads (its parts have exactly these columns).
 COUNTED_EVENTS = tuple(k for k, code in EVENT_CODES.items() if code <= 14)
 EVENT_NAMES = {v: k for k, v in EVENT_CODES.items()}
+#: The last entry of a campaign row's ``events`` list when the run's event buffer was full: its
+#: value is how many events happened beyond the ones listed (``events_dropped``).
+TRUNCATED_EVENT = "events_truncated"
+#: Size of the loop's per-kind event counts (``LogBuffers.ev_counts``): every code is below it.
+EVENT_KINDS = 128
+assert max(EVENT_CODES.values()) < EVENT_KINDS, "an event code past the per-kind counts"
 #: Events that end a run early.
 TERMINAL_EVENTS = (
     "crash",
@@ -127,7 +133,9 @@ class SimulationResult:
         freedom each; NaN without a filter); see ``docs/consistency.md``
     events : list of :class:`Event`
     events_dropped : events that happened beyond the buffer's capacity and were only counted
-        (the event that ended the run is always kept)
+        (the event that ended the run is always kept); ``events`` then holds the first ones
+    event_counts : how many events of each kind happened, exact whether stored or not
+        (:meth:`count`); kinds that did not happen are left out
     end_reason : ``"completed"`` or the terminal event's kind
     saturation_fraction : share of control steps in which a motor sat on a limit
     scenario, seed : what produced this result
@@ -171,6 +179,7 @@ class SimulationResult:
     fix_type: np.ndarray | None = None
     eph: np.ndarray | None = None
     epv: np.ndarray | None = None
+    event_counts: dict[str, int] = field(default_factory=dict)
 
     @classmethod
     def from_buffers(
@@ -224,6 +233,7 @@ class SimulationResult:
             fix_type=take(buf.fix_type),
             eph=take(buf.eph),
             epv=take(buf.epv),
+            event_counts={EVENT_NAMES[c]: int(k) for c, k in enumerate(buf.ev_counts) if k},
         )
 
     @property
@@ -231,7 +241,14 @@ class SimulationResult:
         return self.end_reason == "completed"
 
     def events_of(self, kind: str) -> list[Event]:
+        """The stored events of ``kind`` (the first ones only when ``events_dropped``)."""
         return [e for e in self.events if e.kind == kind]
+
+    def count(self, kind: str) -> int:
+        """How many events of ``kind`` happened, stored or not (exact past the buffer)."""
+        if self.event_counts:  # the loop's (SimulationResult.from_buffers)
+            return int(self.event_counts.get(kind, 0))
+        return sum(e.kind == kind for e in self.events)
 
     def metrics(self) -> dict[str, Any]:
         """The metrics of :mod:`quadnav.analysis` for this run."""
@@ -347,6 +364,7 @@ class SimulationResult:
             "metrics": self.metrics(),
             "events": self.events_json(),
             "events_dropped": self.events_dropped,
+            "event_counts": dict(self.event_counts),
             "filter_noise": self.filter_noise(),
         }
 

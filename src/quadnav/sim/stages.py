@@ -115,7 +115,7 @@ from ..vehicle.motors import motor_lag_step
 from .failsafe import STATE_FIELDS as FAILSAFE_FIELDS
 from .failsafe import FailsafeConsts, failsafe_step
 from .faults import LATENCY_SLOTS, FaultConsts
-from .results import EVENT_CODES, SOURCE_EVENT_BASE
+from .results import EVENT_CODES, EVENT_KINDS, SOURCE_EVENT_BASE
 
 #: Where the fused state's position, velocity and attitude groups start (NEES_GROUPS order).
 FUSED_NEES_INDEX = (I_POS, I_VEL, I_ATT)
@@ -265,13 +265,16 @@ class LogBuffers(NamedTuple):
     ev_kind: np.ndarray
     ev_time: np.ndarray
     ev_value: np.ndarray
+    ev_counts: np.ndarray  # (EVENT_KINDS,) int64: events of each kind, stored or not
 
 
 #: Aid states logged per row (the sources' offsets and biases after the 15 core states).
 MAX_AID = 4
 
-#: Events kept per run. The rest are counted (``SimulationResult.events_dropped``), and the
-#: last slot is kept for the event that ends the run, so the end is never lost.
+#: Events kept per run: the first ones (a bounded sample). The rest are counted
+#: (``SimulationResult.events_dropped``), each kind's count stays exact
+#: (``SimulationResult.event_counts``, ``LogBuffers.ev_counts``), and the last slot is kept for
+#: the event that ends the run, so the end is never lost.
 EVENT_CAPACITY = 16384
 
 
@@ -309,6 +312,7 @@ def make_buffers(n_log: int, n_events: int = EVENT_CAPACITY, lean: bool = False)
         np.zeros(n_events, dtype=np.int16),
         np.zeros(n_events),
         np.zeros(n_events),
+        np.zeros(EVENT_KINDS, dtype=np.int64),
     )
 
 
@@ -469,12 +473,14 @@ CTRL_STATE = np.dtype(
 
 
 class EventLog(NamedTuple):
-    """The event buffer (views of the log's) and ``count``: stored, happened, end code."""
+    """The event buffer (views of the log's), ``count``: stored, happened, end code, and
+    ``per_kind``: how many of each kind happened, stored or not (``LogBuffers.ev_counts``)."""
 
     kind: np.ndarray
     time: np.ndarray
     value: np.ndarray
     count: np.ndarray
+    per_kind: np.ndarray
 
 
 class RunStates(NamedTuple):
@@ -532,7 +538,10 @@ def make_states(rc: RunConsts, inp: RunInputs, buf: LogBuffers) -> RunStates:
     ctl = np.zeros(1, CTRL_STATE)
     ctl[0]["ref"][3] = rc.yaw_ref
     ctl[0]["fs_prob_s"] = rc.failsafe.prob_s
-    ev = EventLog(buf.ev_kind, buf.ev_time, buf.ev_value, np.zeros(3, dtype=np.int64))
+    buf.ev_counts[:] = 0  # the buffers may be reused from run to run (a campaign's)
+    ev = EventLog(
+        buf.ev_kind, buf.ev_time, buf.ev_value, np.zeros(3, dtype=np.int64), buf.ev_counts
+    )
     return RunStates(veh, sen, nav, ctl, ev)
 
 
@@ -542,7 +551,8 @@ def make_states(rc: RunConsts, inp: RunInputs, buf: LogBuffers) -> RunStates:
 
 @jit_stage
 def record(ev: EventLog, kind: int, t: float, value: float) -> None:
-    """Note an event. Past the buffer's capacity less one it is counted, not stored."""
+    """Note an event. Past the buffer's capacity less one it is counted, not stored; its
+    kind's count is exact either way."""
     n = ev.count[0]
     if n < ev.kind.shape[0] - 1:
         ev.kind[n] = kind
@@ -550,6 +560,7 @@ def record(ev: EventLog, kind: int, t: float, value: float) -> None:
         ev.value[n] = value
         ev.count[0] = n + 1
     ev.count[1] += 1
+    ev.per_kind[kind] += 1
 
 
 @jit_stage
@@ -562,6 +573,7 @@ def end_run(ev: EventLog, kind: int, t: float, value: float) -> None:
     ev.count[0] = n + 1
     ev.count[1] += 1
     ev.count[2] = kind
+    ev.per_kind[kind] += 1
 
 
 @jit
