@@ -332,7 +332,7 @@ def test_report_tables_and_figures(reference, tmp_path, capsys):
     names = sorted(p.name for p in dest.iterdir())
     from quadnav.analysis.report import report_available
 
-    html = ["report.html"] if report_available() else []
+    html = ["report.html", "plotly.min.js"] if report_available() else []
     assert names == sorted(
         [
             ".quadnav-output.json",

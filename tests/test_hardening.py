@@ -68,7 +68,7 @@ def test_rerun_into_an_output_folder_replaces_it_whole(short_file, tmp_path):
     assert json.loads((out / "metrics.json").read_text())["seed"] == 2
     from quadnav.analysis.report import report_available
 
-    html = ["report.html"] if report_available() else []
+    html = ["report.html", "plotly.min.js"] if report_available() else []
     assert sorted(p.name for p in out.iterdir()) == sorted(
         [MARKER, "metrics.json", "scenario.toml", "timeseries.csv", *html]
     )

@@ -1,10 +1,13 @@
 """``compare.html``: the strategies of ``quadnav compare`` side by side, one offline page.
 
 Per run (strategy x seed) it keeps only what it draws (:class:`RunTrace`, a few arrays), so a
-comparison does not hold every flight in memory. The page has the distance from the path and the
-position estimation error of every run on one shared time axis (zoom one panel, both follow),
-colour per strategy and dash per seed, the outages and accelerometer mode of the longest run of
-the first seed as bands, a per-run table (end reason and metrics), and the strategies' table.
+comparison does not hold every flight in memory. The page draws, on one shared time axis (zoom
+one panel, all follow; a spike line and a unified hover in each): every run's distance from the
+path and position estimation error together in the top row, each strategy its own colour, dash
+and marker so that they stay apart where they overlap; then a row per run, with that run's own
+GPS outages (a red span) and accelerometer mode (a ribbon): the outages depend on where each
+vehicle flew, since buildings block the sky. Then a per-run table (end reason and metrics) and
+the strategies' table.
 """
 
 from __future__ import annotations
@@ -18,11 +21,20 @@ from typing import Any
 import numpy as np
 
 from .metrics import distance_to_polyline
-from .report import MAX_POINTS, _stride, page
 from .style import BANDS, OUTAGE_ALPHA, RIBBON_ALPHA, RIBBON_HEIGHT, band_intervals
+from .timeline import MAX_POINTS, _stride
+from .webpage import figure_div, write_page
 
 STRATEGY_COLORS = ("#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#17becf")
-SEED_DASHES = ("solid", "dash", "dot", "dashdot", "longdash")
+STRATEGY_DASHES = ("solid", "dash", "dot", "dashdot", "longdash")
+STRATEGY_MARKERS = ("circle", "square", "triangle-up", "diamond", "x")
+#: Markers drawn per line (enough to tell the strategies apart, few enough not to hide it).
+MARKERS_PER_LINE = 24
+#: Element id of the figure (the browser test looks it up).
+COMPARE_DIV = "qn-compare"
+#: Height [px] of the top row and of each run's row.
+TOP_PX = 260
+RUN_PX = 120
 #: Metrics in the per-run table, in order.
 RUN_METRICS = (
     "rms_horizontal_tracking_error_m",
@@ -63,75 +75,97 @@ class RunTrace:
         )
 
 
+def _style(strategies: list[str], strategy: str) -> dict:
+    i = strategies.index(strategy)
+    return {
+        "line": {
+            "color": STRATEGY_COLORS[i % len(STRATEGY_COLORS)],
+            "dash": STRATEGY_DASHES[i % len(STRATEGY_DASHES)],
+            "width": 1.3,
+        },
+        "marker": {
+            "symbol": STRATEGY_MARKERS[i % len(STRATEGY_MARKERS)],
+            "size": 6,
+            "maxdisplayed": MARKERS_PER_LINE,
+        },
+    }
+
+
+def run_label(t: RunTrace) -> str:
+    """``"fused-ekf, seed 3"`` (and how it ended, when not completed)."""
+    end = "" if t.end_reason == "completed" else f" ({t.end_reason})"
+    return f"{t.strategy}, seed {t.seed}{end}"
+
+
+def _run_bands(t: RunTrace, row: int, first: set, refs) -> list[dict]:
+    """The outage spans and accelerometer-mode ribbons of run ``t`` on its row's panels."""
+    shapes = []
+    for key in ("outage", "accel", "failsafe"):
+        y0, op = (0.0, OUTAGE_ALPHA) if key == "outage" else (1 - RIBBON_HEIGHT, RIBBON_ALPHA)
+        for start, end in t.bands.get(key, []):
+            for xref, yref in refs:
+                shapes.append(
+                    dict(
+                        type="rect", x0=start, x1=end, y0=y0, y1=1.0, xref=xref,
+                        yref=f"{yref} domain", layer="below", fillcolor=BANDS[key][1],
+                        opacity=op, line_width=0, name=BANDS[key][0] + " (each run its own)",
+                        legendgroup=key, showlegend=key not in first,
+                    )
+                )  # fmt: skip
+                first.add(key)
+    return shapes
+
+
 def compare_figure(traces: list[RunTrace]):
-    """Two panels on one time axis: distance from the path, position estimation error."""
+    """The top row (every run's distance from the path and estimation error) and a row per
+    run with its own bands, all on one time axis."""
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
-    fig = make_subplots(
-        rows=2,
-        cols=1,
-        shared_xaxes=True,
-        vertical_spacing=0.07,
-        subplot_titles=("distance from the path [m]", "position estimation error [m]"),
-    )
-    strategies = list(dict.fromkeys(t.strategy for t in traces))
-    seeds = list(dict.fromkeys(t.seed for t in traces))
+    n = len(traces)
+    titles = ["all runs: distance from the path [m]", "all runs: position estimation error [m]"]
     for t in traces:
-        color = STRATEGY_COLORS[strategies.index(t.strategy) % len(STRATEGY_COLORS)]
-        dash = SEED_DASHES[seeds.index(t.seed) % len(SEED_DASHES)]
-        name = f"{t.strategy}, seed {t.seed}" + (
-            "" if t.end_reason == "completed" else f" ({t.end_reason})"
-        )
-        for row, y in ((1, t.path_distance_m), (2, t.estimation_error_m)):
-            fig.add_trace(
-                go.Scatter(
-                    x=t.time_s,
-                    y=y,
-                    mode="lines",
-                    name=name,
-                    legendgroup=name,
-                    showlegend=row == 1,
-                    line={"color": color, "dash": dash, "width": 1.2},
-                ),
-                row=row,
-                col=1,
-            )
-    # Outages depend on where each vehicle flew (buildings block the sky): the bands are those
-    # of the longest run of the first seed, and their legend entry says which run that is.
-    first_seed = [t for t in traces if t.seed == seeds[0]]
-    first = {seeds[0]: max(first_seed, key=lambda t: t.time_s[-1])}
-    shown = set()
-    for t in first.values():
-        for key in ("outage", "accel"):
-            for start, end in t.bands[key]:
-                for row, yref in ((1, "y domain"), (2, "y2 domain")):
-                    y0, op = (
-                        (0.0, OUTAGE_ALPHA)
-                        if key == "outage"
-                        else (1 - RIBBON_HEIGHT, RIBBON_ALPHA)
-                    )
-                    fig.add_shape(
-                        type="rect",
-                        x0=start,
-                        x1=end,
-                        y0=y0,
-                        y1=1.0,
-                        xref="x" if row == 1 else "x2",
-                        yref=yref,
-                        layer="below",
-                        fillcolor=BANDS[key][1],
-                        opacity=op,
-                        line_width=0,
-                        name=BANDS[key][0] + f" (seed {t.seed}, {t.strategy})",
-                        legendgroup=key,
-                        showlegend=key not in shown,
-                    )
-                    shown.add(key)
-    fig.update_yaxes(title_text="distance [m]", rangemode="tozero", row=1, col=1)
-    fig.update_yaxes(title_text="error [m]", rangemode="tozero", row=2, col=1)
-    fig.update_xaxes(title_text="time [s]", row=2, col=1)
-    fig.update_layout(height=720, margin={"l": 10, "r": 10, "t": 40, "b": 10}, hovermode="x")
+        titles += [f"{run_label(t)}: distance from the path", "estimation error"]
+    height = TOP_PX + RUN_PX * n + 60 * (n + 1) + 60
+    fig = make_subplots(
+        rows=n + 1, cols=2, shared_xaxes="all", horizontal_spacing=0.07,
+        vertical_spacing=min(0.08, 60 / height), row_heights=[TOP_PX / RUN_PX] + [1.0] * n,
+        subplot_titles=titles,
+    )  # fmt: skip
+    strategies = list(dict.fromkeys(t.strategy for t in traces))
+    shapes: list[dict] = []
+    first: set = set()
+    for i, t in enumerate(traces):
+        style, name = _style(strategies, t.strategy), run_label(t)
+        for col, y in ((1, t.path_distance_m), (2, t.estimation_error_m)):
+            common = dict(x=t.time_s.astype(np.float32), y=np.asarray(y, dtype=np.float32),
+                          name=name, legendgroup=name, **style)  # fmt: skip
+            fig.add_trace(go.Scatter(mode="lines+markers", showlegend=col == 1, **common), 1, col)
+            fig.add_trace(go.Scatter(mode="lines", showlegend=False, **common), i + 2, col)
+        refs = [
+            (sub.xaxis.plotly_name.replace("axis", ""), sub.yaxis.plotly_name.replace("axis", ""))
+            for sub in (fig.get_subplot(i + 2, 1), fig.get_subplot(i + 2, 2))
+        ]
+        shapes += _run_bands(t, i + 2, first, refs)
+    fig.update_layout(shapes=shapes)
+    fig.update_yaxes(rangemode="tozero", title_font={"size": 11}, tickfont={"size": 10})
+    fig.update_yaxes(title_text="distance [m]", row=1, col=1)
+    fig.update_yaxes(title_text="error [m]", row=1, col=2)
+    for r in range(2, n + 2):
+        fig.update_yaxes(title_text="[m]", row=r, col=1)
+    fig.update_xaxes(showspikes=True, spikemode="across", spikesnap="cursor", spikethickness=1,
+                     spikecolor="#555", spikedash="dot", showticklabels=True,
+                     tickfont={"size": 10})  # fmt: skip
+    for col in (1, 2):
+        fig.update_xaxes(title_text="time [s]", row=n + 1, col=col)
+    for a in fig.layout.annotations:
+        a.update(font={"size": 12})
+    fig.update_layout(
+        height=height, template="plotly_white", hovermode="x unified",
+        margin={"l": 60, "r": 10, "t": 40, "b": 40},
+        legend={"orientation": "h", "x": 0.0, "y": 1.0, "yanchor": "bottom", "yref": "container",
+                "font": {"size": 10}, "groupclick": "togglegroup"},
+    )  # fmt: skip
     return fig
 
 
@@ -164,22 +198,21 @@ def _rows_table(rows: list[dict[str, Any]], columns) -> str:
 
 
 def write_compare_html(scenario_name: str, traces: list[RunTrace], rows, columns,
-                       path: str | Path) -> Path:  # fmt: skip
-    """Write the comparison page to ``path`` (needs Plotly)."""
+                       path: str | Path, plotly_dir: str | Path | None = None) -> Path:  # fmt: skip
+    """Write the comparison page to ``path`` (needs Plotly), loading the folder's one copy of
+    plotly.js (:func:`quadnav.analysis.webpage.write_page`)."""
     fig = compare_figure(traces)
-    plot = fig.to_html(
-        full_html=False, include_plotlyjs=True, div_id="qn-compare", config={"displaylogo": False}
-    )
     seeds = sorted({t.seed for t in traces})
     title = f"quadnav compare: {scenario_name}"
     body = (
         f"<h1>{html.escape(title)}</h1><p class='meta'>strategies on the same seeds "
-        f"({', '.join(map(str, seeds))}): the same sensor noise, sky and wind. Colour: strategy;"
-        f" dash: seed. Zoom one panel, both follow.</p>{plot}"
+        f"({', '.join(map(str, seeds))}): the same sensor noise, sky and wind. Each strategy "
+        "has its own colour, dash and marker. Top row: every run; below, a row per run with "
+        "that run's own GPS outages and accelerometer mode (they depend on where it flew). "
+        "Zoom one panel and all follow; click a legend entry to hide that run everywhere.</p>"
+        f"{figure_div(fig, COMPARE_DIV)}"
         f"<h2>Runs</h2>{_runs_table(traces)}"
         f"<h2>Strategies (means over the seeds; max_path_deviation_m the worst)</h2>"
         f"{_rows_table(rows, columns)}"
     )
-    path = Path(path)
-    path.write_text(page(title, body), encoding="utf-8")
-    return path
+    return write_page(path, title, body, plotly_dir=plotly_dir)

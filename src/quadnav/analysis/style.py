@@ -157,3 +157,19 @@ def obstacles(res: SimulationResult) -> list[tuple[str, tuple[float, ...]]]:
     items = [("building", (b[0], b[1], b[2], b[3], 0.0, b[4])) for b in w.buildings]
     items += [("bridge", (b[0], b[1], b[2], b[3], b[4], b[5])) for b in w.bridges]
     return [(k, tuple(float(v) for v in box)) for k, box in items]
+
+
+def saturated_samples(omega_radps: np.ndarray, lo: float, hi: float, tol: float = 1e-6):
+    """Samples (N,) at which any motor's logged speed (N, 4) [rad/s] is on a limit, within
+    ``tol`` relative. The loop counts saturation per control step; this is what the log shows."""
+    span = tol * max(hi, 1.0)
+    return np.any((omega_radps >= hi - span) | (omega_radps <= lo + span), axis=1)
+
+
+def padded_range(lo: float, hi: float, pad: float = 0.05, min_span: float = 1.0):
+    """``[lo, hi]`` widened by ``pad`` of the span on each side (at least ``min_span`` wide in
+    all), so that a path on the edge of its box is not drawn on the frame of the plot."""
+    span = max(hi - lo, min_span)
+    mid = 0.5 * (lo + hi)
+    half = 0.5 * span * (1.0 + 2.0 * pad)
+    return [mid - half, mid + half]

@@ -3,7 +3,7 @@
 The same content as the PNGs and ``summary.md`` of :mod:`quadnav.campaigns.report`: the
 deviation against the swept parameter (median and 5-95 % band per curve, the 5 m threshold),
 the probability of escaping, and the summary table. Hover a point for its values; the page
-embeds plotly.js and opens offline.
+loads the one copy of plotly.js written beside it (``plotly.min.js``) and opens offline.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.metrics import ESCAPE_THRESHOLD_M
-from ..analysis.report import page
+from ..analysis.webpage import figure_div, write_page
 
 
 def _curves(res, metric: str, x_path: str):
@@ -151,12 +151,7 @@ def write_campaign_html(res, summary_md: str, path: str | Path, metric: str,
     c = res.campaign
     state = "complete" if res.complete else f"PARTIAL: {res.n_rows} of {c.n_runs} runs"
     plot = (
-        fig.to_html(
-            full_html=False,
-            include_plotlyjs=True,
-            div_id="qn-campaign",
-            config={"displaylogo": False},
-        )
+        figure_div(fig, "qn-campaign")
         if fig is not None
         else "<p>No numeric parameter varies: no curve to draw.</p>"
     )
@@ -168,6 +163,4 @@ def write_campaign_html(res, summary_md: str, path: str | Path, metric: str,
         f"<h2>Summary</h2><p class='meta'>median [5th, 95th percentile] (n = runs with a value)"
         f"</p>{_markdown_table_html(main_table)}"
     )
-    path = Path(path)
-    path.write_text(page(f"Campaign {c.name}", body), encoding="utf-8")
-    return path
+    return write_page(path, f"Campaign {c.name}", body, plotly=fig is not None)

@@ -249,7 +249,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(
         f"wrote {args.out}/metrics.json{series}, scenario.toml"
         + ("" if args.no_plots else ", flight.png")
-        + ("" if report is None else ", report.html")
+        + ("" if report is None else ", report.html, plotly.min.js")
         + (", flight.tlog" if args.tlog else "")
         + (", flight.ulg" if args.ulog else "")
     )
@@ -309,7 +309,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             res.save(tmp / name, plots=False)
             _write_json(tmp / name / "metrics.json", res.summary())
             if not args.no_report:
-                write_run_report(res, tmp / name / "report.html")
+                # one plotly.js for the six pages, in the folder above them
+                write_run_report(res, tmp / name / "report.html", plotly_dir=tmp)
             _print_metrics(name, res.metrics())
         figs = {}
         if not args.no_plots:

@@ -15,12 +15,15 @@ MISSING = (
 )
 
 
-def write_run_report(res, path: Path, title: str | None = None) -> Path | None:
-    """Write ``report.html`` of one run to ``path``; None (and a one-line note) without Plotly."""
+def write_run_report(
+    res, path: Path, title: str | None = None, plotly_dir: Path | None = None
+) -> Path | None:
+    """Write ``report.html`` of one run to ``path``, with the folder's one ``plotly.min.js``
+    in ``plotly_dir`` (default: beside it); None (and a one-line note) without Plotly."""
     from ..analysis.report import ReportUnavailable, write_report
 
     try:
-        return write_report(res, path, title)
+        return write_report(res, path, title, plotly_dir=plotly_dir)
     except ReportUnavailable:
         print(MISSING, file=sys.stderr)
         return None

@@ -1,8 +1,9 @@
 """The flight review of a replay: one self-contained HTML page (``report.html``), with Plotly.
 
 Plotly is optional (``pip install "quadnav[report]"``): without it :func:`write_report`
-writes nothing and returns ``None``. The page embeds plotly.js once and opens offline from
-disk; it uses the page shell of :mod:`quadnav.analysis.report` (style sheet, and the
+writes nothing and returns ``None``. The page loads the one copy of plotly.js written beside it
+(``plotly.min.js``) and opens offline from disk; it uses the page shell of
+:mod:`quadnav.analysis.webpage` (style sheet, and the
 JavaScript error trap that shows any error in ``#qn-errors``). Its parts:
 
 * **What happened**, at the top: the log (format, duration, IMU rate, its streams), the
@@ -34,7 +35,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..analysis.report import MAX_POINTS, _axis_refs, _stride, page, report_available
+from ..analysis.report import MAX_POINTS, _axis_refs, _stride, report_available
+from ..analysis.webpage import figure_div, page, plotly_head, write_page
 from .figures import (
     AUTOPILOT_COLOR,
     AXIS_COLORS,
@@ -821,9 +823,8 @@ def summary_html(result: ReplayResult, m: dict | None = None) -> str:
     )
 
 
-def report_html(result: ReplayResult, title: str | None = None) -> str:
-    """The whole review page of ``result`` (plotly.js inlined once)."""
-    config = {"displaylogo": False, "responsive": True}
+def report_body(result: ReplayResult, title: str) -> str:
+    """The review's ``<body>`` content (figures as divs; plotly.js is the page's to load)."""
     figs = [
         (TIMELINE_DIV, "Timeline", timeline_figure(result)),
         (PATH_DIV, "Path", path_figure(result)),
@@ -840,13 +841,18 @@ def report_html(result: ReplayResult, title: str | None = None) -> str:
         PATH_DIV: "East-north, equal scale; hover a strategy's line for its time.",
         DRIFT_DIV: "Each cut is a replay with that one denial; hover a point for its start.",
     }
-    parts = []
-    for i, (div, head, fig) in enumerate(figs):
-        h = fig.to_html(full_html=False, include_plotlyjs=i == 0, div_id=div, config=config)
-        parts.append(f"<h2>{head}</h2><p class='meta'>{html.escape(intro[div])}</p>{h}")
+    parts = [
+        f"<h2>{head}</h2><p class='meta'>{html.escape(intro[div])}</p>{figure_div(fig, div)}"
+        for div, head, fig in figs
+    ]
+    return f"<h1>{html.escape(title)}</h1>{summary_html(result)}" + "".join(parts)
+
+
+def report_html(result: ReplayResult, title: str | None = None) -> str:
+    """The whole review page of ``result``, standing alone (plotly.js inlined;
+    :func:`write_report` writes it beside the page instead)."""
     title = title or f"quadnav replay: {Path(result.log.path).name}"
-    body = f"<h1>{html.escape(title)}</h1>{summary_html(result)}" + "".join(parts)
-    return page(title, body)
+    return page(title, report_body(result, title), plotly_head())
 
 
 def write_report(result: ReplayResult, path: str | Path, title: str | None = None):
@@ -854,6 +860,5 @@ def write_report(result: ReplayResult, path: str | Path, title: str | None = Non
     nothing written) when Plotly is not installed."""
     if not report_available():
         return None
-    path = Path(path)
-    path.write_text(report_html(result, title), encoding="utf-8")
-    return path
+    title = title or f"quadnav replay: {Path(result.log.path).name}"
+    return write_page(path, title, report_body(result, title))

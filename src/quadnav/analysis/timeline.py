@@ -1,0 +1,788 @@
+"""The flight review's timeline: every panel on one linked time axis (:mod:`.report`).
+
+What an autopilot engineer looks at first, top to bottom: position x, y, z (east, north, up:
+:mod:`quadnav.frames`) of the truth and the estimate against the reference; the position
+errors with the filter's 3 sigma; velocity against the reference's slope; roll, pitch and yaw
+against the controller's set-point; the body rates; the specific force an ideal IMU would
+measure along the truth; the fused filter's aid states with 1 sigma (when it has any);
+satellites and HDOP; NEES against its chi-square bounds; the NIS test ratio per update size;
+the four motors' normalised outputs, one small panel each; the events.
+
+What the log does not carry is said on the panel, not invented: the controller has no rate
+set-point (the paper's PI-D attitude law puts its D term on the measured rate, eqs. 24-26) and
+no velocity set-point (the reference's slope is drawn instead); the IMU's own samples, the
+filters' accelerometer and gyro bias states and the per-source innovations are not logged.
+
+Panels of one family (x, y, z; the velocities; the angles; the rates; the motors) share one
+legend beside the family's first panel, and a family's entries toggle together. The GNSS
+outages are a light red span over every panel; accelerometer mode and failsafe a ribbon along
+the top of each panel; a GNSS threat and the filter's flags ribbons along the bottom of the
+GNSS panels. y ranges are the data's unless a few samples lie far out (an HDOP spike of
+1,579): then the range is the 0.5-99.5 percentiles and the axis title says so.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..sim.results import TERMINAL_EVENTS
+from .metrics import distance_to_polyline
+from .style import (
+    BANDS,
+    ERROR_COLORS,
+    GNSS_BANDS,
+    GNSS_RIBBON_ALPHA,
+    OUTAGE_ALPHA,
+    RIBBON_ALPHA,
+    RIBBON_HEIGHT,
+    band_intervals,
+    band_label,
+    gnss_band_intervals,
+    gnss_band_label,
+    satellite_bins,
+    saturated_samples,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..sim.results import SimulationResult
+
+#: Most samples drawn per time-series trace; longer logs are drawn every k-th sample.
+MAX_POINTS = 4000
+#: Width [s] of the bins of the satellite panel (:func:`quadnav.analysis.style.satellite_bins`).
+SATELLITE_BIN_S = 1.0
+#: Colours: the reference, the estimate and the truth; x, y, z (body or world) components.
+SETPOINT_COLOR = "#000000"
+ESTIMATE_COLOR = "#2ca02c"
+TRUTH_COLOR = "#1f77b4"
+AXIS_COLORS = ("#1f77b4", "#ff7f0e", "#9467bd")
+MOTOR_COLORS = ("#1f77b4", "#2ca02c", "#9467bd", "#8c564b")
+EVENT_COLORS = ("#000000", "#9467bd", "#17becf", "#8c564b", "#e377c2", "#1f77b4")
+HDOP_COLOR = "#8c564b"
+NIS_COLORS = ("#8c564b", "#17becf", "#9467bd", "#7f7f7f", "#bcbd22", "#1f77b4")
+_AX = ("x", "y", "z")
+_ANGLES = ("roll", "pitch", "yaw")
+#: Every panel the timeline can have: ``key -> (title, y-axis title, relative height,
+#: family)``. A family shares one legend (beside its first panel).
+PANELS = {
+    "x": ("x (east): reference, estimate, truth", "x [m]", 1.0, "position"),
+    "y": ("y (north)", "y [m]", 1.0, "position"),
+    "z": ("z (up): altitude against its set-point", "z [m]", 1.0, "position"),
+    "err": ("position errors, the filter's 3\u03c3 (\u221atrace P)", "error [m]", 1.2, "err"),
+    "vx": (
+        "v_x: the reference's slope (no velocity set-point is logged), estimate, truth",
+        "v_x [m/s]",
+        1.0,
+        "velocity",
+    ),
+    "vy": ("v_y", "v_y [m/s]", 1.0, "velocity"),
+    "vz": ("v_z (climb rate)", "v_z [m/s]", 1.0, "velocity"),
+    "roll": ("roll: the controller's set-point, estimate, truth", "roll [deg]", 1.0, "attitude"),
+    "pitch": ("pitch", "pitch [deg]", 1.0, "attitude"),
+    "yaw": ("yaw (from east, anticlockwise)", "yaw [deg]", 1.0, "attitude"),
+    "p": (
+        "roll rate: estimate, truth (no rate set-point is logged)",
+        "roll rate [deg/s]",
+        1.0,
+        "rate",
+    ),
+    "q": ("pitch rate", "pitch rate [deg/s]", 1.0, "rate"),
+    "r": ("yaw rate", "yaw rate [deg/s]", 1.0, "rate"),
+    "imu_xy": (
+        "specific force of an ideal IMU along the truth, body x and y (the IMU's own "
+        "samples are not logged)",
+        "f_x, f_y [m/s\u00b2]",
+        1.0,
+        "imu",
+    ),
+    "imu_z": ("specific force, body z (thrust axis)", "f_z [m/s\u00b2]", 0.8, "imu"),
+    "aid": ("the fused filter's aid states \u00b11\u03c3", "aid state", 1.0, "aid"),
+    "sats": ("satellites and HDOP", "satellites", 1.0, "sats"),
+    "nees": ("NEES per state group, 95 % \u03c7\u00b2 bounds (3 dof)", "NEES", 1.1, "nees"),
+    "nis": (
+        "NIS test ratio: NIS / its 97.5 % \u03c7\u00b2 bound, per update size",
+        "NIS / bound",
+        1.0,
+        "nis",
+    ),
+    "m1": (
+        "motor 1 output, normalised: (\u03c9 \u2212 \u03c9_min) / (\u03c9_max \u2212 \u03c9_min)",
+        "motor 1",
+        0.55,
+        "motor",
+    ),
+    "m2": ("motor 2", "motor 2", 0.55, "motor"),
+    "m3": ("motor 3", "motor 3", 0.55, "motor"),
+    "m4": ("motor 4", "motor 4", 0.55, "motor"),
+    "events": ("events", "", 0.8, "events"),
+}
+#: Panels drawn on a log y axis, and the panels that carry the GNSS ribbons.
+LOG_PANELS = ("nees", "nis")
+#: Panels whose y range clips a few far-out samples (the axis title says so).
+ROBUST_PANELS = ("nees", "nis", "aid")
+GNSS_PANELS = ("err", "sats", "nees", "nis")
+#: Height of a panel of relative height 1 [px], and the gap between two panels [px].
+PANEL_PX = 150
+GAP_PX = 46
+
+
+def _stride(n: int, max_points: int = MAX_POINTS) -> int:
+    """Step between drawn samples so that at most ``max_points`` of ``n`` are drawn."""
+    return max(1, math.ceil((n - 1) / max_points))  # 12,001 samples of 120 s: every 3rd
+
+
+def _f32(a):
+    """As float32 (half the page's size; 1e-7 relative is far below what is drawn); text
+    (the event kinds) as it is."""
+    a = np.asarray(a)
+    return a if a.dtype.kind in "OUS" else a.astype(np.float32)
+
+
+def _rgba(hex_color: str, alpha: float) -> str:
+    h = hex_color.lstrip("#")
+    r, g, b = (int(h[i : i + 2], 16) for i in (0, 2, 4))
+    return f"rgba({r},{g},{b},{alpha})"
+
+
+def _wrap_deg(a_rad: np.ndarray) -> np.ndarray:
+    """Angles [rad] as degrees in [-180, 180), NaN at each wrap (no line across the panel)."""
+    d = np.degrees(np.mod(np.asarray(a_rad, dtype=float) + math.pi, 2 * math.pi) - math.pi)
+    jump = np.zeros(d.shape, dtype=bool)
+    jump[1:] = np.abs(np.diff(d)) > 180.0
+    return np.where(jump, np.nan, d)
+
+
+def timeline_panels(res: SimulationResult) -> tuple[str, ...]:
+    """The keys of :data:`PANELS` this run's timeline has (the aid states only when the
+    filter has some)."""
+    aid = res.aid_states is not None and np.isfinite(res.aid_states).any()
+    return tuple(k for k in PANELS if k != "aid" or aid)
+
+
+class _Timeline:
+    """The figure under construction: adds traces to a panel with its family's legend and
+    remembers each panel's values for its y range."""
+
+    def __init__(self, go, fig, res: SimulationResult, keys: tuple[str, ...]):
+        self.go, self.fig, self.res, self.keys = go, fig, res, keys
+        self.k = _stride(len(res.time))
+        self.t = _f32(res.time[:: self.k])
+        # On a uniform grid (the log's) a trace gives x0 and dx instead of its times: half
+        # the page's data.
+        t = res.time[:: self.k]
+        dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+        uniform = t.size > 1 and np.allclose(np.diff(t), dt, rtol=0, atol=1e-6 * max(dt, 1e-9))
+        self.grid = {"x0": float(t[0]), "dx": dt} if uniform else None
+        families = list(dict.fromkeys(PANELS[key][3] for key in keys))
+        self.legend_of = {
+            f: "legend" if i == 0 else f"legend{i + 1}" for i, f in enumerate(families)
+        }
+        self.first_of = {f: next(k for k in keys if PANELS[k][3] == f) for f in families}
+        self.values: dict[str, list[np.ndarray]] = {key: [] for key in keys}
+        self.notes: dict[str, str] = {}
+        self._shown: set[tuple[str, str]] = set()
+
+    def row(self, key: str) -> int:
+        return 1 + self.keys.index(key)
+
+    def add(self, key: str, y, name: str, x=None, keep: bool = True, **kw) -> None:
+        """A line (or ``mode=...``) on panel ``key``; an entry already in the family's legend
+        is not repeated (same ``legendgroup``: they toggle together)."""
+        fam = PANELS[key][3]
+        kw.setdefault("mode", "lines")
+        kw.setdefault("legendgroup", f"{fam}:{name}")
+        if "showlegend" not in kw:
+            kw["showlegend"] = (fam, name) not in self._shown
+        if kw["showlegend"]:
+            self._shown.add((fam, name))
+        secondary = kw.pop("secondary_y", False)
+        if x is None:
+            kw.update(self.grid or {"x": self.t})
+        else:
+            kw["x"] = _f32(x)
+        tr = self.go.Scatter(y=_f32(y), name=name, legend=self.legend_of[fam], **kw)
+        self.fig.add_trace(tr, row=self.row(key), col=1, secondary_y=secondary)
+        if keep:
+            self.values[key].append(np.asarray(y, dtype=float))
+
+    def band(self, key: str, lo, hi, name: str, color: str, **kw) -> None:
+        """A filled band between ``lo`` and ``hi`` on panel ``key`` (one legend entry)."""
+        group = kw.pop("legendgroup", f"{PANELS[key][3]}:{name}")
+        self.add(
+            key,
+            lo,
+            name,
+            keep=False,
+            line={"width": 0},
+            showlegend=False,
+            hoverinfo="skip",
+            legendgroup=group,
+            **kw,
+        )
+        self.add(
+            key,
+            hi,
+            name,
+            keep=False,
+            line={"width": 0},
+            fill="tonexty",
+            fillcolor=_rgba(color, 0.25),
+            hoverinfo="skip",
+            legendgroup=group,
+            **kw,
+        )
+
+
+# ------------------------------------------------------------------------------ the panels
+def _panel_tracking(tl: _Timeline) -> None:
+    """Position, velocity, attitude and rates: the set-point, the estimate and the truth."""
+    r, k = tl.res, tl.k
+    ref_vel = np.gradient(r.reference[:, :3], r.time, axis=0) if len(r.time) > 1 else None
+    x, est = r.state[::k], r.estimate[::k]
+
+    def same(v):
+        return v
+
+    groups = (  # panels, first state column, set-point (N, 3), its name, units
+        (_AX, 0, r.reference[::k, :3], "reference", same),
+        (
+            ("vx", "vy", "vz"),
+            6,
+            None if ref_vel is None else ref_vel[::k],
+            "reference's slope",
+            same,
+        ),
+        (_ANGLES, 3, r.attitude_desired[::k], "set-point", np.degrees),
+        (("p", "q", "r"), 9, None, "", np.degrees),
+    )
+    for keys, col, setpoint, sp_name, unit in groups:
+        for j, key in enumerate(keys):
+            conv = _wrap_deg if key == "yaw" else unit
+            if setpoint is not None:
+                tl.add(
+                    key,
+                    conv(setpoint[:, j]),
+                    sp_name,
+                    line={"color": SETPOINT_COLOR, "width": 1.2, "dash": "dash"},
+                )
+            tl.add(
+                key, conv(est[:, col + j]), "estimate", line={"color": ESTIMATE_COLOR, "width": 1.2}
+            )
+            tl.add(key, conv(x[:, col + j]), "truth", line={"color": TRUTH_COLOR, "width": 1.2})
+
+
+def _panel_errors(tl: _Timeline) -> None:
+    """Tracking, path and estimation errors [m] with the filter's 3-sigma band."""
+    r, k = tl.res, tl.k
+    pos, ref, est = r.state[::k, :3], r.reference[::k, :3], r.estimate[::k, :3]
+    three_sigma = 3.0 * np.sqrt(np.sum(r.covariance_diag[::k, 0:3], axis=1))
+    if np.isfinite(three_sigma).any():
+        tl.band(
+            "err",
+            np.zeros_like(three_sigma),
+            three_sigma,
+            "filter's 3\u03c3 of the position error",
+            "#787878",
+        )
+        tl.values["err"].append(three_sigma)
+    knots = r.scenario.trajectory.knots()[1]
+    lines = (
+        (
+            "horizontal tracking error",
+            np.linalg.norm(pos[:, :2] - ref[:, :2], axis=1),
+            ERROR_COLORS["tracking"],
+        ),
+        (
+            "distance from the path",
+            distance_to_polyline(np.ascontiguousarray(pos), knots),
+            ERROR_COLORS["path"],
+        ),
+        (
+            "estimation error |truth \u2212 estimate|",
+            np.linalg.norm(pos - est, axis=1),
+            ERROR_COLORS["estimation"],
+        ),
+    )
+    for name, y, color in lines:
+        tl.add("err", y, name, line={"color": color, "width": 1.3})
+
+
+def _panel_imu(tl: _Timeline) -> None:
+    """Specific force of an ideal IMU along the truth, body x, y, z [m/s^2]."""
+    from ..logs.ulog import imu_from_truth
+
+    _, f, _ = imu_from_truth(tl.res)
+    for j in range(3):
+        key = "imu_z" if j == 2 else "imu_xy"
+        tl.add(key, f[:: tl.k, j], f"f_{_AX[j]} (body)", line={"color": AXIS_COLORS[j], "width": 1})
+
+
+def _panel_aid(tl: _Timeline) -> None:
+    """The fused filter's aid states with +-1 sigma (with a barometer, 1 is its offset)."""
+    r, k = tl.res, tl.k
+    for j in range(r.aid_states.shape[1]):
+        v = r.aid_states[::k, j]
+        if not np.isfinite(v).any():
+            continue
+        s = np.sqrt(r.aid_variances[::k, j])
+        name = f"aid state {j + 1}"
+        color = AXIS_COLORS[j % 3]
+        tl.band("aid", v - s, v + s, f"{name} \u00b11\u03c3", color)
+        tl.add("aid", v, name, line={"color": color, "width": 1.2})
+        tl.values["aid"] += [v - s, v + s]
+    tl.notes["aid"] = "aid 1: barometer offset [m] when flown"
+
+
+def _panel_satellites(tl: _Timeline) -> None:
+    """Satellites (a step line of the fewest per bin, the range as a band) and HDOP."""
+    r = tl.res
+    edges, lo, hi = satellite_bins(r.time, r.satellites, SATELLITE_BIN_S)
+    te = np.append(edges[:-1], edges[-1])
+    name = f"satellites: fewest in each {SATELLITE_BIN_S:g} s (band: range)"
+    step = {"shape": "hv", "width": 0}
+    tl.add(
+        "sats",
+        np.append(hi, hi[-1]),
+        name,
+        x=te,
+        line=step,
+        showlegend=False,
+        hoverinfo="skip",
+        legendgroup="sats",
+    )
+    tl.add(
+        "sats",
+        np.append(lo, lo[-1]),
+        name,
+        x=te,
+        fill="tonexty",
+        legendgroup="sats",
+        fillcolor="rgba(23,190,207,0.25)",
+        line={**step, "color": "#17becf", "width": 1.5},
+    )
+    n_min = r.scenario.modes.min_satellites
+    tl.add(
+        "sats",
+        [n_min, n_min],
+        f"minimum for a fix ({n_min})",
+        x=[tl.t[0], tl.t[-1]],
+        line={"color": "black", "dash": "dot", "width": 1},
+    )
+    hdop = r.hdop[:: tl.k]
+    if np.isfinite(hdop).any():
+        tl.add(
+            "sats",
+            hdop,
+            "HDOP (right axis)",
+            keep=False,
+            secondary_y=True,
+            line={"color": HDOP_COLOR, "width": 1},
+        )
+    else:
+        tl.notes["sats"] = f"no DOP: the {r.scenario.gps.model} GPS model reports none"
+
+
+def _panel_consistency(tl: _Timeline) -> None:
+    """NEES per state group against the 95 % bounds; NIS over its 97.5 % bound per size."""
+    from ..navigation.consistency import NEES_GROUPS, chi2_bounds
+
+    r, k, t = tl.res, tl.k, tl.t
+    for j, group in enumerate(NEES_GROUPS):
+        y = r.nees[::k, j]
+        if np.isfinite(y).any():
+            tl.add(
+                "nees",
+                y,
+                f"NEES {group}",
+                line={"color": AXIS_COLORS[j], "width": 1},
+                visible=True if j == 0 else "legendonly",
+            )
+    lo3, hi3 = chi2_bounds(3, 1, 0.95)
+    for b, shown in ((lo3, False), (hi3, True)):
+        tl.add(
+            "nees",
+            [b, b],
+            "95 % \u03c7\u00b2 bounds, 3 dof",
+            x=[t[0], t[-1]],
+            keep=False,
+            showlegend=shown,
+            legendgroup="chi2",
+            line={"color": "black", "dash": "dash", "width": 1},
+        )
+    nis, dof = r.nis[::k], r.nis_dof[::k].astype(np.int64)
+    hi = _nis_bounds(dof)[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = nis / hi
+    # The log holds the latest update's NIS until the next: a sample is an update where the
+    # value changed (a run without updates, an outage, draws nothing instead of a flat line).
+    fresh = np.isfinite(ratio) & np.r_[True, np.diff(nis) != 0]
+    sizes = [int(d) for d in np.unique(dof[fresh]) if d >= 1]
+    for i, d in enumerate(sizes):
+        sel = (dof == d) & fresh
+        tl.add(
+            "nis",
+            ratio[sel],
+            f"updates of {d} row{'s' if d > 1 else ''}",
+            x=t[sel],
+            mode="markers",
+            marker={"size": 3, "color": NIS_COLORS[i % len(NIS_COLORS)]},
+        )
+    if sizes:
+        tl.add(
+            "nis",
+            [1.0, 1.0],
+            "the bound (ratio 1)",
+            x=[t[0], t[-1]],
+            keep=False,
+            line={"color": "black", "dash": "dash", "width": 1},
+        )
+
+
+def _nis_bounds(dof: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample two-sided chi-square bounds of one NIS value with ``dof`` degrees of freedom
+    (NaN where ``dof`` < 1), from :func:`quadnav.navigation.consistency.chi2_bounds`."""
+    from ..navigation.consistency import chi2_bounds
+
+    lo = np.full(dof.shape, np.nan)
+    hi = np.full(dof.shape, np.nan)
+    for d in np.unique(dof):
+        if d >= 1:
+            lo[dof == d], hi[dof == d] = chi2_bounds(int(d), 1, confidence)
+    return lo, hi
+
+
+def _panel_motors(tl: _Timeline) -> None:
+    """Each motor's output normalised to its speed range, one panel each, and the samples on
+    a limit."""
+    r, k = tl.res, tl.k
+    m = r.scenario.motors
+    span = m.max_speed_radps - m.min_speed_radps
+    w = (r.motor_speeds[::k] - m.min_speed_radps) / span
+    sat = saturated_samples(r.motor_speeds[::k], m.min_speed_radps, m.max_speed_radps, 0.0)
+    pct = 100 * r.saturation_fraction
+    for j in range(4):
+        key = f"m{j + 1}"
+        tl.add(
+            key, w[:, j], f"motor {j + 1}", keep=False, line={"width": 1, "color": MOTOR_COLORS[j]}
+        )
+        on = sat & ((w[:, j] >= 1.0 - 1e-6) | (w[:, j] <= 1e-6))
+        tl.add(
+            key,
+            w[on, j],
+            f"on a limit ({pct:.2g} % of control steps, any motor)",
+            x=tl.t[on],
+            keep=False,
+            mode="markers",
+            legendgroup="motor:limit",
+            marker={"symbol": "line-ns-open", "size": 7, "color": "#d62728"},
+        )
+
+
+def _panel_events(tl: _Timeline) -> None:
+    """One marker row per event kind."""
+    kinds = sorted({e.kind for e in tl.res.events})
+    if not kinds:
+        tl.notes["events"] = "none in this run"
+        tl.fig.update_yaxes(showticklabels=False, row=tl.row("events"), col=1)
+    for i, kind in enumerate(kinds):
+        ev = tl.res.events_of(kind)
+        tl.add(
+            "events",
+            [kind] * len(ev),
+            f"event: {kind}",
+            x=[e.time_s for e in ev],
+            keep=False,
+            mode="markers",
+            text=[e.describe() for e in ev],
+            hoverinfo="text",
+            marker={"symbol": "diamond", "size": 9, "color": EVENT_COLORS[i % len(EVENT_COLORS)]},
+        )
+
+
+# ------------------------------------------------------------------------------ the layout
+def axis_refs(fig, row: int) -> tuple[str, str]:
+    """``("x3", "y4")``: the references of the primary axes of panel ``row`` (1-based)."""
+    sub = fig.get_subplot(row, 1)
+    return (
+        sub.xaxis.plotly_name.replace("axis", ""),
+        sub.yaxis.plotly_name.replace("axis", ""),
+    )
+
+
+def _bands(fig, tl: _Timeline) -> None:
+    """The outages as one span over every panel; the modes as a ribbon along the top of
+    every panel; the GNSS threat and the filter's flags along the bottom of the GNSS panels.
+    One legend entry each (also for a band the run never entered: its label says "none"), in
+    the first legend."""
+    res, keys = tl.res, tl.keys
+    top = (1.0 - RIBBON_HEIGHT, 1.0, RIBBON_ALPHA)
+    bands = [
+        (key, spans, band_label(key, spans), BANDS[key][1])
+        + ((0.0, 1.0, OUTAGE_ALPHA) if key == "outage" else top)
+        + (keys,)
+        for key, spans in band_intervals(res).items()
+    ]
+    bands += [
+        (
+            key,
+            spans,
+            gnss_band_label(key, res),
+            GNSS_BANDS[key][1],
+            i * RIBBON_HEIGHT,
+            (i + 1) * RIBBON_HEIGHT,
+            GNSS_RIBBON_ALPHA,
+            tuple(p for p in keys if p in GNSS_PANELS),
+        )
+        for i, (key, spans) in enumerate(gnss_band_intervals(res).items())
+    ]
+    shapes = []
+    for key, spans, name, color, y0, y1, opacity, panels in bands:
+        first = True
+        for panel in panels:
+            xref, yref = axis_refs(fig, tl.row(panel))
+            for start, end in spans or [(0.0, 0.0)]:  # an empty rect keeps the legend entry
+                shapes.append(
+                    dict(
+                        type="rect",
+                        x0=start,
+                        x1=end,
+                        y0=y0,
+                        y1=y1,
+                        xref=xref,
+                        yref=f"{yref} domain",
+                        fillcolor=color,
+                        opacity=opacity,
+                        line_width=0,
+                        layer="below",
+                        name=name,
+                        legendgroup=key,
+                        showlegend=first,
+                        legend="legend",
+                    )
+                )
+                first = False
+    # Mode switches and run-ending events: one dotted line down the whole timeline.
+    top_y = fig.get_subplot(1, 1).yaxis.domain[1]
+    bottom_y = fig.get_subplot(len(keys), 1).yaxis.domain[0]
+    for e in res.events:
+        if e.kind == "mode_switch" or e.kind in TERMINAL_EVENTS:
+            shapes.append(
+                dict(
+                    type="line",
+                    x0=e.time_s,
+                    x1=e.time_s,
+                    y0=bottom_y,
+                    y1=top_y,
+                    xref="x",
+                    yref="paper",
+                    line={"color": "#444", "dash": "dot", "width": 1},
+                )
+            )
+    # Set at once: Plotly's add_shape validates every shape already there on each call.
+    fig.update_layout(shapes=list(fig.layout.shapes) + shapes)
+
+
+def _ranges(fig, tl: _Timeline) -> None:
+    """Each panel's y range from its values (robust: a spike is clipped and the title says
+    so), padded; decades only on the log axes; the motors on [0, 1]."""
+    from ..playback.figures import robust_limits
+
+    for key in tl.keys:
+        row, ytitle = tl.row(key), PANELS[key][1]
+        log = key in LOG_PANELS
+        kw: dict = {"type": "log", "exponentformat": "power"} if log else {}
+        if key.startswith("m") and key[1:].isdigit():
+            kw.update(range=[-0.08, 1.08], tickvals=[0, 0.5, 1])
+        vals = [v.ravel() for v in tl.values[key] if np.size(v)]
+        lim = None
+        if vals:
+            v = np.concatenate(vals)
+            # A spike is clipped only where it is an artefact of the signal (an HDOP of 1,579,
+            # a NEES of 10^6 as a filter restarts); a flight's own extremes stay in view.
+            lim = robust_limits(v, log=log, pct=(0.5, 99.5) if key in ROBUST_PANELS else (0, 100))
+        if lim is not None and "range" not in kw:
+            lo, hi = lim.lo, lim.hi
+            if log:
+                kw["range"] = [math.log10(lo), math.log10(hi)]
+                kw["dtick"] = 1 if math.log10(hi / lo) > 1.0 else None
+            else:
+                kw["range"] = [lo, hi]
+            note = lim.note()
+            if note:
+                ytitle += f"<br>({note})"
+        fig.update_yaxes(title_text=ytitle, title_font={"size": 11}, row=row, col=1, **kw)
+    if "sats" in tl.keys and np.isfinite(tl.res.hdop).any():
+        hdop = tl.res.hdop
+        top, biggest = hdop_ceiling(hdop), float(np.nanmax(hdop))
+        title = "HDOP"
+        if biggest > top:
+            title += f"<br>(axis to {top:.3g}; max {biggest:,.0f})"
+        fig.update_yaxes(
+            title_text=title,
+            title_font={"size": 11},
+            range=[0, 1.04 * min(top, biggest)],
+            tickmode="auto",
+            row=tl.row("sats"),
+            col=1,
+            secondary_y=True,
+        )
+
+
+def hdop_ceiling(hdop: np.ndarray) -> float:
+    """Top of the HDOP axis: twice the 95th percentile, at least 3. A receiver with three
+    satellites in view reports an HDOP of hundreds (1,579 in one run); drawn to that, the
+    1-3 that matter are a flat line. Above it the trace leaves the panel, and the axis title
+    gives the largest value."""
+    v = hdop[np.isfinite(hdop)]
+    return max(3.0, 2.0 * float(np.percentile(v, 95))) if v.size else 3.0
+
+
+def _legends(fig, tl: _Timeline) -> None:
+    """One legend per family, beside the top of its first panel."""
+    layout = {}
+    for fam, name in tl.legend_of.items():
+        dom = fig.get_subplot(tl.row(tl.first_of[fam]), 1).yaxis.domain
+        right_axis = fam == "sats" and np.isfinite(tl.res.hdop).any()
+        layout[name] = {
+            "x": 1.085 if right_axis else 1.02,
+            "xanchor": "left",
+            "y": dom[1],
+            "yanchor": "top",
+            "yref": "paper",
+            "font": {"size": 10},
+            "tracegroupgap": 0,
+            "bgcolor": "rgba(255,255,255,0.85)",
+            "groupclick": "togglegroup",
+        }
+    fig.update_layout(**layout)
+
+
+def timeline_figure(res: SimulationResult):
+    """The panels of :func:`timeline_panels` on one linked time axis. Returns a Plotly
+    figure."""
+    from .report import _plotly
+
+    go, make_subplots = _plotly()
+    keys = timeline_panels(res)
+    rel = [PANELS[k][2] for k in keys]
+    height = int(PANEL_PX * sum(rel) + GAP_PX * (len(keys) - 1) + 90)
+    fig = make_subplots(
+        rows=len(keys),
+        cols=1,
+        shared_xaxes=True,
+        vertical_spacing=GAP_PX / height,
+        row_heights=rel,
+        specs=[[{"secondary_y": k == "sats"}] for k in keys],
+        subplot_titles=[PANELS[k][0] for k in keys],
+    )
+    tl = _Timeline(go, fig, res, keys)
+    panels = [
+        _panel_tracking,
+        _panel_errors,
+        _panel_imu,
+        _panel_satellites,
+        _panel_consistency,
+        _panel_motors,
+        _panel_events,
+    ]
+    if "aid" in keys:
+        panels.insert(3, _panel_aid)
+    for panel in panels:
+        panel(tl)
+    _ranges(fig, tl)
+    _bands(fig, tl)
+    _legends(fig, tl)
+    fig.update_xaxes(
+        range=[float(res.time[0]), float(res.time[-1])],
+        showspikes=True,
+        spikemode="across",
+        spikesnap="cursor",
+        spikethickness=1,
+        spikecolor="#555",
+        spikedash="dot",
+        showticklabels=True,
+        tickfont={"size": 10},
+    )
+    fig.update_xaxes(title_text="time [s]", row=len(keys), col=1)
+    for a, key in zip(fig.layout.annotations, keys, strict=False):  # titles: left, small
+        note = tl.notes.get(key)
+        a.update(
+            x=0.0,
+            xanchor="left",
+            font={"size": 12},
+            yshift=4,
+            text=a.text + (f" ({note})" if note else ""),
+        )
+    fig.update_layout(
+        height=height,
+        template="plotly_white",
+        hovermode="x unified",
+        margin={"l": 70, "r": 290, "t": 30, "b": 40},
+    )
+    return fig
+
+
+def imu_spectrum_figure(res: SimulationResult):
+    """Welch power spectral density of the ideal IMU's specific force and of the true body
+    rates [per Hz], log-log. ``None`` for a log too short for a spectrum."""
+    from scipy.signal import welch
+
+    from ..logs.ulog import imu_from_truth
+    from .report import _plotly
+
+    go, make_subplots = _plotly()
+    t = res.time
+    if t.size < 64:
+        return None
+    fs = 1.0 / float(np.median(np.diff(t)))
+    _, f, _ = imu_from_truth(res)
+    w = res.state[:, 9:12]
+    fig = make_subplots(
+        rows=1,
+        cols=2,
+        horizontal_spacing=0.1,
+        subplot_titles=(
+            "specific force (ideal IMU), body x, y, z",
+            "body rates (truth), roll, pitch, yaw",
+        ),
+    )
+    nper = int(min(1024, 2 ** int(math.log2(t.size // 4))))
+    for col, (data, names, unit) in enumerate(
+        (
+            (f, [f"f_{a}" for a in _AX], "(m/s\u00b2)\u00b2/Hz"),
+            (w, ["roll rate", "pitch rate", "yaw rate"], "(rad/s)\u00b2/Hz"),
+        ),
+        start=1,
+    ):
+        for j in range(3):
+            x = np.nan_to_num(data[:, j] - np.nanmean(data[:, j]))
+            freq, psd = welch(x, fs=fs, nperseg=nper)
+            fig.add_trace(
+                go.Scatter(
+                    x=_f32(freq[1:]),
+                    y=_f32(psd[1:]),
+                    mode="lines",
+                    name=names[j],
+                    line={"color": AXIS_COLORS[j], "width": 1.2},
+                    legend="legend" if col == 1 else "legend2",
+                ),
+                row=1,
+                col=col,
+            )
+        fig.update_yaxes(
+            type="log", exponentformat="power", dtick=2, title_text=unit, row=1, col=col
+        )
+        fig.update_xaxes(type="log", title_text="frequency [Hz]", row=1, col=col)
+    fig.update_layout(
+        height=360,
+        template="plotly_white",
+        margin={"l": 70, "r": 20, "t": 40, "b": 50},
+        legend={"x": 0.36, "y": 1.0, "xanchor": "right", "font": {"size": 10}},
+        legend2={"x": 0.99, "y": 1.0, "xanchor": "right", "font": {"size": 10}},
+    )
+    return fig
+
+
+__all__ = ["MAX_POINTS", "PANELS", "imu_spectrum_figure", "timeline_figure", "timeline_panels"]
