@@ -20,7 +20,8 @@ import quadnav
 
 pytest.importorskip("plotly", reason="the report needs Plotly: pip install 'quadnav[report]'")
 
-from quadnav.analysis import report  # noqa: E402
+from quadnav.analysis import findings, report, timeline, webpage  # noqa: E402
+from quadnav.sim.results import Event  # noqa: E402
 
 #: The urban route, cut short once it has passed the street canyon and the first bridge.
 URBAN_SHORT = {"physics.duration_s": 75.0}
@@ -54,9 +55,11 @@ def test_timeline_draws_a_gnss_threat_and_its_flag_along_the_bottom(fig9):
     for key in ("threat", "flagged"):
         assert any(n.startswith(report.GNSS_BANDS[key][0]) for n in names), key
         ribbons = [s for s in fig.layout.shapes if s.legendgroup == key and s.x1 > s.x0]
-        assert len(ribbons) >= len(report.TIMELINE_PANELS)
+        assert len(ribbons) >= len(timeline.GNSS_PANELS)
         assert all(s.y1 <= 2 * report.RIBBON_HEIGHT + 1e-12 for s in ribbons)
-    assert "GNSS threat acting: 40.0-50.0 s" in report.report_html(res)
+    rows = {f.label: f for f in findings.findings(res)}
+    threat = rows["GNSS threat acting (scenario's [faults])"]
+    assert threat.spells == ((40.0, 50.0, 1),) and threat.total_s == pytest.approx(10.0)
     plain = _legend_names(report.timeline_figure(fig9))
     assert not any(n.startswith(report.GNSS_BANDS["threat"][0]) for n in plain)
 
@@ -82,7 +85,7 @@ def test_timeline_has_a_legend_entry_per_band_and_shared_time_axis(fig9):
     shapes = [s for s in fig.layout.shapes if s.type == "rect" and s.x1 > s.x0]
     assert {s.legendgroup for s in shapes} == {"outage", "accel"}
     axes = [a for a in fig.layout if a.startswith("xaxis")]
-    assert len(axes) == len(report.TIMELINE_PANELS)
+    assert len(axes) == len(timeline.timeline_panels(fig9))
     free = [a for a in axes if fig.layout[a].matches is None]
     assert len(free) == 1  # the bottom one; every other time axis follows it
     assert all(fig.layout[a].matches == free[0].replace("axis", "") for a in axes if a != free[0])
@@ -97,13 +100,115 @@ def test_timeline_has_a_legend_entry_per_band_and_shared_time_axis(fig9):
     assert [t.name for t in events] == ["event: mode_switch"] and len(events[0].x) == 2
 
 
-def test_report_is_one_self_contained_page(fig9, tmp_path):
-    path = report.write_report(fig9, tmp_path / "report.html")
-    text = path.read_text(encoding="utf-8")
-    assert "<script src=" not in text.replace('<script src="data:', "")  # no CDN, no file
-    assert len(text) > 3_000_000  # plotly.js is inside
-    assert f'id="{report.PATH_DIV}"' in text and f'id="{report.TIMELINE_DIV}"' in text
-    assert "[gps.denial]" in text  # the scenario as run
+def test_report_loads_the_folders_one_plotly_js(fig9, tmp_path):
+    """Pages of one folder share one plotly.min.js beside them, by a relative script src;
+    reproduce's pages in sub-folders load the one in the folder above."""
+    a = report.write_report(fig9, tmp_path / "report.html")
+    b = report.write_report(fig9, tmp_path / "again.html", title="again")
+    c = report.write_report(fig9, tmp_path / "fig9" / "report.html", plotly_dir=tmp_path)
+    assert sorted(p.name for p in tmp_path.rglob("*.js")) == [webpage.PLOTLY_JS]
+    js = (tmp_path / webpage.PLOTLY_JS).read_text(encoding="utf-8")
+    assert js == webpage.plotly_js_text() and len(js) > 3_000_000
+    for page, src in ((a, "plotly.min.js"), (b, "plotly.min.js"), (c, "../plotly.min.js")):
+        text = page.read_text(encoding="utf-8")
+        assert re.findall(r"<script src='([^']*)'", text) == [src]
+        assert "plotly.js v" not in text and len(text) < 3_500_000  # plotly.js is not inside
+        assert f'id="{report.PATH_DIV}"' in text and f'id="{report.TIMELINE_DIV}"' in text
+        assert "[gps.denial]" in text  # the scenario as run
+    with pytest.raises(ValueError, match="one above it"):
+        report.write_report(fig9, tmp_path / "x.html", plotly_dir=tmp_path / "fig9")
+    alone = report.report_html(fig9)  # the string API still stands alone
+    assert "<script src=" not in alone and alone.count("plotly.js v") == 1
+
+
+def test_findings_merge_intervals_and_count_them():
+    """Occurrences less than MERGE_GAP_S apart are one spell; each row counts them all."""
+    merged = findings.merge_intervals([(10.0, 11.0), (0.0, 1.0), (11.5, 12.0), (30.0, 30.0)])
+    assert merged == [(0.0, 1.0, 1), (10.0, 12.0, 2), (30.0, 30.0, 1)]
+    assert findings.merge_intervals([(0.0, 5.0), (1.0, 2.0)], gap_s=0.0) == [(0.0, 5.0, 2)]
+    flagged = [(50.0 + 0.5 * i, 50.2 + 0.5 * i) for i in range(40)]  # 40 flags in 20 s
+    events = [
+        Event(3.0, "mode_switch", 1.0),
+        *(Event(60.0 + 0.3 * i, "raim_alarm", 0.0) for i in range(5)),
+        Event(90.0, "raim_alarm", 0.0),
+        Event(70.0, "barometer_rejected", 4.2),
+        Event(71.0, "barometer_resumed", 12.0),
+        Event(95.0, "barometer_rejected", 3.0),  # never resumed: runs to the end
+        Event(99.0, "collision", 2.0),
+    ]
+    spans = {"outage": [(20.0, 25.0), (26.0, 27.0)], "flagged": flagged, "failsafe": []}
+    rows = findings.findings_from(events, spans, t_end=99.0, end_reason="collision")
+    by = {f.label: f for f in rows}
+    assert rows[0].label == "run ended early: collision with an obstacle"
+    assert rows[0].severity == "bad" and rows[0].spells == ((99.0, 99.0, 1),)
+    out = by["GNSS outage (fewer satellites than modes.min_satellites)"]
+    assert out.count == 2 and out.spells == ((20.0, 27.0, 2),) and out.total_s == 6.0
+    flag = by["fixes flagged by the filter's NIS test"]
+    assert flag.count == 40 and len(flag.spells) == 1 and flag.spells[0][2] == 40
+    assert flag.total_s == pytest.approx(40 * 0.2)
+    raim = by["RAIM alarm"]
+    assert raim.count == 6 and [s[2] for s in raim.spells] == [5, 1]
+    baro = by["barometer samples rejected by the innovation gate"]
+    assert baro.count == 2 and baro.spells == ((70.0, 71.0, 1), (95.0, 99.0, 1))
+    assert not any("failsafe" in f.label for f in rows)  # an empty span list is no row
+    assert not any("mode_switch" in f.label for f in rows)
+    page = findings.findings_html(rows)
+    assert page.count("<tr class=") == len(rows) and "id='qn-findings'" in page
+    assert "Nothing went wrong" in findings.findings_html([])
+
+
+def test_findings_of_a_flight_that_left_the_path():
+    """fig8: the outage, and the vehicle more than 2 m from the path after it."""
+    over = {"physics.duration_s": 100.0}
+    res = quadnav.simulate(quadnav.load_scenario("fig8-denied-no-fallback", over))
+    rows = findings.findings(res)
+    assert rows[0].severity == "bad" and rows[0].label.startswith("more than 2 m from the path")
+    assert any(f.label.startswith("GNSS outage") and f.count == 1 for f in rows)
+
+
+def test_timeline_has_the_tracking_panels_and_one_legend_per_family(urban):
+    keys = timeline.timeline_panels(urban)
+    for key in ("x", "y", "z", "vx", "roll", "yaw", "p", "imu_xy", "sats", "nees", "nis"):
+        assert key in keys
+    fig = report.timeline_figure(urban)
+    motors = [k for k in keys if k in ("m1", "m2", "m3", "m4")]
+    assert len(motors) == 4  # one panel each, on [0, 1]
+    for k in motors:
+        ax = fig.get_subplot(1 + keys.index(k), 1).yaxis
+        assert ax.range[0] < 0.0 and 1.0 < ax.range[1] < 1.2
+    legends = {t.legend for t in fig.data}
+    families = {timeline.PANELS[k][3] for k in keys}
+    assert len(legends) == len(families)
+    # The set-point, the estimate and the truth on each attitude panel; shown once per family.
+    roll = fig.get_subplot(1 + keys.index("roll"), 1)
+    on_roll = [t for t in fig.data if t.yaxis == roll.yaxis.plotly_name.replace("axis", "")]
+    assert {t.name for t in on_roll} == {"set-point", "estimate", "truth"}
+    shown = [t.name for t in fig.data if t.legend == on_roll[0].legend and t.showlegend]
+    assert sorted(shown) == ["estimate", "set-point", "truth"]
+    assert fig.layout.hovermode == "x unified" and fig.layout.xaxis.showspikes
+
+
+def test_hdop_axis_stops_short_of_a_spike_and_says_so(urban):
+    import dataclasses
+
+    hdop = urban.hdop.copy()
+    hdop[1000:1010] = 1579.0
+    fig = report.timeline_figure(dataclasses.replace(urban, hdop=hdop))
+    keys = timeline.timeline_panels(urban)
+    right = [a for a in fig.layout if a.startswith("yaxis") and fig.layout[a].side == "right"]
+    assert len(right) == 1
+    ax = fig.layout[right[0]]
+    assert ax.range[1] < 100.0 and "max 1,579" in ax.title.text
+    assert "sats" in keys
+
+
+def test_path_views_are_padded(fig9):
+    fig = report.path_figure(fig9)
+    x = fig9.state[:, 0]
+    lo, hi = fig.layout.xaxis.range
+    assert lo < x.min() and hi > x.max()  # the path is not on the frame
+    cursor = [t for t in fig.data if t.meta == "qn-cursor"]
+    assert len(cursor) == 3  # a marker in each view for the timeline's cursor
 
 
 @pytest.mark.slow
@@ -114,8 +219,9 @@ def test_run_writes_report_and_reproduce_style_index(tmp_path, capsys):
     f.write_text('name = "short"\n[physics]\nduration_s = 20.0\n')
     out = tmp_path / "out"
     assert main(["run", str(f), "--out", str(out)]) == 0
-    assert (out / "report.html").stat().st_size > 3_000_000
-    assert "report.html" in capsys.readouterr().out
+    assert (out / "report.html").stat().st_size > 100_000
+    assert (out / webpage.PLOTLY_JS).stat().st_size > 3_000_000
+    assert "report.html, plotly.min.js" in capsys.readouterr().out
     assert main(["run", str(f), "--out", str(tmp_path / "bare"), "--no-report"]) == 0
     assert not (tmp_path / "bare" / "report.html").exists()
 
@@ -176,28 +282,44 @@ def js_errors(stderr: str) -> list[str]:
 @pytest.mark.slow
 @pytest.mark.skipif(chromium() is None, reason="no Chromium on the PATH (apt-get install chromium)")
 def test_report_renders_in_headless_chromium(urban, tmp_path):
+    """Two pages in sub-folders share the folder's plotly.min.js, as reproduce writes them;
+    moved with their folder, they open from disk with no JavaScript error and every part
+    drawn: the list of what went wrong, the path with its cursor marker, every timeline
+    panel with its family's legend, the spectrum, and the cursor line."""
+    import shutil as sh
+
     from PIL import Image
 
-    page = report.write_report(urban, tmp_path / "report.html")
-    url = page.resolve().as_uri()
+    first = tmp_path / "out"
+    report.write_report(urban, first / "urban" / "report.html", plotly_dir=first)
+    report.write_report(urban, first / "again" / "report.html", plotly_dir=first)
+    moved = tmp_path / "elsewhere" / "copy"
+    moved.parent.mkdir()
+    sh.move(first, moved)
+    assert sorted(p.name for p in moved.rglob("*.js")) == [webpage.PLOTLY_JS]
+    url = (moved / "urban" / "report.html").resolve().as_uri()
     proc = run_chromium(url, tmp_path / "profile", "--dump-dom")
     assert proc.returncode == 0, proc.stderr[-2000:]
     dom = proc.stdout
     assert js_errors(proc.stderr) == [], js_errors(proc.stderr)
     # The page's own trap (window.onerror) wrote nothing.
     assert re.search(r'<div id="qn-errors"></div>', dom), dom[:2000]
-    # Both figures rendered: Plotly adds its containers and a legend with each entry.
-    for div in (report.PATH_DIV, report.TIMELINE_DIV):
+    for div in (report.PATH_DIV, report.TIMELINE_DIV, report.SPECTRUM_DIV):
         m = re.search(rf'<div id="{div}" class="[^"]*js-plotly-plot', dom)
         assert m, f"{div} not rendered by Plotly"
     assert 'class="gl-container"' in dom  # the 3-D scene
-    legend = set(re.findall(r'class="legendtext"[^>]*data-unformatted="([^"]*)"', dom))
+    assert 'id="qn-findings"' in dom and "GNSS outage" in dom
+    assert 'id="qn-cursor"' in dom  # the cursor script ran
+    found = re.findall(r'class="legend(\d*)text"[^>]*data-unformatted="([^"]*)"', dom)
+    legend = {name for _, name in found}
+    keys = timeline.timeline_panels(urban)
+    assert len({n for n, _ in found}) >= len({timeline.PANELS[k][3] for k in keys})
     for key in ("outage", "accel", "failsafe"):
         assert any(t.startswith(report.BANDS[key][0]) for t in legend), (key, legend)
-    for name in ("buildings", "bridges", "desired", "horizontal tracking error", "motor 1"):
+    for name in ("buildings", "bridges", "desired", "horizontal tracking error", "motor 1",
+                 "set-point", "reference's slope", "f_x (body)", "HDOP (right axis)"):  # fmt: skip
         assert name in legend, (name, legend)
-    assert len(re.findall(r'class="trace scatter', dom)) >= 20
-    assert len(re.findall(r'class="subplot x', dom)) >= 2 + len(report.TIMELINE_PANELS)
+    assert len(re.findall(r'class="subplot x', dom)) >= 3 + len(keys)
 
     shot = tmp_path / "report.png"
     proc = run_chromium(
@@ -256,3 +378,36 @@ def test_compare_writes_a_page_with_every_run(tmp_path, capsys):
     legend = set(re.findall(r'class="legendtext"[^>]*data-unformatted="([^"]*)"', dom))
     assert {"paper-switching, seed 0", "paper-switching, seed 1"} <= legend, legend
     assert any(t.startswith("GPS outage") for t in legend), legend
+
+
+def test_compare_figure_has_a_row_per_run_with_its_own_outages():
+    """The top row overlays every run, each strategy its own colour, dash and marker; below,
+    one row per run with that run's own outage spans."""
+    from quadnav.analysis.compare_report import RunTrace, compare_figure, run_label
+
+    t = np.linspace(0.0, 30.0, 301)
+
+    def run(strategy, seed, outage):
+        bands = {"outage": [outage], "accel": [outage], "failsafe": []}
+        return RunTrace(strategy, seed, t, 0.1 * t, 0.05 * t, bands, "completed", {})
+
+    traces = [
+        run("paper-switching", 0, (10.0, 12.0)),
+        run("fused-ekf", 0, (11.0, 14.0)),
+        run("paper-switching", 1, (20.0, 21.0)),
+    ]
+    fig = compare_figure(traces)
+    rows = len(traces) + 1
+    assert len([a for a in fig.layout if a.startswith("xaxis")]) == 2 * rows
+    top = [tr for tr in fig.data if tr.xaxis == "x" or tr.xaxis == "x2"]
+    assert len(top) == 2 * len(traces) and all(tr.mode == "lines+markers" for tr in top)
+    style = {tr.name: (tr.line.color, tr.line.dash, tr.marker.symbol) for tr in top}
+    assert style[run_label(traces[0])] != style[run_label(traces[1])]
+    assert len({s[0] for s in style.values()}) == 2 and len({s[2] for s in style.values()}) == 2
+    assert style[run_label(traces[0])][1] != style[run_label(traces[2])][1]  # seeds: dash
+    for i, tr in enumerate(traces):
+        sub = fig.get_subplot(i + 2, 1)
+        xref = sub.xaxis.plotly_name.replace("axis", "")
+        spans = [s for s in fig.layout.shapes if s.xref == xref and s.legendgroup == "outage"]
+        assert [(s.x0, s.x1) for s in spans] == [tr.bands["outage"][0]]
+    assert run_label(traces[2]) in [a.text.split(":")[0] for a in fig.layout.annotations]

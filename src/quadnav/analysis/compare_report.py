@@ -3,8 +3,9 @@
 Per run (strategy x seed) it keeps only what it draws (:class:`RunTrace`, a few arrays), so a
 comparison does not hold every flight in memory. The page draws, on one shared time axis (zoom
 one panel, all follow; a spike line and a unified hover in each): every run's distance from the
-path and position estimation error together in the top row, each strategy its own colour, dash
-and marker so that they stay apart where they overlap; then a row per run, with that run's own
+path and position estimation error together in the top row, each strategy its own colour and
+marker (the markers of two strategies at different times, so that both show where their lines
+coincide), each seed its own dash; then a row per run, with that run's own
 GPS outages (a red span) and accelerometer mode (a ribbon): the outages depend on where each
 vehicle flew, since buildings block the sky. Then a per-run table (end reason and metrics) and
 the strategies' table.
@@ -26,7 +27,7 @@ from .timeline import MAX_POINTS, _stride
 from .webpage import figure_div, write_page
 
 STRATEGY_COLORS = ("#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#17becf")
-STRATEGY_DASHES = ("solid", "dash", "dot", "dashdot", "longdash")
+SEED_DASHES = ("solid", "dash", "dot", "dashdot", "longdash")
 STRATEGY_MARKERS = ("circle", "square", "triangle-up", "diamond", "x")
 #: Markers drawn per line (enough to tell the strategies apart, few enough not to hide it).
 MARKERS_PER_LINE = 24
@@ -75,19 +76,21 @@ class RunTrace:
         )
 
 
-def _style(strategies: list[str], strategy: str) -> dict:
-    i = strategies.index(strategy)
+def _style(strategies: list[str], seeds: list[int], t: RunTrace) -> dict:
+    """Colour and marker by strategy, dash by seed. The markers sit at different times for
+    each strategy, so two strategies whose lines coincide still show both."""
+    i, j = strategies.index(t.strategy), seeds.index(t.seed)
+    n = t.time_s.size
+    size = np.zeros(n, dtype=np.uint8)
+    step = max(1, n // MARKERS_PER_LINE)
+    size[(i * step) // max(len(strategies), 1) :: step] = 7
     return {
         "line": {
             "color": STRATEGY_COLORS[i % len(STRATEGY_COLORS)],
-            "dash": STRATEGY_DASHES[i % len(STRATEGY_DASHES)],
+            "dash": SEED_DASHES[j % len(SEED_DASHES)],
             "width": 1.3,
         },
-        "marker": {
-            "symbol": STRATEGY_MARKERS[i % len(STRATEGY_MARKERS)],
-            "size": 6,
-            "maxdisplayed": MARKERS_PER_LINE,
-        },
+        "marker": {"symbol": STRATEGY_MARKERS[i % len(STRATEGY_MARKERS)], "size": size},
     }
 
 
@@ -133,15 +136,17 @@ def compare_figure(traces: list[RunTrace]):
         subplot_titles=titles,
     )  # fmt: skip
     strategies = list(dict.fromkeys(t.strategy for t in traces))
+    seeds = list(dict.fromkeys(t.seed for t in traces))
     shapes: list[dict] = []
     first: set = set()
     for i, t in enumerate(traces):
-        style, name = _style(strategies, t.strategy), run_label(t)
+        style, name = _style(strategies, seeds, t), run_label(t)
         for col, y in ((1, t.path_distance_m), (2, t.estimation_error_m)):
             common = dict(x=t.time_s.astype(np.float32), y=np.asarray(y, dtype=np.float32),
                           name=name, legendgroup=name, **style)  # fmt: skip
             fig.add_trace(go.Scatter(mode="lines+markers", showlegend=col == 1, **common), 1, col)
-            fig.add_trace(go.Scatter(mode="lines", showlegend=False, **common), i + 2, col)
+            row = {**common, "marker": None}
+            fig.add_trace(go.Scatter(mode="lines", showlegend=False, **row), i + 2, col)
         refs = [
             (sub.xaxis.plotly_name.replace("axis", ""), sub.yaxis.plotly_name.replace("axis", ""))
             for sub in (fig.get_subplot(i + 2, 1), fig.get_subplot(i + 2, 2))
@@ -162,9 +167,10 @@ def compare_figure(traces: list[RunTrace]):
         a.update(font={"size": 12})
     fig.update_layout(
         height=height, template="plotly_white", hovermode="x unified",
-        margin={"l": 60, "r": 10, "t": 40, "b": 40},
-        legend={"orientation": "h", "x": 0.0, "y": 1.0, "yanchor": "bottom", "yref": "container",
-                "font": {"size": 10}, "groupclick": "togglegroup"},
+        margin={"l": 60, "r": 250, "t": 40, "b": 40},
+        legend={"x": 1.01, "y": 1.0, "yref": "paper", "yanchor": "top", "font": {"size": 10},
+                "groupclick": "togglegroup", "title": {"text": "colour and marker: strategy;"
+                "<br>dash: seed", "font": {"size": 10}}},
     )  # fmt: skip
     return fig
 
@@ -207,8 +213,9 @@ def write_compare_html(scenario_name: str, traces: list[RunTrace], rows, columns
     body = (
         f"<h1>{html.escape(title)}</h1><p class='meta'>strategies on the same seeds "
         f"({', '.join(map(str, seeds))}): the same sensor noise, sky and wind. Each strategy "
-        "has its own colour, dash and marker. Top row: every run; below, a row per run with "
-        "that run's own GPS outages and accelerometer mode (they depend on where it flew). "
+        "has its own colour and marker, each seed its own dash. Top row: every run; below, "
+        "a row per run with that run's own GPS outages and accelerometer mode (they depend "
+        "on where it flew). "
         "Zoom one panel and all follow; click a legend entry to hide that run everywhere.</p>"
         f"{figure_div(fig, COMPARE_DIV)}"
         f"<h2>Runs</h2>{_runs_table(traces)}"

@@ -105,6 +105,7 @@ def write_page(
     """Write the page ``body`` to ``path``; with ``plotly``, loading the shared plotly.js
     (:func:`plotly_head`, ``plotly_dir`` as there)."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     head = plotly_head(path, plotly_dir) if plotly else ""
     path.write_text(page(title, body, head), encoding="utf-8")
     return path
