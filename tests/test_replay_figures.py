@@ -197,7 +197,9 @@ def test_report_names_strategies_and_denial_and_parses(result, tmp_path):
     checker.close()
     assert checker.errors == [] and checker.stack == [], (checker.errors, checker.stack)
     assert {report.TIMELINE_DIV, report.PATH_DIV, report.DRIFT_DIV, "qn-errors"} <= checker.ids
-    assert text.count("plotly.js v") == 1  # plotly.js inlined once
+    assert "plotly.js v" not in text  # loaded from the plotly.min.js beside the page
+    assert (tmp_path / "plotly.min.js").is_file()
+    assert report.report_html(result).count("plotly.js v") == 1  # the string stands alone
 
 
 def test_timeline_has_a_legend_per_panel_and_linked_time(result):

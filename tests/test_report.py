@@ -297,7 +297,17 @@ def test_report_renders_in_headless_chromium(urban, tmp_path):
     moved.parent.mkdir()
     sh.move(first, moved)
     assert sorted(p.name for p in moved.rglob("*.js")) == [webpage.PLOTLY_JS]
-    url = (moved / "urban" / "report.html").resolve().as_uri()
+    page = moved / "urban" / "report.html"
+    # As a hover at t = 40 s would: the cursor line shows, and the path's marker moves there.
+    poke = (
+        "window.addEventListener('load',function(){setTimeout(function(){qnCursorAt(40);"
+        "setTimeout(function(){var p=document.getElementById('qn-path').data.filter("
+        "function(d){return d.meta==='qn-cursor';});"
+        "document.body.dataset.cursor=p.map(function(d){return d.x[0];}).join(',');},300);"
+        "},500);});"
+    )
+    page.write_text(page.read_text().replace("</body>", f"<script>{poke}</script></body>"))
+    url = page.resolve().as_uri()
     proc = run_chromium(url, tmp_path / "profile", "--dump-dom")
     assert proc.returncode == 0, proc.stderr[-2000:]
     dom = proc.stdout
@@ -309,7 +319,14 @@ def test_report_renders_in_headless_chromium(urban, tmp_path):
         assert m, f"{div} not rendered by Plotly"
     assert 'class="gl-container"' in dom  # the 3-D scene
     assert 'id="qn-findings"' in dom and "GNSS outage" in dom
-    assert 'id="qn-cursor"' in dom  # the cursor script ran
+    cursor = re.search(r'<div id="qn-cursor" style="([^"]*)"', dom)
+    assert cursor and "display: block" in cursor.group(1), dom[-3000:]
+    assert re.search(r"left: [1-9]\d*(\.\d+)?px", cursor.group(1))
+    marker = re.search(r'data-cursor="([^"]*)"', dom)
+    x40 = float(urban.state[np.searchsorted(urban.time, 40.0), 0])
+    assert marker and [float(v) for v in marker.group(1).split(",")] == pytest.approx(
+        [x40] * 3, abs=0.5
+    )  # in each view, the marker is where the vehicle was at 40 s
     found = re.findall(r'class="legend(\d*)text"[^>]*data-unformatted="([^"]*)"', dom)
     legend = {name for _, name in found}
     keys = timeline.timeline_panels(urban)

@@ -76,6 +76,8 @@ PATH_DIV = "qn-path"
 TIMELINE_DIV = "qn-timeline"
 SPECTRUM_DIV = "qn-spectrum"
 FINDINGS_ID = "qn-findings"
+#: Most samples drawn per line of the path views.
+PATH_POINTS = MAX_POINTS // 2
 #: Every timeline panel the review can have (a run has those of
 #: :func:`~quadnav.analysis.timeline.timeline_panels`).
 TIMELINE_PANELS = tuple(PANELS)
@@ -144,6 +146,52 @@ def _extent(res: SimulationResult, paths) -> list[tuple[float, float]]:
     return out
 
 
+def _obstacle_traces(fig, go, res: SimulationResult) -> None:
+    """The world's buildings and bridge decks: boxes in 3-D, outlines in the top and side
+    views, one legend entry per kind."""
+    shown = set()
+    for kind, (x0, x1, y0, y1, z0, z1) in obstacles(res):
+        color = OBSTACLE_COLORS[kind]
+        v, tri = box_faces(x0, x1, y0, y1, z0, z1)
+        fig.add_trace(
+            go.Mesh3d(
+                x=v[:, 0],
+                y=v[:, 1],
+                z=v[:, 2],
+                i=tri[:, 0],
+                j=tri[:, 1],
+                k=tri[:, 2],
+                color=color,
+                opacity=0.35,
+                name=f"{kind}s",
+                legendgroup=kind,
+                showlegend=kind not in shown,
+                flatshading=True,
+                hoverinfo="name",
+            ),
+            row=1,
+            col=1,
+        )
+        shown.add(kind)
+        for col, (a0, a1, b0, b1) in ((2, (x0, x1, y0, y1)), (3, (x0, x1, z0, z1))):
+            fig.add_trace(
+                go.Scatter(
+                    x=[a0, a1, a1, a0, a0],
+                    y=[b0, b0, b1, b1, b0],
+                    fill="toself",
+                    mode="lines",
+                    line={"color": color, "width": 1},
+                    opacity=0.45,
+                    name=f"{kind}s",
+                    legendgroup=kind,
+                    showlegend=False,
+                    hoverinfo="name",
+                ),
+                row=1,
+                col=col,
+            )
+
+
 def _cursor_traces(fig, go, p0) -> None:
     """The marker that shows where the vehicle was at the timeline's cursor, in each view
     (``meta="qn-cursor"``: the page's script moves them)."""
@@ -180,9 +228,12 @@ def path_figure(res: SimulationResult):
         column_widths=(0.4, 0.3, 0.3),
         horizontal_spacing=0.06,
     )
-    k = _stride(len(res.time))
-    pos, ref = res.state[::k, :3], res.reference[::k, :3]
-    est = res.estimate[::k, :3]
+    # Half the timeline's samples, as float32: a path needs fewer points than a time series,
+    # and these were half of the page (1.47 MB of fig9's 2.75).
+    k = _stride(len(res.time), PATH_POINTS)
+    pos = res.state[::k, :3].astype(np.float32)
+    ref = res.reference[::k, :3].astype(np.float32)
+    est = res.estimate[::k, :3].astype(np.float32)
     accel = res.mode[::k] == MODE_ACCEL
     lines = (
         ("desired", ref, {"color": "black", "dash": "dash", "width": 2}),
@@ -229,47 +280,7 @@ def path_figure(res: SimulationResult):
                 row=1,
                 col=col,
             )
-    shown = set()
-    for kind, (x0, x1, y0, y1, z0, z1) in obstacles(res):
-        color = OBSTACLE_COLORS[kind]
-        v, tri = box_faces(x0, x1, y0, y1, z0, z1)
-        fig.add_trace(
-            go.Mesh3d(
-                x=v[:, 0],
-                y=v[:, 1],
-                z=v[:, 2],
-                i=tri[:, 0],
-                j=tri[:, 1],
-                k=tri[:, 2],
-                color=color,
-                opacity=0.35,
-                name=f"{kind}s",
-                legendgroup=kind,
-                showlegend=kind not in shown,
-                flatshading=True,
-                hoverinfo="name",
-            ),
-            row=1,
-            col=1,
-        )
-        shown.add(kind)
-        for col, (a0, a1, b0, b1) in ((2, (x0, x1, y0, y1)), (3, (x0, x1, z0, z1))):
-            fig.add_trace(
-                go.Scatter(
-                    x=[a0, a1, a1, a0, a0],
-                    y=[b0, b0, b1, b1, b0],
-                    fill="toself",
-                    mode="lines",
-                    line={"color": color, "width": 1},
-                    opacity=0.45,
-                    name=f"{kind}s",
-                    legendgroup=kind,
-                    showlegend=False,
-                    hoverinfo="name",
-                ),
-                row=1,
-                col=col,
-            )
+    _obstacle_traces(fig, go, res)
     _cursor_traces(fig, go, res.state[0, :3])
     fig.update_scenes(
         aspectmode="data",
@@ -352,7 +363,7 @@ function init(){
   tl.on('plotly_hover',function(ev){at(ev.xvals?ev.xvals[0]:ev.points[0].x);});
   if(pa&&pa.on) pa.on('plotly_hover',function(ev){var p=ev.points[0];
     if(p&&p.customdata!==undefined) at(Number(p.customdata));});
-  window.qnCursorAt=at;
+  window.qnCursorAt=function(t){pending=t; draw();};  // at once (hovers wait for a frame)
 }
 if(document.readyState==='complete') init(); else window.addEventListener('load',init);
 })();

@@ -202,7 +202,7 @@ class ReplayResult:
 
             r = write_report(self, out / "report.html")
             if r is not None:
-                paths.append(r)
+                paths += [r, out / "plotly.min.js"]  # the page loads the one beside it
         return paths
 
 
