@@ -170,11 +170,16 @@ class _Timeline:
         self.k = _stride(len(res.time))
         self.t = _f32(res.time[:: self.k])
         # On a uniform grid (the log's) a trace gives x0 and dx instead of its times: half
-        # the page's data.
+        # the page's data. A run that ended early logs its last sample off the grid (at the
+        # physics step it ended); that one sample is left out of those traces.
         t = res.time[:: self.k]
         dt = float(t[1] - t[0]) if t.size > 1 else 1.0
-        uniform = t.size > 1 and np.allclose(np.diff(t), dt, rtol=0, atol=1e-6 * max(dt, 1e-9))
+        n = t.size
+        uniform = n > 2 and np.allclose(np.diff(t[: n - 1]), dt, rtol=0, atol=1e-6 * dt)
+        if uniform and not np.isclose(t[-1] - t[-2], dt, rtol=0, atol=1e-6 * dt):
+            n -= 1
         self.grid = {"x0": float(t[0]), "dx": dt} if uniform else None
+        self.n_grid = n if uniform else t.size
         families = list(dict.fromkeys(PANELS[key][3] for key in keys))
         self.legend_of = {
             f: "legend" if i == 0 else f"legend{i + 1}" for i, f in enumerate(families)
@@ -200,6 +205,7 @@ class _Timeline:
         secondary = kw.pop("secondary_y", False)
         if x is None:
             kw.update(self.grid or {"x": self.t})
+            y = np.asarray(y)[: self.n_grid]
         else:
             kw["x"] = _f32(x)
         tr = self.go.Scatter(y=_f32(y), name=name, legend=self.legend_of[fam], **kw)
