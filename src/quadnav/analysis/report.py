@@ -231,9 +231,10 @@ def path_figure(res: SimulationResult):
     # Half the timeline's samples, as float32: a path needs fewer points than a time series,
     # and these were half of the page (1.47 MB of fig9's 2.75).
     k = _stride(len(res.time), PATH_POINTS)
-    pos = res.state[::k, :3].astype(np.float32)
-    ref = res.reference[::k, :3].astype(np.float32)
-    est = res.estimate[::k, :3].astype(np.float32)
+    with np.errstate(over="ignore"):  # a diverged flight's 1e300 is infinity in float32
+        pos = res.state[::k, :3].astype(np.float32)
+        ref = res.reference[::k, :3].astype(np.float32)
+        est = res.estimate[::k, :3].astype(np.float32)
     accel = res.mode[::k] == MODE_ACCEL
     lines = (
         ("desired", ref, {"color": "black", "dash": "dash", "width": 2}),
@@ -374,10 +375,11 @@ def _cursor_data(res: SimulationResult, max_points: int = 2000) -> str:
     """The true path sampled in time, for the path's cursor marker (a ``<script>``)."""
     k = _stride(len(res.time), max_points)
     p = res.state[::k, :3]
-    data = {
-        "t": [round(float(v), 3) for v in res.time[::k]],
-        **{a: [round(float(v), 3) for v in p[:, j]] for j, a in enumerate("xyz")},
-    }
+
+    def values(a):  # strict JSON: a diverged flight's NaN and infinity become null
+        return [round(float(v), 3) if math.isfinite(v) else None for v in a]
+
+    data = {"t": values(res.time[::k]), **{a: values(p[:, j]) for j, a in enumerate("xyz")}}
     return f"<script>window.qnCursorData={json.dumps(data, allow_nan=False)};</script>"
 
 

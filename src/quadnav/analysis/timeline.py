@@ -695,8 +695,9 @@ def timeline_figure(res: SimulationResult):
     ]
     if "aid" in keys:
         panels.insert(3, _panel_aid)
-    for panel in panels:
-        panel(tl)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):  # a diverged flight
+        for panel in panels:
+            panel(tl)
     _ranges(fig, tl)
     _bands(fig, tl)
     _legends(fig, tl)
@@ -763,8 +764,9 @@ def imu_spectrum_figure(res: SimulationResult):
         start=1,
     ):
         for j in range(3):
-            x = np.nan_to_num(data[:, j] - np.nanmean(data[:, j]))
-            freq, psd = welch(x, fs=fs, nperseg=nper)
+            with np.errstate(invalid="ignore", over="ignore"):  # a diverged flight
+                x = np.nan_to_num(data[:, j] - np.nanmean(data[:, j]))
+                freq, psd = welch(x, fs=fs, nperseg=nper)
             fig.add_trace(
                 go.Scatter(
                     x=_f32(freq[1:]),

@@ -547,7 +547,8 @@ def write_report(
     if page and report_available():  # the interactive page, when Plotly is installed
         from .html import write_campaign_html
 
-        written.append(
-            write_campaign_html(res, md, dest / "report.html", DEVIATION_METRIC, threshold_m)
+        page_path = write_campaign_html(
+            res, md, dest / "report.html", DEVIATION_METRIC, threshold_m
         )
+        written += [page_path, *dest.glob("plotly.min.js")]  # the one copy it loads
     return written
