@@ -288,7 +288,11 @@ def path_figure(res: SimulationResult):
         # From the south-west, as the PNGs; the centre moved so the z title on the left of the
         # box stays inside the scene (it was clipped at the scene's edge).
         camera_eye={"x": -2.2, "y": -2.2, "z": 1.4},
-        camera_center={"x": -0.15, "y": 0.15, "z": -0.05},
+        # few ticks: a flat scene (fig8: 80 m by 16 m high) packed its z labels into one block
+        xaxis_nticks=6,
+        yaxis_nticks=5,
+        zaxis_nticks=4,
+        camera_center={"x": -0.22, "y": 0.22, "z": -0.05},
         xaxis_title="x east [m]",
         yaxis_title="y north [m]",
         zaxis_title="z up [m]",
