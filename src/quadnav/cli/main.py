@@ -415,7 +415,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             print(f"note: {r['strategy']}: {r['note']}")
     print(
         f"wrote {args.out}/compare.md, compare.csv, compare-seeds.csv, compare.json"
-        + (", compare.html" if page else "")
+        + (", compare.html, plotly.min.js" if page else "")
     )
     return 0
 
