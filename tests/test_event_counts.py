@@ -91,3 +91,17 @@ def test_a_campaign_row_counts_them_all_and_marks_its_list(full_and_cut):
     # The report finds the marked rows (and only those) in the stored column.
     column = pa.chunked_array([pa.array([row_full["events"], row_cut["events"], []], EVENT_TYPE)])
     assert _truncated(column).tolist() == [False, True, False]
+
+
+def test_the_flight_review_says_the_list_is_cut(full_and_cut):
+    """The review's "what went wrong" list counts from the loop's counts and says the list
+    is cut; with every event stored it says nothing of the kind."""
+    from quadnav.analysis.findings import EVENT_ROWS, findings
+
+    full, cut = full_and_cut
+    label = EVENT_ROWS["gnss_rejected"][0]
+    by_label = {f.label: f for f in findings(cut)}
+    assert by_label[label].count == full.count("gnss_rejected") > 8
+    cut_rows = [f for f in by_label.values() if f.label.startswith("event list truncated")]
+    assert len(cut_rows) == 1 and cut_rows[0].count == cut.events_dropped
+    assert not any(f.label.startswith("event list truncated") for f in findings(full))
