@@ -11,7 +11,9 @@ import warnings
 
 import pytest
 
+import quadnav
 from quadnav.cli.main import build_parser, main
+from quadnav.fileio import dumps_json
 from quadnav.sim.scenarios import DeprecatedFieldWarning, load_scenario, scenario_from_dict
 
 SHORT = (
@@ -440,6 +442,14 @@ def test_reproduce_no_plots_no_report_quiet(tmp_path, capsys):
     assert capsys.readouterr().out == ""
     assert (out / "summary.json").exists() and (out / "fig9-multimode" / "metrics.json").exists()
     assert not list(out.rglob("*.png")) and not list(out.rglob("*.html"))
+    # The full-rate logs are Parquet by default (issue 26: six 18.6 MB CSVs before), and each
+    # loads back into the run it logged: the metrics of summary.json again.
+    assert not list(out.rglob("*.csv"))
+    summary = json.loads((out / "summary.json").read_text())
+    for name, metrics in summary.items():
+        assert (out / name / "timeseries.parquet").is_file()
+        back = json.loads(dumps_json(quadnav.load_run(out / name).metrics()))
+        assert back == metrics, name
 
 
 def test_written_summary_counts_files_and_sizes_per_folder(tmp_path):

@@ -12,6 +12,7 @@ Typical use::
     print(res.metrics()["max_deviation_denial_m"])
 """
 
+from .analysis.saved import load_run, read_timeseries
 from .control.registry import register_controller
 from .logs import read_log
 from .playback import replay
@@ -29,8 +30,10 @@ __all__ = [
     "SimulationResult",
     "__version__",
     "builtin_scenarios",
+    "load_run",
     "load_scenario",
     "read_log",
+    "read_timeseries",
     "register_controller",
     "replay",
     "simulate",

@@ -49,6 +49,8 @@ PAPER_EXPERIMENTS = (
 #: Time series formats of ``run --timeseries`` (as ``SimulationResult.save``; kept here so the
 #: parser does not import the simulation).
 TIMESERIES_FORMATS = ("csv", "parquet", "none")
+#: The same for ``reproduce --timeseries``, whose default is Parquet (a third of the CSV's size).
+REPRODUCE_TIMESERIES = ("parquet", "csv", "none")
 
 #: Estimation strategies (``estimator.strategy``; kept here so the parser does not import the
 #: filters).
@@ -285,6 +287,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         plot_side_top,
         plot_ukf_comparison,
     )
+    from ..analysis.saved import write_timeseries
     from ..sim.loop import simulate
     from ..sim.scenarios import load_scenario
 
@@ -306,7 +309,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             label = f"[{i}/{len(scenarios)}] {name}" if show_progress(args) else False
             res = simulate(sc, seed=args.seed, progress=label)
             results[name] = res
-            res.save(tmp / name, plots=False)
+            res.save(tmp / name, plots=False, timeseries="none")
+            if args.timeseries != "none":
+                write_timeseries(res, tmp / name / f"timeseries.{args.timeseries}")
             _write_json(tmp / name / "metrics.json", res.summary())
             if not args.no_report:
                 write_run_report(res, tmp / name / "report.html")
@@ -350,10 +355,20 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         + ("" if index is None else ", index.html")
         + (", table2.md, table2.json" if camp is not None else "")
         + (", table2.png" if camp is not None and not args.no_plots else "")
-        + " and one folder per experiment:"
+        + " and one folder per experiment ("
+        + ", ".join(_experiment_files(args))
+        + "):"
     )
     print("\n".join(written_summary(out)))
     return 0
+
+
+def _experiment_files(args: argparse.Namespace) -> list[str]:
+    """What ``reproduce`` writes into each experiment's folder."""
+    files = ["metrics.json", "scenario.toml"]
+    if args.timeseries != "none":
+        files.append(f"timeseries.{args.timeseries}")
+    return files + ([] if args.no_report else ["report.html"])
 
 
 def _reproduce_table2(args: argparse.Namespace, tmp: Path, camp, seeds: int) -> list[str]:
@@ -628,6 +643,13 @@ def _add_reproduce(sub) -> None:
         f"{REPRODUCE_TABLE2_SEEDS}; the campaign has 20)",
     )
     s.add_argument("--no-report", action="store_true", help="skip report.html and index.html")
+    s.add_argument(
+        "--timeseries",
+        choices=REPRODUCE_TIMESERIES,
+        default="parquet",
+        help="each experiment's full-rate time series: timeseries.parquet (default; about 7 MB "
+        "each, read back with quadnav.load_run), timeseries.csv (about 19 MB each), or none",
+    )
     add_output_flags(
         s,
         "fig7.png ... fig10.png, fig9-formulations.png and table2.png",

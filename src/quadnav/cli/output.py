@@ -57,7 +57,7 @@ def written_summary(root: str | Path) -> list[str]:
     """What a command left in ``root``, one line per folder (files at its top, then each
     sub-folder with everything under it) and a total: files counted and their size.
 
-    ``quadnav reproduce`` writes some 145 MB; it says so, and where, instead of leaving the
+    ``quadnav reproduce`` writes some 80 MB; it says so, and where, instead of leaving the
     user to find out with ``du``. The quadnav marker file (a dot file) is not counted."""
     root = Path(root)
     groups: dict[str, list[int]] = {}
