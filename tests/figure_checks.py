@@ -114,6 +114,39 @@ def overlapping_texts(fig, pad_px: float = 1.0) -> list[str]:
     return bad
 
 
+def crowded_3d_texts(fig, gap_px: float = 4.0) -> list[str]:
+    """Texts of a 3-D axes that belong to different edges (x, y, z: each edge's label and
+    tick labels) and come closer than ``gap_px`` [pixels].
+
+    On a 3-D box two edges meet at every corner; their ticks and labels are placed by
+    matplotlib without regard to each other, and a label that touches the next edge's reads
+    as one word ("y north [m]" against "z up [m]", tick "20" on tick "0").
+    :func:`overlapping_texts` skips tick labels of one axes among themselves, and a 3-pixel
+    tolerance let those through."""
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    bad = []
+    for ax in fig.axes:
+        if ax.name != "3d":
+            continue
+        groups = []
+        for axis in _axis_objects(ax):
+            own = [axis.label] if axis.label.get_text().strip() else []
+            lo, hi = sorted(axis.get_view_interval())
+            for tick in axis.get_major_ticks():
+                loc = tick.get_loc()
+                if loc is not None and lo <= loc <= hi and tick.label1.get_visible():
+                    if tick.label1.get_text().strip():
+                        own.append(tick.label1)
+            groups.append([(t, text_polygon(t, renderer)) for t in own])
+        for g1, g2 in combinations(groups, 2):
+            for t1, p1 in g1:
+                for t2, p2 in g2:
+                    if _overlap_px(p1, p2) > -gap_px:
+                        bad.append(f"{t1.get_text()!r} too close to {t2.get_text()!r}")
+    return bad
+
+
 def unlabelled_axes(fig) -> list[str]:
     """Axes (with visible ticks) whose x, y (or z) label is empty or has no unit in brackets
     and no quantity before it."""

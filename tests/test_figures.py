@@ -6,7 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from figure_checks import fake_campaign, legend_labels, overlapping_texts, unlabelled_axes
+from figure_checks import (
+    crowded_3d_texts,
+    fake_campaign,
+    legend_labels,
+    overlapping_texts,
+    unlabelled_axes,
+)
 from matplotlib.collections import PolyCollection
 from matplotlib.colors import to_hex
 from matplotlib.patches import Rectangle
@@ -45,7 +51,23 @@ def spoofed():
 
 
 @pytest.fixture(scope="module")
-def figures(paper_results, urban, spoofed):
+def street(paper_results):
+    """fig7's flight squeezed onto one street, 0.4 m wide: the sliver of a 3-D box that
+    failsafe-px4's flight.png drew (70 m by 1 m by 10 m), with no room for y's ticks."""
+    import dataclasses
+
+    res = paper_results["fig7-gps"]
+    squeeze = np.array([1.0, 0.02, 1.0] + [1.0] * 9)
+    return dataclasses.replace(
+        res,
+        state=res.state * squeeze,
+        estimate=res.estimate * squeeze,
+        reference=res.reference * squeeze[:4],
+    )
+
+
+@pytest.fixture(scope="module")
+def figures(paper_results, urban, spoofed, street):
     r = paper_results
     return {
         "fig7": plot_run(r["fig7-gps"], "Fig. 7 - GPS mode"),
@@ -54,16 +76,41 @@ def figures(paper_results, urban, spoofed):
         "fig10": plot_ukf_comparison(r["fig10-ukf"], r["fig10-no-ukf"], "Fig. 10 - UKF"),
         "urban": plot_run(urban),
         "spoofed": plot_run(spoofed),
+        "street": plot_run(street, "one street"),
     }
 
 
-NAMES = ("fig7", "fig8", "fig9", "fig10", "urban", "spoofed")
+NAMES = ("fig7", "fig8", "fig9", "fig10", "urban", "spoofed", "street")
 
 
 @pytest.mark.slow  # draws each figure with a renderer: about 2 s apiece
 @pytest.mark.parametrize("name", NAMES)
 def test_no_text_overlaps_at_the_default_size(figures, name):
     assert overlapping_texts(figures[name], pad_px=PAD_PX) == []
+
+
+@pytest.mark.slow  # draws each figure with a renderer
+@pytest.mark.parametrize("name", NAMES)
+def test_3d_edges_keep_their_labels_and_ticks_apart(figures, name):
+    """fig8's "y north [m]" ran into "z up [m]" and its y tick "20" sat on z's "0" at the
+    box's corner (issue 26); the street's sliver of a box overprinted all of them."""
+    assert crowded_3d_texts(figures[name]) == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_3d_ticks_keep_off_the_corners(figures, name):
+    from quadnav.analysis.plots import CORNER_FREE, MIN_BOX_SIDE
+
+    ax = next(a for a in figures[name].axes if a.name == "3d")
+    lims = (ax.get_xlim(), ax.get_ylim(), ax.get_zlim())
+    spans = np.array([hi - lo for lo, hi in lims])
+    assert spans.min() >= MIN_BOX_SIDE * spans.max() * (1 - 1e-9)
+    for axis, (lo, hi), span in zip((ax.xaxis, ax.yaxis, ax.zaxis), lims, spans, strict=True):
+        ticks = axis.get_ticklocs()
+        assert len(ticks) >= 1
+        assert all(lo + CORNER_FREE * span <= t <= hi - CORNER_FREE * span for t in ticks) or (
+            len(ticks) == 1
+        ), (name, axis.axis_name, ticks)
 
 
 @pytest.mark.parametrize("name", NAMES)

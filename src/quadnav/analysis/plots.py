@@ -17,7 +17,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import FixedLocator, MaxNLocator
 
 from ..navigation.modes import MODE_ACCEL
 from .metrics import distance_to_polyline, outage_windows
@@ -239,17 +239,24 @@ def _label(res: SimulationResult) -> str:
     return plain(res.scenario.name) + ("" if res.completed else f" ({res.end_reason})")
 
 
+#: Shortest side of the 3-D box, as a share of its longest: a flight along one street (70 m
+#: long, 1 m wide, 10 m high) drew a sliver whose short edges had no room for their labels and
+#: ticks (they ran into each other at the corners). Equal aspect is kept: the limits widen.
+MIN_BOX_SIDE = 0.3
+
+
 def _equal_3d(ax, points: np.ndarray, zoom: float = 0.9) -> None:
     """Equal scale on the three axes of a 3-D ``ax`` around ``points`` (M, 3) [m] (NaN ignored).
 
-    Each axis spans its data (at least 1 m) and the box's sides are in proportion, so one metre
-    is as long along z as along x; ``zoom`` < 1 leaves room for the axis labels.
+    Each axis spans its data, at least 1 m and :data:`MIN_BOX_SIDE` of the longest, and the
+    box's sides are in proportion, so one metre is as long along z as along x; ``zoom`` < 1
+    leaves room for the axis labels.
     """
     p = points[np.all(np.isfinite(points), axis=1)]
     if p.size == 0:
         return
     lo, hi = p.min(axis=0), p.max(axis=0)
-    span = np.maximum(hi - lo, max(1.0, 0.02 * float(np.max(hi - lo))))
+    span = np.maximum(hi - lo, max(1.0, MIN_BOX_SIDE * float(np.max(hi - lo))))
     mid = 0.5 * (lo + hi)
     ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
     ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
@@ -258,6 +265,25 @@ def _equal_3d(ax, points: np.ndarray, zoom: float = 0.9) -> None:
     # its x-axis label would run into the title: shrink it by as much as it is too tall.
     tall = float(span[2] / max(span[0], span[1]))
     ax.set_box_aspect(tuple(span), zoom=zoom * min(1.0, 1.3 / tall))
+
+
+#: Share of each 3-D edge at either end where no tick is put: two edges meet at every corner
+#: of the box, and ticks at both ends of the corner (y's last, z's first) overprinted.
+CORNER_FREE = 0.12
+
+
+def _inner_ticks_3d(ax3) -> None:
+    """Ticks on the 3-D box's edges away from its corners (:data:`CORNER_FREE`), fewer on a
+    short edge (four on the longest), so that no tick label meets another edge's."""
+    lims = (ax3.get_xlim(), ax3.get_ylim(), ax3.get_zlim())
+    spans = np.array([hi - lo for lo, hi in lims])
+    for axis, (lo, hi), span in zip((ax3.xaxis, ax3.yaxis, ax3.zaxis), lims, spans, strict=True):
+        n = max(1, round(4 * span / spans.max()))
+        ticks = MaxNLocator(n + 1).tick_values(lo, hi)
+        inner = [t for t in ticks if lo + CORNER_FREE * span <= t <= hi - CORNER_FREE * span]
+        if not inner:  # the nicest value nearest the middle
+            inner = [min(ticks, key=lambda t: abs(t - 0.5 * (lo + hi)))]
+        axis.set_major_locator(FixedLocator(inner))
 
 
 def _box_faces(x0, x1, y0, y1, z0, z1) -> list[np.ndarray]:
@@ -319,10 +345,7 @@ def _path_row(fig: Figure, gs_row, runs, res_world: SimulationResult, desired: n
     _equal_3d(ax3, everything)
     # Seen from the south-west: the z axis and its label on the left, away from the top view.
     ax3.view_init(elev=35, azim=-120)
-    spans = np.array([np.ptp(lim) for lim in (ax3.get_xlim(), ax3.get_ylim(), ax3.get_zlim())])
-    for axis, span in zip((ax3.xaxis, ax3.yaxis, ax3.zaxis), spans, strict=True):
-        # Fewer ticks on a short side of the box, so that its labels do not run together.
-        axis.set_major_locator(MaxNLocator(max(1, round(4 * span / spans.max()))))
+    _inner_ticks_3d(ax3)
     # x along the back edge: on the front edge its label fell on its own tick labels.
     ax3.xaxis.set_ticks_position("upper")
     ax3.xaxis.set_label_position("upper")
