@@ -1,7 +1,8 @@
 """The campaign report as one interactive HTML page (``report/report.html``), with Plotly.
 
 The same content as the PNGs and ``summary.md`` of :mod:`quadnav.campaigns.report`: the
-deviation against the swept parameter (median and 5-95 % band per curve, the 5 m threshold),
+deviation against the swept parameter (median and 5-95 % band per curve, the 5 m threshold,
+the free-inertial drift envelopes; its y axis logarithmic where the PNG's is),
 the probability of escaping, and the summary table. Hover a point for its values; the page
 embeds plotly.js and opens offline.
 """
@@ -18,30 +19,13 @@ from ..analysis.metrics import ESCAPE_THRESHOLD_M
 from ..analysis.report import page
 
 
-def _curves(res, metric: str, x_path: str):
-    """``[(label, xs, median, p5, p95), ...]`` per curve of ``res.series()``, sorted by x."""
-    from .report import _stats
-
-    c = res.campaign
-    out = []
-    for label, points in res.series()[1].items():
-        rows = []
-        for p in points:
-            st = _stats(res.columns[metric][res.point_rows(p)])
-            rows.append((c.point_values(c.points[p])[x_path], st["median"], st["p5"], st["p95"]))
-        rows.sort(key=lambda r: r[0])
-        xs, med, lo, hi = (np.asarray(v, dtype=float) for v in zip(*rows, strict=True))
-        out.append((label, xs, med, lo, hi))
-    return out
-
-
 def campaign_figure(res, metric: str, threshold_m: float = ESCAPE_THRESHOLD_M):
     """Two panels sharing the x axis: ``metric`` against the swept parameter, and the share of
     runs that escaped beyond ``threshold_m``. None without a numeric sweep."""
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
-    from .report import _axis_label, _colors
+    from .report import _axis_label, _colors, _envelopes, log_y_axis, metric_curves
 
     x_path, groups = res.series()
     if x_path is None or metric not in res.columns:
@@ -54,7 +38,8 @@ def campaign_figure(res, metric: str, threshold_m: float = ESCAPE_THRESHOLD_M):
         horizontal_spacing=0.1,
     )
     colors = _colors(len(groups))
-    for (label, xs, med, lo, hi), rgba in zip(_curves(res, metric, x_path), colors, strict=False):
+    for (label, xs, med, lo, hi), rgba in zip(metric_curves(res, metric, x_path), colors,
+                                              strict=False):  # fmt: skip
         color = "rgb({:.0f},{:.0f},{:.0f})".format(*(255 * np.asarray(rgba[:3])))
         band = color.replace("rgb", "rgba").replace(")", ",0.2)")
         fig.add_trace(
@@ -117,20 +102,58 @@ def campaign_figure(res, metric: str, threshold_m: float = ESCAPE_THRESHOLD_M):
             row=1,
             col=2,
         )
-    fig.add_hline(
-        y=threshold_m,
-        line={"color": "#666", "dash": "dash"},
-        row=1,
-        col=1,
-        annotation_text=f"{threshold_m:g} m escape threshold",
+    _drift_traces(fig, _envelopes(res, metric, x_path))
+    # the PNG's scale (campaigns.report.log_y_axis): the same rule, the same data
+    log = log_y_axis(res, metric, x_path)
+    fig.add_hline(y=threshold_m, line={"color": "#666", "dash": "dash"}, row=1, col=1)
+    # An annotation on a log axis takes log10 of the value (given 5, Plotly put it at 1e5 and
+    # stretched the axis to a hundred kilometres).
+    fig.add_annotation(
+        text=f"{threshold_m:g} m escape threshold",
+        x=1.0,
+        xref="x domain",
+        xanchor="right",
+        y=math.log10(threshold_m) if log else threshold_m,
+        yref="y",
+        yanchor="bottom",
+        showarrow=False,
+        font={"size": 11},
     )
     fig.update_xaxes(title_text=_axis_label(x_path))
-    fig.update_yaxes(title_text=_axis_label(metric), row=1, col=1)
+    scale = {"type": "linear"}
+    if log:  # labelled at 1, 2 and 5 of each decade in plain numbers, as the PNG
+        ticks = [m * 10.0**k for k in range(-4, 7) for m in (1, 2, 5)]
+        scale = {"type": "log", "tickvals": ticks, "ticktext": [f"{v:g}" for v in ticks]}
+    fig.update_yaxes(title_text=_axis_label(metric), **scale, row=1, col=1)
     fig.update_yaxes(
         title_text=f"P(deviation > {threshold_m:g} m)", range=[-0.02, 1.02], row=1, col=2
     )
     fig.update_layout(height=520, margin={"l": 10, "r": 10, "t": 40, "b": 10})
     return fig
+
+
+def _drift_traces(fig, envelopes) -> None:
+    """The free-inertial drift envelopes (1 sigma dashed, 3 sigma solid) of the PNG."""
+    import plotly.graph_objects as go
+    from matplotlib.colors import to_hex
+
+    from ..analysis.plots import drift_label
+    from .report import DRIFT_COLORS
+
+    for i, (name, t, sigma) in enumerate(envelopes):
+        color = to_hex(DRIFT_COLORS[i % len(DRIFT_COLORS)])
+        for n_sigma, dash in ((1, "dash"), (3, "solid")):
+            fig.add_trace(
+                go.Scatter(
+                    x=t,
+                    y=n_sigma * sigma,
+                    mode="lines",
+                    line={"color": color, "dash": dash},
+                    name=drift_label(name, n_sigma),
+                ),
+                row=1,
+                col=1,
+            )
 
 
 def _markdown_table_html(md: str) -> str:

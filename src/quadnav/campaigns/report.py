@@ -174,6 +174,81 @@ def summarize(res: CampaignResults) -> list[dict[str, Any]]:
 # figures
 
 
+#: Positive values of a curve panel spanning more than this factor get a logarithmic y axis,
+#: in the PNG and the interactive page alike (:func:`log_y_axis`): an outage-length sweep
+#: runs from centimetres to tens of metres, and a linear axis flattens the short outages.
+LOG_AXIS_RATIO = 50.0
+
+
+def metric_curves(res: CampaignResults, metric: str, x_path: str):
+    """``[(label, xs, median, p5, p95), ...]``: one curve per combination of the other swept
+    parameters (``res.series()``), each sorted by ``x_path``'s value. The PNG and the
+    interactive page draw the same curves."""
+    c = res.campaign
+    out = []
+    for label, points in res.series()[1].items():
+        rows = []
+        for p in points:
+            st = _stats(res.columns[metric][res.point_rows(p)])
+            rows.append((c.point_values(c.points[p])[x_path], st["median"], st["p5"], st["p95"]))
+        rows.sort(key=lambda r: r[0])
+        xs, med, lo, hi = (np.asarray(v, dtype=float) for v in zip(*rows, strict=True))
+        out.append((label, xs, med, lo, hi))
+    return out
+
+
+def drift_envelopes(c: Campaign, durations_s) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Free-inertial drift of each IMU among the campaign's grid points against outage length.
+
+    One ``(name, t_s, sigma_h_m)`` per distinct (part, gyro calibration, gravity): the
+    horizontal RMS error ``sigma_h = sqrt(sigma_x^2 + sigma_y^2)`` of open-loop dead reckoning
+    after an outage of length ``t_s`` (:func:`quadnav.sensors.imu.free_inertial_drift`), over
+    the swept durations. It is the deviation to expect if the vehicle followed dead reckoning
+    through the whole outage; the metric also counts the 10 s after it. Empty without an IMU.
+    """
+    from ..sensors.imu import free_inertial_drift
+
+    imus = {}
+    for point in c.points:
+        sc = point.scenario
+        if sc.imu.enabled:
+            key = (sc.imu.preset, sc.imu.gyro_turn_on_calibrated, sc.vehicle.gravity_mps2)
+            imus.setdefault(key, sc.imu.spec())
+    d = np.asarray(durations_s, dtype=float)
+    d = d[np.isfinite(d)]
+    if not imus or d.size == 0:
+        return []
+    t = np.linspace(max(d.min(), 0.0), d.max(), 200)
+    out = []
+    for (_, calibrated, gravity), spec in imus.items():
+        sigma = free_inertial_drift(
+            spec, t, gravity, gyro_turn_on_calibrated=calibrated
+        ).horizontal_rms_m
+        out.append((spec.name + ("" if calibrated else ", gyro uncalibrated"), t, sigma))
+    return out
+
+
+def _envelopes(res: CampaignResults, metric: str, x_path: str):
+    """The drift envelopes drawn with ``metric`` against ``x_path`` (only the deviation
+    against the outage duration has them)."""
+    if metric != DEVIATION_METRIC or x_path != OUTAGE_PATH:
+        return []
+    c = res.campaign
+    return drift_envelopes(c, [c.point_values(p)[x_path] for p in c.points])
+
+
+def log_y_axis(res: CampaignResults, metric: str, x_path: str) -> bool:
+    """Whether the curve panel of ``metric`` against ``x_path`` has a logarithmic y axis: its
+    positive values (the 5-95 % bands, and the 1 and 3 sigma drift envelopes where drawn)
+    span more than :data:`LOG_AXIS_RATIO`. One rule for the PNG and the page."""
+    values = [np.concatenate([lo, hi]) for *_, lo, hi in metric_curves(res, metric, x_path)]
+    for _, _, sigma in _envelopes(res, metric, x_path):
+        values += [sigma, 3.0 * sigma]
+    v = np.concatenate(values) if values else np.array([])
+    v = v[np.isfinite(v) & (v > 0)]
+    return bool(v.size) and float(v.max() / v.min()) > LOG_AXIS_RATIO
+
+
 def plot_metric_vs_parameter(
     res: CampaignResults, metric: str = DEVIATION_METRIC, x_path: str | None = None
 ):
@@ -182,34 +257,21 @@ def plot_metric_vs_parameter(
     """
     import matplotlib.pyplot as plt
 
-    x_auto, groups = res.series()
+    x_auto, _ = res.series()
     x_path = x_path or x_auto
     if x_path is None or metric not in res.columns:
         return None
     c = res.campaign
     fig, ax = plt.subplots(figsize=(7.5, 4.8), layout="constrained")
-    all_pos = []
-    for (label, points), color in zip(groups.items(), _colors(len(groups)), strict=False):
-        xs, med, lo, hi = [], [], [], []
-        for p in points:
-            st = _stats(res.columns[metric][res.point_rows(p)])
-            xs.append(c.point_values(c.points[p])[x_path])
-            med.append(st["median"])
-            lo.append(st["p5"])
-            hi.append(st["p95"])
-        order = np.argsort(xs)
-        xs, med, lo, hi = (np.asarray(v, dtype=float)[order] for v in (xs, med, lo, hi))
+    curves = metric_curves(res, metric, x_path)
+    for (label, xs, med, lo, hi), color in zip(curves, _colors(len(curves)), strict=False):
         ax.plot(xs, med, "o-", color=color, label=f"{plain(label)} (median)")
         ax.fill_between(xs, lo, hi, color=color, alpha=0.2, label=f"{plain(label)} (5-95 %)")
-        all_pos += [v for v in np.concatenate([lo, hi]) if np.isfinite(v) and v > 0]
-    drift = []
     if metric == DEVIATION_METRIC:
         ax.axhline(ESCAPE_THRESHOLD_M, color="0.4", ls="--", lw=1, label="5 m escape threshold")
-        if x_path == OUTAGE_PATH:
-            drift = _drift_against_outage(ax, c, [c.point_values(p)[x_path] for p in c.points])
-            all_pos += drift
-    if all_pos and max(all_pos) / min(all_pos) > 50:
-        ax.set_yscale("log")
+    drift = _draw_drift(ax, _envelopes(res, metric, x_path))
+    if log_y_axis(res, metric, x_path):
+        _log_axis(ax)
     ax.set_xlabel(_axis_label(x_path))
     ax.set_ylabel(_axis_label(metric))
     n = res.campaign.seeds_per_point
@@ -224,44 +286,30 @@ def plot_metric_vs_parameter(
     return fig
 
 
-def _drift_against_outage(ax, c: Campaign, durations_s) -> list[float]:
-    """Free-inertial drift of each IMU among the campaign's grid points against outage length.
+def _log_axis(ax) -> None:
+    """A logarithmic y axis labelled at 1, 2 and 5 of each decade in plain numbers (0.2, 0.5,
+    1, 2, 5, 10, 20): with labels at the decades only, a curve between 0.1 and 1 m had none."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-    One pair of lines per distinct (part, gyro calibration, gravity): the horizontal RMS error
-    ``sigma_h = sqrt(sigma_x^2 + sigma_y^2)`` of open-loop dead reckoning after an outage of
-    that length (:func:`quadnav.sensors.imu.free_inertial_drift`), and ``3 sigma_h``. It is
-    the deviation to expect if the vehicle followed dead reckoning through the whole outage;
-    the metric also counts the 10 s after it. Returns the plotted values (for the y scale).
-    """
-    from ..analysis.plots import DRIFT_COLOR, DRIFT_STYLE, drift_label
-    from ..sensors.imu import free_inertial_drift
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
 
-    imus = {}
-    for point in c.points:
-        sc = point.scenario
-        if sc.imu.enabled:
-            key = (sc.imu.preset, sc.imu.gyro_turn_on_calibrated, sc.vehicle.gravity_mps2)
-            imus.setdefault(key, sc.imu.spec())
-    d = np.asarray(durations_s, dtype=float)
-    d = d[np.isfinite(d)]
-    if not imus or d.size == 0:
-        return []
-    t = np.linspace(max(d.min(), 0.0), d.max(), 200)
-    values: list[float] = []
-    colors = (DRIFT_COLOR, "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
-    for i, ((_, calibrated, gravity), spec) in enumerate(imus.items()):
-        sigma = free_inertial_drift(
-            spec, t, gravity, gyro_turn_on_calibrated=calibrated
-        ).horizontal_rms_m
-        color = colors[i % len(colors)]
-        name = spec.name + ("" if calibrated else ", gyro uncalibrated")
+
+#: Colours of the drift envelopes of successive IMUs (the first the flight figures').
+DRIFT_COLORS = ("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def _draw_drift(ax, envelopes) -> bool:
+    """The 1 and 3 sigma lines of each drift envelope (:func:`drift_envelopes`); whether any."""
+    from ..analysis.plots import DRIFT_STYLE, drift_label
+
+    for i, (name, t, sigma) in enumerate(envelopes):
         for n_sigma, style in DRIFT_STYLE.items():
-            ax.plot(t, n_sigma * sigma, color=color, **style, label=drift_label(name, n_sigma))
-        values += [float(v) for v in (sigma[-1], 3.0 * sigma[-1]) if v > 0]
-        positive = sigma[sigma > 0]
-        if positive.size:
-            values.append(float(positive[0]))
-    return values
+            ax.plot(t, n_sigma * sigma, color=DRIFT_COLORS[i % len(DRIFT_COLORS)], **style,
+                    label=drift_label(name, n_sigma))  # fmt: skip
+    return bool(envelopes)
 
 
 def plot_escape_time(res: CampaignResults, threshold_m: float = ESCAPE_THRESHOLD_M):
