@@ -11,6 +11,14 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 
+def all_axes(fig) -> list:
+    """The figure's axes and their inset axes (``ax.inset_axes``: not in ``fig.axes``)."""
+    out = []
+    for ax in fig.axes:
+        out += [ax, *getattr(ax, "child_axes", [])]
+    return out
+
+
 def _axis_objects(ax):
     names = ("xaxis", "yaxis", "zaxis")
     return [getattr(ax, n) for n in names if hasattr(ax, n)]
@@ -44,7 +52,7 @@ def texts(fig):
         out += [(f"figlegend{i}", "label", t) for t in leg.get_texts()]
         if leg.get_title().get_text():
             out.append((f"figlegend{i}", "label", leg.get_title()))
-    for ax in fig.axes:
+    for ax in all_axes(fig):
         key = f"axes{id(ax)}"
         labels = [ax.title] + [a.label for a in _axis_objects(ax)]
         out += [(key, "label", t) for t in labels if t.get_visible() and t.get_text().strip()]
@@ -126,7 +134,7 @@ def crowded_3d_texts(fig, gap_px: float = 4.0) -> list[str]:
     FigureCanvasAgg(fig).draw()
     renderer = fig.canvas.get_renderer()
     bad = []
-    for ax in fig.axes:
+    for ax in all_axes(fig):
         if ax.name != "3d":
             continue
         groups = []
@@ -147,11 +155,41 @@ def crowded_3d_texts(fig, gap_px: float = 4.0) -> list[str]:
     return bad
 
 
+def lines_under_legends(fig) -> list[str]:
+    """Data lines of an axes with samples inside that axes' own legend box (after a draw):
+    ``["<axes title>: <line label> (<n> samples)", ...]``. A legend that hides a line is a
+    bug (fig9's "x, y, z" legend sat on the x trace's plateau)."""
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    bad = []
+    for ax in all_axes(fig):
+        leg = ax.get_legend()
+        if leg is None or ax.name == "3d":
+            continue
+        box = leg.get_window_extent(renderer)
+        for line in ax.get_lines():
+            xy = line.get_xydata()
+            if not len(xy) or line.get_transform() is not ax.transData:
+                continue
+            px = ax.transData.transform(xy[np.isfinite(xy).all(axis=1)])
+            inside = (
+                (px[:, 0] > box.x0)
+                & (px[:, 0] < box.x1)
+                & (px[:, 1] > box.y0)
+                & (px[:, 1] < box.y1)
+            )
+            if inside.any():
+                bad.append(
+                    f"{ax.get_title()!r}: {line.get_label()!r} ({int(inside.sum())} samples)"
+                )
+    return bad
+
+
 def unlabelled_axes(fig) -> list[str]:
     """Axes (with visible ticks) whose x, y (or z) label is empty or has no unit in brackets
     and no quantity before it."""
     bad = []
-    for ax in fig.axes:
+    for ax in all_axes(fig):
         if not ax.get_visible() or not ax.axison:
             continue
         for axis in _axis_objects(ax):
@@ -164,7 +202,7 @@ def unlabelled_axes(fig) -> list[str]:
 def legend_labels(fig) -> list[str]:
     """Every legend entry of the figure (axes legends and figure legends)."""
     out = []
-    for leg in [ax.get_legend() for ax in fig.axes] + list(fig.legends):
+    for leg in [ax.get_legend() for ax in all_axes(fig)] + list(fig.legends):
         if leg is not None:
             out += [t.get_text() for t in leg.get_texts()]
     return out

@@ -7,9 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from figure_checks import (
+    all_axes,
     crowded_3d_texts,
     fake_campaign,
     legend_labels,
+    lines_under_legends,
     overlapping_texts,
     unlabelled_axes,
 )
@@ -25,7 +27,14 @@ from quadnav.analysis.plots import (
     plot_side_top,
     plot_ukf_comparison,
 )
-from quadnav.analysis.style import BANDS, GNSS_BANDS, gnss_band_intervals
+from quadnav.analysis.style import (
+    BANDS,
+    GNSS_BANDS,
+    OUTAGE_COLOR,
+    OUTAGE_GID,
+    band_intervals,
+    gnss_band_intervals,
+)
 from quadnav.campaigns.report import (
     _markdown,
     plot_escape_time,
@@ -202,7 +211,140 @@ def test_satellites_of_the_simple_model_are_a_step_line(figures, paper_results):
     assert changes < 0.05 * epochs
 
 
+@pytest.mark.parametrize("name", ["fig9", "urban"])
+def test_accelerometer_mode_is_one_legend_entry(figures, name):
+    """fig9's legend had "accelerometer mode (oracle: ...)" for the path and "accelerometer
+    mode (dead reckoning) (ribbon at the top)" for the band: one entry now, both symbols."""
+    (legend,) = figures[name].legends
+    labels = [t.get_text() for t in legend.get_texts()]
+    assert len(labels) == len(set(labels))
+    accel = [lab for lab in labels if lab.startswith("accelerometer mode")]
+    assert len(accel) == 1 and accel[0].startswith(BANDS["accel"][0]), accel
+    assert "thick path" in accel[0]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_legend_entries_are_unique(figures, name):
+    for leg in [ax.get_legend() for ax in figures[name].axes] + list(figures[name].legends):
+        if leg is not None:
+            labels = [t.get_text() for t in leg.get_texts()]
+            assert len(labels) == len(set(labels)), labels
+
+
+@pytest.mark.slow  # draws each figure with a renderer
+@pytest.mark.parametrize("name", NAMES)
+def test_no_legend_hides_a_line_and_none_is_cut_off(figures, name):
+    """fig9's x, y, z legend ("center right") sat on the x trace's plateau; a figure legend
+    of long labels in four columns ran off both edges of the figure."""
+    fig = figures[name]
+    assert lines_under_legends(fig) == []
+    renderer = fig.canvas.get_renderer()
+    for leg in fig.legends:
+        box = leg.get_window_extent(renderer)
+        assert box.x0 >= 0 and box.x1 <= fig.bbox.width, (name, box)
+
+
+def test_fig9_zooms_into_the_denial(figures, paper_results):
+    """The 5 s denial of 220 s is a sliver in (b): an inset shows it and the 10 s after, the
+    window of max_deviation_denial_m, with the outage shaded and the largest deviation marked."""
+    from quadnav.analysis.metrics import POST_DENIAL_WINDOW_S
+    from quadnav.analysis.plots import INSET_BEFORE_S, INSET_GID
+
+    res = paper_results["fig9-multimode"]
+    (start, end), = band_intervals(res)["outage"]  # fmt: skip
+    insets = [a for a in all_axes(figures["fig9"]) if a.get_gid() == INSET_GID]
+    assert len(insets) == 1
+    ins = insets[0]
+    assert ins.get_xlim() == pytest.approx((start - INSET_BEFORE_S, end + POST_DENIAL_WINDOW_S))
+    assert [p for p in ins.patches if p.get_gid() == OUTAGE_GID]
+    largest = res.metrics()["max_deviation_denial_m"]
+    assert f"{largest:.2f} m" in ins.get_xlabel()
+    assert ins.get_ylabel() and ins.get_xlabel().startswith("time [s]")
+    # and the panel it sits in keeps the curve below it
+    parent = next(a for a in figures["fig9"].axes if a.get_title().startswith("(b)"))
+    assert max(ln.get_ydata().max() for ln in parent.get_lines()) < 0.5 * parent.get_ylim()[1]
+    # no outage, no inset
+    assert not [a for a in all_axes(figures["fig7"]) if a.get_gid() == INSET_GID]
+
+
+@pytest.fixture(scope="module")
+def outage_figures(figures, paper_results):
+    """Every kind of matplotlib figure that shades an outage: the flight figures, reproduce's
+    fig9-formulations, the consistency study's NEES figure and a replay's denial windows."""
+    from matplotlib.figure import Figure
+
+    from quadnav.analysis.consistency import consistency_study, plot_nees
+    from quadnav.analysis.plots import plot_accel_formulations
+    from quadnav.playback.figures import shade_denials
+
+    r = paper_results
+    sc = r["fig9-multimode"].scenario
+    paper = quadnav.simulate(sc.with_overrides({"estimator.accelerometer_update": "paper"}))
+    short = sc.with_overrides({"physics.duration_s": 85.0})
+    study = consistency_study(short, n_seeds=2)
+    replay = Figure()
+    shade_denials(replay.add_subplot(), [(10.0, 5.0)], label=True)
+    replay.axes[0].legend()
+    out = {k: figures[k] for k in ("fig8", "fig9", "fig10", "urban", "street")}
+    out["formulations"] = plot_accel_formulations(r["fig9-multimode"], paper, "formulations")
+    out["nees"] = plot_nees(study.strategies[0], short.name, short.trajectory.takeoff_end_s)
+    out["replay"] = replay
+    return out
+
+
+@pytest.mark.parametrize(
+    "name", ["fig8", "fig9", "fig10", "urban", "formulations", "nees", "replay"]
+)
+def test_one_colour_for_an_outage_in_every_figure(outage_figures, name):
+    """The consistency figures shaded outages light orange, the flight figures red: every
+    outage span is now style.OUTAGE_COLOR (and tagged OUTAGE_GID), and nothing else is."""
+    fig = outage_figures[name]
+    spans = [p for ax in all_axes(fig) for p in ax.patches if p.get_gid() == OUTAGE_GID]
+    assert spans, name
+    assert {to_hex(p.get_facecolor()) for p in spans} == {OUTAGE_COLOR}
+    others = [p for ax in all_axes(fig) for p in ax.patches if p.get_gid() != OUTAGE_GID]
+    assert not [p for p in others if to_hex(p.get_facecolor()) == OUTAGE_COLOR]
+    legends = [ax.get_legend() for ax in fig.axes] + list(fig.legends)
+    entries = [
+        (h, t.get_text())
+        for leg in legends
+        if leg is not None
+        for h, t in zip(leg.legend_handles, leg.get_texts(), strict=True)
+    ]
+    named = [h for h, text in entries if "outage" in text.lower() or "denied" in text]
+    assert named and {to_hex(h.get_facecolor()) for h in named} == {OUTAGE_COLOR}
+
+
 # ------------------------------------------------------------------------------ campaigns
+def _wide_campaign(deviations):
+    res = fake_campaign([np.nan] * 6)
+    res.columns["max_deviation_denial_m"] = np.asarray(deviations, dtype=float)
+    return res
+
+
+@pytest.mark.parametrize(
+    ("deviations", "log"), [(np.geomspace(0.1, 30.0, 6), True), (np.linspace(1.0, 3.0, 6), False)]
+)
+def test_campaign_deviation_axis_has_one_scale_in_the_png_and_the_page(deviations, log):
+    """The PNG's deviation axis was logarithmic where the interactive page's was linear."""
+    from quadnav.campaigns.html import campaign_figure
+    from quadnav.campaigns.report import DEVIATION_METRIC, log_y_axis
+
+    res = _wide_campaign(deviations)
+    assert log_y_axis(res, DEVIATION_METRIC, "gps.denial.duration_s") is log
+    ax = plot_metric_vs_parameter(res).axes[0]
+    assert ax.get_yscale() == ("log" if log else "linear")
+    page = campaign_figure(res, DEVIATION_METRIC)
+    assert page.layout.yaxis.type == ("log" if log else "linear")
+    # the threshold's note sits at 5 m (Plotly takes log10 of it on a log axis)
+    (note,) = [a for a in page.layout.annotations if "escape threshold" in a.text]
+    assert note.y == pytest.approx(np.log10(5.0) if log else 5.0)
+    if log:  # labelled at 1, 2, 5 per decade in plain numbers, below 1 m too
+        fmt, (lo, hi) = ax.yaxis.get_major_formatter(), ax.get_ylim()
+        shown = {fmt(v, 0) for v in ax.yaxis.get_majorticklocs() if lo <= v <= hi}
+        assert {"0.2", "0.5", "1", "2", "5", "10", "20"} <= shown, shown
+
+
 def test_campaign_axes_in_words_without_doubled_units():
     fig = plot_metric_vs_parameter(fake_campaign([np.nan] * 6))
     ax = fig.axes[0]

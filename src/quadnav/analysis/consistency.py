@@ -38,7 +38,7 @@ from ..navigation.consistency import NEES_GROUPS, chi2_bounds
 from ..navigation.modes import MODE_FAILSAFE, MODE_GPS, MODE_NAMES
 from ..navigation.paper_ukf import STRATEGIES
 from ..validation import ScenarioError, check_choice, check_int_range
-from .style import plain
+from .style import OUTAGE_ALPHA, OUTAGE_COLOR, OUTAGE_GID, plain
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..sim.scenarios import Scenario
@@ -674,7 +674,8 @@ def markdown_report(study: ConsistencyStudy, plots: bool = True) -> str:
 
 # ------------------------------------------------------------------------------ figures
 
-OUTAGE_STYLE = {"color": "#fdd9a0", "alpha": 0.6, "lw": 0}  # light orange
+# the outage colour of every figure (it was a light orange here, red in the flight figures)
+OUTAGE_STYLE = {"color": OUTAGE_COLOR, "alpha": OUTAGE_ALPHA, "lw": 0, "gid": OUTAGE_GID}
 # light violet with a purple edge: a failsafe of a few samples still shows as a line
 FAILSAFE_STYLE = {"facecolor": "#dcc6f0", "edgecolor": "purple", "alpha": 0.7, "lw": 1.0}
 BOUND_STYLE = {"color": "tab:red", "lw": 1.4, "ls": "--", "zorder": 3}

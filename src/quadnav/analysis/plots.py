@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import FixedLocator, MaxNLocator
@@ -28,6 +29,8 @@ from .style import (
     GNSS_RIBBON_ALPHA,
     OBSTACLE_COLORS,
     OUTAGE_ALPHA,
+    OUTAGE_COLOR,
+    OUTAGE_GID,
     RAIM_COLOR,
     RIBBON_ALPHA,
     RIBBON_HEIGHT,
@@ -64,7 +67,8 @@ def _shade(ax, res: SimulationResult) -> None:
         color = BANDS[key][1]
         for start, end in spans:
             if key == "outage":
-                ax.axvspan(start, end, color=color, alpha=OUTAGE_ALPHA, lw=0, label="_nolegend_")
+                ax.axvspan(start, end, color=OUTAGE_COLOR, alpha=OUTAGE_ALPHA, lw=0,
+                           label="_nolegend_", gid=OUTAGE_GID)  # fmt: skip
             else:
                 ax.axvspan(
                     start,
@@ -144,23 +148,47 @@ def band_handles(*runs: SimulationResult) -> list:
 
 def _figure_legend(fig: Figure, path_axes, *runs: SimulationResult) -> None:
     """One legend under the figure: the path row's lines and obstacles (from ``path_axes``,
-    the 3-D and top views) and the outage, accelerometer-mode and failsafe bands."""
+    the 3-D and top views) and the outage, accelerometer-mode and failsafe bands.
+
+    The path drawn in accelerometer mode and the mode's ribbon are one entry, both symbols
+    side by side: two entries that both began "accelerometer mode" read as two things."""
     handles, labels = [], []
+    accel_line = None
     for ax in path_axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
-            if lab not in labels:
+            if getattr(h, "get_gid", lambda: None)() == ACCEL_PATH_GID:
+                accel_line = accel_line or h
+            elif lab not in labels:
                 handles.append(h)
                 labels.append(lab)
     bands = band_handles(*runs)
-    fig.legend(
-        handles=handles + bands,
-        labels=labels + [b.get_label() for b in bands],
-        loc="outside lower center",
-        # The GNSS ribbons' labels are long: three columns then, so that none is cut off.
-        ncols=3 if len(bands) > len(BANDS) else 4,
-        fontsize=8,
-        frameon=False,
-    )
+    band_labels = [b.get_label() for b in bands]
+    if accel_line is not None:
+        i = next(i for i, b in enumerate(bands) if b.get_label().startswith(BANDS["accel"][0]))
+        bands[i] = (accel_line, bands[i])
+        band_labels[i] = accel_legend_label(runs[0])
+    _fitting_legend(fig, handles + bands, labels + band_labels)
+
+
+def _fitting_legend(fig: Figure, handles: list, labels: list[str]) -> None:
+    """The figure's legend under the axes in as many columns (four at most) as fit its width:
+    the long labels (the GNSS ribbons', accelerometer mode's) were cut off at both edges."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    for ncols in (4, 3, 2, 1):
+        leg = fig.legend(
+            handles=handles,
+            labels=labels,
+            loc="outside lower center",
+            ncols=ncols,
+            fontsize=8,
+            frameon=False,
+            handler_map={tuple: HandlerTuple(ndivide=None, pad=0.4)},
+        )
+        if ncols == 1 or leg.get_window_extent(renderer).width <= 0.98 * fig.bbox.width:
+            return
+        leg.remove()
 
 
 #: Style of the free-inertial drift envelope, per multiple of sigma.
@@ -226,13 +254,25 @@ def _drift_envelope(ax, res: SimulationResult) -> bool:
     return True
 
 
-def accel_mode_label(res: SimulationResult) -> str:
-    """ "accelerometer mode", saying so when it runs on the paper's oracle accelerometer."""
+def _oracle(res: SimulationResult) -> bool:
+    """Whether ``res`` flies accelerometer mode on the paper's oracle accelerometer."""
     from ..sim.tuning import accelerometer_mode_source
 
-    if not res.scenario.fused and accelerometer_mode_source(res.scenario) == "oracle":
+    return not res.scenario.fused and accelerometer_mode_source(res.scenario) == "oracle"
+
+
+def accel_mode_label(res: SimulationResult) -> str:
+    """ "accelerometer mode", saying so when it runs on the paper's oracle accelerometer."""
+    if _oracle(res):
         return "accelerometer mode (oracle: eq. 15 on the true thrust)"
     return "accelerometer mode"
+
+
+def accel_legend_label(res: SimulationResult) -> str:
+    """The one legend entry of accelerometer mode in a figure that also draws the path flown
+    in it (a thick line in the band's colour, beside the ribbon's patch)."""
+    oracle = ", oracle accelerometer (eq. 15)" if _oracle(res) else ""
+    return BANDS["accel"][0] + f"{oracle}: thick path, ribbon at the top"
 
 
 def _label(res: SimulationResult) -> str:
@@ -504,26 +544,80 @@ def plot_side_top(res: SimulationResult, title: str) -> Figure:
     pos, ref = res.state[:, :3], res.reference[:, :3]
     t = res.time
     a = fig.add_subplot(gs[1, 0])
-    for j, (name, color) in enumerate((("x", "tab:blue"), ("y", "tab:green"), ("z", "tab:purple"))):
+    for j, (name, color) in enumerate(
+        (("x east", "tab:blue"), ("y north", "tab:green"), ("z up", "tab:purple"))
+    ):
         a.plot(t, ref[:, j], **{**REF_STYLE, "lw": 0.8})
         a.plot(t, pos[:, j], color=color, lw=1.1, label=name)
     _shade(a, res)
     a.set_xlabel("time [s]")
     a.set_ylabel("position [m]")
     a.set_title("(a) positions over time (dashed: desired)", fontsize=10)
-    a.legend(fontsize=7, loc="center right")
+    # Where it covers the fewest samples: "center right" sat on the x trace's plateau.
+    a.legend(fontsize=7, loc="best")
     c = fig.add_subplot(gs[1, 1])
-    c.plot(t, distance_to_polyline(pos, res.scenario.trajectory.knots()[1]),
-           color=ERROR_COLORS["path"], lw=1, label="distance from the path")  # fmt: skip
+    dist = distance_to_polyline(pos, res.scenario.trajectory.knots()[1])
+    c.plot(t, dist, color=ERROR_COLORS["path"], lw=1, label="distance from the path")
     _shade(c, res)
     c.set_ylim(bottom=0.0)
     c.set_xlabel("time [s]")
     c.set_ylabel("distance from the path [m]")
     c.set_title("(b) deviation from the path", fontsize=10)
+    _denial_inset(c, res, dist)
     _satellite_panel(fig.add_subplot(gs[1, 2]), res)
     _figure_legend(fig, (ax3, top), res)
     fig.suptitle(plain(title))
     return fig
+
+
+#: ``gid`` of the zoomed inset of a short GPS outage (:func:`_denial_inset`).
+INSET_GID = "denial-inset"
+#: The inset shows the outage from this long before it [s] to the end of the metrics' window
+#: after it (``POST_DENIAL_WINDOW_S``, over which ``max_deviation_denial_m`` is taken).
+INSET_BEFORE_S = 5.0
+
+
+def _denial_inset(ax, res: SimulationResult, dist: np.ndarray):
+    """A zoomed inset of ``dist`` [m] (the distance from the path) around the run's first GPS
+    outage, when it is short beside the flight (Fig. 9's 5 s in 220 s is a sliver): from
+    :data:`INSET_BEFORE_S` before it to ``POST_DENIAL_WINDOW_S`` after it, the window of
+    ``max_deviation_denial_m``, whose value it marks. The panel's y range is more than
+    doubled so that the inset sits above the curve instead of on it. Returns the inset (None:
+    no outage, or one too long to need it)."""
+    from .metrics import POST_DENIAL_WINDOW_S
+
+    windows = band_intervals(res)["outage"]
+    if not windows:
+        return None
+    t = res.time
+    start, end = windows[0]
+    lo, hi = max(start - INSET_BEFORE_S, float(t[0])), min(end + POST_DENIAL_WINDOW_S, float(t[-1]))
+    if hi - lo > 0.3 * float(t[-1] - t[0]):
+        return None
+    top = float(np.nanmax(dist)) if np.isfinite(dist).any() else 1.0
+    ax.set_ylim(0.0, 2.3 * top)
+    ins = ax.inset_axes((0.3, 0.56, 0.66, 0.4))
+    ins.set_gid(INSET_GID)
+    m = (t >= lo) & (t <= hi)
+    ins.plot(t[m], dist[m], color=ERROR_COLORS["path"], lw=1.1)
+    w = (t >= start) & (t <= end + POST_DENIAL_WINDOW_S) & np.isfinite(dist)
+    note = ""
+    if w.any():
+        i = np.flatnonzero(w)[np.argmax(dist[w])]
+        ins.plot(t[i], dist[i], "v", color="k", ms=5)
+        # in the axis label, where it can cover no curve
+        note = f" (\N{BLACK DOWN-POINTING TRIANGLE} largest, outage + {POST_DENIAL_WINDOW_S:g} s: "
+        note += f"{dist[i]:.2f} m)"
+    _shade(ins, res)
+    ins.set_xlim(lo, hi)
+    ins.set_ylim(0.0, 1.3 * float(np.nanmax(dist[m])) if m.any() else 1.0)
+    ins.xaxis.set_major_locator(MaxNLocator(5, steps=[1, 2, 5, 10]))
+    ins.yaxis.set_major_locator(MaxNLocator(3))
+    ins.tick_params(labelsize=7)
+    ins.set_xlabel("time [s]" + note, fontsize=7, labelpad=1)
+    ins.set_ylabel("distance [m]", fontsize=7, labelpad=1)
+    ax.indicate_inset_zoom(ins, edgecolor="0.4", lw=0.8)
+    return ins
 
 
 def _accel_window(*runs: SimulationResult) -> tuple[float, float] | None:

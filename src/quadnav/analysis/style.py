@@ -29,9 +29,15 @@ def plain(text) -> str:
     return " " + text if text.startswith("_") else text
 
 
+#: The colour of a GNSS outage in every figure and page (matplotlib and Plotly): the flight
+#: figures' outage span, the consistency figures' outage phases, a replay's denial windows.
+OUTAGE_COLOR = "#d62728"
+#: ``gid`` of every matplotlib artist that shades an outage, so that a test can find them all.
+OUTAGE_GID = "gnss-outage"
+
 #: ``key -> (legend label, colour)`` of the shaded bands.
 BANDS = {
-    "outage": ("GPS outage (fewer satellites than modes.min_satellites)", "#d62728"),
+    "outage": ("GPS outage (fewer satellites than modes.min_satellites)", OUTAGE_COLOR),
     "accel": ("accelerometer mode (dead reckoning)", "#e6ab02"),
     "failsafe": ("failsafe (position declared invalid)", "#3b3b3b"),
 }

@@ -38,7 +38,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from ..analysis.style import BANDS, OUTAGE_ALPHA, plain
+from ..analysis.style import OUTAGE_ALPHA, OUTAGE_COLOR, OUTAGE_GID, plain
 from ..logs.flightlog import after_gap, mask_runs
 from .metrics import at_times, chi2_band, reference_at
 
@@ -46,7 +46,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .result import ReplayResult
 
 #: Colour and legend label of the denial windows (the GPS-outage colour of the style module).
-DENIED_COLOR = BANDS["outage"][1]
+DENIED_COLOR = OUTAGE_COLOR
 DENIED_LABEL = "GNSS denied (replay)"
 #: Line colours of the strategies (none of them a band colour), the reference and the
 #: autopilot's estimate.
@@ -105,6 +105,7 @@ def shade_denials(ax, deny, label: bool = False) -> None:
             lw=0,
             zorder=0,
             label=DENIED_LABEL if label and i == 0 else "_nolegend_",
+            gid=OUTAGE_GID,
         )
 
 
