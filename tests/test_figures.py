@@ -313,6 +313,9 @@ def test_one_colour_for_an_outage_in_every_figure(outage_figures, name):
     ]
     named = [h for h, text in entries if "outage" in text.lower() or "denied" in text]
     assert named and {to_hex(h.get_facecolor()) for h in named} == {OUTAGE_COLOR}
+    # and no data line takes the outage's colour (the NEES figure's chi-square bounds did)
+    lines = [ln for ax in all_axes(fig) for ln in ax.get_lines()]
+    assert not [ln.get_label() for ln in lines if to_hex(ln.get_color()) == OUTAGE_COLOR]
 
 
 # ------------------------------------------------------------------------------ campaigns

@@ -678,7 +678,8 @@ def markdown_report(study: ConsistencyStudy, plots: bool = True) -> str:
 OUTAGE_STYLE = {"color": OUTAGE_COLOR, "alpha": OUTAGE_ALPHA, "lw": 0, "gid": OUTAGE_GID}
 # light violet with a purple edge: a failsafe of a few samples still shows as a line
 FAILSAFE_STYLE = {"facecolor": "#dcc6f0", "edgecolor": "purple", "alpha": 0.7, "lw": 1.0}
-BOUND_STYLE = {"color": "tab:red", "lw": 1.4, "ls": "--", "zorder": 3}
+# black, as fig9-formulations' bounds: their red was the outage shading's colour
+BOUND_STYLE = {"color": "k", "lw": 1.2, "ls": "--", "zorder": 3}
 MEAN_STYLE = {"color": "tab:blue", "lw": 0.6, "alpha": 0.85}
 
 
