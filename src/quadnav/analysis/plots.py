@@ -186,7 +186,7 @@ def _fitting_legend(fig: Figure, handles: list, labels: list[str]) -> None:
             frameon=False,
             handler_map={tuple: HandlerTuple(ndivide=None, pad=0.4)},
         )
-        if ncols == 1 or leg.get_window_extent(renderer).width <= 0.98 * fig.bbox.width:
+        if ncols == 1 or leg.get_window_extent(renderer).width <= 0.995 * fig.bbox.width:
             return
         leg.remove()
 
