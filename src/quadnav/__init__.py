@@ -12,6 +12,7 @@ Typical use::
     print(res.metrics()["max_deviation_denial_m"])
 """
 
+from .analysis.saved import load_run, read_timeseries
 from .control.registry import register_controller
 from .logs import read_log
 from .navigation.registry import register_estimator
@@ -30,8 +31,10 @@ __all__ = [
     "SimulationResult",
     "__version__",
     "builtin_scenarios",
+    "load_run",
     "load_scenario",
     "read_log",
+    "read_timeseries",
     "register_controller",
     "register_estimator",
     "replay",
