@@ -114,7 +114,7 @@ def test_page_tables_and_markers(perf, tmp_path):
     assert "(ended early)" in totals[5]
     # fig9: kernel 0.2 s against parts 0.066 + 0.110 + 0.0033 s
     assert "| 1.12 |" in totals[2]
-    assert "best of 5" in text and "Test CPU" in text
+    assert "best of 5" in text and "Test CPU" in text and "the wall clock" in text
     assert "kept from 20" not in text
     for what in ("fig9-multimode", "fig10-no-ukf", "fused-ekf", "UKF predict", "compile", "runs/s"):
         assert any(what in line for line in head), what
