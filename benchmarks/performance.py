@@ -208,7 +208,8 @@ def estimator_kind(sc) -> str | None:
 
 def part_costs(sc, ticks: int, repeats: int) -> dict:
     """The unit cost [us] and count of each part of one run of ``sc`` that flew ``ticks``
-    ticks: RK4 steps, estimator periods, GNSS epochs, IMU samples."""
+    ticks: RK4 steps, estimator periods, GNSS epochs, IMU samples (each the best of three
+    times ``repeats``)."""
     import quadnav
     from quadnav.analysis.compare import estimator_step_cost_us
     from quadnav.sim.loop import make_buffers, prepare
@@ -216,6 +217,7 @@ def part_costs(sc, ticks: int, repeats: int) -> dict:
     from quadnav.vehicle.mixer import rotor_sum
 
     rk4_steps, gnss_simple, gnss_geometry, imu_samples = kernels()
+    repeats = 3 * repeats  # a part takes 10-200 ms: more tries at an undisturbed one
     res = quadnav.simulate(sc, seed=1)  # the flight whose states the parts are fed
     pr = prepare(sc, 1)
     rc, inp = pr.rc, pr.inputs
