@@ -182,6 +182,13 @@ def kernel_key(rc: RunConsts, estimator: str, controller: str) -> KernelKey:
     )
 
 
+def _family(estimator: str) -> tuple[bool, bool, bool]:
+    """Whether the estimator's compile key is the paper's, the fused filters', or another
+    (a registered estimator's)."""
+    paper, fused = estimator == PAPER_FAMILY, estimator == FUSED_FAMILY
+    return paper, fused, not (paper or fused)
+
+
 def _make_kernel(
     ESTIMATOR: str, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
     CONTROLLER: str, decorate=jit_nogil,
@@ -190,9 +197,7 @@ def _make_kernel(
     fields are these closure constants: only what can run is compiled; a closure constant
     that is not a plain value would keep the loop out of the cache). ``decorate``: see
     :func:`type_stages`."""
-    PAPER = ESTIMATOR == PAPER_FAMILY  # the estimator's family, as the branches below read it
-    FUSED = ESTIMATOR == FUSED_FAMILY
-    OWN = not (PAPER or FUSED)
+    PAPER, FUSED, OWN = _family(ESTIMATOR)  # as the branches below read it
 
     @decorate
     def run_kernel(
@@ -210,11 +215,9 @@ def _make_kernel(
         in ``CLOCK_DONE`` once the run is over, at its duration or at the event that ended it
         (``ev.count[2]``, 0 for none), and the tick reached every 4096 ticks
         (``CLOCK_PROGRESS``); a non-zero ``CLOCK_STOP`` (set from another thread, e.g. on
-        Ctrl-C) stops the run there with an ``interrupted`` event.
-
-        ``air0`` holds the airframe's drag (the wind comes from ``inp.wind`` each tick),
-        ``air_model`` is the estimator's model of the air (drag, no wind). ``cc``: the
-        controller's constants (``control.law``); ``ec``, ``ew``: the estimator's constants
+        Ctrl-C) stops the run there with an ``interrupted`` event. ``air0``: the airframe's
+        drag (the wind from ``inp.wind`` each tick); ``air_model``: the estimator's model of
+        the air; ``cc``: the controller's constants; ``ec``, ``ew``: the estimator's constants
         and work arrays (:func:`estimator_arguments`).
         """
         veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
@@ -340,7 +343,7 @@ def estimator_typing(
     calls it (the same arguments from the same expressions), to be typed only
     (:mod:`quadnav.sim.compiling`): typing it compiles the estimator's callees with the loop's
     argument types."""
-    FUSED = ESTIMATOR == FUSED_FAMILY
+    FUSED = _family(ESTIMATOR)[1]
 
     @typing_only
     def estimate_only(
