@@ -8,7 +8,7 @@ usual case) stay two colours instead of mixing into one.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -179,3 +179,71 @@ def padded_range(lo: float, hi: float, pad: float = 0.05, min_span: float = 1.0)
     mid = 0.5 * (lo + hi)
     half = 0.5 * span * (1.0 + 2.0 * pad)
     return [mid - half, mid + half]
+
+
+#: Percentiles a clipped axis keeps (a crash spike at the end of a log is not the range).
+ROBUST_PERCENTILES = (0.5, 99.5)
+
+
+class Limits(NamedTuple):
+    """Axis limits and which side of the data they cut off (:func:`robust_limits`)."""
+
+    lo: float
+    hi: float
+    low_clipped: bool
+    high_clipped: bool
+
+    def note(self, pct=ROBUST_PERCENTILES, low: bool = True) -> str:
+        """What an axis title says about the clipping ("" for none); ``low=False``: say
+        nothing of the low side (a floor of its own is set there)."""
+        lo_c = self.low_clipped and low
+        if lo_c and self.high_clipped:
+            return f"clipped: {pct[0]:g}-{pct[1]:g} %ile"
+        if self.high_clipped:
+            return f"clipped above {pct[1]:g} %ile"
+        if lo_c:
+            return f"clipped below {pct[0]:g} %ile"
+        return ""
+
+
+def robust_limits(values, log: bool = False, pct=ROBUST_PERCENTILES, pad: float = 0.06):
+    """:class:`Limits` of ``values`` (any shape, NaN ignored): each side at the data's
+    extreme, unless that lies more than half the ``pct`` percentiles' span beyond the
+    percentile (a spike: then at the percentile); padded by ``pad`` of the span (in decades
+    on a log axis, of the positive values). ``None`` when nothing is finite."""
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    if log:
+        v = np.log10(v[v > 0])
+    if v.size == 0:
+        return None
+    lo, hi = (float(x) for x in np.percentile(v, pct))
+    span = hi - lo
+    if span <= 0:
+        span = 1.0 if log else max(abs(hi), 1.0) * 0.1
+    full_lo, full_hi = float(v.min()), float(v.max())
+    low_c, high_c = full_lo < lo - 0.5 * span, full_hi > hi + 0.5 * span
+    lo = (lo if low_c else full_lo) - pad * span
+    hi = (hi if high_c else full_hi) + pad * span
+    if log:
+        return Limits(10.0**lo, 10.0**hi, low_c, high_c)
+    return Limits(lo, hi, low_c, high_c)
+
+
+def welch_psd(x: np.ndarray, fs: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided power spectral density of ``x`` by Welch's method: Hann-windowed segments of
+    ``nperseg`` samples overlapping by half, each less its mean, their periodograms averaged
+    and scaled to a density [unit^2/Hz] (what ``scipy.signal.welch`` computes with its
+    defaults: the tests compare the two). Here because importing ``scipy.signal`` takes
+    seconds, more than the whole flight review. Returns ``(freq [Hz], psd)``."""
+    x = np.asarray(x, dtype=np.float64)
+    nperseg = min(int(nperseg), x.size)
+    step = nperseg - nperseg // 2  # an overlap of nperseg // 2, as SciPy's default
+    starts = np.arange(0, x.size - nperseg + 1, step)
+    seg = x[starts[:, None] + np.arange(nperseg)[None, :]]
+    seg = seg - seg.mean(axis=1, keepdims=True)
+    win = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(nperseg) / nperseg)  # periodic Hann
+    psd = (np.abs(np.fft.rfft(seg * win, axis=1)) ** 2).mean(axis=0) / (fs * (win**2).sum())
+    # one-sided: every bin but DC (and Nyquist, for an even length) carries both halves
+    psd[1 : psd.size - (1 if nperseg % 2 == 0 else 0)] *= 2.0
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), psd

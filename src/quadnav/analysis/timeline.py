@@ -42,8 +42,10 @@ from .style import (
     band_label,
     gnss_band_intervals,
     gnss_band_label,
+    robust_limits,
     satellite_bins,
     saturated_samples,
+    welch_psd,
 )
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -593,7 +595,6 @@ def _bands(fig, tl: _Timeline) -> None:
 def _ranges(fig, tl: _Timeline) -> None:
     """Each panel's y range from its values (robust: a spike is clipped and the title says
     so), padded; decades only on the log axes; the motors on [0, 1]."""
-    from ..playback.figures import robust_limits
 
     for key in tl.keys:
         row, ytitle = tl.row(key), PANELS[key][1]
@@ -734,7 +735,6 @@ def timeline_figure(res: SimulationResult):
 def imu_spectrum_figure(res: SimulationResult):
     """Welch power spectral density of the ideal IMU's specific force and of the true body
     rates [per Hz], log-log. ``None`` for a log too short for a spectrum."""
-    from scipy.signal import welch
 
     from ..logs.ulog import imu_from_truth
     from .report import _plotly
@@ -766,7 +766,7 @@ def imu_spectrum_figure(res: SimulationResult):
         for j in range(3):
             with np.errstate(invalid="ignore", over="ignore"):  # a diverged flight
                 x = np.nan_to_num(data[:, j] - np.nanmean(data[:, j]))
-                freq, psd = welch(x, fs=fs, nperseg=nper)
+                freq, psd = welch_psd(x, fs, nper)
             fig.add_trace(
                 go.Scatter(
                     x=_f32(freq[1:]),

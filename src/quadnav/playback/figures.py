@@ -29,7 +29,7 @@ import math
 from contextlib import contextmanager
 from functools import wraps
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import matplotlib as mpl
 import numpy as np
@@ -38,7 +38,15 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from ..analysis.style import OUTAGE_ALPHA, OUTAGE_COLOR, OUTAGE_GID, plain
+from ..analysis.style import (  # noqa: F401 -- Limits, ROBUST_PERCENTILES: re-exported
+    OUTAGE_ALPHA,
+    OUTAGE_COLOR,
+    OUTAGE_GID,
+    ROBUST_PERCENTILES,
+    Limits,
+    plain,
+    robust_limits,
+)
 from ..logs.flightlog import after_gap, mask_runs
 from .metrics import at_times, chi2_band, reference_at
 
@@ -55,8 +63,6 @@ REFERENCE_COLOR = "#000000"
 AUTOPILOT_COLOR = "#8c564b"
 #: Colours of the body axes x, y, z in the IMU panels.
 AXIS_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c")
-#: Percentiles a clipped axis keeps (a crash spike at the end of a log is not the range).
-ROBUST_PERCENTILES = (0.5, 99.5)
 #: Fix status bits of a rejected fix (:data:`quadnav.navigation.fused.STATUS_BITS`: position
 #: or velocity failed the innovation gate).
 REJECTED_BITS = 4 | 8
@@ -112,51 +118,6 @@ def shade_denials(ax, deny, label: bool = False) -> None:
 def denied_handle() -> Patch:
     """Legend handle of the denial shading."""
     return Patch(facecolor=DENIED_COLOR, alpha=OUTAGE_ALPHA * 2.5, label=DENIED_LABEL)
-
-
-class Limits(NamedTuple):
-    """Axis limits and which side of the data they cut off (:func:`robust_limits`)."""
-
-    lo: float
-    hi: float
-    low_clipped: bool
-    high_clipped: bool
-
-    def note(self, pct=ROBUST_PERCENTILES, low: bool = True) -> str:
-        """What an axis title says about the clipping ("" for none); ``low=False``: say
-        nothing of the low side (a floor of its own is set there)."""
-        lo_c = self.low_clipped and low
-        if lo_c and self.high_clipped:
-            return f"clipped: {pct[0]:g}-{pct[1]:g} %ile"
-        if self.high_clipped:
-            return f"clipped above {pct[1]:g} %ile"
-        if lo_c:
-            return f"clipped below {pct[0]:g} %ile"
-        return ""
-
-
-def robust_limits(values, log: bool = False, pct=ROBUST_PERCENTILES, pad: float = 0.06):
-    """:class:`Limits` of ``values`` (any shape, NaN ignored): each side at the data's
-    extreme, unless that lies more than half the ``pct`` percentiles' span beyond the
-    percentile (a spike: then at the percentile); padded by ``pad`` of the span (in decades
-    on a log axis, of the positive values). ``None`` when nothing is finite."""
-    v = np.asarray(values, dtype=float).ravel()
-    v = v[np.isfinite(v)]
-    if log:
-        v = np.log10(v[v > 0])
-    if v.size == 0:
-        return None
-    lo, hi = (float(x) for x in np.percentile(v, pct))
-    span = hi - lo
-    if span <= 0:
-        span = 1.0 if log else max(abs(hi), 1.0) * 0.1
-    full_lo, full_hi = float(v.min()), float(v.max())
-    low_c, high_c = full_lo < lo - 0.5 * span, full_hi > hi + 0.5 * span
-    lo = (lo if low_c else full_lo) - pad * span
-    hi = (hi if high_c else full_hi) + pad * span
-    if log:
-        return Limits(10.0**lo, 10.0**hi, low_c, high_c)
-    return Limits(lo, hi, low_c, high_c)
 
 
 def _set_robust_ylim(ax, values, label: str, log: bool = False, floor: float | None = None):
