@@ -100,6 +100,7 @@ def test_timeline_has_a_legend_entry_per_band_and_shared_time_axis(fig9):
     assert [t.name for t in events] == ["event: mode_switch"] and len(events[0].x) == 2
 
 
+@pytest.mark.slow  # three whole review pages: ~11 s of the quick subset
 def test_report_loads_the_folders_one_plotly_js(fig9, tmp_path):
     """Pages of one folder share one plotly.min.js beside them, by a relative script src;
     reproduce's pages in sub-folders load the one in the folder above."""
