@@ -241,3 +241,23 @@ def test_a_campaign_flies_it_in_its_workers(tmp_path):
     assert len(rows) == 4
     own = [r for r in rows if r.get("estimator.strategy") == "complementary"]
     assert len(own) == 2 and all(r["flight_time_s"] == 15.0 and not r["crashed"] for r in own)
+
+
+def test_a_consistency_figure_of_an_estimator_without_covariance_is_drawn(tmp_path):
+    """An estimator that claims no covariance has a NaN NEES throughout: the consistency
+    figure says so instead of failing on an empty log axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from quadnav.analysis.consistency import _ylim
+
+    fig, ax = plt.subplots()
+    ax.set_yscale("log")
+    nan = np.full(5, np.nan)
+    _ylim(ax, nan, nan, nan)
+    assert ax.get_ylim() == (0.1, 10.0)
+    assert any("no covariance" in t.get_text() for t in ax.texts)
+    fig.savefig(tmp_path / "empty.png")
+    plt.close(fig)

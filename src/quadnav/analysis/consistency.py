@@ -735,6 +735,10 @@ def _ylim(ax, data: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
     bottoms = ([np.percentile(d, 0.5)] if d.size else []) + ([b.min()] if b.size else [])
     if tops:
         ax.set_ylim(max(min(bottoms) / 1.6, 1e-6), max(tops) * 1.6)
+    else:  # nothing to draw (an estimator that makes no claim: its NEES is NaN throughout)
+        ax.set_ylim(0.1, 10.0)
+        ax.text(0.5, 0.5, "no finite value: the estimator reports no covariance here",
+                transform=ax.transAxes, ha="center", va="center", color="0.4")  # fmt: skip
     decades = math.log10(ax.get_ylim()[1] / ax.get_ylim()[0])
     subs = (1.0,) if decades >= 3 else (1.0, 2.0, 5.0) if decades >= 1.2 else (1, 2, 3, 4, 6)
     ax.yaxis.set_major_locator(LogLocator(base=10, subs=subs))
