@@ -20,7 +20,9 @@ from __future__ import annotations
 import hashlib
 import importlib
 import importlib.util
+import inspect
 import os
+import re
 import sys
 import warnings
 from importlib import metadata
@@ -32,6 +34,30 @@ PLUGINS_VARIABLE = "QUADNAV_PLUGINS"
 #: The entry-point groups whose members register components in every process.
 ENTRY_POINT_GROUPS = ("quadnav.controllers", "quadnav.estimators")
 _loaded = False
+#: A registered component's name: lower-case letters, digits, ``-`` and ``_``, at most 32.
+NAME = re.compile(r"[a-z][a-z0-9_-]{0,31}")
+
+
+def check_registration(what: str, name, fn, role: str, old) -> bool:
+    """The checks every registration makes (``quadnav.register_controller``,
+    ``quadnav.register_estimator``): the name's spelling, that a built-in (``old``, the
+    registration the name has now, or None) is not replaced, and that ``fn`` (its ``role``,
+    e.g. ``"update"``) is a function. Returns whether ``fn`` is compiled (a Numba
+    dispatcher)."""
+    if not isinstance(name, str) or not NAME.fullmatch(name):
+        raise ValueError(
+            f"{what} name {name!r}: use 1-32 lower-case letters, digits, '-' or '_', "
+            "starting with a letter"
+        )
+    if old is not None and old.builtin:
+        raise ValueError(f"{what} {name!r} is built in and cannot be replaced")
+    compiled = hasattr(fn, "py_func") and hasattr(fn, "compile")
+    if not compiled and not inspect.isfunction(fn):
+        raise TypeError(
+            f"{what} {name!r}: {role} must be a function (numba.njit for speed), "
+            f"got {type(fn).__name__}"
+        )
+    return compiled
 
 
 def _import(spec: str) -> None:
@@ -85,7 +111,6 @@ def code_hash(fn) -> str:
     (the helpers it calls from that file included), else its bytecode. A registered
     component's compile key carries it, so that edited code is compiled again instead of
     loaded from a cache compiled for the old code."""
-    import inspect
     import marshal
 
     py = getattr(fn, "py_func", fn)

@@ -32,8 +32,6 @@ controller is compiled again instead of loaded from the cache compiled for the o
 
 from __future__ import annotations
 
-import inspect
-import re
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -62,7 +60,6 @@ class Controller(NamedTuple):
 CONTROLLERS: dict[str, Controller] = {}
 #: The same by compile key (what the loop's variant carries).
 _BY_KEY: dict[str, Controller] = {}
-_NAME = re.compile(r"[a-z][a-z0-9_-]{0,31}")
 
 
 def _register(name: str, update, consts, summary: str, key: str | None = None) -> None:
@@ -115,20 +112,8 @@ def register_controller(name: str, update, consts, summary: str = "") -> None:
     controller only if it registers it too: give it an entry point in the group
     ``quadnav.controllers`` (:mod:`quadnav.plugins`).
     """
-    if not isinstance(name, str) or not _NAME.fullmatch(name):
-        raise ValueError(
-            f"controller name {name!r}: use 1-32 lower-case letters, digits, '-' or '_', "
-            "starting with a letter"
-        )
-    old = CONTROLLERS.get(name)
-    if old is not None and old.builtin:
-        raise ValueError(f"controller {name!r} is built in and cannot be replaced")
-    compiled = hasattr(update, "py_func") and hasattr(update, "compile")
-    if not compiled and not inspect.isfunction(update):
-        raise TypeError(
-            f"controller {name!r}: update must be a function (numba.njit for speed), "
-            f"got {type(update).__name__}"
-        )
+    old = CONTROLLERS.get(name) if isinstance(name, str) else None
+    compiled = plugins.check_registration("controller", name, update, "update", old)
     build = consts if callable(consts) else (lambda _params, record=consts: record)
     if old is not None:
         del CONTROLLERS[name]

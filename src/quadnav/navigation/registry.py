@@ -43,8 +43,6 @@ filters (which share their code), a registered estimator's name with a hash of i
 
 from __future__ import annotations
 
-import inspect
-import re
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -79,7 +77,6 @@ class Estimator(NamedTuple):
 ESTIMATORS: dict[str, Estimator] = {}
 #: A registered estimator by compile key (the built-ins' families are not in it).
 _BY_KEY: dict[str, Estimator] = {}
-_NAME = re.compile(r"[a-z][a-z0-9_-]{0,31}")
 #: The compile keys of the built-in families.
 PAPER_FAMILY, FUSED_FAMILY = "paper", "fused"
 
@@ -116,20 +113,8 @@ def register_estimator(name: str, step, start, summary: str = "") -> None:
     cell); a built-in cannot be replaced. Another process knows the estimator only if it
     registers it too (:mod:`quadnav.plugins`).
     """
-    if not isinstance(name, str) or not _NAME.fullmatch(name):
-        raise ValueError(
-            f"estimator name {name!r}: use 1-32 lower-case letters, digits, '-' or '_', "
-            "starting with a letter"
-        )
-    old = ESTIMATORS.get(name)
-    if old is not None and old.builtin:
-        raise ValueError(f"estimator {name!r} is built in and cannot be replaced")
-    compiled = hasattr(step, "py_func") and hasattr(step, "compile")
-    if not compiled and not inspect.isfunction(step):
-        raise TypeError(
-            f"estimator {name!r}: step must be a function (numba.njit for speed), "
-            f"got {type(step).__name__}"
-        )
+    old = ESTIMATORS.get(name) if isinstance(name, str) else None
+    compiled = plugins.check_registration("estimator", name, step, "step", old)
     if not callable(start):
         raise TypeError(f"estimator {name!r}: start must be callable, got {type(start).__name__}")
     if old is not None:
