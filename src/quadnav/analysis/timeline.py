@@ -30,6 +30,10 @@ import numpy as np
 
 from ..sim.results import TERMINAL_EVENTS
 from .metrics import distance_to_polyline
+from .panels import Panels, stride
+from .panels import f32 as _f32
+from .panels import rgba as _rgba
+from .panels import wrap_deg as _wrap_deg
 from .style import (
     BANDS,
     ERROR_COLORS,
@@ -42,7 +46,6 @@ from .style import (
     band_label,
     gnss_band_intervals,
     gnss_band_label,
-    robust_limits,
     satellite_bins,
     saturated_samples,
     welch_psd,
@@ -132,28 +135,7 @@ GAP_PX = 46
 
 def _stride(n: int, max_points: int = MAX_POINTS) -> int:
     """Step between drawn samples so that at most ``max_points`` of ``n`` are drawn."""
-    return max(1, math.ceil((n - 1) / max_points))  # 12,001 samples of 120 s: every 3rd
-
-
-def _f32(a):
-    """As float32 (half the page's size; 1e-7 relative is far below what is drawn); text
-    (the event kinds) as it is."""
-    a = np.asarray(a)
-    return a if a.dtype.kind in "OUS" else a.astype(np.float32)
-
-
-def _rgba(hex_color: str, alpha: float) -> str:
-    h = hex_color.lstrip("#")
-    r, g, b = (int(h[i : i + 2], 16) for i in (0, 2, 4))
-    return f"rgba({r},{g},{b},{alpha})"
-
-
-def _wrap_deg(a_rad: np.ndarray) -> np.ndarray:
-    """Angles [rad] as degrees in [-180, 180), NaN at each wrap (no line across the panel)."""
-    d = np.degrees(np.mod(np.asarray(a_rad, dtype=float) + math.pi, 2 * math.pi) - math.pi)
-    jump = np.zeros(d.shape, dtype=bool)
-    jump[1:] = np.abs(np.diff(d)) > 180.0
-    return np.where(jump, np.nan, d)
+    return stride(n, max_points)
 
 
 def timeline_panels(res: SimulationResult) -> tuple[str, ...]:
@@ -163,12 +145,21 @@ def timeline_panels(res: SimulationResult) -> tuple[str, ...]:
     return tuple(k for k in PANELS if k != "aid" or aid)
 
 
-class _Timeline:
-    """The figure under construction: adds traces to a panel with its family's legend and
-    remembers each panel's values for its y range."""
+class _Timeline(Panels):
+    """The figure under construction (:class:`~quadnav.analysis.panels.Panels`): adds
+    traces to a panel with its family's legend."""
 
-    def __init__(self, go, fig, res: SimulationResult, keys: tuple[str, ...]):
-        self.go, self.fig, self.res, self.keys = go, fig, res, keys
+    def __init__(self, res: SimulationResult, keys: tuple[str, ...]):
+        super().__init__(
+            keys,
+            [PANELS[k][0] for k in keys],
+            [PANELS[k][2] for k in keys],
+            PANEL_PX,
+            GAP_PX,
+            90,
+            secondary=("sats",),
+        )
+        self.res = res
         self.k = _stride(len(res.time))
         self.t = _f32(res.time[:: self.k])
         # On a uniform grid (the log's) a trace gives x0 and dx instead of its times: half
@@ -183,64 +174,39 @@ class _Timeline:
         self.grid = {"x0": float(t[0]), "dx": dt} if uniform else None
         self.n_grid = n if uniform else t.size
         families = list(dict.fromkeys(PANELS[key][3] for key in keys))
-        self.legend_of = {
-            f: "legend" if i == 0 else f"legend{i + 1}" for i, f in enumerate(families)
-        }
+        self.legends = {f: "legend" if i == 0 else f"legend{i + 1}" for i, f in enumerate(families)}
         self.first_of = {f: next(k for k in keys if PANELS[k][3] == f) for f in families}
-        self.values: dict[str, list[np.ndarray]] = {key: [] for key in keys}
         self.notes: dict[str, str] = {}
         self._shown: set[tuple[str, str]] = set()
 
-    def row(self, key: str) -> int:
-        return 1 + self.keys.index(key)
+    def legend_of(self, key: str) -> str:
+        return self.legends[PANELS[key][3]]
 
     def add(self, key: str, y, name: str, x=None, keep: bool = True, **kw) -> None:
-        """A line (or ``mode=...``) on panel ``key``; an entry already in the family's legend
-        is not repeated (same ``legendgroup``: they toggle together)."""
+        """A line (or ``mode=...``) on panel ``key`` (``x=None``: on the log's grid); an entry
+        already in the family's legend is not repeated (same ``legendgroup``: they toggle
+        together)."""
         fam = PANELS[key][3]
-        kw.setdefault("mode", "lines")
         kw.setdefault("legendgroup", f"{fam}:{name}")
         if "showlegend" not in kw:
             kw["showlegend"] = (fam, name) not in self._shown
-        if kw["showlegend"]:
-            self._shown.add((fam, name))
-        secondary = kw.pop("secondary_y", False)
-        if x is None:
-            kw.update(self.grid or {"x": self.t})
-            y = np.asarray(y)[: self.n_grid]
-        else:
-            kw["x"] = _f32(x)
-        tr = self.go.Scatter(y=_f32(y), name=name, legend=self.legend_of[fam], **kw)
-        self.fig.add_trace(tr, row=self.row(key), col=1, secondary_y=secondary)
-        if keep:
-            self.values[key].append(np.asarray(y, dtype=float))
+        self.line(key, x, y, name, keep=keep, **kw)
 
-    def band(self, key: str, lo, hi, name: str, color: str, **kw) -> None:
+    def line(self, key: str, x, y, name: str, keep: bool = True, **kw) -> None:
+        """:meth:`Panels.line`, with ``x=None`` on the log's grid."""
+        if kw.get("showlegend", True):
+            self._shown.add((PANELS[key][3], name))
+        if x is None:
+            y = np.asarray(y)[: self.n_grid]
+            if self.grid is None:
+                x = self.t
+            else:
+                kw.update(self.grid)
+        super().line(key, x, y, name, keep=keep, **kw)
+
+    def fill(self, key: str, lo, hi, name: str, color: str) -> None:
         """A filled band between ``lo`` and ``hi`` on panel ``key`` (one legend entry)."""
-        group = kw.pop("legendgroup", f"{PANELS[key][3]}:{name}")
-        self.add(
-            key,
-            lo,
-            name,
-            keep=False,
-            line={"width": 0},
-            showlegend=False,
-            hoverinfo="skip",
-            legendgroup=group,
-            **kw,
-        )
-        self.add(
-            key,
-            hi,
-            name,
-            keep=False,
-            line={"width": 0},
-            fill="tonexty",
-            fillcolor=_rgba(color, 0.25),
-            hoverinfo="skip",
-            legendgroup=group,
-            **kw,
-        )
+        self.band(key, None, lo, hi, name, _rgba(color, 0.25), f"{PANELS[key][3]}:{name}")
 
 
 # ------------------------------------------------------------------------------ the panels
@@ -287,7 +253,7 @@ def _panel_errors(tl: _Timeline) -> None:
     pos, ref, est = r.state[::k, :3], r.reference[::k, :3], r.estimate[::k, :3]
     three_sigma = 3.0 * np.sqrt(np.sum(r.covariance_diag[::k, 0:3], axis=1))
     if np.isfinite(three_sigma).any():
-        tl.band(
+        tl.fill(
             "err",
             np.zeros_like(three_sigma),
             three_sigma,
@@ -337,7 +303,7 @@ def _panel_aid(tl: _Timeline) -> None:
         s = np.sqrt(r.aid_variances[::k, j])
         name = f"aid state {j + 1}"
         color = AXIS_COLORS[j % 3]
-        tl.band("aid", v - s, v + s, f"{name} \u00b11\u03c3", color)
+        tl.fill("aid", v - s, v + s, f"{name} \u00b11\u03c3", color)
         tl.add("aid", v, name, line={"color": color, "width": 1.2})
         tl.values["aid"] += [v - s, v + s]
     tl.notes["aid"] = "aid 1: barometer offset [m] when flown"
@@ -493,7 +459,7 @@ def _panel_events(tl: _Timeline) -> None:
     kinds = sorted({e.kind for e in tl.res.events})
     if not kinds:
         tl.notes["events"] = "none in this run"
-        tl.fig.update_yaxes(showticklabels=False, row=tl.row("events"), col=1)
+        tl.yaxis("events")["showticklabels"] = False
     for i, kind in enumerate(kinds):
         ev = tl.res.events_of(kind)
         tl.add(
@@ -519,7 +485,7 @@ def axis_refs(fig, row: int) -> tuple[str, str]:
     )
 
 
-def _bands(fig, tl: _Timeline) -> None:
+def _bands(tl: _Timeline) -> None:
     """The outages as one span over every panel; the modes as a ribbon along the top of
     every panel; the GNSS threat and the filter's flags along the bottom of the GNSS panels.
     One legend entry each (also for a band the run never entered: its label says "none"), in
@@ -545,38 +511,29 @@ def _bands(fig, tl: _Timeline) -> None:
         )
         for i, (key, spans) in enumerate(gnss_band_intervals(res).items())
     ]
-    shapes = []
     for key, spans, name, color, y0, y1, opacity, panels in bands:
         first = True
         for panel in panels:
-            xref, yref = axis_refs(fig, tl.row(panel))
             for start, end in spans or [(0.0, 0.0)]:  # an empty rect keeps the legend entry
-                shapes.append(
-                    dict(
-                        type="rect",
-                        x0=start,
-                        x1=end,
-                        y0=y0,
-                        y1=y1,
-                        xref=xref,
-                        yref=f"{yref} domain",
-                        fillcolor=color,
-                        opacity=opacity,
-                        line_width=0,
-                        layer="below",
-                        name=name,
-                        legendgroup=key,
-                        showlegend=first,
-                        legend="legend",
-                    )
+                tl.span(
+                    panel,
+                    start,
+                    end,
+                    y0,
+                    y1,
+                    fillcolor=color,
+                    opacity=opacity,
+                    name=name,
+                    legendgroup=key,
+                    showlegend=first,
+                    legend="legend",
                 )
                 first = False
     # Mode switches and run-ending events: one dotted line down the whole timeline.
-    top_y = fig.get_subplot(1, 1).yaxis.domain[1]
-    bottom_y = fig.get_subplot(len(keys), 1).yaxis.domain[0]
+    top_y, bottom_y = tl.domain(keys[0])[1], tl.domain(keys[-1])[0]
     for e in res.events:
         if e.kind == "mode_switch" or e.kind in TERMINAL_EVENTS:
-            shapes.append(
+            tl.layout["shapes"].append(
                 dict(
                     type="line",
                     x0=e.time_s,
@@ -588,27 +545,21 @@ def _bands(fig, tl: _Timeline) -> None:
                     line={"color": "#444", "dash": "dot", "width": 1},
                 )
             )
-    # Set at once: Plotly's add_shape validates every shape already there on each call.
-    fig.update_layout(shapes=list(fig.layout.shapes) + shapes)
 
 
-def _ranges(fig, tl: _Timeline) -> None:
+def _ranges(tl: _Timeline) -> None:
     """Each panel's y range from its values (robust: a spike is clipped and the title says
     so), padded; decades only on the log axes; the motors on [0, 1]."""
 
     for key in tl.keys:
-        row, ytitle = tl.row(key), PANELS[key][1]
+        ytitle = PANELS[key][1]
         log = key in LOG_PANELS
         kw: dict = {"type": "log", "exponentformat": "power"} if log else {}
         if key.startswith("m") and key[1:].isdigit():
             kw.update(range=[-0.08, 1.08], tickvals=[0, 0.5, 1])
-        vals = [v.ravel() for v in tl.values[key] if np.size(v)]
-        lim = None
-        if vals:
-            v = np.concatenate(vals)
-            # A spike is clipped only where it is an artefact of the signal (an HDOP of 1,579,
-            # a NEES of 10^6 as a filter restarts); a flight's own extremes stay in view.
-            lim = robust_limits(v, log=log, pct=(0.5, 99.5) if key in ROBUST_PANELS else (0, 100))
+        # A spike is clipped only where it is an artefact of the signal (an HDOP of 1,579,
+        # a NEES of 10^6 as a filter restarts); a flight's own extremes stay in view.
+        lim = tl.limits(key, log=log, pct=(0.5, 99.5) if key in ROBUST_PANELS else (0, 100))
         if lim is not None and "range" not in kw:
             lo, hi = lim.lo, lim.hi
             if log:
@@ -619,21 +570,19 @@ def _ranges(fig, tl: _Timeline) -> None:
             note = lim.note()
             if note:
                 ytitle += f"<br>({note})"
-        fig.update_yaxes(title_text=ytitle, title_font={"size": 11}, row=row, col=1, **kw)
+        axes = [tl.yaxis(key)] + ([tl.yaxis(key, True)] if key == "sats" else [])
+        for ax in axes:
+            ax.update(title={"font": {"size": 11}, "text": ytitle}, **kw)
     if "sats" in tl.keys and np.isfinite(tl.res.hdop).any():
         hdop = tl.res.hdop
         top, biggest = hdop_ceiling(hdop), float(np.nanmax(hdop))
         title = "HDOP"
         if biggest > top:
             title += f"<br>(axis to {top:.3g}; max {biggest:,.0f})"
-        fig.update_yaxes(
-            title_text=title,
-            title_font={"size": 11},
+        tl.yaxis("sats", True).update(
+            title={"font": {"size": 11}, "text": title},
             range=[0, 1.04 * min(top, biggest)],
             tickmode="auto",
-            row=tl.row("sats"),
-            col=1,
-            secondary_y=True,
         )
 
 
@@ -646,45 +595,18 @@ def hdop_ceiling(hdop: np.ndarray) -> float:
     return max(3.0, 2.0 * float(np.percentile(v, 95))) if v.size else 3.0
 
 
-def _legends(fig, tl: _Timeline) -> None:
+def _legends(tl: _Timeline) -> None:
     """One legend per family, beside the top of its first panel."""
-    layout = {}
-    for fam, name in tl.legend_of.items():
-        dom = fig.get_subplot(tl.row(tl.first_of[fam]), 1).yaxis.domain
+    for fam, name in tl.legends.items():
         right_axis = fam == "sats" and np.isfinite(tl.res.hdop).any()
-        layout[name] = {
-            "x": 1.085 if right_axis else 1.02,
-            "xanchor": "left",
-            "y": dom[1],
-            "yanchor": "top",
-            "yref": "paper",
-            "font": {"size": 10},
-            "tracegroupgap": 0,
-            "bgcolor": "rgba(255,255,255,0.85)",
-            "groupclick": "togglegroup",
-        }
-    fig.update_layout(**layout)
+        x = 1.085 if right_axis else 1.02
+        tl.legend_beside(name, tl.first_of[fam], x, "rgba(255,255,255,0.85)")
 
 
 def timeline_figure(res: SimulationResult):
     """The panels of :func:`timeline_panels` on one linked time axis. Returns a Plotly
     figure."""
-    from .report import _plotly
-
-    go, make_subplots = _plotly()
-    keys = timeline_panels(res)
-    rel = [PANELS[k][2] for k in keys]
-    height = int(PANEL_PX * sum(rel) + GAP_PX * (len(keys) - 1) + 90)
-    fig = make_subplots(
-        rows=len(keys),
-        cols=1,
-        shared_xaxes=True,
-        vertical_spacing=GAP_PX / height,
-        row_heights=rel,
-        specs=[[{"secondary_y": k == "sats"}] for k in keys],
-        subplot_titles=[PANELS[k][0] for k in keys],
-    )
-    tl = _Timeline(go, fig, res, keys)
+    tl = _Timeline(res, timeline_panels(res))
     panels = [
         _panel_tracking,
         _panel_errors,
@@ -694,42 +616,22 @@ def timeline_figure(res: SimulationResult):
         _panel_motors,
         _panel_events,
     ]
-    if "aid" in keys:
+    if "aid" in tl.keys:
         panels.insert(3, _panel_aid)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):  # a diverged flight
         for panel in panels:
             panel(tl)
-    _ranges(fig, tl)
-    _bands(fig, tl)
-    _legends(fig, tl)
-    fig.update_xaxes(
-        range=[float(res.time[0]), float(res.time[-1])],
-        showspikes=True,
-        spikemode="across",
-        spikesnap="cursor",
-        spikethickness=1,
-        spikecolor="#555",
-        spikedash="dot",
-        showticklabels=True,
+    _ranges(tl)
+    _bands(tl)
+    _legends(tl)
+    return tl.figure(
+        [float(res.time[0]), float(res.time[-1])],
+        "time [s]",
+        {"l": 70, "r": 290, "t": 30, "b": 40},
+        4,
+        tl.notes,
         tickfont={"size": 10},
     )
-    fig.update_xaxes(title_text="time [s]", row=len(keys), col=1)
-    for a, key in zip(fig.layout.annotations, keys, strict=False):  # titles: left, small
-        note = tl.notes.get(key)
-        a.update(
-            x=0.0,
-            xanchor="left",
-            font={"size": 12},
-            yshift=4,
-            text=a.text + (f" ({note})" if note else ""),
-        )
-    fig.update_layout(
-        height=height,
-        template="plotly_white",
-        hovermode="x unified",
-        margin={"l": 70, "r": 290, "t": 30, "b": 40},
-    )
-    return fig
 
 
 def imu_spectrum_figure(res: SimulationResult):
