@@ -35,7 +35,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..analysis.report import MAX_POINTS, _axis_refs, _stride, report_available
+from ..analysis.panels import Panels
+from ..analysis.panels import f32 as _f32
+from ..analysis.panels import rgba as _rgba
+from ..analysis.panels import wrap_deg as _wrap_deg
+from ..analysis.report import MAX_POINTS, _stride, report_available
 from ..analysis.webpage import figure_div, page, plotly_head, write_page
 from .figures import (
     AUTOPILOT_COLOR,
@@ -47,7 +51,6 @@ from .figures import (
     chi2_band_per_dof,
     nis_per_dof,
     reference_samples,
-    robust_limits,
     strategy_color,
     strategy_errors,
 )
@@ -91,85 +94,28 @@ BAND_OPACITY = 0.13
 DENIED_OPACITY = 0.16
 
 
-def _row(key: str) -> int:
-    return 1 + [p[0] for p in PANELS].index(key)
+class _Timeline(Panels):
+    """The timeline figure under construction (:class:`~quadnav.analysis.panels.Panels`):
+    each panel has its own legend; :meth:`add` is :meth:`~Panels.line`."""
 
-
-def _f32(a) -> np.ndarray:
-    """As float32 (half the page's size; 1e-7 relative is far below what is drawn)."""
-    return np.asarray(a, dtype=np.float32)
-
-
-def _rgba(hex_color: str, alpha: float) -> str:
-    h = hex_color.lstrip("#")
-    r, g, b = (int(h[i : i + 2], 16) for i in (0, 2, 4))
-    return f"rgba({r},{g},{b},{alpha})"
-
-
-def _wrap_deg(a_rad: np.ndarray) -> np.ndarray:
-    """Angles [rad] as degrees in [-180, 180), NaN at each wrap (no line across the panel)."""
-    d = np.degrees(np.mod(np.asarray(a_rad, dtype=float) + math.pi, 2 * math.pi) - math.pi)
-    jump = np.zeros(d.shape, dtype=bool)
-    jump[1:] = np.abs(np.diff(d)) > 180.0
-    return np.where(jump, np.nan, d)
-
-
-class _Timeline:
-    """The timeline figure under construction: adds traces to a panel with that panel's own
-    legend, and remembers each panel's values for its y range."""
-
-    def __init__(self, go, fig, result: ReplayResult):
-        self.go, self.fig, self.result = go, fig, result
-        self.values: dict[str, list] = {p[0]: [] for p in PANELS}
-        n = result.time_s.size
-        self.k = _stride(n, MAX_POINTS)
+    def __init__(self, result: ReplayResult, titles: list[str], heights: list[float]):
+        keys = [p[0] for p in PANELS]
+        super().__init__(keys, titles, heights, PANEL_PX, GAP_PX, 120)
+        self.result = result
+        self.k = _stride(result.time_s.size, MAX_POINTS)
         self.t = _f32(result.time_s[:: self.k])
 
-    def legend(self, key: str) -> str:
-        i = _row(key)
-        return "legend" if i == 1 else f"legend{i}"
+    add = Panels.line
 
-    def add(self, key: str, x, y, name: str, keep: bool = True, **kw) -> None:
-        """A line (or ``mode=...``) on panel ``key``; ``keep``: its values count for the y
-        range."""
-        kw.setdefault("mode", "lines")
-        tr = self.go.Scatter(x=_f32(x), y=_f32(y), name=name, legend=self.legend(key), **kw)
-        self.fig.add_trace(tr, row=_row(key), col=1)
-        if keep:
-            self.values[key].append(np.asarray(y, dtype=float))
 
-    def band(self, key: str, x, lo, hi, name: str, color: str, group: str, **kw) -> None:
-        """A filled band between ``lo`` and ``hi`` on panel ``key``, toggled with ``group``.
-        ``legend`` (default True): its own legend entry; ``edge``: the upper edge drawn
-        dashed in ``color``; ``opacity`` of the fill; ``visible`` (True or "legendonly")."""
-        visible = kw.get("visible", True)
-        self.add(
-            key,
-            x,
-            lo,
-            name,
-            keep=False,
-            line={"width": 0},
-            showlegend=False,
-            hoverinfo="skip",
-            legendgroup=group,
-            visible=visible,
-        )
-        line = {"color": color, "width": 1, "dash": "dash"} if kw.get("edge") else {"width": 0}
-        self.add(
-            key,
-            x,
-            hi,
-            name,
-            keep=False,
-            line=line,
-            fill="tonexty",
-            fillcolor=_rgba(color, kw.get("opacity", BAND_OPACITY)),
-            hoverinfo="skip",
-            legendgroup=group,
-            showlegend=kw.get("legend", True),
-            visible=visible,
-        )
+def _band(tl: _Timeline, key: str, x, lo, hi, name: str, color: str, group: str, **kw) -> None:
+    """A filled band between ``lo`` and ``hi`` on panel ``key``, toggled with ``group``.
+    ``legend`` (default True): its own legend entry; ``edge``: the upper edge drawn dashed in
+    ``color``; ``opacity`` of the fill; ``visible`` (True or "legendonly")."""
+    line = {"color": color, "width": 1, "dash": "dash"} if kw.get("edge") else {"width": 0}
+    fill = _rgba(color, kw.get("opacity", BAND_OPACITY))
+    shown, visible = kw.get("legend", True), kw.get("visible", True)
+    tl.band(key, x, lo, hi, name, fill, group, line=line, showlegend=shown, visible=visible)
 
 
 # ------------------------------------------------------------------------------ the panels
@@ -219,7 +165,7 @@ def _panel_errors(tl: _Timeline) -> None:
             s3 = e[f"sigma3_{part}"][::ks]
             floor = np.full(t.size, ERROR_FLOOR_M)
             group = f"{key}-{name}-sigma"
-            tl.band(key, t, floor, s3, f"{name}: 3\u03c3", c, group, edge=True, opacity=0.06)
+            _band(tl, key, t, floor, s3, f"{name}: 3\u03c3", c, group, edge=True, opacity=0.06)
             tl.values[key].append(s3)
             tl.add(key, t, e[part][::ks], f"{name}: |error|", line={"color": c, "width": 1.2})
 
@@ -257,7 +203,7 @@ def _panel_nis(tl: _Timeline) -> None:
     t = np.concatenate(t_all)
     order = np.argsort(t, kind="stable")
     lo, hi = chi2_band_per_dof(np.concatenate(d_all)[order])
-    tl.band("nis", t[order], lo, hi, "95 % \u03c7\u00b2 band of one fix", "#7f7f7f", "nis-band")
+    _band(tl, "nis", t[order], lo, hi, "95 % \u03c7\u00b2 band of one fix", "#7f7f7f", "nis-band")
     tl.values["nis"] += [lo, hi]
 
 
@@ -304,7 +250,8 @@ def _panel_biases(tl: _Timeline) -> None:
             for j, axis in enumerate("xyz"):
                 c = AXIS_COLORS[j]
                 if has_sd:
-                    tl.band(
+                    _band(
+                        tl,
                         key,
                         tl.t,
                         b[:, j] - sd[:, j],
@@ -336,44 +283,33 @@ def _panel_imu(tl: _Timeline) -> None:
 
 
 # ------------------------------------------------------------------------------ the figure
-def _shade(fig, result: ReplayResult) -> None:
+def _shade(tl: _Timeline) -> None:
     """The denials as spans over every panel; one legend entry, in the first panel's
     legend."""
-    shapes = []
-    deny = result.options.deny
-    for row in range(1, len(PANELS) + 1):
-        xref, yref = _axis_refs(fig, row)
+    deny = tl.result.options.deny
+    for row, key in enumerate(tl.keys, start=1):
         for i, (s, d) in enumerate(deny):
-            shapes.append(
-                dict(
-                    type="rect",
-                    x0=s,
-                    x1=s + d,
-                    y0=0,
-                    y1=1,
-                    xref=xref,
-                    yref=f"{yref} domain",
-                    fillcolor=DENIED_COLOR,
-                    opacity=DENIED_OPACITY,
-                    line_width=0,
-                    layer="below",
-                    name=DENIED_LABEL,
-                    legendgroup="denied",
-                    legend="legend",
-                    showlegend=row == 1 and i == 0,
-                )
+            tl.span(
+                key,
+                s,
+                s + d,
+                0,
+                1,
+                fillcolor=DENIED_COLOR,
+                opacity=DENIED_OPACITY,
+                name=DENIED_LABEL,
+                legendgroup="denied",
+                legend="legend",
+                showlegend=row == 1 and i == 0,
             )
-    fig.update_layout(shapes=list(fig.layout.shapes) + shapes)
 
 
-def _ranges(fig, tl: _Timeline) -> None:
+def _ranges(tl: _Timeline) -> None:
     """Each panel's y range from its values (:func:`quadnav.playback.figures.robust_limits`),
     the axis title saying when it clips; log axes for errors and NIS."""
     for key, _, ytitle in PANELS:
-        row = _row(key)
         log = key in LOG_PANELS
-        vals = [v.ravel() for v in tl.values[key] if np.size(v)]
-        lim = robust_limits(np.concatenate(vals), log=log) if vals else None
+        lim = tl.limits(key, log=log)
         title = ytitle
         kw: dict = {"type": "log"} if log else {}
         if lim is not None:
@@ -387,48 +323,15 @@ def _ranges(fig, tl: _Timeline) -> None:
             kw["range"] = [math.log10(lo), math.log10(hi)] if log else [lo, hi]
             if log and math.log10(hi / lo) > 2.0:
                 kw["dtick"] = 1  # decades only: no "2" and "5" between them
-        fig.update_yaxes(title_text=title, exponentformat="power", row=row, col=1, **kw)
-
-
-def _legends(fig) -> None:
-    """One legend per panel, beside its top."""
-    layout = {}
-    for key, _, _ in PANELS:
-        row = _row(key)
-        dom = fig.get_subplot(row, 1).yaxis.domain
-        name = "legend" if row == 1 else f"legend{row}"
-        layout[name] = {
-            "x": 1.01,
-            "xanchor": "left",
-            "y": dom[1],
-            "yanchor": "top",
-            "yref": "paper",
-            "font": {"size": 10},
-            "tracegroupgap": 0,
-            "bgcolor": "rgba(255,255,255,0.8)",
-            "groupclick": "togglegroup",
-        }
-    fig.update_layout(**layout)
+        tl.yaxis(key).update(title={"text": title}, exponentformat="power", **kw)
 
 
 def timeline_figure(result: ReplayResult):
     """The linked-time-axis panels of :data:`PANELS` (module docstring). Returns a Plotly
     figure."""
-    go, make_subplots = _plotly()
-    n = len(PANELS)
     notes = {"roll": "fused strategies (paper-switching flies the autopilot's attitude)"}
     titles = [t + (f": {notes[k]}" if k in notes else "") for k, t, _ in PANELS]
-    rel = [TALL_PANELS.get(k, 1.0) for k, _, _ in PANELS]
-    height = int(PANEL_PX * sum(rel) + GAP_PX * (n - 1) + 120)
-    fig = make_subplots(
-        rows=n,
-        cols=1,
-        shared_xaxes=True,
-        vertical_spacing=GAP_PX / height,
-        subplot_titles=titles,
-        row_heights=rel,
-    )
-    tl = _Timeline(go, fig, result)
+    tl = _Timeline(result, titles, [TALL_PANELS.get(k, 1.0) for k, _, _ in PANELS])
     for panel in (
         _panel_positions,
         _panel_errors,
@@ -438,31 +341,17 @@ def timeline_figure(result: ReplayResult):
         _panel_imu,
     ):
         panel(tl)
-    _ranges(fig, tl)
-    _shade(fig, result)
-    _legends(fig)
+    _ranges(tl)
+    _shade(tl)
+    for key in tl.keys:  # one legend per panel, beside its top
+        tl.legend_beside(tl.legend_of(key), key, 1.01, "rgba(255,255,255,0.8)")
     inp = result.prepared.inputs
-    fig.update_xaxes(
-        range=[inp.t0_s, float(inp.time_s[-1])],
-        showspikes=True,
-        spikemode="across",
-        spikesnap="cursor",
-        spikethickness=1,
-        spikecolor="#555",
-        spikedash="dot",
+    return tl.figure(
+        [inp.t0_s, float(inp.time_s[-1])],
+        "time [s, log clock]",
+        {"l": 70, "r": 250, "t": 30, "b": 40},
+        6,
     )
-    for row in range(1, n + 1):
-        fig.update_xaxes(showticklabels=True, row=row, col=1)
-    fig.update_xaxes(title_text="time [s, log clock]", row=n, col=1)
-    for a in fig.layout.annotations:  # the panel titles: left, small, clear of the ticks
-        a.update(x=0.0, xanchor="left", font={"size": 12}, yshift=6)
-    fig.update_layout(
-        height=height,
-        template="plotly_white",
-        hovermode="x unified",
-        margin={"l": 70, "r": 250, "t": 30, "b": 40},
-    )
-    return fig
 
 
 def _plotly():
