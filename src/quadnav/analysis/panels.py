@@ -292,3 +292,30 @@ def _grid_ref(rows):
         ]
         for row in rows
     ]
+
+
+def column_domains(widths, spacing: float) -> list[list[float]]:
+    """``[x0, x1]`` of each column of relative ``widths``, ``spacing`` apart (of the figure's
+    width), as ``make_subplots(column_widths=..., horizontal_spacing=...)`` puts them."""
+    total = float(sum(widths))
+    w = [(1.0 - spacing * (len(widths) - 1)) * (v / total) for v in widths]
+    return [[sum(w[:c]) + c * spacing, sum(w[:c]) + c * spacing + w[c]] for c in range(len(w))]
+
+
+def subplot_titles(titles, domains, y: float = 1.0, size: int = 16) -> list[dict]:
+    """Annotations of column titles above ``domains`` (``[x0, x1]`` each), as
+    ``make_subplots(subplot_titles=...)`` writes them."""
+    return [
+        {
+            "font": {"size": size},
+            "showarrow": False,
+            "text": text,
+            "x": (d[0] + d[1]) / 2,
+            "xanchor": "center",
+            "xref": "paper",
+            "y": y,
+            "yanchor": "bottom",
+            "yref": "paper",
+        }
+        for text, d in zip(titles, domains, strict=True)
+    ]

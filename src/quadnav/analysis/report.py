@@ -33,6 +33,7 @@ import numpy as np
 
 from ..navigation.modes import MODE_ACCEL
 from .findings import findings, findings_html
+from .panels import column_domains, subplot_titles
 from .style import (
     BANDS,
     GNSS_BANDS,
@@ -146,53 +147,58 @@ def _extent(res: SimulationResult, paths) -> list[tuple[float, float]]:
     return out
 
 
-def _obstacle_traces(fig, go, res: SimulationResult) -> None:
+#: Where each trace of a view goes: the 3-D scene, the top view (x-y), the side view (x-z).
+_VIEWS = ({"scene": "scene"}, {"xaxis": "x", "yaxis": "y"}, {"xaxis": "x2", "yaxis": "y2"})
+
+
+def _obstacle_traces(res: SimulationResult) -> list[dict]:
     """The world's buildings and bridge decks: boxes in 3-D, outlines in the top and side
     views, one legend entry per kind."""
-    shown = set()
+    shown, out = set(), []
     for kind, (x0, x1, y0, y1, z0, z1) in obstacles(res):
         color = OBSTACLE_COLORS[kind]
         v, tri = box_faces(x0, x1, y0, y1, z0, z1)
-        fig.add_trace(
-            go.Mesh3d(
-                x=v[:, 0],
-                y=v[:, 1],
-                z=v[:, 2],
-                i=tri[:, 0],
-                j=tri[:, 1],
-                k=tri[:, 2],
-                color=color,
-                opacity=0.35,
-                name=f"{kind}s",
-                legendgroup=kind,
-                showlegend=kind not in shown,
-                flatshading=True,
-                hoverinfo="name",
-            ),
-            row=1,
-            col=1,
+        out.append(
+            {
+                "type": "mesh3d",
+                "x": v[:, 0],
+                "y": v[:, 1],
+                "z": v[:, 2],
+                "i": tri[:, 0],
+                "j": tri[:, 1],
+                "k": tri[:, 2],
+                "color": color,
+                "opacity": 0.35,
+                "name": f"{kind}s",
+                "legendgroup": kind,
+                "showlegend": kind not in shown,
+                "flatshading": True,
+                "hoverinfo": "name",
+                **_VIEWS[0],
+            }
         )
         shown.add(kind)
-        for col, (a0, a1, b0, b1) in ((2, (x0, x1, y0, y1)), (3, (x0, x1, z0, z1))):
-            fig.add_trace(
-                go.Scatter(
-                    x=[a0, a1, a1, a0, a0],
-                    y=[b0, b0, b1, b1, b0],
-                    fill="toself",
-                    mode="lines",
-                    line={"color": color, "width": 1},
-                    opacity=0.45,
-                    name=f"{kind}s",
-                    legendgroup=kind,
-                    showlegend=False,
-                    hoverinfo="name",
-                ),
-                row=1,
-                col=col,
+        for view, (a0, a1, b0, b1) in ((1, (x0, x1, y0, y1)), (2, (x0, x1, z0, z1))):
+            out.append(
+                {
+                    "type": "scatter",
+                    "x": [a0, a1, a1, a0, a0],
+                    "y": [b0, b0, b1, b1, b0],
+                    "fill": "toself",
+                    "mode": "lines",
+                    "line": {"color": color, "width": 1},
+                    "opacity": 0.45,
+                    "name": f"{kind}s",
+                    "legendgroup": kind,
+                    "showlegend": False,
+                    "hoverinfo": "name",
+                    **_VIEWS[view],
+                }
             )
+    return out
 
 
-def _cursor_traces(fig, go, p0) -> None:
+def _cursor_traces(p0) -> list[dict]:
     """The marker that shows where the vehicle was at the timeline's cursor, in each view
     (``meta="qn-cursor"``: the page's script moves them)."""
     marker = {
@@ -208,26 +214,25 @@ def _cursor_traces(fig, go, p0) -> None:
         "showlegend": False,
         "hoverinfo": "skip",
     }
-    fig.add_trace(
-        go.Scatter3d(x=[p0[0]], y=[p0[1]], z=[p0[2]], marker={**marker, "size": 4}, **common),
-        row=1,
-        col=1,
-    )
-    fig.add_trace(go.Scatter(x=[p0[0]], y=[p0[1]], marker=marker, **common), row=1, col=2)
-    fig.add_trace(go.Scatter(x=[p0[0]], y=[p0[2]], marker=marker, **common), row=1, col=3)
+    x, y, z = ([v] for v in p0)
+    return [
+        {
+            "type": "scatter3d",
+            "x": x,
+            "y": y,
+            "z": z,
+            "marker": {**marker, "size": 4},
+            **common,
+            **_VIEWS[0],
+        },
+        {"type": "scatter", "x": x, "y": y, "marker": marker, **common, **_VIEWS[1]},
+        {"type": "scatter", "x": x, "y": z, "marker": marker, **common, **_VIEWS[2]},
+    ]
 
 
 def path_figure(res: SimulationResult):
     """3-D path, top and side views, with the world's obstacles. Returns a Plotly figure."""
-    go, make_subplots = _plotly()
-    fig = make_subplots(
-        rows=1,
-        cols=3,
-        specs=[[{"type": "scene"}, {"type": "xy"}, {"type": "xy"}]],
-        subplot_titles=("3-D path", "top view (x-y)", "side view (x-z)"),
-        column_widths=(0.4, 0.3, 0.3),
-        horizontal_spacing=0.06,
-    )
+    go, _ = _plotly()
     # Half the timeline's samples, as float32: a path needs fewer points than a time series,
     # and these were half of the page (1.47 MB of fig9's 2.75).
     k = _stride(len(res.time), PATH_POINTS)
@@ -248,74 +253,63 @@ def path_figure(res: SimulationResult):
     )
     t = res.time[::k].astype(np.float32)
     hover = "%{fullData.name}<br>t = %{customdata:.2f} s<extra></extra>"
+    data = []
     for name, p, line in lines:
-        group = name
-        fig.add_trace(
-            go.Scatter3d(
-                x=p[:, 0],
-                y=p[:, 1],
-                z=p[:, 2],
-                mode="lines",
-                name=name,
-                line=line,
-                legendgroup=group,
-                customdata=t,
-                hovertemplate=hover,
-            ),
-            row=1,
-            col=1,
+        common = {"mode": "lines", "name": name, "legendgroup": name, "customdata": t}
+        common["hovertemplate"] = hover
+        data.append(
+            {"type": "scatter3d", "x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "line": line}
+            | common
+            | _VIEWS[0]
         )
-        for col, (i, j) in ((2, (0, 1)), (3, (0, 2))):
-            fig.add_trace(
-                go.Scatter(
-                    x=p[:, i],
-                    y=p[:, j],
-                    mode="lines",
-                    name=name,
-                    showlegend=False,
-                    legendgroup=group,
-                    line={**line, "width": min(line["width"], 2.5)},
-                    customdata=t,
-                    hovertemplate=hover,
-                ),
-                row=1,
-                col=col,
-            )
-    _obstacle_traces(fig, go, res)
-    _cursor_traces(fig, go, res.state[0, :3])
-    fig.update_scenes(
-        aspectmode="data",
-        # From the south-west, as the PNGs; the centre moved so the z title on the left of the
-        # box stays inside the scene (it was clipped at the scene's edge).
-        camera_eye={"x": -2.2, "y": -2.2, "z": 1.4},
-        # few ticks: a flat scene (fig8: 80 m by 16 m high) packed its z labels into one block
-        xaxis_nticks=6,
-        yaxis_nticks=5,
-        zaxis_nticks=4,
-        camera_center={"x": -0.22, "y": 0.22, "z": -0.05},
-        xaxis_title="x east [m]",
-        yaxis_title="y north [m]",
-        zaxis_title="z up [m]",
-    )
+        for view, (i, j) in ((1, (0, 1)), (2, (0, 2))):
+            flat = {"type": "scatter", "x": p[:, i], "y": p[:, j], "showlegend": False}
+            flat["line"] = {**line, "width": min(line["width"], 2.5)}
+            data.append(flat | common | _VIEWS[view])
+    data += _obstacle_traces(res) + _cursor_traces(res.state[0, :3])
     (x0, x1), (y0, y1), (z0, z1) = _extent(res, (pos, ref, est))
-    fig.update_xaxes(title_text="x east [m]", range=padded_range(x0, x1), row=1, col=2)
-    fig.update_yaxes(
-        title_text="y north [m]",
-        range=padded_range(y0, y1),
-        scaleanchor="x",
-        scaleratio=1,
-        constrain="domain",
-        row=1,
-        col=2,
-    )
-    fig.update_xaxes(title_text="x east [m]", range=padded_range(x0, x1), row=1, col=3)
-    fig.update_yaxes(title_text="z up [m]", range=padded_range(z0, z1), row=1, col=3)
-    fig.update_layout(
-        height=520,
-        margin={"l": 10, "r": 10, "t": 40, "b": 10},
-        legend={"orientation": "h", "y": -0.12},
-    )
-    return fig
+    x_axis = {"title": {"text": "x east [m]"}, "range": padded_range(x0, x1)}
+    (c1, c2, c3) = column_domains((0.4, 0.3, 0.3), 0.06)
+    layout = {
+        "scene": {
+            "domain": {"x": c1, "y": [0.0, 1.0]},
+            "aspectmode": "data",
+            # From the south-west, as the PNGs; the centre moved so the z title on the left of
+            # the box stays inside the scene (it was clipped at the scene's edge).
+            "camera": {
+                "eye": {"x": -2.2, "y": -2.2, "z": 1.4},
+                "center": {"x": -0.22, "y": 0.22, "z": -0.05},
+            },
+            # few ticks: a flat scene (fig8: 80 m by 16 m high) packed its z labels into one
+            "xaxis": {"nticks": 6, "title": {"text": "x east [m]"}},
+            "yaxis": {"nticks": 5, "title": {"text": "y north [m]"}},
+            "zaxis": {"nticks": 4, "title": {"text": "z up [m]"}},
+        },
+        "xaxis": {"anchor": "y", "domain": c2, **x_axis},
+        "yaxis": {
+            "anchor": "x",
+            "domain": [0.0, 1.0],
+            "title": {"text": "y north [m]"},
+            "range": padded_range(y0, y1),
+            "scaleanchor": "x",
+            "scaleratio": 1,
+            "constrain": "domain",
+        },
+        "xaxis2": {"anchor": "y2", "domain": c3, **x_axis},
+        "yaxis2": {
+            "anchor": "x2",
+            "domain": [0.0, 1.0],
+            "title": {"text": "z up [m]"},
+            "range": padded_range(z0, z1),
+        },
+        "annotations": subplot_titles(
+            ("3-D path", "top view (x-y)", "side view (x-z)"), (c1, c2, c3)
+        ),
+        "height": 520,
+        "margin": {"l": 10, "r": 10, "t": 40, "b": 10},
+        "legend": {"orientation": "h", "y": -0.12},
+    }
+    return go.Figure({"data": data, "layout": layout})
 
 
 def _table(rows: list[tuple[str, str]], head: tuple[str, str]) -> str:

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..sim.results import TERMINAL_EVENTS
 from .metrics import distance_to_polyline
-from .panels import Panels, stride
+from .panels import Panels, column_domains, stride, subplot_titles
 from .panels import f32 as _f32
 from .panels import rgba as _rgba
 from .panels import wrap_deg as _wrap_deg
@@ -641,58 +641,65 @@ def imu_spectrum_figure(res: SimulationResult):
     from ..logs.ulog import imu_from_truth
     from .report import _plotly
 
-    go, make_subplots = _plotly()
+    go, _ = _plotly()
     t = res.time
     if t.size < 64:
         return None
     fs = 1.0 / float(np.median(np.diff(t)))
     _, f, _ = imu_from_truth(res)
     w = res.state[:, 9:12]
-    fig = make_subplots(
-        rows=1,
-        cols=2,
-        horizontal_spacing=0.1,
-        subplot_titles=(
-            "specific force (ideal IMU), body x, y, z",
-            "body rates (truth), roll, pitch, yaw",
-        ),
-    )
+    columns = column_domains((1, 1), 0.1)
+    titles = ("specific force (ideal IMU), body x, y, z", "body rates (truth), roll, pitch, yaw")
+    layout = {"annotations": subplot_titles(titles, columns)}
+    data = []
     nper = int(min(1024, 2 ** int(math.log2(t.size // 4))))
-    for col, (data, names, unit) in enumerate(
+    for col, (series, names, unit) in enumerate(
         (
             (f, [f"f_{a}" for a in _AX], "(m/s\u00b2)\u00b2/Hz"),
             (w, ["roll rate", "pitch rate", "yaw rate"], "(rad/s)\u00b2/Hz"),
         ),
         start=1,
     ):
+        x, y = ("x", "y") if col == 1 else (f"x{col}", f"y{col}")
         for j in range(3):
             with np.errstate(invalid="ignore", over="ignore"):  # a diverged flight
-                x = np.nan_to_num(data[:, j] - np.nanmean(data[:, j]))
-                freq, psd = welch_psd(x, fs, nper)
-            fig.add_trace(
-                go.Scatter(
-                    x=_f32(freq[1:]),
-                    y=_f32(psd[1:]),
-                    mode="lines",
-                    name=names[j],
-                    line={"color": AXIS_COLORS[j], "width": 1.2},
-                    legend="legend" if col == 1 else "legend2",
-                ),
-                row=1,
-                col=col,
+                v = np.nan_to_num(series[:, j] - np.nanmean(series[:, j]))
+                freq, psd = welch_psd(v, fs, nper)
+            data.append(
+                {
+                    "type": "scatter",
+                    "x": _f32(freq[1:]),
+                    "y": _f32(psd[1:]),
+                    "mode": "lines",
+                    "name": names[j],
+                    "line": {"color": AXIS_COLORS[j], "width": 1.2},
+                    "legend": "legend" if col == 1 else "legend2",
+                    "xaxis": x,
+                    "yaxis": y,
+                }
             )
-        fig.update_yaxes(
-            type="log", exponentformat="power", dtick=2, title_text=unit, row=1, col=col
-        )
-        fig.update_xaxes(type="log", title_text="frequency [Hz]", row=1, col=col)
-    fig.update_layout(
+        layout["xaxis" + x[1:]] = {
+            "anchor": y,
+            "domain": columns[col - 1],
+            "type": "log",
+            "title": {"text": "frequency [Hz]"},
+        }
+        layout["yaxis" + y[1:]] = {
+            "anchor": x,
+            "domain": [0.0, 1.0],
+            "type": "log",
+            "exponentformat": "power",
+            "dtick": 2,
+            "title": {"text": unit},
+        }
+    layout.update(
         height=360,
         template="plotly_white",
         margin={"l": 70, "r": 20, "t": 40, "b": 50},
         legend={"x": 0.36, "y": 1.0, "xanchor": "right", "font": {"size": 10}},
         legend2={"x": 0.99, "y": 1.0, "xanchor": "right", "font": {"size": 10}},
     )
-    return fig
+    return go.Figure({"data": data, "layout": layout})
 
 
 __all__ = ["MAX_POINTS", "PANELS", "imu_spectrum_figure", "timeline_figure", "timeline_panels"]
