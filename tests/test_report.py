@@ -122,6 +122,24 @@ def test_report_loads_the_folders_one_plotly_js(fig9, tmp_path):
     assert "<script src=" not in alone and alone.count("plotly.js v") == 1
 
 
+def test_the_page_writes_each_figures_dict_as_the_figure_would_be_written(fig9):
+    """The page writes the figures' dicts without making Plotly figures of them (that
+    validated every property: seconds of the review); the JSON is the validated figure's."""
+    import json
+
+    import plotly.io as pio
+
+    from quadnav.analysis import panels
+
+    specs = (timeline.timeline_spec(fig9), report.path_spec(fig9), timeline.imu_spectrum_spec(fig9))
+    for spec in specs:
+        fast = json.loads(pio.to_json(webpage.plotly_json(spec), validate=False))
+        assert fast == json.loads(panels.figure_of(spec).to_json())
+        assert fast["layout"]["template"]["layout"]  # the template itself, not its name
+    div = webpage.figure_div(specs[0], "qn-x")
+    assert 'id="qn-x"' in div and '"bdata"' in div  # typed arrays, as Plotly writes them
+
+
 def test_findings_merge_intervals_and_count_them():
     """Occurrences less than MERGE_GAP_S apart are one spell; each row counts them all."""
     merged = findings.merge_intervals([(10.0, 11.0), (0.0, 1.0), (11.5, 12.0), (30.0, 30.0)])

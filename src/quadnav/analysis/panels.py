@@ -7,7 +7,8 @@ Plotly's figure objects validate every property on every call: the flight review
 ``make_subplots``, ``add_trace`` and ``update_*axes``. Here the traces, the axes, the titles,
 the legends and the shapes are dicts, laid out as ``make_subplots(rows=n, cols=1,
 shared_xaxes=True)`` lays them out (same axis names, domains and titles), and the figure is
-made, and validated, once (:meth:`Panels.figure`), with the subplot grid that
+made, and validated, once (:func:`figure_of`; the page writes the dicts as they are,
+:func:`quadnav.analysis.webpage.figure_div`), with the subplot grid that
 ``fig.get_subplot(row, 1)`` reads.
 
 Long series are drawn as their envelope (:func:`envelope`): the smallest and the largest value
@@ -111,7 +112,8 @@ class Panels:
     ``heights`` are relative; a panel of height 1 is ``panel_px`` tall, two panels are
     ``gap_px`` apart and ``extra_px`` go to the margins. A key in ``secondary`` has a second
     y axis on the right. Traces go to a panel with :meth:`trace` (or a subclass's
-    :meth:`line`), the values that set its y range in :attr:`values`.
+    :meth:`line`), the values that set its y range in :attr:`values`; :meth:`spec` is
+    the figure's dict.
     """
 
     def __init__(self, keys, titles, heights, panel_px, gap_px, extra_px, secondary=()):
@@ -255,14 +257,12 @@ class Panels:
         """Legend ``name`` at ``x`` (of the figure's width), beside the top of panel ``key``."""
         self.layout[name] = {"x": x, "y": self.domain(key)[1], "bgcolor": bgcolor, **LEGEND}
 
-    def figure(self, x_range, x_title: str, margin: dict, title_yshift: int, notes=None, **x_axis):
-        """The Plotly figure: every time axis on ``x_range`` with the hover line (and
-        ``x_axis``'s properties), ``x_title`` under the bottom one, the titles ``title_yshift``
-        px above their panels, each with its panel's ``notes`` (``{key: text}``) in brackets;
-        ``hovermode="x unified"`` on ``plotly_white``."""
-        from .report import _plotly
-
-        go, _ = _plotly()
+    def spec(self, x_range, x_title: str, margin: dict, title_yshift: int, notes=None, **x_axis):
+        """The figure's dict (:func:`figure_of` makes it a Plotly figure): every time axis
+        on ``x_range`` with the hover line (and ``x_axis``'s properties), ``x_title`` under
+        the bottom one, the titles ``title_yshift`` px above their panels, each with its
+        panel's ``notes`` (``{key: text}``) in brackets; ``hovermode="x unified"`` on
+        ``plotly_white``."""
         for r in range(1, len(self.keys) + 1):
             ax = self.layout[_name("xaxis", r)]
             ax.update(showticklabels=True, range=list(x_range), **SPIKES, **x_axis)
@@ -274,12 +274,24 @@ class Panels:
         self.layout.update(
             height=self.height, template="plotly_white", hovermode="x unified", margin=margin
         )
-        grid = _grid_ref(self._grid)
-        return go.Figure({"data": self.data, "layout": self.layout, "_grid_ref": grid})
+        return {"data": self.data, "layout": self.layout, "grid": self._grid}
+
+
+def figure_of(spec: dict):
+    """The Plotly figure of a figure's dict (validated once); with the subplot grid of a
+    :meth:`Panels.spec`, the one ``fig.get_subplot(row, 1)`` reads, as ``make_subplots``
+    leaves it."""
+    from .report import _plotly
+
+    go, _ = _plotly()
+    fig = {"data": spec["data"], "layout": spec["layout"]}
+    if "grid" in spec:
+        fig["_grid_ref"] = _grid_ref(spec["grid"])
+    return go.Figure(fig)
 
 
 def _grid_ref(rows):
-    """The subplot grid ``fig.get_subplot(row, 1)`` reads, as ``make_subplots`` leaves it."""
+    """The subplot grid of :meth:`Panels.spec`'s ``grid`` as ``make_subplots`` makes it."""
     from plotly._subplots import SubplotRef
 
     return [

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..navigation.modes import MODE_ACCEL
 from .findings import findings, findings_html
-from .panels import column_domains, subplot_titles
+from .panels import column_domains, figure_of, subplot_titles
 from .style import (
     BANDS,
     GNSS_BANDS,
@@ -47,9 +47,10 @@ from .timeline import (
     PANELS,
     _stride,
     axis_refs,
-    imu_spectrum_figure,
+    imu_spectrum_spec,
     timeline_figure,
     timeline_panels,
+    timeline_spec,
 )
 from .webpage import figure_div, page, plotly_head, write_page
 
@@ -232,7 +233,11 @@ def _cursor_traces(p0) -> list[dict]:
 
 def path_figure(res: SimulationResult):
     """3-D path, top and side views, with the world's obstacles. Returns a Plotly figure."""
-    go, _ = _plotly()
+    return figure_of(path_spec(res))
+
+
+def path_spec(res: SimulationResult) -> dict:
+    """:func:`path_figure` as the figure's dict (what the page writes)."""
     # Half the timeline's samples, as float32: a path needs fewer points than a time series,
     # and these were half of the page (1.47 MB of fig9's 2.75).
     k = _stride(len(res.time), PATH_POINTS)
@@ -309,7 +314,7 @@ def path_figure(res: SimulationResult):
         "margin": {"l": 10, "r": 10, "t": 40, "b": 10},
         "legend": {"orientation": "h", "y": -0.12},
     }
-    return go.Figure({"data": data, "layout": layout})
+    return {"data": data, "layout": layout}
 
 
 def _table(rows: list[tuple[str, str]], head: tuple[str, str]) -> str:
@@ -396,7 +401,7 @@ def report_body(res: SimulationResult, title: str) -> str:
     """The review's ``<body>`` content (figures as divs; plotly.js is the page's to load)."""
     sc = res.scenario
     k = _stride(len(res.time))
-    spectrum = imu_spectrum_figure(res)
+    spectrum = imu_spectrum_spec(res)
     m = res.metrics()
     spectrum_html = (
         "<p>The log is too short for a spectrum.</p>"
@@ -410,14 +415,14 @@ def report_body(res: SimulationResult, title: str) -> str:
 <h2>Path</h2>
 <p class='meta'>Drag the 3-D view to turn it. The red marker is where the vehicle was at the
 timeline's cursor; hover a line here to move the cursor there.</p>
-{figure_div(path_figure(res), PATH_DIV)}
+{figure_div(path_spec(res), PATH_DIV)}
 <h2>Timeline</h2>
 <p class='meta'>Zoom on any panel (drag; double-click resets): all panels share the time axis,
 and the red cursor line follows the mouse down every panel. Each group of panels has its
 own legend beside its first panel: click an entry to hide or show it (greyed entries start
 hidden). One logged sample in {k} is drawn ({sc.log.rate_hz / k:.3g} Hz); the events are
 exact. Frames: x east, y north, z up; attitude ZYX roll, pitch, yaw.</p>
-{figure_div(timeline_figure(res), TIMELINE_DIV)}
+{figure_div(timeline_spec(res), TIMELINE_DIV)}
 <h2>IMU spectrum</h2>
 <p class='meta'>Welch power spectral density at the log rate ({sc.log.rate_hz:g} Hz) of the
 specific force an ideal IMU would measure along the true motion, and of the true body rates.

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..sim.results import TERMINAL_EVENTS
 from .metrics import distance_to_polyline
-from .panels import Panels, column_domains, stride, subplot_titles
+from .panels import Panels, column_domains, figure_of, stride, subplot_titles
 from .panels import f32 as _f32
 from .panels import rgba as _rgba
 from .panels import wrap_deg as _wrap_deg
@@ -606,6 +606,11 @@ def _legends(tl: _Timeline) -> None:
 def timeline_figure(res: SimulationResult):
     """The panels of :func:`timeline_panels` on one linked time axis. Returns a Plotly
     figure."""
+    return figure_of(timeline_spec(res))
+
+
+def timeline_spec(res: SimulationResult) -> dict:
+    """:func:`timeline_figure` as the figure's dict (what the page writes)."""
     tl = _Timeline(res, timeline_panels(res))
     panels = [
         _panel_tracking,
@@ -624,7 +629,7 @@ def timeline_figure(res: SimulationResult):
     _ranges(tl)
     _bands(tl)
     _legends(tl)
-    return tl.figure(
+    return tl.spec(
         [float(res.time[0]), float(res.time[-1])],
         "time [s]",
         {"l": 70, "r": 290, "t": 30, "b": 40},
@@ -637,11 +642,14 @@ def timeline_figure(res: SimulationResult):
 def imu_spectrum_figure(res: SimulationResult):
     """Welch power spectral density of the ideal IMU's specific force and of the true body
     rates [per Hz], log-log. ``None`` for a log too short for a spectrum."""
+    spec = imu_spectrum_spec(res)
+    return None if spec is None else figure_of(spec)
 
+
+def imu_spectrum_spec(res: SimulationResult) -> dict | None:
+    """:func:`imu_spectrum_figure` as the figure's dict (what the page writes)."""
     from ..logs.ulog import imu_from_truth
-    from .report import _plotly
 
-    go, _ = _plotly()
     t = res.time
     if t.size < 64:
         return None
@@ -699,7 +707,7 @@ def imu_spectrum_figure(res: SimulationResult):
         legend={"x": 0.36, "y": 1.0, "xanchor": "right", "font": {"size": 10}},
         legend2={"x": 0.99, "y": 1.0, "xanchor": "right", "font": {"size": 10}},
     )
-    return go.Figure({"data": data, "layout": layout})
+    return {"data": data, "layout": layout}
 
 
 __all__ = ["MAX_POINTS", "PANELS", "imu_spectrum_figure", "timeline_figure", "timeline_panels"]

@@ -74,9 +74,67 @@ def write_plotly_js(folder: str | Path) -> Path:
 
 
 def figure_div(fig, div_id: str, config: dict | None = None) -> str:
-    """``fig`` as a ``<div>`` and its script, without plotly.js (the page references it)."""
+    """``fig`` as a ``<div>`` and its script, without plotly.js (the page references it).
+    ``fig`` is a Plotly figure or a figure's dict (``{"data": [...], "layout": {...}}``,
+    :func:`plotly_json`), written without making it a figure."""
+    import plotly.io as pio
+
     config = {"displaylogo": False, "responsive": True, **(config or {})}
-    return fig.to_html(full_html=False, include_plotlyjs=False, div_id=div_id, config=config)
+    if isinstance(fig, dict):
+        fig, validate = plotly_json(fig), False
+    else:
+        validate = True
+    return pio.to_html(
+        fig, full_html=False, include_plotlyjs=False, div_id=div_id, config=config,
+        validate=validate,
+    )  # fmt: skip
+
+
+#: Keys whose arrays Plotly writes as they are (as its own ``to_json`` does).
+_UNTYPED = frozenset(("geojson", "layer", "layers", "range"))
+
+
+def plotly_json(spec: dict) -> dict:
+    """The figure dict ``spec`` as ``go.Figure(spec).to_plotly_json()`` gives it (the tests
+    compare the two), without making the figure: Plotly's figure objects validate every
+    property, 0.2-0.4 s a figure of the flight review and as much again to load their classes
+    the first time. Arrays become typed arrays (base64, as Plotly writes them), a template
+    named in ``layout.template`` (by default Plotly's default) the template itself. ``spec``
+    is not changed."""
+    from _plotly_utils.utils import is_homogeneous_array, to_typed_array_spec
+
+    def typed(obj, key=None):
+        if isinstance(obj, dict):
+            return {k: typed(v, k) for k, v in obj.items() if v is not None}
+        if isinstance(obj, (list, tuple)):
+            return [typed(v) for v in obj]
+        if key not in _UNTYPED and is_homogeneous_array(obj):
+            return to_typed_array_spec(obj)
+        return obj
+
+    out = {"data": typed(spec.get("data", [])), "layout": typed(spec.get("layout", {}))}
+    template = out["layout"].get("template")
+    if not isinstance(template, dict):
+        out["layout"]["template"] = _template(template)
+    return out
+
+
+def _template(name: str | None) -> dict:
+    """Plotly's template ``name`` (None: its default) as a dict, read from Plotly's own file
+    of it (what ``plotly.io.templates[name]`` is built from: the same dict)."""
+    import json
+    import pkgutil
+
+    import plotly.io as pio
+
+    name = name or pio.templates.default
+    try:
+        data = pkgutil.get_data("plotly", f"package_data/templates/{name}.json")
+    except (OSError, TypeError):
+        data = None
+    if data is None:  # a template of the user's own (or a combination "a+b")
+        return pio.templates[name].to_plotly_json()
+    return json.loads(data)
 
 
 def plotly_head(path: str | Path | None = None, plotly_dir: str | Path | None = None) -> str:

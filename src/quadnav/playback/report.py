@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..analysis.panels import Panels
+from ..analysis.panels import Panels, figure_of
 from ..analysis.panels import f32 as _f32
 from ..analysis.panels import rgba as _rgba
 from ..analysis.panels import wrap_deg as _wrap_deg
@@ -329,6 +329,11 @@ def _ranges(tl: _Timeline) -> None:
 def timeline_figure(result: ReplayResult):
     """The linked-time-axis panels of :data:`PANELS` (module docstring). Returns a Plotly
     figure."""
+    return figure_of(timeline_spec(result))
+
+
+def timeline_spec(result: ReplayResult) -> dict:
+    """:func:`timeline_figure` as the figure's dict (what the page writes)."""
     notes = {"roll": "fused strategies (paper-switching flies the autopilot's attitude)"}
     titles = [t + (f": {notes[k]}" if k in notes else "") for k, t, _ in PANELS]
     tl = _Timeline(result, titles, [TALL_PANELS.get(k, 1.0) for k, _, _ in PANELS])
@@ -346,7 +351,7 @@ def timeline_figure(result: ReplayResult):
     for key in tl.keys:  # one legend per panel, beside its top
         tl.legend_beside(tl.legend_of(key), key, 1.01, "rgba(255,255,255,0.8)")
     inp = result.prepared.inputs
-    return tl.figure(
+    return tl.spec(
         [inp.t0_s, float(inp.time_s[-1])],
         "time [s, log clock]",
         {"l": 70, "r": 250, "t": 30, "b": 40},
@@ -715,7 +720,7 @@ def summary_html(result: ReplayResult, m: dict | None = None) -> str:
 def report_body(result: ReplayResult, title: str) -> str:
     """The review's ``<body>`` content (figures as divs; plotly.js is the page's to load)."""
     figs = [
-        (TIMELINE_DIV, "Timeline", timeline_figure(result)),
+        (TIMELINE_DIV, "Timeline", timeline_spec(result)),
         (PATH_DIV, "Path", path_figure(result)),
     ]
     drift = drift_figure(result)
