@@ -228,6 +228,8 @@ def test_path_views_are_padded(fig9):
     assert lo < x.min() and hi > x.max()  # the path is not on the frame
     cursor = [t for t in fig.data if t.meta == "qn-cursor"]
     assert len(cursor) == 3  # a marker in each view for the timeline's cursor
+    # the views' titles clear of Plotly's mode bar (about 30 px at the top right)
+    assert fig.layout.margin.t >= 60 and all(a.y == 1.0 for a in fig.layout.annotations)
 
 
 @pytest.mark.slow

@@ -10,9 +10,6 @@ shared_xaxes=True)`` lays them out (same axis names, domains and titles), and th
 made, and validated, once (:func:`figure_of`; the page writes the dicts as they are,
 :func:`quadnav.analysis.webpage.figure_div`), with the subplot grid that
 ``fig.get_subplot(row, 1)`` reads.
-
-Long series are drawn as their envelope (:func:`envelope`): the smallest and the largest value
-of each bin, so that a one-sample spike a stride would skip stays on the screen.
 """
 
 from __future__ import annotations
@@ -67,39 +64,6 @@ def wrap_deg(a_rad: np.ndarray) -> np.ndarray:
     jump = np.zeros(d.shape, dtype=bool)
     jump[1:] = np.abs(np.diff(d)) > 180.0
     return np.where(jump, np.nan, d)
-
-
-def envelope(y, width: int, keep: str = "both") -> np.ndarray:
-    """``y`` (N,) in bins of ``width`` samples, two values a bin: with ``keep="both"`` the
-    bin's smallest and largest, in the order they occur (a spike of one sample is kept; the
-    line is what a plot of every sample shows at one bin a pixel); ``"min"`` or ``"max"``
-    that one twice (the lower and upper edge of a band). A bin with a NaN (a gap, an
-    angle's wrap) gives its first sample and NaN: the line breaks there as it did. The last
-    bin may be shorter. Returns (2 * ceil(N / width),) floats."""
-    y = np.asarray(y, dtype=float)
-    n = y.size
-    if width <= 1 or n == 0:
-        return np.repeat(y, 2) if width == 1 else y
-    bins = -(-n // width)
-    pad = np.full(bins * width, np.nan)
-    pad[:n] = y
-    b = pad.reshape(bins, width)
-    valid = np.ones(b.shape, dtype=bool)
-    valid.ravel()[n:] = False  # the padding of a short last bin is not a gap
-    gap = (np.isnan(b) & valid).any(axis=1)
-    lo_i = np.where(valid, np.where(np.isnan(b), np.inf, b), np.inf).argmin(axis=1)
-    hi_i = np.where(valid, np.where(np.isnan(b), -np.inf, b), -np.inf).argmax(axis=1)
-    rows = np.arange(bins)
-    lo, hi = b[rows, lo_i], b[rows, hi_i]
-    if keep == "min":
-        out = np.stack([lo, lo], axis=1)
-    elif keep == "max":
-        out = np.stack([hi, hi], axis=1)
-    else:
-        first = lo_i <= hi_i
-        out = np.stack([np.where(first, lo, hi), np.where(first, hi, lo)], axis=1)
-    out[gap] = np.stack([b[gap, 0], np.full(int(gap.sum()), np.nan)], axis=1)
-    return out.ravel()
 
 
 def _name(kind: str, i: int) -> str:

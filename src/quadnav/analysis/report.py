@@ -310,8 +310,10 @@ def path_spec(res: SimulationResult) -> dict:
         "annotations": subplot_titles(
             ("3-D path", "top view (x-y)", "side view (x-z)"), (c1, c2, c3)
         ),
-        "height": 520,
-        "margin": {"l": 10, "r": 10, "t": 40, "b": 10},
+        # The views' titles sit below Plotly's mode bar (its icons, top right, covered "side
+        # view (x-z)" with a top margin of 40 px); the views keep their 470 px.
+        "height": 550,
+        "margin": {"l": 10, "r": 10, "t": 70, "b": 10},
         "legend": {"orientation": "h", "y": -0.12},
     }
     return {"data": data, "layout": layout}
