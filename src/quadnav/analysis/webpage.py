@@ -80,10 +80,14 @@ def figure_div(fig, div_id: str, config: dict | None = None) -> str:
     import plotly.io as pio
 
     config = {"displaylogo": False, "responsive": True, **(config or {})}
+    validate = True
     if isinstance(fig, dict):
-        fig, validate = plotly_json(fig), False
-    else:
-        validate = True
+        try:
+            fig, validate = plotly_json(fig), False
+        except ImportError:  # Plotly's private helpers moved: the validated way, slower
+            import plotly.graph_objects as go
+
+            fig = go.Figure(fig)
     return pio.to_html(
         fig, full_html=False, include_plotlyjs=False, div_id=div_id, config=config,
         validate=validate,
