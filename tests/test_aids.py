@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import quadnav
+from quadnav.noise import stream_key
 from quadnav.navigation.fused import (
     N_FUSED,
     _euler_jac,
@@ -136,8 +137,8 @@ def test_route_legs_and_map_windows():
     assert t0 == pytest.approx(s.trajectory.takeoff_end_s)
     assert t1 - t0 == pytest.approx(20.0 / s.trajectory.speed_mps)
     sm = s.with_overrides(ALL_AIDS)
-    rngs = {name: np.random.default_rng(i) for i, name in enumerate(REGISTRY)}
-    plan = plan_sources(sm, 220_000, rngs, N_FUSED)
+    keys = {name: stream_key(0, i) for i, name in enumerate(REGISTRY)}
+    plan = plan_sources(sm, 220_000, keys, N_FUSED)
     legs_in_bank = [i for i, n in enumerate(plan.names) if n.startswith("map[")]
     assert len(legs_in_bank) == 4
     bank = plan.bank
@@ -153,8 +154,8 @@ def test_route_legs_and_map_windows():
 
 def test_matched_map_sees_the_true_offset_within_the_street_only():
     s = quadnav.load_scenario("fig9-multimode").with_overrides({**ALL_AIDS, "map.mode": "matched"})
-    rngs = {name: np.random.default_rng(i) for i, name in enumerate(REGISTRY)}
-    plan = plan_sources(s, 220_000, rngs, N_FUSED)
+    keys = {name: stream_key(0, i) for i, name in enumerate(REGISTRY)}
+    plan = plan_sources(s, 220_000, keys, N_FUSED)
     j = plan.names.index("map[0]")  # east along y = 0: the offset is y
     par = plan.bank.par[j]
     e = np.array([0.7, 1.0, -1.5, 0.0])  # map offset 0.7 m, active, one unit normal
@@ -170,8 +171,8 @@ def test_magnetometer_field_and_reading():
     assert np.linalg.norm(m) == pytest.approx(48.0)
     assert m[0] == pytest.approx(0.0) and m[1] > 0 and m[2] < 0  # north and down
     s = quadnav.load_scenario("outage-magnetometer")
-    rngs = {name: np.random.default_rng(i) for i, name in enumerate(REGISTRY)}
-    bank = plan_sources(s, 1000, rngs, N_FUSED).bank
+    keys = {name: stream_key(0, i) for i, name in enumerate(REGISTRY)}
+    bank = plan_sources(s, 1000, keys, N_FUSED).bank
     par = bank.par[0]
     z, R = _zR()
     eta = (0.05, 0.1, 1.2)
@@ -196,8 +197,8 @@ def _retracted(x, d):
 
 def test_every_aid_jacobian_matches_finite_differences_of_h():
     s = quadnav.load_scenario("fig9-multimode").with_overrides(ALL_AIDS)
-    rngs = {name: np.random.default_rng(i) for i, name in enumerate(REGISTRY)}
-    plan = plan_sources(s, 1000, rngs, N_FUSED)
+    keys = {name: stream_key(0, i) for i, name in enumerate(REGISTRY)}
+    plan = plan_sources(s, 1000, keys, N_FUSED)
     bank = plan.bank
     assert set(int(c) for c in bank.code) == {1, 2, 3, 4}  # every aid flies here
     n = N_FUSED + plan.state_std0.shape[0]

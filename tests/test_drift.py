@@ -19,6 +19,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from quadnav.noise import stream_key
+from quadnav.sim.loop import STREAM_INDEX
 from quadnav.frames import rotation_body_to_world
 from quadnav.sensors.imu import (
     PRESETS,
@@ -69,7 +71,7 @@ def _monte_carlo_drift(
     acc = np.empty((N_RUNS, n, 2))
     gyr = np.empty((N_RUNS, n, 2))
     for r in range(N_RUNS):
-        e = imu_errors(spec, n, rng, rate_hz=RATE_HZ)
+        e = imu_errors(spec, n, stream_key(r, STREAM_INDEX["imu"]), rate_hz=RATE_HZ)
         g_err = e.gyro_radps - e.gyro_turn_on_radps if gyro_turn_on_calibrated else e.gyro_radps
         acc[r] = e.accel_mps2[:, :2]
         gyr[r] = g_err[:, :2]

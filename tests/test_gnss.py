@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from quadnav.noise import stream_key
 from quadnav.sensors.gnss import (
     CONSTELLATIONS,
     EARTH_RATE_RADPS,
@@ -311,16 +312,16 @@ def test_params_and_noise_are_seeded():
     p = GNSSParams(uere_correlation_time_s=2.0)
     sky = gnss_sky(p, 50, 10.0)
     assert sky.az_rad.shape == (50, 78) and sky.names == ("gps", "galileo", "glonass")
-    a = gnss_noise(p, 50, sky.n_sats, 10.0, np.random.default_rng(1))
-    b = gnss_noise(p, 50, sky.n_sats, 10.0, np.random.default_rng(1))
-    c = gnss_noise(p, 50, sky.n_sats, 10.0, np.random.default_rng(2))
+    a = gnss_noise(p, 50, sky.n_sats, 10.0, stream_key(1, 0))
+    b = gnss_noise(p, 50, sky.n_sats, 10.0, stream_key(1, 0))
+    c = gnss_noise(p, 50, sky.n_sats, 10.0, stream_key(2, 0))
     np.testing.assert_array_equal(a.range_m, b.range_m)
     np.testing.assert_array_equal(a.multipath_m, b.multipath_m)
     assert not np.allclose(a.range_m, c.range_m)
     # a whole run's worth at 10 Hz: the open-sky fix error has the DOP-scaled size
     n = 600
     sky = gnss_sky(GNSSParams(), n, 10.0)
-    noise = gnss_noise(GNSSParams(uere_m=1.0), n, sky.n_sats, 10.0, np.random.default_rng(3))
+    noise = gnss_noise(GNSSParams(uere_m=1.0), n, sky.n_sats, 10.0, stream_key(3, 0))
     gc = GNSSParams().consts()
     out = np.empty(6)
     h2, herr2 = [], []

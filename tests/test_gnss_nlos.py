@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from quadnav.noise import stream_key
 from quadnav.sensors.gnss import (
     WEIGHTINGS,
     Box,
@@ -316,7 +317,7 @@ def bit_identity_cases():
     n = len(grid)
     sky = sky_track([gps(), galileo(), glonass()], 48.85, 2.35, 50.0, 900.0 * np.arange(n))
     params = GNSSParams(uere_m=0.5, multipath_sigma_m=1.0)
-    noise = gnss_noise(params, n, sky.n_sats, 10.0, np.random.default_rng(2024))
+    noise = gnss_noise(params, n, sky.n_sats, 10.0, stream_key(2024, 0))
 
     def q(a):
         return np.round(np.asarray(a) * 2.0**30) / 2.0**30
@@ -518,7 +519,7 @@ def test_cn0_scatter_is_drawn_last_with_its_sigma_and_correlation():
     multipath errors are the same with or without it; the scatter has the set standard
     deviation and the Gauss-Markov lag-one correlation exp(-T / tau)."""
     n, s, rate = 400, 60, 10.0
-    off = gnss_noise(GNSSParams(), n, s, rate, np.random.default_rng(7))
+    off = gnss_noise(GNSSParams(), n, s, rate, stream_key(7, 0))
     on = gnss_noise(GNSSParams(cn0_sigma_db=2.0, cn0_correlation_time_s=1.0), n, s, rate,
                     np.random.default_rng(7))  # fmt: skip
     assert off.cn0_db.shape == (0, 0) and on.cn0_db.shape == (n, s)

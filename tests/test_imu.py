@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from quadnav.noise import stream_key
 from quadnav.sensors.imu import (
     DEG,
     G0,
@@ -85,7 +86,7 @@ def test_white_noise_allan_deviation_at_one_second_is_the_noise_density(preset):
     of freedom, so each axis's ADEV scatters by sqrt(1/(2 * 900)) = 2.4 %: we allow 10 % per axis
     (4 sigma) and 5 % for the RMS over the three axes (3.6 sigma)."""
     spec = _only(preset(), white=True, bias=False, turn_on=False)
-    err = imu_errors(spec, 600_000, np.random.default_rng(1))
+    err = imu_errors(spec, 600_000, stream_key(1, 0))
     tau, acc = allan_deviation(err.accel_mps2, 1000.0, [0.01, 0.1, 1.0, 10.0])
     _, gyr = allan_deviation(err.gyro_radps, 1000.0, [0.01, 0.1, 1.0, 10.0])
     acc_ug = acc / G0 * 1e6
@@ -109,7 +110,7 @@ def test_bias_instability_floor_matches_spec(preset):
     scatter per axis; we test the RMS over three axes within 10 % and the closed-form curve at
     0.2 T_c and 5 T_c within 15 %."""
     spec = _only(preset(), white=False, bias=True, turn_on=False)
-    err = imu_errors(spec, 200_000, np.random.default_rng(2), rate_hz=1.0)
+    err = imu_errors(spec, 200_000, stream_key(2, 0), rate_hz=1.0)
     for bias, b_spec, tc, scale in (
         (
             err.accel_mps2,
@@ -144,9 +145,12 @@ def test_gauss_markov_closed_form_peak():
 
 
 def test_full_model_curve_is_white_plus_bias():
-    """All terms but the turn-on offset (which the Allan deviation ignores anyway)."""
+    """All terms but the turn-on offset (which the Allan deviation ignores anyway), within
+    three of the estimate's standard errors at each tau (about ``1 / sqrt(T / tau)`` for one
+    axis, over the root of 3 for the three axes' mean square; 5 % at least)."""
     spec = icm42688p()
-    err = imu_errors(spec, 200_000, np.random.default_rng(3), rate_hz=10.0)
+    n, rate = 1_000_000, 10.0
+    err = imu_errors(spec, n, stream_key(3, 0), rate_hz=rate)
     c = spec.consts()
     taus = np.array([1.0, 10.0, 100.0, 380.0, 2000.0])
     tau_used, adev = allan_deviation(err.gyro_radps, 10.0, taus)
@@ -156,7 +160,8 @@ def test_full_model_curve_is_white_plus_bias():
             tau_used, c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s
         ),
     )
-    np.testing.assert_allclose(np.sqrt(np.mean(adev**2, axis=1)), expect, rtol=0.15)
+    rtol = np.maximum(0.05, 3.0 / np.sqrt(3.0 * n / (tau_used * rate)))
+    assert np.all(np.abs(np.sqrt(np.mean(adev**2, axis=1)) / expect - 1.0) < rtol)
 
 
 def test_turn_on_bias_statistics():
@@ -167,7 +172,7 @@ def test_turn_on_bias_statistics():
     acc = np.empty((2000, 3))
     gyr = np.empty((2000, 3))
     for s in range(2000):
-        e = imu_errors(spec, 1, np.random.default_rng(s))
+        e = imu_errors(spec, 1, stream_key(s, 0))
         acc[s] = e.accel_turn_on_mps2
         gyr[s] = e.gyro_turn_on_radps
     acc_mg = acc / G0 * 1e3
@@ -175,7 +180,7 @@ def test_turn_on_bias_statistics():
     np.testing.assert_allclose(acc_mg.std(axis=0), [50.0, 50.0, 80.0], rtol=0.05)
     np.testing.assert_allclose(gyr_dps.std(axis=0), [20.0, 20.0, 20.0], rtol=0.05)
     assert np.all(np.abs(acc_mg.mean(axis=0)) < 4 * np.array([50.0, 50.0, 80.0]) / math.sqrt(2000))
-    e = imu_errors(spec, 500, np.random.default_rng(7))
+    e = imu_errors(spec, 500, stream_key(7, 0))
     np.testing.assert_array_equal(e.accel_mps2, np.broadcast_to(e.accel_turn_on_mps2, (500, 3)))
     np.testing.assert_array_equal(
         e.gyro_bias_radps, np.broadcast_to(e.gyro_turn_on_radps, (500, 3))
@@ -184,9 +189,9 @@ def test_turn_on_bias_statistics():
 
 def test_seeding():
     spec = icm42688p()
-    a = imu_errors(spec, 2000, np.random.default_rng(11))
-    b = imu_errors(spec, 2000, np.random.default_rng(11))
-    c = imu_errors(spec, 2000, np.random.default_rng(12))
+    a = imu_errors(spec, 2000, stream_key(11, 0))
+    b = imu_errors(spec, 2000, stream_key(11, 0))
+    c = imu_errors(spec, 2000, stream_key(12, 0))
     np.testing.assert_array_equal(a.accel_mps2, b.accel_mps2)
     np.testing.assert_array_equal(a.gyro_radps, b.gyro_radps)
     assert not np.allclose(a.accel_mps2, c.accel_mps2)
@@ -199,25 +204,20 @@ def test_seeding():
 def test_loop_rows_are_imu_errors_bit_for_bit(preset, calibrated, n):
     # The loop's compiled path (issue 8, item 5) must give every seed the errors it had.
     spec = PRESETS[preset]()
-    e = imu_errors(spec, n, np.random.default_rng(n + 17), rate_hz=500.0)
+    e = imu_errors(spec, n, stream_key(n + 17, 0), rate_hz=500.0)
     gyro = e.gyro_radps - e.gyro_turn_on_radps if calibrated else e.gyro_radps
     want = np.hstack([e.accel_mps2, gyro])
-    rng = np.random.default_rng(n + 17)
-    got = imu_error_rows(spec, n, rng, 500.0, calibrated)
+    got = imu_error_rows(spec, n, stream_key(n + 17, 0), 500.0, calibrated)
     assert got.shape == (n, 6) and got.flags.c_contiguous
     np.testing.assert_array_equal(got, want)
     assert np.array_equal(np.signbit(got), np.signbit(want))
-    # and the stream is left where imu_errors leaves it
-    after = np.random.default_rng(n + 17)
-    imu_errors(spec, n, after, rate_hz=500.0)
-    assert rng.standard_normal() == after.standard_normal()
 
 
 def test_changing_gyro_figures_leaves_accel_draws_alone():
     spec = icm42688p()
     other = dataclasses.replace(spec, gyro=dataclasses.replace(spec.gyro, bias_instability_dph=0.0))
-    a = imu_errors(spec, 1000, np.random.default_rng(5))
-    b = imu_errors(other, 1000, np.random.default_rng(5))
+    a = imu_errors(spec, 1000, stream_key(5, 0))
+    b = imu_errors(other, 1000, stream_key(5, 0))
     np.testing.assert_array_equal(a.accel_mps2, b.accel_mps2)
     assert not np.array_equal(a.gyro_radps, b.gyro_radps)
 

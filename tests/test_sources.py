@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 import quadnav
+from quadnav.noise import stream_key
 from quadnav.navigation.consistency import chi2_bounds
 from quadnav.navigation.fused import (
     FUSED_EKF,
@@ -79,8 +80,8 @@ def baro_scenario(kind: str = "fused-ekf", **more):
 
 def _bank_and_state(kind: str = "fused-ekf"):
     s = baro_scenario(kind)
-    rngs = {name: np.random.default_rng(i) for i, name in enumerate(REGISTRY)}
-    plan = plan_sources(s, 1000, rngs, N_FUSED)
+    keys = {name: stream_key(0, i) for i, name in enumerate(REGISTRY)}
+    plan = plan_sources(s, 1000, keys, N_FUSED)
     n = N_FUSED + plan.state_std0.shape[0]
     rng = np.random.default_rng(3)
     x = np.zeros(n)
@@ -266,9 +267,8 @@ def test_barometer_error_statistics():
     rate = 50.0
     runs, n = 600, 2000  # 40 s each
     white, drift0, drift_end, turn_on = [], [], [], []
-    rng = np.random.default_rng(11)
-    for _ in range(runs):
-        e = barometer_errors(spec, n, rate, rng)
+    for r in range(runs):
+        e = barometer_errors(spec, n, rate, stream_key(11, r))
         white.append(e.white_pa[:50])
         drift0.append(e.drift_pa[0])
         drift_end.append(e.drift_pa[-1])
@@ -286,9 +286,9 @@ def test_barometer_error_statistics():
 
 
 def test_barometer_draw_order_is_fixed():
-    a = barometer_errors(bmp388(), 100, 50.0, np.random.default_rng(1))
+    a = barometer_errors(bmp388(), 100, 50.0, stream_key(1, 0))
     noisier = BarometerParams(preset="bmp388", noise_pa=3.0).spec()
-    b = barometer_errors(noisier, 100, 50.0, np.random.default_rng(1))
+    b = barometer_errors(noisier, 100, 50.0, stream_key(1, 0))
     np.testing.assert_array_equal(a.drift_pa, b.drift_pa)
     assert a.turn_on_pa == b.turn_on_pa
     np.testing.assert_allclose(b.white_pa, a.white_pa * (3.0 / bmp388().noise_pa))

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import quadnav
+from quadnav.noise import stream_key
 from quadnav import ScenarioError
 from quadnav.sensors import gnss
 from quadnav.sim import stages
@@ -171,8 +172,7 @@ def test_intermittent_fixes_follow_the_duty_and_the_drop_probability():
         "faults.gnss_intermittent.on_fraction": 0.3,
     }
     sc = load_scenario("fig9-multimode", over)
-    rng = np.random.default_rng(1)
-    drop = gnss_drop_epochs(sc, 2001, 0.1, rng)
+    drop = gnss_drop_epochs(sc, 2001, 0.1, stream_key(1, 0))
     t = np.arange(2001) * 0.1
     inside = (t >= 10.0) & (t < 110.0)
     assert not drop[~inside].any()
@@ -181,7 +181,7 @@ def test_intermittent_fixes_follow_the_duty_and_the_drop_probability():
     sc = load_scenario(
         "fig9-multimode", {**over, "faults.gnss_intermittent.drop_probability": 0.25}
     )
-    drop = gnss_drop_epochs(sc, 2001, 0.1, np.random.default_rng(2))
+    drop = gnss_drop_epochs(sc, 2001, 0.1, stream_key(2, 0))
     on = inside.copy()
     on[inside] = phase < 0.6
     p = drop[on].mean()  # 300 epochs: binomial sd 0.025

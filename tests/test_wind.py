@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.signal import welch
 
+from quadnav.noise import stream_key
 from quadnav.frames import rotation_body_to_world
 from quadnav.validation import ScenarioError
 from quadnav.vehicle.wind import (
@@ -65,7 +66,7 @@ def test_turbulence_psd_matches_dryden():
     each band's mean PSD must be within 15 % of the Dryden formula's."""
     fs, v = 20.0, 10.0
     scales = dryden_low_altitude(50.0, W20_MPS["light"])
-    x = dryden_turbulence(scales, v, 16384 * 20, fs, np.random.default_rng(10))
+    x = dryden_turbulence(scales, v, 16384 * 20, fs, stream_key(10, 0))
     edges = np.geomspace(0.03, 2.0, 7)
     bands = list(zip(edges[:-1], edges[1:], strict=True))
     for col, axis, sigma, length in (
@@ -84,31 +85,31 @@ def test_turbulence_variance_and_stationary_start():
     independent runs also has std sigma (the filters start stationary; the std of 500 draws
     scatters by 3.2 %: 12 % allowed)."""
     scales = dryden_low_altitude(10.0, W20_MPS["moderate"])
-    x = dryden_turbulence(scales, 20.0, 400_000, 20.0, np.random.default_rng(11))
+    x = dryden_turbulence(scales, 20.0, 400_000, 20.0, stream_key(11, 0))
     sig = np.array(scales[:3])
     np.testing.assert_allclose(x.std(axis=0), sig, rtol=0.08)
     first = np.array(
-        [dryden_turbulence(scales, 20.0, 2, 20.0, np.random.default_rng(s))[0] for s in range(500)]
+        [dryden_turbulence(scales, 20.0, 2, 20.0, stream_key(s, 0))[0] for s in range(500)]
     )
     np.testing.assert_allclose(first.std(axis=0), sig, rtol=0.12)
 
 
 def test_wind_sequence_is_seeded_and_aligned_with_the_mean_wind():
     p = WindParams((0.0, 6.0, 0.0), "dryden", W20_MPS["light"], 20.0, 6.0)
-    a = wind_sequence(p, 5000, 100.0, np.random.default_rng(1))
-    b = wind_sequence(p, 5000, 100.0, np.random.default_rng(1))
-    c = wind_sequence(p, 5000, 100.0, np.random.default_rng(2))
+    a = wind_sequence(p, 5000, 100.0, stream_key(1, 0))
+    b = wind_sequence(p, 5000, 100.0, stream_key(1, 0))
+    c = wind_sequence(p, 5000, 100.0, stream_key(2, 0))
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c)
     # the longitudinal component (u) lies along the mean wind, here north (world y)
-    turb = dryden_turbulence(p.scales(), 6.0, 5000, 100.0, np.random.default_rng(1))
+    turb = dryden_turbulence(p.scales(), 6.0, 5000, 100.0, stream_key(1, 0))
     np.testing.assert_allclose(a[:, 1] - 6.0, turb[:, 0], atol=1e-12)
     np.testing.assert_allclose(a[:, 0], -turb[:, 1], atol=1e-12)
     np.testing.assert_allclose(a[:, 2], turb[:, 2], atol=1e-12)
     # no turbulence: exactly the mean wind
     calm = WindParams((3.0, -1.0, 0.0))
     np.testing.assert_array_equal(
-        wind_sequence(calm, 10, 100.0, np.random.default_rng(1)), [[3.0, -1.0, 0.0]] * 10
+        wind_sequence(calm, 10, 100.0, stream_key(1, 0)), [[3.0, -1.0, 0.0]] * 10
     )
     R = wind_axes_to_world((1.0, 1.0, 0.0))
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)

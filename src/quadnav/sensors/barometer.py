@@ -39,7 +39,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit
-from ..noise import gauss_markov_sequence
+from ..noise import gauss_markov_sequence, normal_rows, run_generator
 from ..validation import (
     ScenarioError,
     check_choice,
@@ -174,17 +174,17 @@ class BarometerErrors(NamedTuple):
 
 
 def barometer_errors(
-    spec: BarometerSpec, n: int, rate_hz: float, rng: np.random.Generator
+    spec: BarometerSpec, n: int, rate_hz: float, key: np.ndarray
 ) -> BarometerErrors:
-    """Draw ``n`` samples of the pressure errors at ``rate_hz`` [Hz] (module docstring).
-
-    Draw order, fixed whatever the figures: one turn-on normal, ``n`` drift normals, ``n``
-    white normals.
+    """Draw ``n`` samples of the pressure errors at ``rate_hz`` [Hz] (module docstring) from
+    the barometer stream's key ((2,) uint64): sample ``i`` takes the drift's and the white
+    noise's normals of counter ``i``, whatever the figures; the turn-on offset is drawn once
+    per run (:func:`~quadnav.noise.run_generator`).
     """
     check_positive("rate_hz", rate_hz)
-    turn_on = float(rng.standard_normal()) * spec.turn_on_std_pa
-    zd = rng.standard_normal(n)
-    zw = rng.standard_normal(n)
+    turn_on = float(run_generator(key).standard_normal()) * spec.turn_on_std_pa
+    z = normal_rows(key, n, 2)
+    zd, zw = z[:, 0], z[:, 1]
     drift = gauss_markov_sequence(
         spec.offset_drift_std_pa, spec.offset_correlation_time_s, rate_hz, zd
     )

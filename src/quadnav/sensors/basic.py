@@ -1,9 +1,10 @@
 """Sensor models: GPS receiver, gyroscope/attitude sensor and accelerometer.
 
 Every sensor has its own rate and its own random stream (a child of the run's
-:class:`numpy.random.SeedSequence`), so changing one sensor's settings never changes the noise
-another sensor draws. Noise is drawn up front, per sample, in NumPy; the compiled loop only reads
-it, which keeps runs bit-for-bit reproducible.
+:class:`numpy.random.SeedSequence`, :func:`quadnav.noise.stream_key`), so changing one sensor's
+settings never changes the noise another sensor draws. The streams are counter-based
+(:mod:`quadnav.noise`): sample ``i``'s noise is a function of the stream's key and ``i`` alone,
+so the same seed gives the same run bit for bit wherever and in whatever order it is drawn.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 from .._jit import jit
 from ..frames import rotation_body_to_world
+from ..noise import normal_rows, run_generator, uniform_rows
 from ..validation import (
     ScenarioError,
     check_choice,
@@ -216,39 +218,42 @@ class AccelConsts(NamedTuple):
     bias: np.ndarray  # (3,) body-frame bias of this run [m/s^2]
 
 
-def gps_epochs(gps: GPSParams, n_epochs: int, period_s: float, rng: np.random.Generator):
-    """Satellite count and noise for every epoch, drawn from the GPS stream.
+def gps_epochs(gps: GPSParams, n_epochs: int, period_s: float, key: np.ndarray):
+    """Satellite count and noise for every epoch, from the GPS stream's key ((2,) uint64).
 
     Returns ``(satellites (n,), noise (n, 6))`` with noise columns position x, y, z [m] and
-    velocity x, y, z [m/s].
+    velocity x, y, z [m/s]. Epoch ``e``: six normals on lane 0, and on lane 1 the uniforms of
+    the satellite count's jitter (block 0) and of the count inside a denial (block 1), each
+    integer ``lo + floor(u (hi - lo + 1))`` of its range.
     """
     t = np.arange(n_epochs) * period_s
     w = gps.denial
     denied = (w.duration_s > 0) & (t >= w.start_s) & (t < w.end_s)
-    jitter = rng.integers(-gps.satellites_jitter, gps.satellites_jitter + 1, size=n_epochs)
-    sats_denied = rng.integers(0, gps.denied_max_satellites + 1, size=n_epochs)
+    u = uniform_rows(key, n_epochs, 2, 1)
+    j = gps.satellites_jitter
+    jitter = np.floor(u[:, 0] * (2 * j + 1)).astype(np.int64) - j
+    sats_denied = np.floor(u[:, 1] * (gps.denied_max_satellites + 1)).astype(np.int64)
     sats = np.where(denied, sats_denied, gps.satellites_nominal + jitter).astype(np.int64)
     std = np.array(
         [gps.horizontal_noise_m, gps.horizontal_noise_m, gps.vertical_noise_m]
         + [gps.velocity_noise_mps] * 3
     )
-    noise = rng.standard_normal((n_epochs, 6)) * std
+    noise = normal_rows(key, n_epochs, 6) * std
     return sats, noise
 
 
-def gyro_samples(gyro: GyroParams, n: int, rng: np.random.Generator) -> np.ndarray:
+def gyro_samples(gyro: GyroParams, n: int, key: np.ndarray) -> np.ndarray:
+    """Per-sample noise (n, 6) of the attitude sensor: attitude [rad], then rate [rad/s]."""
     std = np.array([gyro.attitude_noise_rad] * 3 + [gyro.rate_noise_radps] * 3)
-    return rng.standard_normal((n, 6)) * std
+    return normal_rows(key, n, 6) * std
 
 
-def accel_samples(acc: AccelerometerParams, n: int, rng: np.random.Generator):
-    """Per-sample noise (n, 3) and the run's turn-on bias (3,) from the accelerometer stream."""
-    bias = rng.standard_normal(3) * acc.bias_mps2
-    if acc.model == "paper":
-        noise = rng.standard_normal((n, 3)) * acc.attitude_noise_rad
-    else:
-        noise = rng.standard_normal((n, 3)) * acc.noise_mps2
-    return noise, bias
+def accel_samples(acc: AccelerometerParams, n: int, key: np.ndarray):
+    """Per-sample noise (n, 3) and the run's turn-on bias (3,) from the accelerometer stream
+    (the bias drawn once per run, :func:`~quadnav.noise.run_generator`)."""
+    bias = run_generator(key).standard_normal(3) * acc.bias_mps2
+    scale = acc.attitude_noise_rad if acc.model == "paper" else acc.noise_mps2
+    return normal_rows(key, n, 3) * scale, bias
 
 
 @jit

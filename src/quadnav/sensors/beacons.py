@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..noise import lane_normals
 from ..validation import ScenarioError, check_range
 
 #: Largest number of beacons (each is one source of the fused filters).
@@ -103,6 +104,8 @@ class BeaconParams:
         return len(self.positions_m) > 0
 
 
-def beacon_noise(n: int, n_beacons: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """Unit normals ``(n, 3)`` per beacon (across, across, along the line of sight)."""
-    return [rng.standard_normal((n, 3)) for _ in range(n_beacons)]
+def beacon_noise(n: int, n_beacons: int, key: np.ndarray) -> list[np.ndarray]:
+    """Unit normals ``(n, 3)`` per beacon (across, across, along the line of sight): beacon
+    ``b``'s sample ``i`` from counter ``(i, b)`` of the stream whose key is ``key``."""
+    z = lane_normals(key, n, n_beacons, 3)
+    return [np.ascontiguousarray(z[:, b]) for b in range(n_beacons)]

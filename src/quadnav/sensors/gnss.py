@@ -90,7 +90,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit
-from ..noise import gauss_markov_sequence
+from ..noise import gauss_markov_sequence, lane_normals
 from ..validation import (
     ScenarioError,
     check_choice,
@@ -1542,18 +1542,17 @@ class GNSSNoise:
 
 
 def gnss_noise(
-    params: GNSSParams, n_epochs: int, n_sats: int, rate_hz: float, rng: np.random.Generator
+    params: GNSSParams, n_epochs: int, n_sats: int, rate_hz: float, key: np.ndarray
 ) -> GNSSNoise:
-    """Draw the range, range-rate and multipath errors from the GNSS stream.
+    """The range, range-rate, multipath and C/N0 errors of every epoch and satellite, from the
+    GNSS stream's key ((2,) uint64).
 
-    Draw order (sizes independent of the parameter values): range (n, s), range rate (n, s),
-    multipath (n, s); then, only with ``cn0_sigma_db > 0``, the C/N0 scatter (n, s), last, so
-    that it moves none of the others.
+    Epoch ``e``, satellite ``s``: the four normals of counter ``(e, s)`` (one Philox block,
+    :func:`quadnav.noise.lane_normals`) drive the range, range rate, multipath and C/N0
+    scatter, whatever the parameter values (the scatter is kept only with ``cn0_sigma_db > 0``).
     """
-    shape = (n_epochs, n_sats)
-    z_r = rng.standard_normal(shape)
-    z_v = rng.standard_normal(shape)
-    z_m = rng.standard_normal(shape)
+    z = lane_normals(key, n_epochs, n_sats, 4)
+    z_r, z_v, z_m = z[:, :, 0], z[:, :, 1], z[:, :, 2]
     if params.uere_correlation_time_s > 0.0:
         rng_err = gauss_markov_sequence(params.uere_m, params.uere_correlation_time_s, rate_hz, z_r)
     else:
@@ -1563,9 +1562,8 @@ def gnss_noise(
     )
     if params.cn0_sigma_db > 0.0:
         cn0 = gauss_markov_sequence(
-            params.cn0_sigma_db, params.cn0_correlation_time_s, rate_hz,
-            rng.standard_normal(shape),
-        )  # fmt: skip
+            params.cn0_sigma_db, params.cn0_correlation_time_s, rate_hz, z[:, :, 3]
+        )
     else:
         cn0 = np.zeros((0, 0))
     return GNSSNoise(rng_err, params.range_rate_noise_mps * z_v, mp, cn0)

@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import jit
-from ..noise import gauss_markov_coefficients, gauss_markov_sequence
+from ..noise import gauss_markov_coefficients, gauss_markov_sequence, normal_rows, run_generator
 from ..validation import (
     ScenarioError,
     check_int_range,
@@ -342,9 +342,20 @@ class IMUErrors:
         return np.arange(self.accel_mps2.shape[0]) / self.rate_hz
 
 
-def imu_errors(
-    spec: IMUSpec, n: int, rng: np.random.Generator, rate_hz: float | None = None
-) -> IMUErrors:
+#: The twelve normals of IMU sample ``i`` (counter-based, :func:`quadnav.noise.normal_rows`):
+#: accelerometer bias drive, gyro bias drive, accelerometer white noise, gyro white noise.
+IMU_DRAWS = 12
+_ACC_BIAS, _GYR_BIAS, _ACC_WHITE, _GYR_WHITE = (slice(i, i + 3) for i in range(0, 12, 3))
+
+
+def _turn_on(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The run's accelerometer and gyro turn-on standard normals (3 each), drawn once per run
+    (:func:`~quadnav.noise.run_generator`)."""
+    z = run_generator(key).standard_normal(6)
+    return z[0:3], z[3:6]
+
+
+def imu_errors(spec: IMUSpec, n: int, key: np.ndarray, rate_hz: float | None = None) -> IMUErrors:
     """Draw ``n`` samples (x 3 axes) of accelerometer and gyroscope error for one run.
 
     Parameters
@@ -352,10 +363,9 @@ def imu_errors(
     spec : IMUSpec
     n : int
         Number of samples.
-    rng : numpy.random.Generator
-        The IMU's own stream. Draw order (fixed, sizes independent of the spec values): accel
-        turn-on (3), gyro turn-on (3), accel bias (n, 3), gyro bias (n, 3), accel white (n, 3),
-        gyro white (n, 3).
+    key : (2,) uint64
+        The IMU stream's key (:func:`quadnav.noise.stream_key`). Sample ``i`` takes the
+        :data:`IMU_DRAWS` normals of its counter; the turn-on offsets are drawn once per run.
     rate_hz : float, optional
         Sample rate [Hz]; defaults to ``spec.rate_hz``.
     """
@@ -364,25 +374,27 @@ def imu_errors(
     check_range("rate_hz", rate, 1e-6, 1e6)
     c = spec.consts()
     sq = math.sqrt(rate)
-    acc_on = rng.standard_normal(3) * c.accel_turn_on_std_mps2
-    gyr_on = rng.standard_normal(3) * c.gyro_turn_on_std_radps
+    z_on_a, z_on_g = _turn_on(key)
+    acc_on = z_on_a * c.accel_turn_on_std_mps2
+    gyr_on = z_on_g * c.gyro_turn_on_std_radps
+    z = normal_rows(key, n, IMU_DRAWS)
     acc_b = gauss_markov_sequence(
-        c.accel_bias_std_mps2, c.accel_bias_correlation_time_s, rate, rng.standard_normal((n, 3))
+        c.accel_bias_std_mps2, c.accel_bias_correlation_time_s, rate, z[:, _ACC_BIAS]
     )
     gyr_b = gauss_markov_sequence(
-        c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate, rng.standard_normal((n, 3))
+        c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate, z[:, _GYR_BIAS]
     )
     acc_b += acc_on
     gyr_b += gyr_on
-    acc = acc_b + rng.standard_normal((n, 3)) * (c.accel_noise_density_mps2_rthz * sq)
-    gyr = gyr_b + rng.standard_normal((n, 3)) * (c.gyro_noise_density_radps_rthz * sq)
+    acc = acc_b + z[:, _ACC_WHITE] * (c.accel_noise_density_mps2_rthz * sq)
+    gyr = gyr_b + z[:, _GYR_WHITE] * (c.gyro_noise_density_radps_rthz * sq)
     return IMUErrors(spec, rate, acc, gyr, acc_b, gyr_b, acc_on, gyr_on)
 
 
 def imu_error_rows(
     spec: IMUSpec,
     n: int,
-    rng: np.random.Generator,
+    key: np.ndarray,
     rate_hz: float | None = None,
     gyro_turn_on_calibrated: bool = False,
 ) -> np.ndarray:
@@ -390,22 +402,20 @@ def imu_error_rows(
     ``gyro_radps`` [rad/s] side by side (body frame), the gyro's turn-on offset taken out if
     ``gyro_turn_on_calibrated`` (a gyro zeroed at rest before take-off).
 
-    The same draws from ``rng`` in the same order, and the same arithmetic element by element,
-    as :func:`imu_errors` followed by ``hstack`` (bit-identical, ``tests/test_imu.py``), but in
-    one compiled pass over the normals (:func:`_imu_rows`) instead of a dozen whole-array
-    NumPy steps: for a 180 s run at 1 kHz, 2.2 million normals, whose drawing is then most of
-    the cost. Campaign runs (issue 8, item 5) need only this, not the bias sequences.
+    The same normals, and the same arithmetic element by element, as :func:`imu_errors`
+    followed by ``hstack`` (bit-identical, ``tests/test_imu.py``), but in one compiled pass
+    over the normals (:func:`_imu_rows`) instead of a dozen whole-array NumPy steps. Campaign
+    runs need only this, not the bias sequences.
     """
     check_int_range("n", n, 0, 2**40)
     rate = spec.rate_hz if rate_hz is None else float(rate_hz)
     check_range("rate_hz", rate, 1e-6, 1e6)
     c = spec.consts()
     sq = math.sqrt(rate)
-    acc_on = rng.standard_normal(3) * c.accel_turn_on_std_mps2
-    gyr_on = rng.standard_normal(3) * c.gyro_turn_on_std_radps
-    z = np.empty((4, n, 3))  # accel bias, gyro bias, accel white, gyro white: imu_errors' order
-    for block in z:
-        rng.standard_normal(out=block)
+    z_on_a, z_on_g = _turn_on(key)
+    acc_on = z_on_a * c.accel_turn_on_std_mps2
+    gyr_on = z_on_g * c.gyro_turn_on_std_radps
+    z = normal_rows(key, n, IMU_DRAWS)
     out = np.empty((n, 6))
     if n == 0:
         return out
@@ -413,9 +423,10 @@ def imu_error_rows(
     pg, qg = gauss_markov_coefficients(c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate)
     ka = c.accel_noise_density_mps2_rthz * sq
     kg = c.gyro_noise_density_radps_rthz * sq
-    _imu_rows(z[0], z[2], c.accel_bias_std_mps2, pa, qa, acc_on, ka, False, out[:, 0:3])
-    _imu_rows(z[1], z[3], c.gyro_bias_std_radps, pg, qg, gyr_on, kg, gyro_turn_on_calibrated,
-              out[:, 3:6])  # fmt: skip
+    _imu_rows(z[:, _ACC_BIAS], z[:, _ACC_WHITE], c.accel_bias_std_mps2, pa, qa, acc_on, ka,
+              False, out[:, 0:3])  # fmt: skip
+    _imu_rows(z[:, _GYR_BIAS], z[:, _GYR_WHITE], c.gyro_bias_std_radps, pg, qg, gyr_on, kg,
+              gyro_turn_on_calibrated, out[:, 3:6])  # fmt: skip
     return out
 
 

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..noise import normal_rows, run_generator
 from ..validation import ScenarioError, check_choice, check_nonnegative, check_range
 
 
@@ -152,8 +153,7 @@ class MagnetometerParams:
         )
 
 
-def magnetometer_noise(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` samples of unit white noise ``(n, 3)``, then the unit hard-iron draw ``(3,)``."""
-    w = rng.standard_normal((n, 3))
-    b = rng.standard_normal(3)
-    return w, b
+def magnetometer_noise(n: int, key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` samples of unit white noise ``(n, 3)`` (sample ``i`` from counter ``i``) and the
+    unit hard-iron draw ``(3,)`` (once per run, :func:`~quadnav.noise.run_generator`)."""
+    return normal_rows(key, n, 3), run_generator(key).standard_normal(3)

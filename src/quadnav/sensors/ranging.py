@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._jit import jit
+from ..noise import lane_normals, uniform_rows
 from ..validation import ScenarioError, check_nonnegative, check_range
 from .gnss import ray_hits_box
 
@@ -122,12 +123,13 @@ class RangingParams:
         return len(self.stations_m) > 0
 
 
-def ranging_noise(n: int, n_stations: int, rng: np.random.Generator) -> list[np.ndarray]:
+def ranging_noise(n: int, n_stations: int, key: np.ndarray) -> list[np.ndarray]:
     """Unit noise of ``n`` samples per station: a list of ``(n, 2)`` arrays (white normal,
-    unit exponential), drawn station by station in this order."""
+    unit exponential). Station ``j``'s sample ``i``: the normal from block 0 of counter
+    ``(i, j)``, the exponential ``-log(1 - u)`` from the uniform of block 1."""
+    z = lane_normals(key, n, n_stations, 1)
     out = []
-    for _ in range(n_stations):
-        w = rng.standard_normal(n)
-        b = rng.standard_exponential(n)
-        out.append(np.column_stack([w, b]))
+    for j in range(n_stations):
+        u = uniform_rows(key, n, 1, j, 1)[:, 0]
+        out.append(np.column_stack([z[:, j, 0], -np.log1p(-u)]))
     return out

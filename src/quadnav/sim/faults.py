@@ -23,6 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..noise import uniform_rows
 from ..validation import ScenarioError, check_choice, check_int_range, check_range
 
 # Rows of the fault arrays, in this order (appending is safe; reordering changes nothing saved,
@@ -587,17 +588,17 @@ def fault_consts(s) -> FaultConsts:
     )  # fmt: skip
 
 
-def gnss_drop_epochs(s, n_epochs: int, period_s: float, rng: np.random.Generator) -> np.ndarray:
+def gnss_drop_epochs(s, n_epochs: int, period_s: float, key: np.ndarray) -> np.ndarray:
     """``(n_epochs,)`` bool: the epochs whose fix ``faults.gnss_intermittent`` removes. Epoch
     ``e`` is at ``t = e * period_s``; inside the window it is dropped when its phase in the
     duty cycle, ``(t - start_s) mod period_s``, is at or past ``on_fraction * period_s``, or
-    with ``drop_probability`` (one uniform number per epoch from ``rng``, drawn whatever the
-    settings, so the count of draws never depends on them)."""
+    with ``drop_probability`` (epoch ``e``'s uniform number of the threats' stream, whose key
+    is ``key``, :func:`quadnav.noise.uniform_rows`)."""
     f = s.faults.gnss_intermittent
     drop = np.zeros(n_epochs, dtype=np.bool_)
     if f.start_s is None:
         return drop
-    u = rng.random(n_epochs)
+    u = uniform_rows(key, n_epochs, 1)[:, 0]
     t = np.arange(n_epochs) * period_s
     start, end = _window(f)
     inside = (t >= start) & (t < end)

@@ -61,6 +61,7 @@ from ..navigation.registry import (
     is_builtin_estimator_key,
 )
 from ..navigation.sources import plan_sources, sense_sources, source_streams
+from ..noise import run_generator, stream_key
 from ..progress import RunProgress, StopOnInterrupt
 from ..sensors.basic import AccelConsts, accel_samples, gps_epochs, gyro_samples
 from ..sensors.gnss import GNSSConsts, gnss_noise, gnss_sky
@@ -564,7 +565,8 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     """Resolve a scenario and seed into compiled-code inputs, drawing all sensor noise.
 
     Every sensor, the GNSS errors and the wind draw from their own child of
-    ``SeedSequence(seed)`` (:data:`STREAMS`), so changing one never shifts another's noise.
+    ``SeedSequence(seed)`` (:data:`STREAMS`), so changing one never shifts another's noise;
+    each is a counter-based stream (:mod:`quadnav.noise`) keyed by that child.
     ``lean``: log only what the metrics read, into buffers from ``make_buffers(n, lean=True)``
     (the campaign runs; the flight is the same).
     """
@@ -575,28 +577,27 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     div = {name: s.ticks(name) for name in RATED_SECTIONS}
     rc = _run_consts(s, n_ticks, dt, div, lean)
     geometry = rc.gnss_geometry
-    streams = {k: np.random.SeedSequence(seed, spawn_key=(i,)) for k, i in STREAM_INDEX.items()}
-    rng = {k: np.random.default_rng(v) for k, v in streams.items()}
+    key = {name: stream_key(seed, i) for name, i in STREAM_INDEX.items()}
     n_gps = n_ticks // div["gps"] + 1
     gps_period = div["gps"] * dt
-    sats, gps_noise = gps_epochs(s.gps, n_gps, gps_period, rng["gps"])
+    sats, gps_noise = gps_epochs(s.gps, n_gps, gps_period, key["gps"])
     t_gps = np.arange(n_gps) * gps_period
     d = s.gps.denial
     denied = (d.duration_s > 0) & (t_gps >= d.start_s) & (t_gps < d.end_s)
-    gyro_noise = gyro_samples(s.gyro, n_ticks // div["gyro"] + 1, rng["gyro"])
+    gyro_noise = gyro_samples(s.gyro, n_ticks // div["gyro"] + 1, key["gyro"])
     acc_noise, bias = accel_samples(
-        s.accelerometer, n_ticks // div["accelerometer"] + 1, rng["accelerometer"]
+        s.accelerometer, n_ticks // div["accelerometer"] + 1, key["accelerometer"]
     )
     if s.imu.enabled:
         imu_err = imu_error_rows(
-            s.imu.spec(), n_ticks // div["imu"] + 1, rng["imu"], s.imu.rate_hz,
+            s.imu.spec(), n_ticks // div["imu"] + 1, key["imu"], s.imu.rate_hz,
             s.imu.gyro_turn_on_calibrated,
         )  # fmt: skip
     else:
         imu_err = np.zeros((1, 6))
     if geometry:
         sky = _sky(s.gnss, n_gps, 1.0 / gps_period)
-        noise = gnss_noise(s.gnss, n_gps, sky.az_rad.shape[1], 1.0 / gps_period, rng["gnss"])
+        noise = gnss_noise(s.gnss, n_gps, sky.az_rad.shape[1], 1.0 / gps_period, key["gnss"])
         sky_az, sky_el = sky.az_rad, sky.el_rad
         range_err, rate_err, multipath = noise.range_m, noise.range_rate_mps, noise.multipath_m
         cn0_scatter = noise.cn0_db
@@ -609,13 +610,13 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         )
     windy = s.wind.turbulence != "none" or any(s.wind.mean_world_mps)
     if windy:
-        wind = wind_sequence(s.wind, n_ticks + 1, rate, rng["wind"])
+        wind = wind_sequence(s.wind, n_ticks + 1, rate, key["wind"])
     else:
         wind = np.zeros((1, 3))
     imu_err, wind = apply_to_inputs(s, imu_err, div["imu"] * dt, wind, dt)
     knot_t, knot_p = s.trajectory.knots()
     fused_noise = fused_sensor_noise(s)
-    srcs = plan_sources(s, n_ticks, rng, N_FUSED)
+    srcs = plan_sources(s, n_ticks, key, N_FUSED)
     # Only the fused filters carry the sources' aid states; the paper UKF calibrates them
     # instead (estimator.fuse_sources), and its runs keep the loop's usual record types.
     aid_std0, aid_psd = (srcs.state_std0, srcs.state_psd) if s.fused else (_EMPTY1, _EMPTY1)
@@ -643,13 +644,15 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         s.estimator.initial_covariance(),
         _with_aid_states(
             s.fusion.initial_estimate(
-                initial_fused_state(x0[0:3], x0[6:9], x0[3:6]), fused_noise, rng["alignment"]
+                initial_fused_state(x0[0:3], x0[6:9], x0[3:6]),
+                fused_noise,
+                run_generator(key["alignment"]),
             ),
             aid_std0.shape[0],
         ),
         _with_aid_covariance(s.fusion.initial_covariance(fused_noise), aid_std0),
         fault_consts(s),
-        gnss_drop_epochs(s, n_gps, gps_period, rng["gnss_threats"]),
+        gnss_drop_epochs(s, n_gps, gps_period, key["gnss_threats"]),
         srcs.bank,
     )
     estimator = get_estimator(s.estimator.strategy)

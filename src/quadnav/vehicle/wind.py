@@ -49,7 +49,7 @@ import numpy as np
 from scipy.linalg import cholesky, expm, solve_continuous_lyapunov
 
 from .._jit import jit
-from ..noise import gauss_markov_sequence
+from ..noise import gauss_markov_sequence, normal_rows
 from ..validation import ScenarioError, check_choice, check_int_range, check_positive, check_range
 
 FT = 0.3048  # m
@@ -146,17 +146,18 @@ def _dryden_vw_filter(sigma: float, length_m: float, airspeed: float, dt: float)
 
 
 def dryden_turbulence(
-    scales: DrydenScales, airspeed_mps: float, n: int, rate_hz: float, rng: np.random.Generator
+    scales: DrydenScales, airspeed_mps: float, n: int, rate_hz: float, key: np.ndarray
 ) -> np.ndarray:
     """``n`` samples of (u, v, w) turbulence [m/s] in wind axes at ``rate_hz``.
 
-    Draws one ``(n, 5)`` block of standard normals (columns u, v1, v2, w1, w2) whatever the
-    scales, so the same seed gives the same field shape for any intensity.
+    Sample ``i`` takes five standard normals of the wind stream's counter ``i`` (columns u, v1,
+    v2, w1, w2; ``key`` (2,) uint64) whatever the scales, so the same seed gives the same field
+    shape for any intensity.
     """
     check_int_range("n", n, 0, 2**40)
     check_positive("airspeed_mps", airspeed_mps)
     check_positive("rate_hz", rate_hz)
-    z = rng.standard_normal((n, 5))
+    z = normal_rows(key, n, 5)
     dt = 1.0 / rate_hz
     out = np.empty((n, 3))
     out[:, 0] = gauss_markov_sequence(
@@ -223,7 +224,7 @@ class WindParams:
         return dryden_low_altitude(self.altitude_m, self.wind_speed_20ft_mps)
 
 
-def wind_sequence(params: WindParams, n: int, rate_hz: float, rng: np.random.Generator):
+def wind_sequence(params: WindParams, n: int, rate_hz: float, key: np.ndarray):
     """World-frame wind [m/s], shape ``(n, 3)``: the mean plus turbulence rotated from wind axes.
 
     The turbulence stream is drawn even for ``turbulence = "none"`` (and then discarded), so
@@ -231,7 +232,7 @@ def wind_sequence(params: WindParams, n: int, rate_hz: float, rng: np.random.Gen
     """
     check_int_range("n", n, 0, 2**40)
     check_positive("rate_hz", rate_hz)
-    turb = dryden_turbulence(params.scales(), params.airspeed_mps, n, rate_hz, rng)
+    turb = dryden_turbulence(params.scales(), params.airspeed_mps, n, rate_hz, key)
     out = np.empty((n, 3))
     out[:] = np.asarray(params.mean_world_mps, dtype=float)
     if params.turbulence == "dryden":

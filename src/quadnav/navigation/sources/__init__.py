@@ -4,9 +4,10 @@ A source is described once, in its own module, by:
 
 * ``NAME``, ``DIM`` (rows of its measurement, at most :data:`MAX_DIM`) and ``STATE_NAMES``
   (the aid states it adds to the fused state: an offset, a bias; may be empty);
-* ``setup(scenario, n_ticks, rng) -> SourceSetup | list[SourceSetup] | None``: in Python, before
-  the run: its rate divisor, gate, compiled constants ``par``, the noise of every sample drawn
-  up front from its own random stream, and its aid states' initial std and random-walk density;
+* ``setup(scenario, n_ticks, key) -> SourceSetup | list[SourceSetup] | None``: in Python, before
+  the run: its rate divisor, gate, compiled constants ``par``, the noise of every sample from
+  its own counter-based stream (``key``, :mod:`quadnav.noise`; sample ``i`` from counter
+  ``i``), and its aid states' initial std and random-walk density;
   ``None`` when the scenario does not fly it. A list gives one bank entry per element with the
   same code (the ranging stations, the beacons, the map's legs: each gated and monitored on
   its own, and one that has no sample -- out of range, blocked -- is simply not fresh);
@@ -164,15 +165,15 @@ class SourcePlan(NamedTuple):
     state_psd: np.ndarray
 
 
-def plan_sources(scenario, n_ticks: int, rngs: dict, n_core: int) -> SourcePlan:
+def plan_sources(scenario, n_ticks: int, keys: dict, n_core: int) -> SourcePlan:
     """Ask every registered source whether the scenario flies it; build the bank.
 
-    ``rngs`` maps each name of :data:`REGISTRY` to its generator; ``n_core`` is the size of the
-    fused core state (15): the aid states follow it in bank order.
+    ``keys`` maps each name of :data:`REGISTRY` to its stream's key ((2,) uint64); ``n_core``
+    is the size of the fused core state (15): the aid states follow it in bank order.
     """
     setups = []
     for code, mod in enumerate(_modules()):
-        s = mod.setup(scenario, n_ticks, rngs[REGISTRY[code]])
+        s = mod.setup(scenario, n_ticks, keys[REGISTRY[code]])
         if s is None:
             continue
         for one in s if isinstance(s, list) else (s,):

@@ -34,14 +34,14 @@ DIM = 1
 STATE_NAMES = ("baro_offset_m",)
 
 
-def setup(scenario, n_ticks: int, rng: np.random.Generator) -> SourceSetup | None:
+def setup(scenario, n_ticks: int, key: np.ndarray) -> SourceSetup | None:
     """This run's barometer: ``None`` without one (``barometer.preset = "none"``)."""
     b = scenario.barometer
     if not b.enabled:
         return None
     spec = b.spec()
     div = scenario.ticks("barometer")
-    err = barometer_errors(spec, n_ticks // div + 1, b.rate_hz, rng)
+    err = barometer_errors(spec, n_ticks // div + 1, b.rate_hz, key)
     noise = np.column_stack([err.white_pa, err.drift_pa + err.turn_on_pa])
     drift_m = spec.offset_drift_std_pa / PA_PER_M
     return SourceSetup(

@@ -37,13 +37,13 @@ DIM = 3
 STATE_NAMES = ()
 
 
-def setup(scenario, n_ticks: int, rng: np.random.Generator) -> list[SourceSetup] | None:
+def setup(scenario, n_ticks: int, key: np.ndarray) -> list[SourceSetup] | None:
     """This run's beacons, one :class:`SourceSetup` each; ``None`` without beacons."""
     b = scenario.beacons
     if not b.enabled:
         return None
     div = scenario.ticks("beacons")
-    noise = beacon_noise(n_ticks // div + 1, len(b.positions_m), rng)
+    noise = beacon_noise(n_ticks // div + 1, len(b.positions_m), key)
     pars = [
         np.array([*pos, b.max_range_m, b.angle_sigma_rad, b.size_m, b.floor_sigma_m])
         for pos in b.positions_m

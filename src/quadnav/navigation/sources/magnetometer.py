@@ -32,14 +32,14 @@ DIM = 3
 STATE_NAMES = ("mag_bias_x_uT", "mag_bias_y_uT", "mag_bias_z_uT")
 
 
-def setup(scenario, n_ticks: int, rng: np.random.Generator) -> SourceSetup | None:
+def setup(scenario, n_ticks: int, key: np.ndarray) -> SourceSetup | None:
     """This run's magnetometer; ``None`` without one (``magnetometer.preset = "none"``)."""
     m = scenario.magnetometer
     if not m.enabled:
         return None
     spec = m.spec()
     div = scenario.ticks("magnetometer")
-    w, b = magnetometer_noise(n_ticks // div + 1, rng)
+    w, b = magnetometer_noise(n_ticks // div + 1, key)
     hard = b * spec.hard_iron_std_uT
     par = np.concatenate(
         [m.field(), spec.noise_uT, hard, np.asarray(m.soft_iron, dtype=float).ravel()]

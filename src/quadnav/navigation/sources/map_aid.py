@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..._jit import jit
+from ...noise import lane_normals, run_generator
 from ...sensors.map_aid import route_legs
 from . import SourceSetup
 
@@ -27,7 +28,7 @@ DIM = 1
 STATE_NAMES = ()
 
 
-def setup(scenario, n_ticks: int, rng: np.random.Generator) -> list[SourceSetup] | None:
+def setup(scenario, n_ticks: int, key: np.ndarray) -> list[SourceSetup] | None:
     """One :class:`SourceSetup` per leg of the route; ``None`` when the map is off."""
     m = scenario.map
     if not m.enabled:
@@ -36,8 +37,10 @@ def setup(scenario, n_ticks: int, rng: np.random.Generator) -> list[SourceSetup]
     n = n_ticks // div + 1
     t = np.arange(n) * (div / scenario.physics.rate_hz)  # sample i at tick i * div
     legs = route_legs(*scenario.trajectory.knots())
-    offsets = rng.standard_normal(len(legs)) * m.map_sigma_m
-    white = rng.standard_normal((len(legs), n))  # drawn in either mode: a fixed draw order
+    # Each leg's offset once per run; its white noise from lane (leg) of every sample's
+    # counter, drawn in either mode.
+    offsets = run_generator(key).standard_normal(len(legs)) * m.map_sigma_m
+    white = lane_normals(key, n, len(legs), 1)[:, :, 0].T
     matched = 1.0 if m.mode == "matched" else 0.0
     out = []
     for i, (t0, t1, ax, ay, nx, ny) in enumerate(legs):

@@ -29,13 +29,13 @@ DIM = 1
 STATE_NAMES = ()
 
 
-def setup(scenario, n_ticks: int, rng: np.random.Generator) -> list[SourceSetup] | None:
+def setup(scenario, n_ticks: int, key: np.ndarray) -> list[SourceSetup] | None:
     """This run's stations, one :class:`SourceSetup` each; ``None`` without stations."""
     r = scenario.ranging
     if not r.enabled:
         return None
     div = scenario.ticks("ranging")
-    noise = ranging_noise(n_ticks // div + 1, len(r.stations_m), rng)
+    noise = ranging_noise(n_ticks // div + 1, len(r.stations_m), key)
     pars = [
         np.array([*st, r.max_range_m, r.sigma0_m, r.sigma_per_m, r.nlos_bias_m])
         for st in r.stations_m
