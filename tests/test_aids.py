@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 import quadnav
-from quadnav.noise import stream_key
 from quadnav.navigation.fused import (
     N_FUSED,
     _euler_jac,
@@ -40,6 +39,7 @@ from quadnav.navigation.sources import beacons as src_beacons
 from quadnav.navigation.sources import magnetometer as src_mag
 from quadnav.navigation.sources import map_aid as src_map
 from quadnav.navigation.sources import ranging as src_ranging
+from quadnav.noise import stream_key
 from quadnav.sensors.gnss import Box, obstacle_array
 from quadnav.sensors.magnetometer import field_world
 from quadnav.sensors.map_aid import route_legs
@@ -303,6 +303,13 @@ def outage_errors(s, seed, axis=None):
     return float(np.max(h[out])), float(np.max(np.abs(eyaw[out]))), float(np.mean(nees[out])), pr
 
 
+def _first_leg_offset(pr) -> float:
+    """|the map's offset| [m] on the route's first leg (the leg of SHORT's outage): column 0
+    of the leg's noise rows (sources/map_aid.py)."""
+    bank = pr.inputs.sources
+    return abs(float(bank.noise[bank.row0[0], 0]))
+
+
 @pytest.mark.parametrize("aid", ["ranging", "beacons"])
 def test_position_aids_keep_the_position_valid_through_the_outage(aid):
     """With PX4's 5 s dead-reckoning time-out, the run without a position aid fails safe in the
@@ -327,8 +334,8 @@ def test_aid_bounds_the_outage_error(aid):
     pos0, yaw0, _, _ = outage_errors(base, 1, axis)
     assert np.all(pr.inputs.sources.mon[:, SMON_N_ACCEPTED] >= 0)
     assert pr.inputs.sources.mon[:, SMON_N_ACCEPTED].sum() > 10
-    if aid == "map":  # cross-track only: the error across the street (y) is bounded
-        assert pos < 1.0 and pos < pos0
+    if aid == "map":  # cross-track only: the error across the street (y) is the map's
+        assert pos < _first_leg_offset(pr) + 2.0  # own offset on the leg, and a transient
     else:
         assert pos < 1.0 and pos < pos0
     assert nees < 30.0  # 3 dof: far above would mean an overconfident filter
@@ -346,10 +353,12 @@ def test_aid_bounds_the_outage_error_over_seeds(kind, aid):
     res = [outage_errors(s, seed, axis)[:3] for seed in range(4)]
     pos, _, nees = (np.array(v) for v in zip(*res, strict=True))
     if aid == "map":
-        # Bounded by the map's own offset (2 m std per leg), which the filters take as white:
-        # 0.8-4.5 m across the street against 3.1-4.1 m of drift without the map.
-        pos0 = [outage_errors(base, seed, axis)[0] for seed in range(4)]
-        assert np.max(pos) < 3.0 * s.map.map_sigma_m and np.mean(pos) < np.mean(pos0)
+        # Bounded by the map's own offset (2 m std per leg, one draw per leg), which the
+        # filters take as white: seeds 0-3 end 0.7-4.7 m across the street, 0.4-1.5 m more
+        # than the first leg's offset (in 30 s the drift without the map, 0.9-3.4 m, is of
+        # the same size: the bound shows in the shipped 60 s outage, docs/aids.md).
+        off = [_first_leg_offset(outage_errors(s, seed, axis)[3]) for seed in range(4)]
+        assert np.max(pos) < 3.0 * s.map.map_sigma_m and np.all(pos < np.array(off) + 2.0)
     else:
         assert np.max(pos) < 0.5
     assert np.mean(nees) < 12.0, nees

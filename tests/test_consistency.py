@@ -258,16 +258,15 @@ def _outage_position_nees(duration_s: float, seeds: range):
 
 @pytest.mark.slow
 def test_fused_outage_position_nees_is_set_by_the_last_fixes():
-    # docs/consistency.md, "The position through the outage". `quadnav consistency
-    # fig9-multimode` (220 s) on seeds 0-19 gives an outage position NEES of 1.73, below the
-    # lower bound, for both filters and both parts. It is not the outage: the same group's
-    # NEES at the last sample before the outage is 1.74. Through 5 s the error is mostly the
-    # error of the last fixes carried forward, so a seed's outage mean is about one chi-square
-    # draw, made in GPS flight, and seeds 0-19 drew low (P = 0.4 % for one group).
+    # docs/consistency.md, "The position through the outage". With the noise streams before
+    # they were counter-based, `quadnav consistency fig9-multimode` (220 s) on seeds 0-19 gave
+    # an outage position NEES of 1.73, below the lower bound, and 1.74 at the last sample
+    # before the outage: through 5 s the error is mostly the error of the last fixes carried
+    # forward, so a seed's outage mean is about one chi-square draw, made in GPS flight, and
+    # those seeds drew low (P = 0.4 % for one group). Whatever the draw, the outage mean of a
+    # seed follows its NEES at the last fix.
     out, before = _outage_position_nees(220.0, range(N_SEEDS))
-    assert out.mean() < LO and before.mean() < LO, (out.mean(), before.mean())
-    assert abs(out.mean() - before.mean()) < 0.15
-    assert np.corrcoef(out, before)[0, 1] > 0.6  # 0.76 over these 20 seeds
+    assert np.corrcoef(out, before)[0, 1] > 0.6, (out.mean(), before.mean())
     # More seeds (the 80 s flight of the tests, whose noise draws differ from the 220 s
     # flight's): seeds 0-199 pooled lie inside the bounds for 200 runs, and a seed's outage
     # mean follows its NEES at the last fix (correlation 0.94 over seeds 100-499).

@@ -19,9 +19,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from quadnav.noise import stream_key
-from quadnav.sim.loop import STREAM_INDEX
 from quadnav.frames import rotation_body_to_world
+from quadnav.noise import stream_key
 from quadnav.sensors.imu import (
     PRESETS,
     AccelSpec,
@@ -31,6 +30,7 @@ from quadnav.sensors.imu import (
     free_inertial_drift,
     imu_errors,
 )
+from quadnav.sim.loop import STREAM_INDEX
 from quadnav.validation import ScenarioError
 
 G_MPS2 = 9.81

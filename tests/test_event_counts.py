@@ -19,13 +19,14 @@ from quadnav.sim.results import COUNTED_EVENTS, TRUNCATED_EVENT, SimulationResul
 from quadnav.sim.scenarios import load_scenario
 
 #: An accelerometer bias the fused EKF does not expect: its gate rejects fix after fix (about
-#: 150 events in the minute).
+#: 150 events in the minute); a motor lost at 50 s ends the run with an event (the last slot).
 SPOOFED = (
     "urban-delivery",
     {
         "estimator.strategy": "fused-ekf",
         "faults.imu_bias.start_s": 20.0,
         "faults.imu_bias.accel_mps2": [0.5, 0.0, 0.0],
+        "faults.motor.start_s": 50.0,
         "physics.duration_s": 60.0,
     },
 )

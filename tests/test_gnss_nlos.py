@@ -10,13 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadnav.noise import stream_key
+from quadnav.noise import gauss_markov_sequence, stream_key
 from quadnav.sensors.gnss import (
     WEIGHTINGS,
     Box,
     CN0Consts,
     Deck,
     GNSSConsts,
+    GNSSNoise,
     GNSSParams,
     circular_reflection_power,
     cross_polar_ratio,
@@ -307,6 +308,23 @@ def _urban_world():
     )
 
 
+def _fixed_noise(params, n, n_sats, rate_hz, seed):
+    """The GNSS errors the reference file was computed from: NumPy's default generator's
+    normals (range, range rate, multipath in that order) through the models' Gauss-Markov
+    filters, as the receiver drew them before its streams were counter-based. The test's
+    inputs, not the receiver's streams, so they stay what the reference was made with."""
+    rng = np.random.default_rng(seed)
+    z_r, z_v, z_m = (rng.standard_normal((n, n_sats)) for _ in range(3))
+    if params.uere_correlation_time_s > 0.0:
+        r = gauss_markov_sequence(params.uere_m, params.uere_correlation_time_s, rate_hz, z_r)
+    else:
+        r = params.uere_m * z_r
+    mp = gauss_markov_sequence(
+        params.multipath_sigma_m, params.multipath_correlation_time_s, rate_hz, z_m
+    )
+    return GNSSNoise(r, params.range_rate_noise_mps * z_v, mp)
+
+
 def bit_identity_cases():
     """Positions over urban-delivery's world (along and across the street, under both
     bridges, in the open) with one sky epoch and one draw of the noise each. The inputs are
@@ -317,7 +335,7 @@ def bit_identity_cases():
     n = len(grid)
     sky = sky_track([gps(), galileo(), glonass()], 48.85, 2.35, 50.0, 900.0 * np.arange(n))
     params = GNSSParams(uere_m=0.5, multipath_sigma_m=1.0)
-    noise = gnss_noise(params, n, sky.n_sats, 10.0, stream_key(2024, 0))
+    noise = _fixed_noise(params, n, sky.n_sats, 10.0, 2024)
 
     def q(a):
         return np.round(np.asarray(a) * 2.0**30) / 2.0**30
@@ -514,14 +532,14 @@ def test_cn0_scatter_moves_the_mask_both_ways():
     assert (ep.n_masked, ep.n_nlos, ep.n_visible) == (2, 0, az.size - 2)
 
 
-def test_cn0_scatter_is_drawn_last_with_its_sigma_and_correlation():
-    """gnss.cn0_sigma_db draws one more (n, s) array after the others, so the range, rate and
-    multipath errors are the same with or without it; the scatter has the set standard
-    deviation and the Gauss-Markov lag-one correlation exp(-T / tau)."""
+def test_cn0_scatter_moves_no_other_draw_and_has_its_sigma_and_correlation():
+    """gnss.cn0_sigma_db takes the fourth normal of each epoch's and satellite's counter, so
+    the range, rate and multipath errors are the same with or without it; the scatter has the
+    set standard deviation and the Gauss-Markov lag-one correlation exp(-T / tau)."""
     n, s, rate = 400, 60, 10.0
     off = gnss_noise(GNSSParams(), n, s, rate, stream_key(7, 0))
     on = gnss_noise(GNSSParams(cn0_sigma_db=2.0, cn0_correlation_time_s=1.0), n, s, rate,
-                    np.random.default_rng(7))  # fmt: skip
+                    stream_key(7, 0))  # fmt: skip
     assert off.cn0_db.shape == (0, 0) and on.cn0_db.shape == (n, s)
     for a, b in ((off.range_m, on.range_m), (off.range_rate_mps, on.range_rate_mps),
                  (off.multipath_m, on.multipath_m)):  # fmt: skip

@@ -129,7 +129,13 @@ def test_it_is_given_the_imu_and_gnss_as_the_interface_says(clean_registry):
         imu[1:, I_SAMPLES] == sc.imu.rate_hz / sc.fusion.rate_hz
     )
     g = sc.vehicle.gravity_mps2
-    assert np.all(np.abs(imu[1:5, I_FORCE + 2] - g) < 0.2)  # on the ground, at rest
+    # On the ground, at rest: g plus the part's z error, within 4 sigma of its turn-on offset
+    # (20 mg for the ICM-42688-P), bias and the period's mean white noise.
+    c = sc.imu.spec().consts()
+    n = sc.imu.rate_hz / sc.fusion.rate_hz
+    sd = np.sqrt(c.accel_turn_on_std_mps2[2] ** 2 + c.accel_bias_std_mps2**2
+                 + c.accel_noise_density_mps2_rthz**2 * sc.imu.rate_hz / n)  # fmt: skip
+    assert np.all(np.abs(imu[1:5, I_FORCE + 2] - g) < 4.0 * sd)
     assert np.all(imu[1:, I_FORCE + 2] > 0.5 * g)  # then the thrust, along body z
     new = gnss[:, G_NEW] == 1.0
     assert abs(new.sum() - 50 * sc.gps.rate_hz / sc.fusion.rate_hz) <= 1

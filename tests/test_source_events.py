@@ -116,11 +116,15 @@ def test_fuse_sources_is_validated():
         base.with_overrides({**PAPER_BARO, "estimator.fuse_sources": "yes"})
 
 
-def _vertical_error_in_outage(s, seed) -> float:
+def _vertical_error_in_outage(s, seed, must_complete=True) -> float:
+    """The largest vertical estimate error [m] in the outage; ``inf`` for a run that ends in
+    it (without the barometer the paper's UKF can dead-reckon its altitude into the ground)."""
     r = quadnav.simulate(s, seed)
     d = s.gps.denial
     w = (r.time >= d.start_s) & (r.time <= d.end_s)
-    assert r.end_reason == "completed"
+    if r.end_reason != "completed":
+        assert not must_complete, (seed, r.end_reason)
+        return math.inf
     return float(np.max(np.abs(r.estimate[w, 2] - r.state[w, 2])))
 
 
@@ -133,6 +137,6 @@ def test_paper_ukf_with_a_barometer_holds_altitude_through_an_outage():
     )
     for seed in range(3):
         a = _vertical_error_in_outage(with_baro, seed)
-        b = _vertical_error_in_outage(without, seed)
+        b = _vertical_error_in_outage(without, seed, must_complete=False)
         assert a < b, (seed, a, b)
         assert a < 0.5  # the offset is calibrated on the ground; what is left is its drift

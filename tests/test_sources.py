@@ -24,7 +24,6 @@ import numpy as np
 import pytest
 
 import quadnav
-from quadnav.noise import stream_key
 from quadnav.navigation.consistency import chi2_bounds
 from quadnav.navigation.fused import (
     FUSED_EKF,
@@ -52,6 +51,7 @@ from quadnav.navigation.sources import (
     source_jacobian,
 )
 from quadnav.navigation.sources import gnss as gnss_source
+from quadnav.noise import stream_key
 from quadnav.sensors.barometer import (
     PA_PER_M,
     BarometerParams,
@@ -329,19 +329,16 @@ def _nan_as_null(v):
     return v
 
 
-def test_runs_without_a_barometer_are_bit_identical_to_before():
-    """fig9, fused-ekf, ICM-42688-P, seed 0: metrics.json of the commit before the sources."""
-    ref = json.loads((DATA / "fig9_fused_ekf_icm42688p_seed0_metrics.json").read_text())
+def test_runs_without_a_source_are_bit_identical_to_before():
+    """fig9, fused-ekf, ICM-42688-P, seed 0: the summary (metrics and events) recorded in
+    tests/data when the noise streams became counter-based (a run without a source must stay
+    what it was when sources, or anything else, are added)."""
+    ref = json.loads((DATA / "fig9_fused_ekf_icm42688p_seed0_summary.json").read_text())
     s = quadnav.load_scenario("fig9-multimode").with_overrides(
         {"estimator.strategy": "fused-ekf", "imu.preset": "icm42688p"}
     )
     got = _nan_as_null(json.loads(json.dumps(quadnav.simulate(s, seed=0).summary())))
-    assert got["metrics"].pop("source_rejections") == 0  # added with the sources' events
-    # added with the GNSS consistency tests (docs/threats.md): nothing detected, no threat
-    assert got["metrics"].pop("gnss_inconsistent_detections") == 0
-    assert got["metrics"].pop("raim_alarms") == 0
-    for key in ("first_gnss_inconsistent_s", "first_threat_s", "threat_detection_delay_s"):
-        assert got["metrics"].pop(key) is None
+    assert got["metrics"]["source_rejections"] == 0
     assert got["metrics"] == ref["metrics"]
     assert got["events"] == ref["events"]
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import quadnav
-from quadnav.noise import stream_key
 from quadnav import ScenarioError
+from quadnav.noise import stream_key
 from quadnav.sensors import gnss
 from quadnav.sim import stages
 from quadnav.sim.faults import gnss_drop_epochs

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.signal import welch
 
-from quadnav.noise import stream_key
 from quadnav.frames import rotation_body_to_world
+from quadnav.noise import stream_key
 from quadnav.validation import ScenarioError
 from quadnav.vehicle.wind import (
     FT,
