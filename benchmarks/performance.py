@@ -175,7 +175,7 @@ def _kernels():
             veh.on_ground = states[r, 2] <= 0.0
             iw = min(k, nw - 1)
             air = with_wind(air0, inp.wind[iw, 0], inp.wind[iw, 1], inp.wind[iw, 2])
-            sense_imu(k, k * rc.dt, rc, vp, air, inp.imu_err, inp.faults, veh, sen)
+            sense_imu(k, k * rc.dt, rc, vp, air, inp.imu_noise, inp.faults, veh, sen)
 
     return rk4_steps, gnss_simple, gnss_geometry, imu_samples
 

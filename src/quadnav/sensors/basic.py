@@ -14,9 +14,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 from ..frames import rotation_body_to_world
-from ..noise import normal_rows, run_generator, uniform_rows
+from ..noise import normal4, normal_rows, run_generator, uniform, uniform_rows
 from ..validation import (
     ScenarioError,
     check_choice,
@@ -251,9 +251,84 @@ def gyro_samples(gyro: GyroParams, n: int, key: np.ndarray) -> np.ndarray:
 def accel_samples(acc: AccelerometerParams, n: int, key: np.ndarray):
     """Per-sample noise (n, 3) and the run's turn-on bias (3,) from the accelerometer stream
     (the bias drawn once per run, :func:`~quadnav.noise.run_generator`)."""
-    bias = run_generator(key).standard_normal(3) * acc.bias_mps2
     scale = acc.attitude_noise_rad if acc.model == "paper" else acc.noise_mps2
-    return normal_rows(key, n, 3) * scale, bias
+    return normal_rows(key, n, 3) * scale, accel_bias(acc, key)
+
+
+def accel_bias(acc: AccelerometerParams, key: np.ndarray) -> np.ndarray:
+    """The run's turn-on bias (3,) [m/s^2] of the accelerometer model, drawn once per run
+    from its stream (:func:`~quadnav.noise.run_generator`)."""
+    return run_generator(key).standard_normal(3) * acc.bias_mps2
+
+
+class BasicNoise(NamedTuple):
+    """What the loop needs to draw the paper's sensors' noise where it is used: each stream's
+    key and scales (:func:`gps_epochs`, :func:`gyro_samples`, :func:`accel_samples` draw the
+    same numbers for a whole run)."""
+
+    gps_key: np.ndarray  # (2,) uint64
+    gps_std: np.ndarray  # (6,) position [m], velocity [m/s]
+    satellites_nominal: int
+    satellites_jitter: int
+    denied_max_satellites: int
+    gyro_key: np.ndarray
+    gyro_std: np.ndarray  # (6,) attitude [rad], rate [rad/s]
+    acc_key: np.ndarray
+    acc_scale: float  # [rad] (paper model) or [m/s^2] (strapdown)
+
+
+def basic_noise(gps: GPSParams, gyro: GyroParams, acc: AccelerometerParams,
+                gps_key, gyro_key, acc_key) -> BasicNoise:  # fmt: skip
+    """The :class:`BasicNoise` of a run."""
+    return BasicNoise(
+        np.asarray(gps_key, dtype=np.uint64),
+        np.array(
+            [gps.horizontal_noise_m, gps.horizontal_noise_m, gps.vertical_noise_m]
+            + [gps.velocity_noise_mps] * 3
+        ),  # fmt: skip
+        int(gps.satellites_nominal),
+        int(gps.satellites_jitter),
+        int(gps.denied_max_satellites),
+        np.asarray(gyro_key, dtype=np.uint64),
+        np.array([gyro.attitude_noise_rad] * 3 + [gyro.rate_noise_radps] * 3),
+        np.asarray(acc_key, dtype=np.uint64),
+        float(acc.attitude_noise_rad if acc.model == "paper" else acc.noise_mps2),
+    )
+
+
+@jit_inline
+def _six_normals(key: np.ndarray, i: int, std: np.ndarray, out: np.ndarray) -> None:
+    """Sample ``i``'s six normals (blocks 0 and 1 of lane 0) times ``std`` into ``out``."""
+    z0, z1, z2, z3 = normal4(key, i, 0, 0)
+    z4, z5, _, _ = normal4(key, i, 0, 1)
+    out[0], out[1], out[2] = z0 * std[0], z1 * std[1], z2 * std[2]
+    out[3], out[4], out[5] = z3 * std[3], z4 * std[4], z5 * std[5]
+
+
+@jit_inline
+def gps_epoch_draw(e: int, bn: BasicNoise, denied: bool, noise: np.ndarray) -> int:
+    """Epoch ``e`` of :func:`gps_epochs`: the noise (6,) into ``noise`` and the satellite
+    count returned (the denial's count inside a scheduled denial)."""
+    _six_normals(bn.gps_key, e, bn.gps_std, noise)
+    if denied:
+        u = uniform(bn.gps_key, e, 1, 1)
+        return np.int64(np.floor(u * (bn.denied_max_satellites + 1)))
+    u = uniform(bn.gps_key, e, 1, 0)
+    j = bn.satellites_jitter
+    return bn.satellites_nominal + (np.int64(np.floor(u * (2 * j + 1))) - j)
+
+
+@jit_inline
+def gyro_draw(i: int, bn: BasicNoise, out: np.ndarray) -> None:
+    """Sample ``i`` of :func:`gyro_samples` into ``out`` (6,)."""
+    _six_normals(bn.gyro_key, i, bn.gyro_std, out)
+
+
+@jit_inline
+def accel_draw(i: int, bn: BasicNoise, out: np.ndarray) -> None:
+    """Sample ``i`` of :func:`accel_samples`' noise into ``out`` (3,)."""
+    z0, z1, z2, _ = normal4(bn.acc_key, i, 0, 0)
+    out[0], out[1], out[2] = z0 * bn.acc_scale, z1 * bn.acc_scale, z2 * bn.acc_scale
 
 
 @jit

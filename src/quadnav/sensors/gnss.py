@@ -89,8 +89,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
-from ..noise import gauss_markov_sequence, lane_normals
+from .._jit import jit, jit_inline
+from ..noise import gauss_markov_coefficients, gauss_markov_sequence, lane_normals, normal4
 from ..validation import (
     ScenarioError,
     check_choice,
@@ -1567,3 +1567,67 @@ def gnss_noise(
     else:
         cn0 = np.zeros((0, 0))
     return GNSSNoise(rng_err, params.range_rate_noise_mps * z_v, mp, cn0)
+
+
+class GNSSNoiseConsts(NamedTuple):
+    """What the loop needs to draw an epoch's range, range-rate, multipath and C/N0 errors
+    where they are used (:func:`gnss_noise_epoch`): the stream's key and each process's std
+    and Gauss-Markov ``phi``, ``q`` (:func:`~quadnav.noise.gauss_markov_coefficients`)."""
+
+    key: np.ndarray  # (2,) uint64
+    uere_m: float
+    uere_correlated: bool  # gnss.uere_correlation_time_s > 0 (else white)
+    uere_phi: float
+    uere_q: float
+    rate_noise_mps: float
+    multipath_m: float
+    multipath_phi: float
+    multipath_q: float
+    cn0_on: bool  # gnss.cn0_sigma_db > 0
+    cn0_db: float
+    cn0_phi: float
+    cn0_q: float
+
+
+def gnss_noise_consts(params: GNSSParams, rate_hz: float, key: np.ndarray) -> GNSSNoiseConsts:
+    """The :class:`GNSSNoiseConsts` of :func:`gnss_noise`'s processes at ``rate_hz``."""
+
+    def gm(sigma, tau):
+        return gauss_markov_coefficients(sigma, tau, rate_hz) if tau > 0.0 else (0.0, 0.0)
+
+    up, uq = gm(params.uere_m, params.uere_correlation_time_s)
+    mp, mq = gm(params.multipath_sigma_m, params.multipath_correlation_time_s)
+    cp, cq = gm(params.cn0_sigma_db, params.cn0_correlation_time_s)
+    return GNSSNoiseConsts(
+        np.asarray(key, dtype=np.uint64), float(params.uere_m),
+        params.uere_correlation_time_s > 0.0, up, uq, float(params.range_rate_noise_mps),
+        float(params.multipath_sigma_m), mp, mq, params.cn0_sigma_db > 0.0,
+        float(params.cn0_sigma_db), cp, cq,
+    )  # fmt: skip
+
+
+@jit_inline
+def _gauss_markov_step(e: int, z: float, sigma: float, phi: float, q: float, prev: float):
+    """Epoch ``e`` of :func:`~quadnav.noise.gauss_markov_sequence`: ``sigma z`` at 0, then
+    ``q z + phi prev`` (its operations, so the values are the same bit for bit)."""
+    return sigma * z if e == 0 else q * z + phi * prev
+
+
+@jit_inline
+def gnss_noise_epoch(e: int, nc: GNSSNoiseConsts, rows: np.ndarray) -> None:
+    """Epoch ``e``'s errors of every satellite into ``rows`` (4, S): range [m], range rate
+    [m/s], multipath [m], C/N0 scatter [dB] (0 without it), each correlated process carried
+    from the epoch before (so every epoch must pass here in order, from 0): :func:`gnss_noise`
+    of the same key, row ``e``, bit for bit."""
+    for s in range(rows.shape[1]):
+        z0, z1, z2, z3 = normal4(nc.key, e, s, 0)
+        if nc.uere_correlated:
+            rows[0, s] = _gauss_markov_step(e, z0, nc.uere_m, nc.uere_phi, nc.uere_q, rows[0, s])
+        else:
+            rows[0, s] = nc.uere_m * z0
+        rows[1, s] = nc.rate_noise_mps * z1
+        rows[2, s] = _gauss_markov_step(
+            e, z2, nc.multipath_m, nc.multipath_phi, nc.multipath_q, rows[2, s]
+        )
+        if nc.cn0_on:
+            rows[3, s] = _gauss_markov_step(e, z3, nc.cn0_db, nc.cn0_phi, nc.cn0_q, rows[3, s])

@@ -42,8 +42,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
-from ..noise import gauss_markov_coefficients, gauss_markov_sequence, normal_rows, run_generator
+from .._jit import jit, jit_inline
+from ..noise import (
+    gauss_markov_coefficients,
+    gauss_markov_sequence,
+    normal4,
+    normal_rows,
+    run_generator,
+)
 from ..validation import (
     ScenarioError,
     check_int_range,
@@ -428,6 +434,87 @@ def imu_error_rows(
     _imu_rows(z[:, _GYR_BIAS], z[:, _GYR_WHITE], c.gyro_bias_std_radps, pg, qg, gyr_on, kg,
               gyro_turn_on_calibrated, out[:, 3:6])  # fmt: skip
     return out
+
+
+class IMUNoise(NamedTuple):
+    """What the loop needs to draw IMU sample ``i``'s errors where it is used
+    (:func:`imu_error_sample`): the stream's key, the accelerometer's and the gyro's (index 0,
+    1) Gauss-Markov bias std, ``phi`` and ``q`` (:func:`~quadnav.noise.gauss_markov_coefficients`)
+    and white-noise scale, the turn-on offsets, and the ``faults.imu_bias`` step."""
+
+    key: np.ndarray  # (2,) uint64
+    sigma: np.ndarray  # (2,) bias std [m/s^2, rad/s]
+    phi: np.ndarray  # (2,)
+    q: np.ndarray  # (2,)
+    k_white: np.ndarray  # (2,) white noise per sample [m/s^2, rad/s]
+    on: np.ndarray  # (6,) turn-on offsets: accelerometer [m/s^2], gyro [rad/s]
+    remove_gyro_on: bool  # imu.gyro_turn_on_calibrated
+    period_s: float  # sample period [s]: the loop's IMU divisor times its tick
+    step_from: float  # faults.imu_bias: sample times t = i period_s in [step_from, step_to)
+    step_to: float
+    step: np.ndarray  # (6,) the offsets it adds [m/s^2, rad/s]
+
+
+def imu_noise(
+    spec: IMUSpec,
+    key: np.ndarray,
+    rate_hz: float,
+    period_s: float,
+    gyro_turn_on_calibrated: bool = False,
+    step_window: tuple[float, float] = (np.inf, np.inf),
+    step: np.ndarray | None = None,
+) -> IMUNoise:
+    """The :class:`IMUNoise` of a run sampled at ``rate_hz`` every ``period_s`` [s] of the
+    loop (the same rate, as the loop's ticks give it): the figures of :func:`imu_error_rows`,
+    whose rows :func:`imu_error_sample` reproduces bit for bit, and the IMU bias fault's
+    window [s] and offsets (6,)."""
+    rate = float(rate_hz)
+    c = spec.consts()
+    sq = math.sqrt(rate)
+    z_on_a, z_on_g = _turn_on(key)
+    pa, qa = gauss_markov_coefficients(c.accel_bias_std_mps2, c.accel_bias_correlation_time_s, rate)
+    pg, qg = gauss_markov_coefficients(c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate)
+    return IMUNoise(
+        np.asarray(key, dtype=np.uint64),
+        np.array([c.accel_bias_std_mps2, c.gyro_bias_std_radps], dtype=float),
+        np.array([pa, pg]),
+        np.array([qa, qg]),
+        np.array([c.accel_noise_density_mps2_rthz * sq, c.gyro_noise_density_radps_rthz * sq]),
+        np.concatenate([z_on_a * c.accel_turn_on_std_mps2, z_on_g * c.gyro_turn_on_std_radps]),
+        bool(gyro_turn_on_calibrated),
+        float(period_s),
+        float(step_window[0]),
+        float(step_window[1]),
+        np.zeros(6) if step is None else np.asarray(step, dtype=float),
+    )
+
+
+@jit_inline
+def imu_error_sample(i: int, nz: IMUNoise, bias: np.ndarray, out: np.ndarray) -> None:
+    """IMU sample ``i``'s errors into ``out`` (6,): specific force [m/s^2], rate [rad/s]
+    (body), from the :data:`IMU_DRAWS` normals of its counter, updating the Gauss-Markov bias
+    state ``bias`` (6,) (samples must come in order; sample 0 starts it): the arithmetic of
+    :func:`_imu_rows`, then the ``faults.imu_bias`` step at sample times ``i * period_s`` in
+    its window (``nz.period_s``), as the rows drawn up front had it."""
+    key = nz.key
+    z0, z1, z2, z3 = normal4(key, i, 0, 0)
+    z4, z5, z6, z7 = normal4(key, i, 0, 1)
+    z8, z9, z10, z11 = normal4(key, i, 0, 2)
+    z = (z0, z1, z2, z3, z4, z5, z6, z7, z8, z9, z10, z11)
+    ti = i * nz.period_s
+    stepped = nz.step_from <= ti < nz.step_to
+    for s in range(2):
+        sigma, phi, q, kw = nz.sigma[s], nz.phi[s], nz.q[s], nz.k_white[s]
+        for j in range(3):
+            m = 3 * s + j
+            b = sigma * z[m] if i == 0 else q * z[m] + phi * bias[m]
+            bias[m] = b
+            v = (b + nz.on[m]) + z[6 + m] * kw
+            if s == 1 and nz.remove_gyro_on:
+                v = v - nz.on[m]
+            if stepped:
+                v += nz.step[m]
+            out[m] = v
 
 
 @jit

@@ -9,9 +9,9 @@ fault's model.
 What reaches the compiled loop is two small arrays of the run inputs, one row per fault kind
 (:data:`FAULT_KINDS`): ``window[f] = (start, end)`` in seconds (``+inf`` when off) and
 ``param[f]`` (up to :data:`N_PARAMS` numbers). A stage checks its fault with two float
-comparisons when it runs; faults that only change what is drawn up front (an IMU bias step, a
-wind gust) are written into the IMU error and wind sequences by :func:`apply_to_inputs` and cost
-nothing in the loop. A new fault kind (the GNSS threats of spoofing, jamming, latency) adds a
+comparisons when it runs; the IMU bias step rides with the IMU's noise (:func:`imu_bias_step`,
+added where the loop draws the errors) and the wind gust is written into the wind sequence by
+:func:`apply_to_wind`. A new fault kind (the GNSS threats of spoofing, jamming, latency) adds a
 row and a check where its stage runs, never a kernel variant.
 """
 
@@ -617,25 +617,30 @@ def _rows(start: float, end: float, period: float, n: int) -> slice:
     return slice(int(idx[0]), int(idx[-1]) + 1) if idx.size else slice(0, 0)
 
 
-def apply_to_inputs(
-    s, imu_err: np.ndarray, imu_period_s: float, wind: np.ndarray, physics_dt_s: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The faults drawn into sequences up front: the IMU bias step added to the IMU errors
-    ``(I, 6)`` (specific force [m/s^2], rate [rad/s]; body), the gust to the wind ``(W, 3)``
-    [m/s]. Returns new arrays (the inputs are not changed); a wind of one row (constant) is
-    expanded to one row per physics tick when a gust needs it."""
+def imu_bias_step(s) -> tuple[tuple[float, float], np.ndarray]:
+    """``faults.imu_bias``: its window ``(start, end)`` [s] (``(inf, inf)`` off) and the
+    offsets (6,) it adds to the IMU's errors (specific force [m/s^2], rate [rad/s]; body) at
+    the samples whose time is in the window
+    (:func:`quadnav.sensors.imu.imu_error_sample`)."""
+    f = s.faults.imu_bias
+    step = np.zeros(6)
+    if f.start_s is not None:
+        step[0:3] = np.asarray(f.accel_mps2, dtype=float)
+        step[3:6] = np.asarray(f.gyro_dps, dtype=float) * DEG
+    return _window(f), step
+
+
+def apply_to_wind(s, wind: np.ndarray, physics_dt_s: float) -> np.ndarray:
+    """``faults.wind_gust`` added to the wind ``(W, 3)`` [m/s]. Returns a new array (the input
+    is not changed); a wind of one row (constant) is expanded to one row per physics tick
+    when a gust needs it."""
     f = s.faults
-    if f.imu_bias.start_s is not None:
-        imu_err = imu_err.copy()
-        rows = _rows(*_window(f.imu_bias), imu_period_s, imu_err.shape[0])
-        imu_err[rows, 0:3] += np.asarray(f.imu_bias.accel_mps2, dtype=float)
-        imu_err[rows, 3:6] += np.asarray(f.imu_bias.gyro_dps, dtype=float) * DEG
     if f.wind_gust.start_s is not None:
         n = int(round(s.physics.duration_s / physics_dt_s)) + 1
         wind = np.repeat(wind, n, axis=0) if wind.shape[0] == 1 else wind.copy()
         rows = _rows(*_window(f.wind_gust), physics_dt_s, n)
         wind[rows] += np.asarray(f.wind_gust.velocity_mps, dtype=float)
-    return imu_err, wind
+    return wind
 
 
 def wind_authority_mps(s) -> float:

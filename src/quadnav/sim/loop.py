@@ -63,16 +63,16 @@ from ..navigation.registry import (
 from ..navigation.sources import plan_sources, sense_sources, source_streams
 from ..noise import run_generator, stream_key
 from ..progress import RunProgress, StopOnInterrupt
-from ..sensors.basic import AccelConsts, accel_samples, gps_epochs, gyro_samples
-from ..sensors.gnss import GNSSConsts, gnss_noise, gnss_sky
-from ..sensors.imu import imu_error_rows
+from ..sensors.basic import AccelConsts, accel_bias, basic_noise
+from ..sensors.gnss import GNSSConsts, gnss_noise_consts, gnss_sky
+from ..sensors.imu import IMUNoise, imu_noise
 from ..validation import ScenarioError, check_seed
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
 from ..vehicle.wind import wind_sequence
 from .compiling import compile_kernel, type_only, typing_only
-from .faults import apply_to_inputs, fault_consts, gnss_drop_epochs
+from .faults import apply_to_wind, fault_consts, gnss_drop_epochs, imu_bias_step
 from .results import SimulationResult
 from .scenarios import RATED_SECTIONS, Scenario, load_scenario
 from .stages import (
@@ -227,8 +227,8 @@ def _make_kernel(
         fl = inp.faults
         # The run's input arrays, taken out of their tuple once: read inside the tick loop,
         # each would be reference-counted at every read (two atomic operations a tick).
-        wind, obstacles, x0, imu_err = inp.wind, inp.obstacles, inp.x0, inp.imu_err
-        gyro_noise, acc_noise = inp.gyro_noise, inp.acc_noise
+        wind, obstacles, x0, imu_noise = inp.wind, inp.obstacles, inp.x0, inp.imu_noise
+        basic_noise = inp.basic_noise
         knot_t, knot_p, srcs = inp.knot_t, inp.knot_p, inp.sources
         # The paper UKF without estimator.fuse_sources gets no sources (a constant None): a
         # bank passed on is 15 arrays counted at every estimator step.
@@ -249,19 +249,21 @@ def _make_kernel(
             air = with_wind(air0, wind[iw, 0], wind[iw, 1], wind[iw, 2])
             # 1. sense
             if IMU and due(ctl, C_IMU, k, rc.imu_div):
-                sense_imu(k, t, rc, vp, air, imu_err, fl, veh, sen)
+                sense_imu(k, t, rc, vp, air, imu_noise, fl, veh, sen)
             new_epoch = due(ctl, C_GPS, k, rc.gps_div)
             if new_epoch:
                 sense_gnss(k, t, rc, gc, inp, veh, sen, GEOMETRY)
             if due(ctl, C_GYRO, k, rc.gyro_div):
-                sense_gyro(k, t, rc, gyro_noise, fl, veh, sen)
+                sense_gyro(k, t, rc, basic_noise, fl, veh, sen)
             if (FUSED or PAPER_SOURCES) and k >= src_due:
                 src_due = sense_sources(k, srcs, veh.x, obstacles)  # navigation.sources
             # 2. select mode
             if PAPER and new_epoch:
                 select_mode_paper(t, rc, sen, nav, ev)
             if PAPER and due(ctl, C_ACC, k, rc.acc_div):
-                accelerometer_sample(k, rc, vp, air, ac, ec.inertial, acc_noise, veh, sen, nav)
+                accelerometer_sample(
+                    k, rc, vp, air, ac, ec.inertial, basic_noise, veh, sen, nav
+                )  # fmt: skip
             # 3. estimate
             if FUSED:
                 if due(ctl, C_FUS, k, rc.fus_div):
@@ -458,7 +460,6 @@ class PreparedRun(NamedTuple):
 
 _EMPTY2 = np.zeros((1, 1))
 _EMPTY1 = np.zeros(0)
-_NO_SCATTER = np.zeros((0, 0))  # no C/N0 scatter (RunInputs.cn0_scatter)
 
 
 def _with_aid_states(x: np.ndarray, n_aid: int) -> np.ndarray:
@@ -580,31 +581,19 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     key = {name: stream_key(seed, i) for name, i in STREAM_INDEX.items()}
     n_gps = n_ticks // div["gps"] + 1
     gps_period = div["gps"] * dt
-    sats, gps_noise = gps_epochs(s.gps, n_gps, gps_period, key["gps"])
     t_gps = np.arange(n_gps) * gps_period
     d = s.gps.denial
     denied = (d.duration_s > 0) & (t_gps >= d.start_s) & (t_gps < d.end_s)
-    gyro_noise = gyro_samples(s.gyro, n_ticks // div["gyro"] + 1, key["gyro"])
-    acc_noise, bias = accel_samples(
-        s.accelerometer, n_ticks // div["accelerometer"] + 1, key["accelerometer"]
-    )
-    if s.imu.enabled:
-        imu_err = imu_error_rows(
-            s.imu.spec(), n_ticks // div["imu"] + 1, key["imu"], s.imu.rate_hz,
-            s.imu.gyro_turn_on_calibrated,
-        )  # fmt: skip
-    else:
-        imu_err = np.zeros((1, 6))
+    basic = basic_noise(s.gps, s.gyro, s.accelerometer, key["gps"], key["gyro"],
+                        key["accelerometer"])  # fmt: skip
+    imu_noise = _imu_noise(s, key["imu"], div["imu"] * dt)
+    gnss_nc = gnss_noise_consts(s.gnss, 1.0 / gps_period, key["gnss"])
     if geometry:
         sky = _sky(s.gnss, n_gps, 1.0 / gps_period)
-        noise = gnss_noise(s.gnss, n_gps, sky.az_rad.shape[1], 1.0 / gps_period, key["gnss"])
         sky_az, sky_el = sky.az_rad, sky.el_rad
-        range_err, rate_err, multipath = noise.range_m, noise.range_rate_mps, noise.multipath_m
-        cn0_scatter = noise.cn0_db
         obstacles = s.world.obstacles()
     else:
-        sky_az = sky_el = range_err = rate_err = multipath = _EMPTY2
-        cn0_scatter = _NO_SCATTER
+        sky_az = sky_el = _EMPTY2
         obstacles = (
             s.world.obstacles() if s.world.buildings or s.world.bridges else np.zeros((0, 7))
         )
@@ -613,7 +602,7 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         wind = wind_sequence(s.wind, n_ticks + 1, rate, key["wind"])
     else:
         wind = np.zeros((1, 3))
-    imu_err, wind = apply_to_inputs(s, imu_err, div["imu"] * dt, wind, dt)
+    wind = apply_to_wind(s, wind, dt)
     knot_t, knot_p = s.trajectory.knots()
     fused_noise = fused_sensor_noise(s)
     srcs = plan_sources(s, n_ticks, key, N_FUSED)
@@ -626,20 +615,15 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     inputs = RunInputs(
         knot_t,
         knot_p,
-        sats,
         denied,
-        gps_noise,
-        gyro_noise,
-        acc_noise,
-        imu_err,
+        basic,
+        imu_noise,
+        gnss_nc,
+        np.zeros((4, sky_az.shape[1])),
         wind,
         sky_az,
         sky_el,
         obstacles,
-        range_err,
-        rate_err,
-        multipath,
-        cn0_scatter,
         x0,
         s.estimator.initial_covariance(),
         _with_aid_states(
@@ -664,7 +648,7 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         s.motors.consts(),
         s.control.consts(),
         s.estimator.consts(paper_ukf_sensor_noise(s)),
-        AccelConsts(s.accelerometer.model_code, bias),
+        AccelConsts(s.accelerometer.model_code, accel_bias(s.accelerometer, key["accelerometer"])),
         s.gnss.consts(),
         s.fusion.consts(fused_noise, aid_psd),
         still_air(s.drag),
@@ -672,6 +656,17 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         inputs,
         n_ticks // div["log"] + 2,
     )
+
+
+def _imu_noise(s: Scenario, key: np.ndarray, period_s: float) -> IMUNoise:
+    """The IMU part's :class:`~quadnav.sensors.imu.IMUNoise` (a zero one without the part:
+    the loop's variant without an IMU never draws it), with ``faults.imu_bias``'s step."""
+    if not s.imu.enabled:
+        z2, z6 = np.zeros(2), np.zeros(6)
+        return IMUNoise(key, z2, z2, z2, z2, z6, False, period_s, math.inf, math.inf, z6)
+    window, step = imu_bias_step(s)
+    return imu_noise(s.imu.spec(), key, s.imu.rate_hz, period_s, s.imu.gyro_turn_on_calibrated,
+                     window, step)  # fmt: skip
 
 
 def own_estimator_start(s: Scenario, estimator, x0: np.ndarray) -> tuple | None:

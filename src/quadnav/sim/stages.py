@@ -98,17 +98,27 @@ from ..navigation.sources import (
     reset_bank,
 )
 from ..navigation.update import paper_update_sources, update_sources
-from ..sensors.basic import AccelConsts, accelerometer_world_accel
+from ..sensors.basic import (
+    AccelConsts,
+    BasicNoise,
+    accel_draw,
+    accelerometer_world_accel,
+    gps_epoch_draw,
+    gyro_draw,
+)
 from ..sensors.gnss import (
     CN0Consts,
     GNSSConsts,
+    GNSSNoiseConsts,
     cn0_nominal_dbhz,
     gnss_epoch,
     gnss_epoch_cn0,
+    gnss_noise_epoch,
     jammer_power_dbw,
     jamming_loss_db,
     range_var_scale,
 )
+from ..sensors.imu import IMUNoise, imu_error_sample
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, rk4_step, specific_force_body
 from ..vehicle.mixer import MotorConsts, forces_to_inputs, mix, rotor_sum
 from ..vehicle.motors import motor_lag_step
@@ -214,24 +224,21 @@ class RunConsts(NamedTuple):
 
 
 class RunInputs(NamedTuple):
-    """Arrays drawn or computed up front for one run (see :func:`prepare`)."""
+    """A run's inputs (see :func:`prepare`): arrays computed up front, and what the loop
+    draws its sensors' noise from."""
 
     knot_t: np.ndarray  # (K,) reference knot times [s]
     knot_p: np.ndarray  # (K, 3) reference knot positions [m]
-    gps_sats: np.ndarray  # (E,) satellite count per epoch (simple model and scheduled denial)
     gps_denied: np.ndarray  # (E,) bool: epoch inside a scheduled denial
-    gps_noise: np.ndarray  # (E, 6) simple-model position [m] and velocity [m/s] noise
-    gyro_noise: np.ndarray  # (G, 6) attitude [rad] and rate [rad/s] noise
-    acc_noise: np.ndarray  # (A, 3) accelerometer-model noise
-    imu_err: np.ndarray  # (I, 6) IMU specific-force [m/s^2] and rate [rad/s] errors
+    # The sensors' noise, drawn in the loop where it is used (counter-based: quadnav.noise):
+    basic_noise: BasicNoise  # the paper's GPS receiver, attitude sensor, accelerometer
+    imu_noise: IMUNoise  # the IMU part
+    gnss_noise: GNSSNoiseConsts  # the geometry receiver's per-satellite errors
+    gnss_rows: np.ndarray  # (4, S) its latest epoch's errors (range, rate, multipath, C/N0)
     wind: np.ndarray  # (W, 3) world-frame wind [m/s] per physics tick (W = 1: constant)
     sky_az: np.ndarray  # (E, S) satellite azimuths [rad] (geometry model)
     sky_el: np.ndarray  # (E, S) elevations [rad]
     obstacles: np.ndarray  # (M, 7) obstacle boxes
-    range_err: np.ndarray  # (E, S) pseudorange errors [m]
-    rate_err: np.ndarray  # (E, S) range-rate errors [m/s]
-    multipath: np.ndarray  # (E, S) multipath errors [m]
-    cn0_scatter: np.ndarray  # (E, S) C/N0 scatter [dB] (gnss.cn0_sigma_db), or (0, 0): none
     x0: np.ndarray  # (12,) initial true state
     P0: np.ndarray  # (12, 12) initial UKF covariance
     xf0: np.ndarray  # (n,) initial fused state: 15 core states, then the sources' aid states
@@ -403,6 +410,15 @@ SENSOR_STATE = np.dtype(
         ("alt_3d", _F),  # altitude and vertical variance of the last 3-D fix [m, m^2]
         ("alt_3d_var", _F),
         ("lag", _F, (LATENCY_SLOTS, 6)),  # past solutions (faults.gnss_latency)
+        # the noise drawn for the latest sample of each sensor (quadnav.noise): the IMU part's
+        # errors and its Gauss-Markov bias state, the paper's GPS receiver's fix error and
+        # satellite count, its attitude sensor's and accelerometer's noise
+        ("imu_err", _F, 6),
+        ("imu_bias", _F, 6),
+        ("gps_noise", _F, 6),
+        ("gps_sats", _I),
+        ("gyro_noise", _F, 6),
+        ("acc_noise", _F, 3),
     ],
     align=True,
 )
@@ -638,10 +654,11 @@ def inject_covariance_fault(P: np.ndarray, kind: int, nav) -> None:
 
 @jit_inline
 def sense_imu(
-    k: int, t: float, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, imu_err: np.ndarray,
+    k: int, t: float, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, nz: IMUNoise,
     fl: FaultConsts, veh, sen,
 ) -> None:  # fmt: skip
-    """IMU sample: true specific force and rate plus the part's errors; summed for the
+    """IMU sample: true specific force and rate plus the part's errors (drawn here,
+    :func:`~quadnav.sensors.imu.imu_error_sample`); summed for the
     estimator period (when the IMU drives the estimator: always for the fused filters, for the
     paper's UKF when it feeds accelerometer mode) and for the dead-reckoning step.
 
@@ -670,9 +687,10 @@ def sense_imu(
     sen.w_imu[2] = -sph * x[10] + cph * cth * x[11]
     if veh.contact_pending:  # the true reading, before the part's errors and its range
         sense_contact(rc.imu_div * rc.dt, veh, sen)
+    imu_error_sample(i, nz, sen.imu_bias, sen.imu_err)
     for j in range(3):
-        sen.f_imu[j] += imu_err[i, j]
-        sen.w_imu[j] += imu_err[i, 3 + j]
+        sen.f_imu[j] += sen.imu_err[j]
+        sen.w_imu[j] += sen.imu_err[3 + j]
     if saturated:
         for j in range(3):
             sen.f_imu[j] = min(max(sen.f_imu[j], -f_max), f_max)
@@ -776,15 +794,6 @@ def jamming_loss(t: float, fl: FaultConsts, x: np.ndarray) -> float:
 
 
 @jit_stage
-def _scatter_row(scatter: np.ndarray, e: int) -> np.ndarray:
-    """Epoch ``e``'s row of the C/N0 scatter, or an empty row when there is none
-    (``gnss.cn0_sigma_db`` = 0)."""
-    if scatter.shape[0] == 0:
-        return np.zeros(0)
-    return scatter[e]
-
-
-@jit_stage
 def cn0_consts(t: float, fl: FaultConsts, x: np.ndarray, scatter: np.ndarray) -> CN0Consts:
     """This epoch's C/N0 model for a receiver at ``x[0:3]``, with ``scatter`` (dB per
     satellite, or empty) added to each satellite's C/N0."""
@@ -810,16 +819,18 @@ def gnss_fix_geometry(
     e = k // rc.gps_div
     x = veh.x
     fl = inp.faults
+    rows = inp.gnss_rows  # this epoch's errors (sense_gnss drew them)
     if fl.jam_on or gc.nlos:
+        scatter = rows[3] if inp.gnss_noise.cn0_on else np.zeros(0)
         ep = gnss_epoch_cn0(
             x[0:3], x[6:9], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
-            inp.range_err[e], inp.rate_err[e], inp.multipath[e], sen.err6, sen.cofactor,
-            sen.gnss_cov, cn0_consts(t, fl, x, _scatter_row(inp.cn0_scatter, e)),
+            rows[0], rows[1], rows[2], sen.err6, sen.cofactor,
+            sen.gnss_cov, cn0_consts(t, fl, x, scatter),
         )  # fmt: skip
     else:
         ep = gnss_epoch(
             x[0:3], x[6:9], inp.sky_az[e], inp.sky_el[e], inp.obstacles, gc,
-            inp.range_err[e], inp.rate_err[e], inp.multipath[e], sen.err6, sen.cofactor,
+            rows[0], rows[1], rows[2], sen.err6, sen.cofactor,
             sen.gnss_cov,
         )  # fmt: skip
     sen.sats = ep.n_visible
@@ -876,10 +887,10 @@ def jam_simple(t: float, rc: RunConsts, fl: FaultConsts, veh, sen) -> None:
 def gnss_fix_simple(k: int, t: float, rc: RunConsts, inp: RunInputs, veh, sen) -> None:
     """GPS epoch, the paper's receiver: a satellite count and white noise on the fix."""
     e = k // rc.gps_div
-    sen.sats = inp.gps_sats[e]
+    sen.sats = sen.gps_sats
     sen.gps_fix = sen.sats >= 4
     for j in range(6):
-        sen.err6[j] = inp.gps_noise[e, j]
+        sen.err6[j] = sen.gps_noise[j]
     if inp.faults.jam_on:
         jam_simple(t, rc, inp.faults, veh, sen)
     gnss_output(e, rc, inp, veh, sen)
@@ -892,7 +903,7 @@ def gnss_output(e: int, rc: RunConsts, inp: RunInputs, veh, sen) -> None:
     ``faults.gnss_intermittent`` drops has no fix and keeps its satellite count."""
     x = veh.x
     if inp.gps_denied[e]:
-        sen.sats = inp.gps_sats[e]
+        sen.sats = sen.gps_sats
         sen.gps_fix = False
     elif inp.gnss_drop[e]:
         sen.gps_fix = False
@@ -902,8 +913,8 @@ def gnss_output(e: int, rc: RunConsts, inp: RunInputs, veh, sen) -> None:
             sen.gps_vel[j] = x[6 + j] + sen.err6[3 + j]
     elif not rc.denied_hold:
         for j in range(3):
-            sen.gps_pos[j] = inp.gps_noise[e, j]
-            sen.gps_vel[j] = inp.gps_noise[e, 3 + j]
+            sen.gps_pos[j] = sen.gps_noise[j]
+            sen.gps_vel[j] = sen.gps_noise[3 + j]
     sen.gps_fresh = True
 
 
@@ -981,7 +992,12 @@ def sense_gnss(
     (``geometry``, a constant of the loop's variant: the other model is not compiled).
     Faults: ``faults.gnss_freeze`` repeats the last output whole (each epoch marked new);
     ``faults.gnss_jump`` moves the reported position by its offset [m, world]; then the
-    threats of :func:`gnss_threats`."""
+    threats of :func:`gnss_threats`. The epoch's noise is drawn first, frozen or not (the
+    geometry receiver's errors are correlated from epoch to epoch)."""
+    e = k // rc.gps_div
+    sen.gps_sats = gps_epoch_draw(e, inp.basic_noise, inp.gps_denied[e], sen.gps_noise)
+    if geometry:
+        gnss_noise_epoch(e, inp.gnss_noise, inp.gnss_rows)
     fl = inp.faults
     if fl.freeze_from <= t < fl.freeze_to:
         sen.gps_fresh = True
@@ -1013,9 +1029,7 @@ def report_accuracy(rc: RunConsts, sen) -> None:
 
 
 @jit_stage
-def sense_gyro(
-    k: int, t: float, rc: RunConsts, gyro_noise: np.ndarray, fl: FaultConsts, veh, sen
-) -> None:
+def sense_gyro(k: int, t: float, rc: RunConsts, bn: BasicNoise, fl: FaultConsts, veh, sen) -> None:
     """The paper UKF's attitude measurement. With ``rc.attitude_ahrs`` the AHRS's Euler angles
     and the Euler rates ``W(eta)^-1 (w - b_hat)`` of its bias-corrected IMU rate (a stuck gyro
     axis is already in the IMU's reading). Otherwise the paper's oracle "gyro": the true Euler
@@ -1029,9 +1043,10 @@ def sense_gyro(
     i = k // rc.gyro_div
     stuck, ax = fl.stuck_from <= t < fl.stuck_to, fl.stuck_axis
     att, rate = sen.gyro_att[ax], sen.gyro_rate[ax]
+    gyro_draw(i, bn, sen.gyro_noise)
     for j in range(3):
-        sen.gyro_att[j] = veh.x[3 + j] + gyro_noise[i, j]
-        sen.gyro_rate[j] = veh.x[9 + j] + gyro_noise[i, 3 + j]
+        sen.gyro_att[j] = veh.x[3 + j] + sen.gyro_noise[j]
+        sen.gyro_rate[j] = veh.x[9 + j] + sen.gyro_noise[3 + j]
     if stuck:
         sen.gyro_att[ax] = att
         sen.gyro_rate[ax] = rate
@@ -1081,7 +1096,7 @@ def select_mode_paper(t: float, rc: RunConsts, sen, nav, ev: EventLog):
 @jit_stage
 def accelerometer_sample(
     k: int, rc: RunConsts, vp: VehicleConsts, air: AeroConsts, ac: AccelConsts,
-    inertial: bool, acc_noise: np.ndarray, veh, sen, nav,
+    inertial: bool, bn: BasicNoise, veh, sen, nav,
 ) -> None:  # fmt: skip
     """An accelerometer-mode sample: advance the raw dead reckoning and, for the UKF's
     ``inertial`` formulation without an IMU part, add the sample to the estimator's input.
@@ -1106,10 +1121,8 @@ def accelerometer_sample(
         ay = (R[1, 0] * f[0] + R[1, 1] * f[1] + R[1, 2] * f[2]) / n
         az = (R[2, 0] * f[0] + R[2, 1] * f[1] + R[2, 2] * f[2]) / n - g
     else:
-        a_idx = k // rc.acc_div
-        ax, ay, az = accelerometer_world_accel(
-            veh.x, veh.u_del[0], acc_noise[a_idx], att, ac, vp, air
-        )
+        accel_draw(k // rc.acc_div, bn, sen.acc_noise)
+        ax, ay, az = accelerometer_world_accel(veh.x, veh.u_del[0], sen.acc_noise, att, ac, vp, air)
         if rc.ukf_enabled and inertial and rc.accel_source != ACCEL_FROM_IMU:
             if rc.accel_source == ACCEL_FROM_ORACLE:
                 sen.f_sum[0] += ax
