@@ -18,6 +18,7 @@ from quadnav import ScenarioError
 from quadnav.campaigns.spec import campaign_from_dict
 from quadnav.navigation.fused import make_fusion_workspace
 from quadnav.navigation.paper_ukf import make_workspace
+from quadnav.sensors.imu import imu_error_sample
 from quadnav.sim import stages
 from quadnav.sim.faults import (
     DEG,
@@ -95,7 +96,10 @@ def test_a_scenario_without_faults_has_an_inert_schedule():
     assert np.isinf(window).all()
     a = prepare(sc, 3).inputs
     b = prepare(load_scenario("urban-delivery", {"faults.motor.motor": 3}), 3).inputs
-    assert np.array_equal(a.imu_err, b.imu_err) and np.array_equal(a.wind, b.wind)
+    assert a.imu_noise.step_from == math.inf and not a.imu_noise.step.any()
+    for x, y in zip(a.imu_noise, b.imu_noise, strict=True):
+        assert np.array_equal(x, y)
+    assert np.array_equal(a.wind, b.wind)
 
 
 def test_fault_tables_round_trip_through_toml():
@@ -114,13 +118,24 @@ def test_imu_bias_step_is_added_to_the_imu_errors_in_its_window():
         "faults.imu_bias.accel_mps2": [0.5, -0.2, 0.0],
         "faults.imu_bias.gyro_dps": [0.0, 0.0, 1.0],
     }
-    a = prepare(load_scenario("urban-delivery", base), 0).inputs.imu_err
-    b = prepare(load_scenario("urban-delivery", {**base, **fault}), 0).inputs.imu_err
+    a = _imu_errors(prepare(load_scenario("urban-delivery", base), 0).inputs.imu_noise, 32000)
+    b = _imu_errors(
+        prepare(load_scenario("urban-delivery", {**base, **fault}), 0).inputs.imu_noise, 32000
+    )
     t = np.arange(a.shape[0]) * 0.001  # the ICM-42688-P at 1 kHz, as the loop's k * dt
     inside = (t >= 20.0) & (t < 30.0)
     step = np.array([0.5, -0.2, 0.0, 0.0, 0.0, DEG])
     np.testing.assert_allclose(b[inside] - a[inside], np.broadcast_to(step, (inside.sum(), 6)))
     assert np.array_equal(a[~inside], b[~inside])
+
+
+def _imu_errors(nz, n: int) -> np.ndarray:
+    """The first ``n`` IMU samples' errors as the loop's sensor stage draws them."""
+    bias, row, out = np.zeros(6), np.zeros(6), np.empty((n, 6))
+    for i in range(n):
+        imu_error_sample(i, nz, bias, row)
+        out[i] = row
+    return out
 
 
 def test_wind_gust_is_added_to_the_wind_in_its_window():
@@ -322,9 +337,9 @@ def test_imu_faults_on_the_fused_filter_end_with_a_flight_event(tmp_path, fault)
 
 
 @numba.njit(cache=False)
-def _imu_sample(k, rc, vp, air, imu_err, faults, veh, sen):
+def _imu_sample(k, rc, vp, air, imu_noise, faults, veh, sen):
     """One IMU sample at tick ``k`` by the loop's own sensor stage."""
-    stages.sense_imu(k, k * rc.dt, rc, vp, air, imu_err, faults, veh[0], sen[0])
+    stages.sense_imu(k, k * rc.dt, rc, vp, air, imu_noise, faults, veh[0], sen[0])
 
 
 @pytest.mark.slow
@@ -344,7 +359,7 @@ def test_imu_saturation_clips_and_a_stuck_axis_holds_in_the_sensor_stage():
     veh[0]["x"][9:12] = [0.3, -0.2, 0.1]  # rolling at 17 deg/s
     veh[0]["u_del"][0] = 1.5 * sc.vehicle.mass_kg * sc.vehicle.gravity_mps2
     inp = pr.inputs
-    args = (pr.rc, pr.vp, pr.air, inp.imu_err, inp.faults, veh, sen)
+    args = (pr.rc, pr.vp, pr.air, inp.imu_noise, inp.faults, veh, sen)
     _imu_sample(500, *args)  # t = 0.5 s: no fault
     assert sen[0]["f_imu"][2] > 1.4 * G0 and abs(sen[0]["w_imu"][0]) > 0.25
     _imu_sample(1500, *args)  # saturated

@@ -58,12 +58,12 @@ def test_sensor_streams_are_independent():
     sc = quadnav.load_scenario("fig9-multimode", SHORT)
     from quadnav.sim.loop import prepare
 
-    a = prepare(sc, 3).inputs
-    b = prepare(sc.with_overrides({"gyro.attitude_noise_rad": 0.02}), 3).inputs
-    np.testing.assert_array_equal(a.gps_noise, b.gps_noise)
-    np.testing.assert_array_equal(a.gps_sats, b.gps_sats)
-    np.testing.assert_array_equal(a.acc_noise, b.acc_noise)
-    assert not np.array_equal(a.gyro_noise, b.gyro_noise)
+    a = prepare(sc, 3).inputs.basic_noise
+    b = prepare(sc.with_overrides({"gyro.attitude_noise_rad": 0.02}), 3).inputs.basic_noise
+    for name in ("gps_key", "gps_std", "acc_key", "gyro_key"):  # each stream's own key
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a.acc_scale == b.acc_scale and not np.array_equal(a.gyro_std, b.gyro_std)
+    assert len({tuple(k) for k in (a.gps_key, a.gyro_key, a.acc_key)}) == 3
 
 
 def test_result_holds_everything_the_issue_lists():

@@ -245,7 +245,8 @@ def test_plan_without_sources_keeps_the_15_state_filter():
     # The loop's own streams keep their indices; the sources' follow in registry order.
     assert STREAMS[:7] == ("gps", "gyro", "accelerometer", "imu", "gnss", "wind", "alignment")
     assert [STREAM_INDEX[n] for n in REGISTRY] == list(range(7, 7 + len(REGISTRY)))
-    np.testing.assert_array_equal(pr.inputs.imu_err, pb.inputs.imu_err)
+    for a, b in zip(pr.inputs.imu_noise, pb.inputs.imu_noise, strict=True):  # same IMU draws
+        np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(pr.inputs.xf0, pb.inputs.xf0[:N_FUSED])
 
 

@@ -5,7 +5,7 @@ import pytest
 
 import quadnav
 from quadnav.navigation.modes import MODE_ACCEL, MODE_FAILSAFE, MODE_GPS
-from quadnav.sensors.gnss import CN0Consts, gnss_epoch, gnss_epoch_cn0
+from quadnav.sensors.gnss import CN0Consts, gnss_epoch, gnss_epoch_cn0, gnss_noise
 from quadnav.sim.loop import prepare
 
 #: Flies many runs or starts Dask: outside the quick subset (-m 'not slow').
@@ -23,10 +23,19 @@ def urban():
     }
 
 
+def _run_gnss_noise(sc, pr):
+    """The run's GNSS errors of every epoch, drawn at once from the key the loop draws them
+    from (the same numbers: tests/test_noise_in_loop.py)."""
+    rate = 1.0 / (pr.rc.gps_div * pr.rc.dt)
+    n = pr.rc.n_ticks // pr.rc.gps_div + 1
+    return gnss_noise(sc.gnss, n, pr.inputs.sky_az.shape[1], rate, pr.inputs.gnss_noise.key)
+
+
 def test_satellite_count_is_what_the_geometry_says(urban):
     sc, runs = urban
     res = runs["fused-ukf"]
-    inp = prepare(sc, 1).inputs
+    pr = prepare(sc, 1)
+    inp, noise = pr.inputs, _run_gnss_noise(sc, pr)
     gc = sc.gnss.consts()
     err = np.zeros(6)
     per_epoch = round(sc.log.rate_hz / sc.gps.rate_hz)
@@ -40,9 +49,9 @@ def test_satellite_count_is_what_the_geometry_says(urban):
             inp.sky_el[e],
             inp.obstacles,
             gc,
-            inp.range_err[e],
-            inp.rate_err[e],
-            inp.multipath[e],
+            noise.range_m[e],
+            noise.range_rate_mps[e],
+            noise.multipath_m[e],
             err,
             np.empty((4, 4)),
             np.empty((3, 3, 3)),
@@ -190,7 +199,8 @@ def test_urban_receiver_with_reflections_mask_and_fde_is_what_the_loop_flies():
     assert sc.gnss.nlos and sc.gnss.raim_fde and sc.gnss.cn0_mask_db == 6.0
     assert sc.gnss.cn0_sigma_db == 2.0
     res = quadnav.simulate(sc, seed=1)
-    inp = prepare(sc, 1).inputs
+    pr = prepare(sc, 1)
+    inp, noise = pr.inputs, _run_gnss_noise(sc, pr)
     gc = sc.gnss.consts()
     fl = inp.faults
     per_epoch = round(sc.log.rate_hz / sc.gps.rate_hz)
@@ -198,10 +208,10 @@ def test_urban_receiver_with_reflections_mask_and_fde_is_what_the_loop_flies():
     for i in range(0, res.time.size, per_epoch):
         e = i // per_epoch
         cc = CN0Consts(0.0, fl.cn0_horizon_dbhz, fl.cn0_zenith_dbhz, fl.cn0_threshold_dbhz,
-                       fl.dll_spacing_chips, inp.cn0_scatter[e])  # fmt: skip
+                       fl.dll_spacing_chips, noise.cn0_db[e])  # fmt: skip
         ep = gnss_epoch_cn0(
             res.state[i, :3], res.state[i, 6:9], inp.sky_az[e], inp.sky_el[e], inp.obstacles,
-            gc, inp.range_err[e], inp.rate_err[e], inp.multipath[e], np.zeros(6),
+            gc, noise.range_m[e], noise.range_rate_mps[e], noise.multipath_m[e], np.zeros(6),
             np.empty((4, 4)), np.empty((3, 3, 3)), cc,
         )  # fmt: skip
         assert res.satellites[i] == ep.n_visible
