@@ -6,11 +6,11 @@ of ``fluctuation_m`` (jitter about the smoothed path) and of ``rms_path_distance
 (drift from the desired path) is recorded. The claim, judged per seed, is a ratio below 1 (and
 for the fluctuation, the project's 20 % margin, below 0.8). It does not hold on every seed:
 over 200 seeds the tests do not fly (1000-1199, ``docs/claims.md``,
-``benchmarks/paper_claims.py``) the drift ratio is below 1 on 79.5 % (95 % interval
-73.4-84.5 %), the fluctuation ratio below 1 on 95.5 % (91.7-97.6 %) and below 0.8 on 86.0 %
-(80.5-90.1 %). Each test asserts the fraction of seeds 0-19 that a claim holding at its
-interval's lower end reaches with probability >= 98 % (the 2 % quantile of Binomial(20, p)),
-not the fraction these 20 seeds happen to give (85 % / 100 % / 75 % on this branch).
+``benchmarks/paper_claims.py``, counter-based streams) the drift ratio is below 1 on 82.0 %
+(95 % interval 76.1-86.7 %), the fluctuation ratio below 1 on 94.0 % (89.8-96.5 %) and below
+0.8 on 85.0 % (79.4-89.3 %). Each test asserts the fraction of seeds 0-19 that a claim holding
+at its interval's lower end reaches with probability >= 98 % (the 2 % quantile of
+Binomial(20, p)), not the fraction these 20 seeds happen to give (100 % / 95 % / 75 %).
 """
 
 from __future__ import annotations
@@ -29,13 +29,13 @@ SEEDS = range(20)
 #: below 1 on both metrics and a median below 1, which a claim at its 200-seed lower end (73.4 %
 #: for the drift) meets on 20 seeds with probability 0.35 only. After: the 2 % quantile of
 #: Binomial(20, p_low) / 20, p_low the Wilson lower end in docs/claims.md's table (the tests
-#: then pass with probability 99.3 %, 99.5 %, 99.2 % there). The old median assertion is left
-#: out: for the drift it asks for 11 of 20 (P 97.8 %), more than the interval supports, and for
-#: the fluctuation the fraction below implies it.
+#: then pass with probability 99.0 %, 98.8 %, 98.8 % there). The old median assertion is left
+#: out: the fraction below implies it for the fluctuation, and for the drift it would ask for
+#: as much as the fraction does.
 CLAIM_BOUNDS = {
-    "drift<1": ("rms_path_distance_accel_m", 1.0, 10 / 20),  # 159 / 200 pass, 73.4-84.5 %
-    "fluctuation<1": ("fluctuation_m", 1.0, 15 / 20),  # 191 / 200 pass, 91.7-97.6 %
-    "fluctuation<0.8": ("fluctuation_m", 0.8, 12 / 20),  # 172 / 200 pass, 80.5-90.1 %
+    "drift<1": ("rms_path_distance_accel_m", 1.0, 11 / 20),  # 164 / 200 pass, 76.1-86.7 %
+    "fluctuation<1": ("fluctuation_m", 1.0, 15 / 20),  # 188 / 200 pass, 89.8-96.5 %
+    "fluctuation<0.8": ("fluctuation_m", 0.8, 12 / 20),  # 170 / 200 pass, 79.4-89.3 %
 }
 
 

@@ -135,7 +135,7 @@ def test_fig7_gps_tracks_within_one_metre(paper_results):
 def test_fig8_no_fallback_leaves_the_path(paper_results):
     r = paper_results["fig8-denied-no-fallback"]
     m = r.metrics()
-    assert m["max_deviation_denial_m"] > 10.0 or r.end_reason == "crash"  # measured 148 m, crash
+    assert m["max_deviation_denial_m"] > 10.0 or r.end_reason == "crash"  # measured 55.4 m
     assert m["time_in_accelerometer_mode_s"] == 0.0
 
 
@@ -143,7 +143,7 @@ def test_fig9_multimode_stays_near_the_path_and_resumes_gps(paper_results):
     r = paper_results["fig9-multimode"]
     m = r.metrics()
     assert m["end_reason"] == "completed"
-    assert m["max_deviation_denial_m"] < 2.0  # measured 0.32 m
+    assert m["max_deviation_denial_m"] < 2.0  # measured 0.21 m
     assert m["time_in_accelerometer_mode_s"] == pytest.approx(5.0, abs=0.11)
     kinds = [(e.time_s, int(e.value)) for e in r.events_of("mode_switch")]
     assert kinds == [(70.0, MODE_ACCEL), (75.0, MODE_GPS)]
@@ -167,12 +167,12 @@ def test_fig10_ukf_reduces_fluctuation_on_most_seeds(paper_results):
         assert ukf.metrics()["time_in_accelerometer_mode_s"] == pytest.approx(30.0, abs=0.11)
         ratios.append(ukf.metrics()["fluctuation_m"] / raw.metrics()["fluctuation_m"])
     r = np.array(ratios)
-    # Was: below 0.8 on each of the three seeds. Over 200 other seeds (docs/claims.md) the ratio
-    # is below 0.8 on 86.0 % (95 % interval 80.5-90.1 %) and below 1 on 95.5 % (91.7-97.6 %):
-    # at the lower ends all three below 0.8 has probability 0.52. Asserted instead, the 2 %
-    # quantiles of Binomial(3, p_low): below 1 on 2 of 3 (P 98.0 %), below 0.8 on 1 of 3
-    # (P 99.3 %; both together >= 97.3 %). Measured: 0.56, 0.44, 0.71 (seeds 0, 101, 202).
-    assert np.sum(r < 1.0) >= 2, r
+    # Over 200 other seeds (docs/claims.md, counter-based streams) the ratio is below 0.8 on
+    # 85.0 % (95 % interval 79.4-89.3 %) and below 1 on 94.0 % (89.8-96.5 %). Asserted: the 2 %
+    # quantiles of Binomial(3, p_low): below 1 on 1 of 3 (P 99.9 %), below 0.8 on 1 of 3
+    # (P 99.1 %). (Below 1 on 2 of 3, asserted with the earlier streams' 91.7 %, would now pass
+    # with 97.1 %: under the 98 % the rule asks.) Measured: 0.81, 0.62, 0.28 (seeds 0, 101, 202).
+    assert np.sum(r < 1.0) >= 1, r
     assert np.sum(r < 0.8) >= 1, r
 
 

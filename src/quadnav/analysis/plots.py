@@ -461,13 +461,14 @@ def _satellite_panel(ax, res: SimulationResult) -> None:
     n_min = res.scenario.modes.min_satellites
     ax.axhline(n_min, color="k", ls=":", lw=1, label=f"minimum for a fix ({n_min})")
     _shade(ax, res)
-    ax.set_ylim(bottom=0, top=max(float(np.nanmax(hi)) * 1.25, n_min + 2))
+    # Headroom over the counts for the legend: in a fixed corner it hid the drop to 0-3
+    # satellites of an outage early in the flight (fig9, lower left); Matplotlib's "best"
+    # place, in the headroom, keeps off the lines, the band and the outage ribbons.
+    ax.set_ylim(bottom=0, top=max(float(np.nanmax(hi)) / 0.68, n_min + 2))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("satellites in view [count]")
     ax.set_title("satellites", fontsize=10)
-    # Above the GNSS ribbons along the bottom (a run with a threat), where it hides none.
-    lift = 2.0 * RIBBON_HEIGHT + 0.01 if gnss_band_intervals(res) else 0.0
-    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, lift))
+    ax.legend(fontsize=7, loc="best")
 
 
 def _error_panel(err, res: SimulationResult) -> None:
