@@ -525,8 +525,9 @@ How each figure is taken:
 
 - **total**: `quadnav.simulate(scenario, seed=1)`; **kernel**: the compiled loop alone on a
   prepared run (`run_prepared`, as `benchmarks/bench_core.py` times it). **Outside the
-  kernel** is total − kernel over total: `prepare` (every sensor's noise drawn up front, the
-  GNSS sky, the wind), the buffers and the result object.
+  kernel** is total − kernel over total: `prepare` (the streams' keys, the GNSS sky, the
+  wind and the measurement sources' noise; the other sensors draw theirs in the kernel), the
+  buffers and the result object.
 - **The parts**, each timed in a compiled loop of its own that calls the loop's own stage as
   the loop calls it: an **RK4 step** is `step_true_dynamics` with the tick's wind and the
   copy of its result (as `integrate` makes it), fed the flight's logged states and inputs; an
