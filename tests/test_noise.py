@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numba import njit
 from scipy import stats
 
 from quadnav.noise import (
     DOMAIN_RUN,
     lane_normals,
+    normal4,
     normal_rows,
     philox4x64,
     run_generator,
@@ -59,6 +61,34 @@ def test_normals_are_standard_normal():
     for c in (1.0, 2.0, 3.0, 3.6541528853610088, 4.0):
         p = 2 * stats.norm.sf(c)
         assert abs(np.count_nonzero(np.abs(z) > c) - n * p) < 5 * np.sqrt(n * p * (1 - p)) + 2
+
+
+@njit
+def _tail_counts(key, n, cuts):
+    """How many of ``n`` normals (four per counter) lie beyond each of ``cuts`` in size."""
+    counts = np.zeros(cuts.shape[0], dtype=np.int64)
+    for i in range(n // 4):
+        z = normal4(key, i, 0, 0)
+        for w in range(4):
+            a = abs(z[w])
+            for c in range(cuts.shape[0]):
+                if a > cuts[c]:
+                    counts[c] += 1
+    return counts
+
+
+def test_the_tail_past_the_base_layer_has_its_whole_mass():
+    """Past the ziggurat's base layer (r = 3.654) the normals come from Marsaglia's tail
+    method, which rejects about 6 % of its tries. A version that started the ziggurat again
+    on such a rejection, instead of trying the tail again, drew 6 % too few normals there (a
+    tail 6.5 sd short over 4e7 draws, found by a review); 5e7 draws see a 1 % error at 1.1
+    sd and that one at 7 sd."""
+    n = 50_000_000
+    cuts = np.array([3.6541528853610088, 4.0, 4.5])
+    got = _tail_counts(stream_key(11, 7), n, cuts)
+    for c, k in zip(cuts, got, strict=True):
+        p = 2 * stats.norm.sf(c)
+        assert abs(k - n * p) < 4.5 * np.sqrt(n * p * (1 - p)), (c, k, n * p)
 
 
 def test_uniforms_are_uniform():

@@ -128,7 +128,9 @@ def _unit(u) -> float:
 def _ziggurat_slow(u, index, lane, block, word, k0, k1) -> float:
     """The rare rest of :func:`_ziggurat` (0.6 % of draws): the wedge test and the tail past
     ``r``, each attempt with a fresh Philox block at counter domain ``2 + 4 attempt + word``
-    so a sample's value never depends on another's."""
+    so a sample's value never depends on another's. A rejection in a wedge starts the
+    ziggurat again; one in the tail tries the tail again (the base layer's overhang has the
+    tail's whole mass: starting again there lost the rejected 6 % of it)."""
     attempt = np.uint64(0)
     while True:
         i = u & _BYTE
@@ -142,11 +144,15 @@ def _ziggurat_slow(u, index, lane, block, word, k0, k1) -> float:
         extra = _DOMAIN_EXTRA + np.uint64(4) * attempt + np.uint64(word)
         e0, e1, e2, e3 = philox4x64(index, lane, block, extra, k0, k1)
         attempt += _ONE
-        if i == _ZERO:  # the tail, by Marsaglia's exponential method
-            xt = -_ZIG_INV_R * math.log1p(-_unit(e1))
-            yt = -math.log1p(-_unit(e2))
-            if yt + yt > xt * xt:
-                return -(_ZIG_R + xt) if sign else _ZIG_R + xt
+        if i == _ZERO:  # the tail, by Marsaglia's exponential method, until it accepts
+            while True:
+                xt = -_ZIG_INV_R * math.log1p(-_unit(e1))
+                yt = -math.log1p(-_unit(e2))
+                if yt + yt > xt * xt:
+                    return -(_ZIG_R + xt) if sign else _ZIG_R + xt
+                extra = _DOMAIN_EXTRA + np.uint64(4) * attempt + np.uint64(word)
+                e0, e1, e2, e3 = philox4x64(index, lane, block, extra, k0, k1)
+                attempt += _ONE
         elif (_ZIG_F[i - 1] - _ZIG_F[i]) * _unit(e1) + _ZIG_F[i] < math.exp(-0.5 * x * x):
             return x
         u = e0
