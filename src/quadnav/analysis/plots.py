@@ -304,7 +304,28 @@ def _equal_3d(ax, points: np.ndarray, zoom: float = 0.9) -> None:
     # A box much taller than wide (a climb-away, a long descent) reaches the panel's top, where
     # its x-axis label would run into the title: shrink it by as much as it is too tall.
     tall = float(span[2] / max(span[0], span[1]))
-    ax.set_box_aspect(tuple(span), zoom=zoom * min(1.0, 1.3 / tall))
+    ax.quadnav_zoom = zoom * min(1.0, 1.3 / tall)  # read by _clear_3d_title
+    ax.set_box_aspect(tuple(span), zoom=ax.quadnav_zoom)
+
+
+def _clear_3d_title(fig: Figure, shrink: float = 0.85, tries: int = 4) -> None:
+    """Shrink each 3-D box of the finished ``fig`` until its x axis' label and tick labels
+    clear the panel's title. Where the box's back edge lands depends on its proportions and
+    the view (a narrow box seen from the south-west put "x east [m]" on Fig. 10's title), so
+    the figure is drawn and measured (a draw, about 0.1 s, for each try)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    for ax in (a for a in fig.axes if a.name == "3d"):
+        for _ in range(tries):
+            canvas.draw()
+            r = canvas.get_renderer()
+            title = ax.title.get_window_extent(r).padded(3.0)
+            texts = [ax.xaxis.label, *ax.xaxis.get_ticklabels()]
+            if not any(t.get_text() and t.get_window_extent(r).overlaps(title) for t in texts):
+                break
+            ax.quadnav_zoom = getattr(ax, "quadnav_zoom", 1.0) * shrink
+            ax.set_box_aspect(ax.get_box_aspect(), zoom=ax.quadnav_zoom)
 
 
 #: Share of each 3-D edge at either end where no tick is put: two edges meet at every corner
@@ -440,13 +461,14 @@ def _satellite_panel(ax, res: SimulationResult) -> None:
     n_min = res.scenario.modes.min_satellites
     ax.axhline(n_min, color="k", ls=":", lw=1, label=f"minimum for a fix ({n_min})")
     _shade(ax, res)
-    ax.set_ylim(bottom=0, top=max(float(np.nanmax(hi)) * 1.25, n_min + 2))
+    # Headroom over the counts for the legend: in a fixed corner it hid the drop to 0-3
+    # satellites of an outage early in the flight (fig9, lower left); Matplotlib's "best"
+    # place, in the headroom, keeps off the lines, the band and the outage ribbons.
+    ax.set_ylim(bottom=0, top=max(float(np.nanmax(hi)) / 0.68, n_min + 2))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("satellites in view [count]")
     ax.set_title("satellites", fontsize=10)
-    # Above the GNSS ribbons along the bottom (a run with a threat), where it hides none.
-    lift = 2.0 * RIBBON_HEIGHT + 0.01 if gnss_band_intervals(res) else 0.0
-    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, lift))
+    ax.legend(fontsize=7, loc="best")
 
 
 def _error_panel(err, res: SimulationResult) -> None:
@@ -531,6 +553,7 @@ def plot_run(res: SimulationResult, title: str | None = None) -> Figure:
     _satellite_panel(fig.add_subplot(gs[1, 2]), res)
     _figure_legend(fig, (ax3, top), res)
     fig.suptitle(plain(title) if title else _label(res))
+    _clear_3d_title(fig)
     return fig
 
 
@@ -567,6 +590,7 @@ def plot_side_top(res: SimulationResult, title: str) -> Figure:
     _satellite_panel(fig.add_subplot(gs[1, 2]), res)
     _figure_legend(fig, (ax3, top), res)
     fig.suptitle(plain(title))
+    _clear_3d_title(fig)
     return fig
 
 
@@ -707,6 +731,7 @@ def plot_ukf_comparison(
     _figure_legend(fig, (ax3, top), with_ukf, without_ukf)
     oracle = accel_mode_label(with_ukf) != "accelerometer mode"
     fig.suptitle(plain(title) + ("\n" + accel_mode_label(with_ukf) if oracle else ""))
+    _clear_3d_title(fig)
     return fig
 
 
