@@ -3,6 +3,8 @@
 Usage::
 
     python benchmarks/bench_campaign.py [--runs 1000] [--scaling-runs 200] [--skip-full]
+    python benchmarks/bench_campaign.py --efficiency-runs 120 --campaign-scenario urban-delivery \
+        [--batch-size N] [--repeats 2]
 
 Measures, on the embedded default (a LocalCluster on loopback):
 
@@ -15,7 +17,12 @@ Measures, on the embedded default (a LocalCluster on loopback):
    end as a user runs it (a fresh interpreter: imports, cluster start, worker warm-up, runs,
    writing results), with the engine's own breakdown from ``manifest.json``;
 3. throughput (runs per second after warm-up) of the same ``--scaling-runs`` campaign on 1 and
-   on 2 workers, their ratio, and whether the two ``runs.parquet`` files are identical.
+   on 2 workers, their ratio, and whether the two ``runs.parquet`` files are identical;
+4. with ``--efficiency-runs N``, only this: the efficiency of an N-run campaign of
+   ``--campaign-scenario`` on 2 workers, its runs per second in the run phase against the
+   ideal, twice the runner's own path (lean log) in this process on the same scenario; cluster
+   start, warm-up and the first task's latency are reported apart. ``--batch-size`` fixes the
+   runs per task (the engine's automatic sizes shrink at the end), for an A/B of the two.
 
 Targets (issue 3): 1,000 runs in under 120 s on the 2-core machine; 2 workers >= 1.7 x the
 throughput of 1; identical Parquet content.
@@ -36,14 +43,45 @@ TARGET_FULL_S = 120.0
 TARGET_SCALING = 1.7
 
 
-def campaign_text(n_runs: int, name: str) -> str:
+def campaign_text(n_runs: int, name: str, scenario: str = "fig9-multimode") -> str:
     return (
         f'name = "{name}"\n'
-        'description = "benchmark: fig9-multimode, one grid point, many seeds"\n'
-        'scenario = "fig9-multimode"\n'
+        f'description = "benchmark: {scenario}, one grid point, many seeds"\n'
+        f'scenario = "{scenario}"\n'
         "seed = 1\n"
         f"seeds_per_point = {n_runs}\n"
     )
+
+
+def efficiency(n_runs: int, scenario: str, batch_size: int | None, repeats: int) -> dict:
+    """2-worker campaigns of ``scenario`` against twice one process's runs per second (the
+    runner's lean path), measured before and after each campaign (the machine's speed drifts);
+    each of ``repeats`` and their mean (not the best: that would favour luck)."""
+    out: dict = {"campaigns": []}
+    for _ in range(repeats):
+        per_core = lean_vs_full(5, scenario)["lean"]["runs_per_s"]
+        with tempfile.TemporaryDirectory(prefix="bench-eff-") as tmp:
+            f = Path(tmp) / "eff.toml"
+            f.write_text(campaign_text(n_runs, "bench-efficiency", scenario))
+            extra = ["--workers", "2"] + (["--batch-size", str(batch_size)] if batch_size else [])
+            wall, timing = run_cli(f, Path(tmp) / "out", *extra)
+        per_core = 0.5 * (per_core + lean_vs_full(5, scenario)["lean"]["runs_per_s"])
+        eff = timing["runs_per_s"] / (2.0 * per_core)
+        print(
+            f"{scenario}, {n_runs} runs on 2 workers (batch {timing['batch_size']}"
+            f"{', fixed' if batch_size else ', guided'}): {timing['runs_per_s']:.3f} runs/s in "
+            f"the run phase ({timing['run_s']:.1f} s), ideal {2 * per_core:.3f}: efficiency "
+            f"{eff:.3f}; cluster start {timing['cluster_start_s']:.1f} s, warm-up "
+            f"{timing['warm_up_wall_s']:.1f} s, first result after "
+            f"{timing.get('first_result_s') or float('nan'):.1f} s, wall {wall:.1f} s "
+            f"(load {load()})"
+        )
+        out["campaigns"].append(
+            {"efficiency": eff, "per_core_runs_per_s": per_core, "wall_s": wall, **timing}
+        )
+    out["mean_efficiency"] = sum(c["efficiency"] for c in out["campaigns"]) / repeats
+    print(f"mean efficiency over {repeats}: {out['mean_efficiency']:.3f}")
+    return out
 
 
 def per_run_breakdown(n: int = 8, scenario: str = "fig9-multimode") -> dict[str, float]:
@@ -145,7 +183,18 @@ def main() -> int:
     ap.add_argument(
         "--scenario", default="fig9-multimode", help="scenario of the per-run figures (1 and 2)"
     )
+    ap.add_argument("--efficiency-runs", type=int, default=0, help="only the efficiency (4.)")
+    ap.add_argument("--campaign-scenario", default="fig9-multimode", help="scenario of 4.")
+    ap.add_argument("--batch-size", type=int, default=None, help="runs per task in 4.")
+    ap.add_argument("--repeats", type=int, default=1, help="campaigns of 4. (the best kept)")
     args = ap.parse_args()
+    if args.efficiency_runs:
+        out = efficiency(
+            args.efficiency_runs, args.campaign_scenario, args.batch_size, args.repeats
+        )
+        if args.json is not None:
+            args.json.write_text(json.dumps(out, indent=2) + "\n")
+        return 0
 
     figures: dict = {"cpus": os.cpu_count(), "load_before": load()}
     print(f"machine: {os.cpu_count()} cores, load average {figures['load_before']}")

@@ -24,7 +24,7 @@ from conftest import not_dask_listener, stop_cluster
 from quadnav import simulate
 from quadnav.analysis.metrics import compute_metrics
 from quadnav.campaigns import METRICS, load_campaign, run_seed
-from quadnav.campaigns.engine import CONNECT_TIMEOUT_ENV, run_campaign
+from quadnav.campaigns.engine import CONNECT_TIMEOUT_ENV, guided_sizes, run_campaign
 from quadnav.campaigns.runner import Batch, RunTask, escape_times, run_batch, warm_up
 from quadnav.campaigns.spec import escape_column
 from quadnav.campaigns.storage import read_runs
@@ -163,6 +163,21 @@ def test_real_scheduler_gives_the_same_parquet_as_local(
     assert _runs_bytes(out) == _runs_bytes(reference)
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["timing"]["workers"] == 2
+    # the first task's latency, apart from the run phase it is part of
+    assert 0 < manifest["timing"]["first_result_s"] <= manifest["timing"]["run_s"]
+
+
+@pytest.mark.parametrize(("n", "size", "threads"), [(120, 10, 2), (7, 10, 2), (1000, 37, 8)])
+def test_guided_batches_cover_the_runs_and_shrink_at_the_end(n, size, threads):
+    sizes = list(guided_sizes(n, size, threads))
+    assert sum(sizes) == n and max(sizes) <= size and min(sizes) >= 1
+    assert sizes == sorted(sizes, reverse=True)  # never a large batch after a small one
+    # once fewer runs are left than a full round of batches, each takes a share of the rest
+    left = n
+    for s in sizes:
+        assert s <= max(1, -(-left // (2 * threads)))
+        left -= s
+    assert sizes[-1] == 1 or n <= 2 * threads
 
 
 #: A short connect time-out for the tests of addresses that do not answer (the default is 5 s).

@@ -11,8 +11,10 @@ warm-up run so the compiled kernel is loaded (from Numba's cache, or compiled) b
 of the campaign starts; that time is reported separately.
 
 Runs are grouped into batches of consecutive indices (one Dask task each) sized so that a task
-takes a few seconds, while leaving at least four tasks per worker thread for load balance. At
-most two tasks per thread are in flight; each finished batch is written as a Parquet part
+takes a few seconds, while leaving at least four tasks per worker thread for load balance; the
+last batches shrink (guided self-scheduling: never more than a share of what is left for each
+thread), so the workers finish together instead of one idling through the other's last batch.
+At most two tasks per thread are in flight; each finished batch is written as a Parquet part
 before the next is sent, so an interrupted campaign loses only the batches being computed.
 """
 
@@ -110,16 +112,42 @@ def auto_batch_size(campaign: Campaign, n_todo: int, threads: int) -> int:
     return max(1, min(by_time, by_balance))
 
 
-def _batches(campaign: Campaign, todo: list[int], size: int) -> Iterator[Batch]:
-    """The runs of ``todo`` in batches of ``size``, made as they are sent."""
-    for k in range(0, len(todo), size):
-        idx = todo[k : k + size]
+def guided_sizes(n_todo: int, size: int, threads: int) -> Iterator[int]:
+    """Batch sizes for ``n_todo`` runs: ``size`` while plenty is left, then at most the
+    remainder over twice the threads (Polychronopoulos & Kuck's guided self-scheduling, 1987,
+    with the two tasks per thread in flight), down to single runs, so at the end a thread
+    waits for a short task, not a full batch. Measured on 2 workers (fig9, 120 runs of ten per
+    task, ``benchmarks/bench_campaign.py --efficiency-runs``) it is within the machine's
+    scatter of fixed batches (0.87-0.89 against 0.86-0.92 of the ideal): there a full last
+    batch costs little; the more threads share the end, the more it saves."""
+    k = 0
+    while k < n_todo:
+        step = max(1, min(size, math.ceil((n_todo - k) / (2 * max(threads, 1)))))
+        yield step
+        k += step
+
+
+def _batches(campaign: Campaign, todo: list[int], size: int, threads: int | None = None
+             ) -> Iterator[Batch]:  # fmt: skip
+    """The runs of ``todo`` in batches of ``size`` (shrinking at the end for ``threads``,
+    :func:`guided_sizes`; fixed with ``threads=None``), made as they are sent."""
+    sizes = guided_sizes(len(todo), size, threads) if threads else _fixed(len(todo), size)
+    k = 0
+    for step in sizes:
+        idx = todo[k : k + step]
+        k += step
         runs = tuple(RunTask(i, campaign.point_of(i), campaign.seed_of(i)) for i in idx)
         scenarios = {r.point: campaign.points[r.point].scenario for r in runs}
         yield Batch(
             runs, scenarios, campaign.metrics, campaign.escape_thresholds_m,
             campaign.corridor_width_m,
         )  # fmt: skip
+
+
+def _fixed(n_todo: int, size: int) -> Iterator[int]:
+    """``size`` runs per batch, the last one what is left."""
+    for k in range(0, n_todo, size):
+        yield min(size, n_todo - k)
 
 
 def connect_timeout(value: Any = None) -> float:
@@ -488,9 +516,10 @@ def run_campaign(
                 t_run0 = time.perf_counter()
                 bar.start()
                 try:
-                    computed, stopped = _execute(
-                        client, campaign, store, _batches(campaign, todo, size), n_threads, bar,
-                        max_batches,
+                    computed, stopped, first_s = _execute(
+                        client, campaign, store,
+                        _batches(campaign, todo, size, None if batch_size else n_threads),
+                        n_threads, bar, max_batches,
                     )  # fmt: skip
                 finally:
                     bar.close()
@@ -506,6 +535,7 @@ def run_campaign(
                 if cluster is not None:
                     cluster.close()
         timing = _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size)
+        timing["first_result_s"] = None if first_s is None else round(first_s, 3)
         complete = not stopped and len(store.done) == campaign.n_runs
         if complete:
             t0 = time.perf_counter()
@@ -583,8 +613,10 @@ def _check_memory(campaign: Campaign, copies: int) -> None:
         raise CampaignError(field, f"{err}; or pass fewer --workers") from None
 
 
-def _execute(client, campaign, store, batches, n_threads, bar, max_batches) -> tuple[int, bool]:
-    """Send batches (at most two per thread in flight), write each as it finishes."""
+def _execute(client, campaign, store, batches, n_threads, bar, max_batches):
+    """Send batches (at most two per thread in flight), write each as it finishes. Returns
+    the runs computed, whether ``max_batches`` stopped it, and the seconds to the first
+    result (the first task's latency: its runs, transport and scheduling; None for none)."""
     from distributed import as_completed
 
     schema = store.schema
@@ -603,6 +635,8 @@ def _execute(client, campaign, store, batches, n_threads, bar, max_batches) -> t
         in_flight.add(fut)
         running.add(fut)
 
+    t0 = time.perf_counter()
+    first_s = None
     for _ in range(max(2 * n_threads, 2)):
         submit_next()
     computed = 0
@@ -624,15 +658,17 @@ def _execute(client, campaign, store, batches, n_threads, bar, max_batches) -> t
                     ) from err
                 in_flight.discard(fut)
                 fut.release()
+                if first_s is None:
+                    first_s = time.perf_counter() - t0
                 rows = result["rows"]
                 store.write_part(rows_to_table(campaign, rows, schema))
                 computed += len(rows)
                 written += 1
                 bar.update(len(rows))
                 if max_batches is not None and written >= max_batches:
-                    return computed, True
+                    return computed, True, first_s
                 submit_next()
     finally:
         if in_flight:
             client.cancel(list(in_flight))
-    return computed, False
+    return computed, False, first_s
