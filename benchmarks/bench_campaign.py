@@ -20,7 +20,8 @@ Measures, on the embedded default (a LocalCluster on loopback):
    on 2 workers, their ratio, and whether the two ``runs.parquet`` files are identical;
 4. with ``--efficiency-runs N``, only this: the efficiency of an N-run campaign of
    ``--campaign-scenario`` on 2 workers, its runs per second in the run phase against the
-   ideal, twice the runner's own path (lean log) in this process on the same scenario; cluster
+   ideal, twice the runs per second of the same runs flown in this process by the workers' own
+   function (before and after the campaign); cluster
    start, warm-up and the first task's latency are reported apart. ``--batch-size`` fixes the
    runs per task (the engine's automatic sizes shrink at the end), for an A/B of the two.
 
@@ -53,19 +54,36 @@ def campaign_text(n_runs: int, name: str, scenario: str = "fig9-multimode") -> s
     )
 
 
+def one_process_runs_per_s(campaign_file: Path) -> float:
+    """The campaign's own runs flown one after another in this process, by the workers' own
+    function (:func:`quadnav.campaigns.runner.run_batch`): the same seeds, so a scenario whose
+    runs end early at random (a collision) is measured on the same mix of lengths."""
+    from quadnav.campaigns.engine import _batches
+    from quadnav.campaigns.runner import run_batch
+    from quadnav.campaigns.spec import load_campaign
+
+    c = load_campaign(campaign_file)
+    batch = next(_batches(c, list(range(c.n_runs)), c.n_runs))
+    run_batch(next(_batches(c, [0], 1)))  # loads the kernel
+    t0 = time.perf_counter()
+    run_batch(batch)
+    return c.n_runs / (time.perf_counter() - t0)
+
+
 def efficiency(n_runs: int, scenario: str, batch_size: int | None, repeats: int) -> dict:
-    """2-worker campaigns of ``scenario`` against twice one process's runs per second (the
-    runner's lean path), measured before and after each campaign (the machine's speed drifts);
-    each of ``repeats`` and their mean (not the best: that would favour luck)."""
+    """2-worker campaigns of ``scenario`` against twice one process's runs per second on the
+    campaign's own runs (:func:`one_process_runs_per_s`), measured before and after each
+    campaign (the machine's speed drifts); each of ``repeats`` and their mean (not the best:
+    that would favour luck)."""
     out: dict = {"campaigns": []}
     for _ in range(repeats):
-        per_core = lean_vs_full(5, scenario)["lean"]["runs_per_s"]
         with tempfile.TemporaryDirectory(prefix="bench-eff-") as tmp:
             f = Path(tmp) / "eff.toml"
             f.write_text(campaign_text(n_runs, "bench-efficiency", scenario))
+            per_core = one_process_runs_per_s(f)
             extra = ["--workers", "2"] + (["--batch-size", str(batch_size)] if batch_size else [])
             wall, timing = run_cli(f, Path(tmp) / "out", *extra)
-        per_core = 0.5 * (per_core + lean_vs_full(5, scenario)["lean"]["runs_per_s"])
+            per_core = 0.5 * (per_core + one_process_runs_per_s(f))
         eff = timing["runs_per_s"] / (2.0 * per_core)
         print(
             f"{scenario}, {n_runs} runs on 2 workers (batch {timing['batch_size']}"

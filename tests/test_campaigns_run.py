@@ -23,9 +23,16 @@ from conftest import not_dask_listener, stop_cluster
 
 from quadnav import simulate
 from quadnav.analysis.metrics import compute_metrics
-from quadnav.campaigns import METRICS, load_campaign, run_seed
+from quadnav.campaigns import METRICS, load_campaign, run_seed, runner
 from quadnav.campaigns.engine import CONNECT_TIMEOUT_ENV, guided_sizes, run_campaign
-from quadnav.campaigns.runner import Batch, RunTask, escape_times, run_batch, warm_up
+from quadnav.campaigns.runner import (
+    Batch,
+    RunTask,
+    escape_times,
+    run_batch,
+    variant_scenarios,
+    warm_up,
+)
 from quadnav.campaigns.spec import escape_column
 from quadnav.campaigns.storage import read_runs
 from quadnav.cli.main import main
@@ -165,6 +172,20 @@ def test_real_scheduler_gives_the_same_parquet_as_local(
     assert manifest["timing"]["workers"] == 2
     # the first task's latency, apart from the run phase it is part of
     assert 0 < manifest["timing"]["first_result_s"] <= manifest["timing"]["run_s"]
+
+
+def test_workers_warm_the_campaigns_own_loop_variants():
+    """The warm-up loads the loop variant of each kind of grid point (Table 2: six kinds of
+    204 points, the paper's and the fused filters' among them), so no worker loads one inside
+    the run phase."""
+    points = [p.scenario for p in load_campaign("table2").points]
+    kinds = variant_scenarios(points)
+    assert 2 <= len(kinds) <= 6
+    assert {k.estimator.strategy for k in kinds} == {p.estimator.strategy for p in points}
+    from quadnav.sim.loop import prepare
+
+    warm_up(kinds[:1])
+    assert prepare(kinds[0], 0, lean=True).key in runner._warm_keys
 
 
 @pytest.mark.parametrize(("n", "size", "threads"), [(120, 10, 2), (7, 10, 2), (1000, 37, 8)])

@@ -39,7 +39,7 @@ from typing import Any
 from .. import __version__
 from ..interrupts import at_hard_exit, ends_at_once
 from .progress import CampaignProgress
-from .runner import Batch, RunTask, run_batch, worker_info
+from .runner import Batch, RunTask, run_batch, variant_scenarios, worker_info
 from .spec import Campaign, CampaignError
 from .storage import CampaignStore, rows_to_table
 from .tls import SECURITY_LABELS, check_tls, is_loopback, tls_cause, tls_failure, tls_security
@@ -393,8 +393,11 @@ def _quiet_abandoned_clients() -> None:
     sys.unraisablehook = hook
 
 
-def _warm_up(client, scheduler: str | None) -> tuple[float, int, int]:
-    """Warm every worker up once; returns (slowest warm-up [s], workers, threads)."""
+def _warm_up(client, scheduler: str | None, campaign: Campaign) -> tuple[float, int, int]:
+    """Warm every worker up once, for the campaign's loop variants too (one scenario of each
+    kind, :func:`~quadnav.campaigns.runner.variant_scenarios`); returns (slowest warm-up [s],
+    workers, threads)."""
+    scenarios = variant_scenarios(p.scenario for p in campaign.points)
     nthreads = client.nthreads()
     if not nthreads:
         try:
@@ -407,6 +410,7 @@ def _warm_up(client, scheduler: str | None) -> tuple[float, int, int]:
     futures = [
         client.submit(
             worker_info,
+            scenarios,
             workers=[w],
             allow_other_workers=False,
             pure=False,
@@ -508,7 +512,7 @@ def run_campaign(
                 t_cluster = time.perf_counter() - t_start
                 t0 = time.perf_counter()
                 bar.note("warming the workers up (loading the compiled simulation) ...")
-                warm, n_workers, n_threads = _warm_up(client, scheduler)
+                warm, n_workers, n_threads = _warm_up(client, scheduler, campaign)
                 t_warm = time.perf_counter() - t0
                 plural = "s" if n_workers != 1 else ""
                 bar.note(f"{n_workers} worker{plural} ready in {t_warm:.1f} s")

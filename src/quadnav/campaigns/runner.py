@@ -26,7 +26,14 @@ import numpy as np
 from ..analysis.metrics import POST_DENIAL_WINDOW_S, distance_to_polyline, outage_windows
 from ..navigation.fused import make_fusion_workspace
 from ..navigation.paper_ukf import make_workspace
-from ..sim.loop import make_buffers, make_clock, prepare, run_prepared, simulate
+from ..sim.loop import (
+    make_buffers,
+    make_clock,
+    prepare,
+    ready_kernel_call,
+    run_prepared,
+    simulate,
+)
 from ..sim.results import COUNTED_EVENTS, TRUNCATED_EVENT, SimulationResult
 from ..sim.scenarios import Scenario
 from .spec import escape_column
@@ -179,25 +186,63 @@ _warm_lock = threading.Lock()
 _warm_s: float | None = None
 
 
-def warm_up() -> float:
-    """Load (or compile) the kernel in this process with a one-second run; returns its seconds.
+_warm_keys: set = set()  # the loop variants warmed in this process (their KernelKeys)
+_warm_total = 0.0
 
-    Runs once per process; later calls return the first call's time at no cost.
+
+def warm_up(scenarios: tuple[Scenario, ...] = ()) -> float:
+    """Load (or compile) the kernel in this process with a one-second run, and the loop
+    variant of each of ``scenarios`` (a campaign's: :func:`variant_scenarios`); returns the
+    seconds it took.
+
+    Runs once per process and variant; later calls cost nothing and return the seconds all
+    of this process's warm-ups took. Without the campaign's own
+    variants the first task of each worker loaded them inside the run phase: the geometry
+    receiver's loop takes 1-2 s to load from the cache, a fifth of a 60-run urban-delivery
+    campaign's run phase on two workers.
     """
-    global _warm_s
+    global _warm_s, _warm_total
     with _warm_lock:
+        t0 = time.perf_counter()
         if _warm_s is None:
-            t0 = time.perf_counter()
             sc = Scenario().with_overrides(
                 {"physics.duration_s": 1.0, "gps.denial.start_s": 0.2, "gps.denial.duration_s": 0.3}
             )
             run_row(simulate(sc, 0), ("end_reason",), (5.0,))
             _warm_s = time.perf_counter() - t0
-        return _warm_s
+        for sc in scenarios:
+            pr = prepare(sc, 0, lean=True)
+            if pr.key in _warm_keys:
+                continue
+            buf = make_buffers(pr.n_log, lean=True)
+            ready_kernel_call(pr, buf, make_workspace(), make_fusion_workspace(), make_clock())
+            _warm_keys.add(pr.key)
+        _warm_total += time.perf_counter() - t0
+        return _warm_total
 
 
-def worker_info() -> dict[str, Any]:
-    """Warm this worker up and say which quadnav it runs (checked against the client's)."""
+def variant_scenarios(scenarios, most: int = 6) -> tuple[Scenario, ...]:
+    """One scenario of each kind among ``scenarios`` (a campaign's grid points), at most
+    ``most``: kinds by what picks the loop's variant (strategy, IMU part, receiver model,
+    measurement sources, failsafe, control law). A kind that holds two variants warms one and
+    loads the other at its first run, as before; two kinds of one variant warm it once."""
+    seen: dict[tuple, Scenario] = {}
+    for sc in scenarios:
+        kind = (
+            sc.estimator.strategy, sc.imu.enabled, sc.gps.model, sc.estimator.fuse_sources,
+            sc.failsafe.kind, sc.control.law,
+            sc.barometer.preset, sc.map.enabled, bool(sc.ranging.stations_m),
+            bool(sc.beacons.positions_m), sc.magnetometer.preset,
+        )  # fmt: skip
+        seen.setdefault(kind, sc)
+        if len(seen) >= most:
+            break
+    return tuple(seen.values())
+
+
+def worker_info(scenarios: tuple[Scenario, ...] = ()) -> dict[str, Any]:
+    """Warm this worker up (for the loop variants of ``scenarios`` too) and say which quadnav
+    it runs (checked against the client's)."""
     from .. import __version__
 
-    return {"warm_up_s": warm_up(), "version": __version__}
+    return {"warm_up_s": warm_up(scenarios), "version": __version__}
