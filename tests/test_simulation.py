@@ -128,7 +128,7 @@ def test_divergence_is_an_event():
 def test_fig7_gps_tracks_within_one_metre(paper_results):
     m = paper_results["fig7-gps"].metrics()
     assert m["end_reason"] == "completed"
-    assert m["max_horizontal_tracking_error_m"] < 1.0  # measured 0.76 m
+    assert m["max_horizontal_tracking_error_m"] < 1.0  # measured 0.78 m
     assert m["time_in_accelerometer_mode_s"] == 0.0
 
 
