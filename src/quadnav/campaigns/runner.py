@@ -193,10 +193,10 @@ _warm_total = 0.0
 def warm_up(scenarios: tuple[Scenario, ...] = ()) -> float:
     """Load (or compile) the kernel in this process with a one-second run, and the loop
     variant of each of ``scenarios`` (a campaign's: :func:`variant_scenarios`); returns the
-    seconds it took.
+    seconds this process's warm-ups have taken in all.
 
-    Runs once per process and variant; later calls cost nothing and return the seconds all
-    of this process's warm-ups took. Without the campaign's own
+    Runs once per process and variant (a variant already loaded costs only its ``prepare``,
+    to learn its key). Without the campaign's own
     variants the first task of each worker loaded them inside the run phase: the geometry
     receiver's loop takes 1-2 s to load from the cache, a fifth of a 60-run urban-delivery
     campaign's run phase on two workers.
