@@ -69,13 +69,29 @@ def _range(text: str) -> tuple[float, float]:
 
 
 def _strategy_list(text: str) -> list[str]:
+    """One ``--strategy`` word: a built-in's or a registered estimator's name
+    (``QUADNAV_PLUGINS``), or several separated by commas."""
+    from ..navigation.registry import estimator_names
+    from ..validation import ScenarioError
+
     names = [s for s in text.split(",") if s]
+    try:
+        known = estimator_names()
+    except ScenarioError as err:  # a plug-in that does not load
+        raise argparse.ArgumentTypeError(str(err)) from None
     for s in names:
-        if s not in STRATEGIES:
+        if s not in known:
             raise argparse.ArgumentTypeError(
-                f"unknown strategy {s!r}; choose from {', '.join(STRATEGIES)}"
+                f"unknown strategy {s!r}; choose from {', '.join(known)}"
             )
     return names
+
+
+def _three_sigma(sigma) -> str:
+    """``3-sigma X m``, or what an estimator that claims no covariance gets."""
+    if sigma is None or not math.isfinite(sigma):
+        return "no covariance claimed"
+    return f"3-sigma {3 * sigma:.1f} m"
 
 
 def _count(text: str) -> int:
@@ -152,7 +168,8 @@ def configure(p: argparse.ArgumentParser) -> None:
         action="append",
         default=None,
         metavar="STRATEGY",
-        help=f"any of {', '.join(STRATEGIES)}; repeatable or comma-separated (default: fused-ekf)",
+        help=f"any of {', '.join(STRATEGIES)} or a registered estimator (QUADNAV_PLUGINS, "
+        "docs/extending.md); repeatable or comma-separated (default: fused-ekf)",
     )
     p.add_argument(
         "--deny",
@@ -301,7 +318,7 @@ def print_summary(res) -> None:
         nis = sm["gnss_nis"]
         parts = [
             f"{d['duration_s']:g} s from {d['start_s']:g}: {d['horizontal_error_m']:.1f} m "
-            f"horizontal (3-sigma {3 * d['sigma_h_m']:.1f} m)"
+            f"horizontal ({_three_sigma(d['sigma_h_m'])})"
             for d in sm["denials"]
         ]
         if nis.get("fixes"):

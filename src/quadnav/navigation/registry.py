@@ -27,6 +27,14 @@ called once per ``[fusion] rate_hz`` period from inside the loop, with
     takes the NEES from against the truth and logs; NaN where the estimator makes no claim
     (the NEES is then NaN, never a pass).
 
+A log replay (:func:`quadnav.replay`) calls the same function on a real flight's sensors: a
+period in which a fix was valid is split there (a call up to the fix, which it brings, and a
+call over the rest, so ``t`` is the fix's valid time and ``dt`` part of a period; ``dt`` = 0
+with no samples when a fix falls at a period's start), a log fix without velocity comes with
+NaN velocity and covariance, and ``start`` gets the replay's scenario
+(:func:`quadnav.playback.engine.replay_scenario`: the log's IMU noise figures in
+``scenario.fusion``) and the replay's start.
+
 An estimator is registered with that function and a ``start(scenario, x0)`` that returns
 ``(consts, x, P)`` for a run: the constants record (a ``NamedTuple`` of floats and NumPy
 arrays, e.g. its gains or noise densities taken from ``scenario.imu.spec()``), the initial

@@ -5,7 +5,7 @@ receiver's fixes correct it, except inside the denial windows (``deny``), where 
 gets no GNSS while the real fixes (or the reference track) stay as the reference its error is
 measured against. Nothing of the vehicle is simulated.
 
-Strategies (the names of :data:`quadnav.navigation.paper_ukf.STRATEGIES`):
+Strategies (any registered estimator's name, :func:`quadnav.estimator_names`):
 
 * ``fused-ekf``, ``fused-ukf``: the 15-state GNSS/INS filters of :mod:`quadnav.navigation.fused`,
   as the simulation flies them, with the noise figures of this IMU (:mod:`.noise`);
@@ -16,6 +16,12 @@ Strategies (the names of :data:`quadnav.navigation.paper_ukf.STRATEGIES`):
   those inputs, so what is replayed is its accelerometer mode, the part a GNSS loss exercises,
   with the attitude from the vehicle's AHRS (the autopilot's ``ATT``), as the paper's filter
   takes its attitude from the gyroscope.
+* a registered estimator (:func:`quadnav.register_estimator`, a user's own): called through
+  the estimators' interface of :mod:`quadnav.navigation.registry` once per period, a period
+  split at each fix as for the fused filters (:func:`quadnav.playback.kernels.own_replay`).
+  Its ``start`` gets :func:`replay_scenario` and the start below in the common 12-state
+  layout; it reports its estimate and covariance there, and nothing else (no biases, status
+  bits or innovations: those columns are NaN or zero).
 
 Start: at the first 3D fix after the IMU starts (or ``start_s``), with the position and velocity
 of that fix, the attitude of the autopilot's estimate (or the reference track's; else levelled
@@ -45,11 +51,11 @@ from ..navigation.fused import (
     make_fusion_workspace,
     make_monitor,
 )
-from ..navigation.paper_ukf import STRATEGIES
+from ..navigation.registry import estimator_names, get_estimator
 from ..sensors import imu as imu_parts
 from ..validation import ScenarioError, check_choice, check_range
 from .inputs import FilterInputs, GnssNoise, build_inputs
-from .kernels import fused_replay, strapdown_replay
+from .kernels import fused_replay, own_replay, strapdown_replay
 from .noise import FIGURES, NoiseFigures, imu_noise_from_log
 
 #: Noise sources of :attr:`ReplayOptions.imu_noise`, besides a preset name.
@@ -68,7 +74,8 @@ class ReplayOptions:
     Parameters
     ----------
     strategies : tuple of str
-        Estimation strategies (:data:`~quadnav.navigation.paper_ukf.STRATEGIES`).
+        Estimation strategies: the built-ins (:data:`~quadnav.navigation.paper_ukf.STRATEGIES`)
+        or registered estimators' names (:func:`quadnav.register_estimator`).
     deny : tuple of (start_s, duration_s)
         GNSS denials [s, log clock]: no fix reaches the filter inside them.
     rate_hz : float or None
@@ -116,8 +123,9 @@ class ReplayOptions:
     def __post_init__(self):
         if not self.strategies:
             raise ScenarioError("strategy", "give at least one strategy")
+        names = estimator_names()
         for s in self.strategies:
-            check_choice("strategy", s, STRATEGIES)
+            check_choice("strategy", s, names)
         if len(set(self.strategies)) != len(self.strategies):
             raise ScenarioError("strategy", f"a strategy is named twice: {self.strategies}")
         presets = IMU_PARTS
@@ -532,7 +540,132 @@ def paper_track(pr: Prepared, out_x, out_P, mode, secs=math.nan) -> StrategyTrac
     )
 
 
+def replay_scenario(pr: Prepared):
+    """The scenario a registered estimator's ``start`` gets in a replay: the default one with
+    ``imu.preset`` the part the replay's noise figures come from (``imu_noise``, or its
+    fallback where they are measured in the log) and ``[fusion]`` the replay's, its rate the
+    replay's and every noise figure filled in with what the fused filters use here (measured
+    in the log, a preset's, or the user's). So a ``start`` that reads
+    ``scenario.fusion.accel_noise_density`` (and the others) gets this IMU's figures; the
+    vehicle, path and other sensors are the defaults' and say nothing about the log."""
+    from ..sensors.basic import IMUParams
+    from ..sim.scenarios import RATED_SECTIONS, Scenario
+
+    f, nz = pr.opts.fusion, pr.noise
+    filled = {
+        name: getattr(f, name) if getattr(f, name) is not None else float(getattr(nz, name))
+        for name in (
+            "accel_noise_density", "gyro_noise_density", "accel_bias_random_walk",
+            "gyro_bias_random_walk", "initial_accel_bias_std_mps2",
+            "initial_gyro_bias_std_radps",
+        )
+    }  # fmt: skip
+    rate = 1.0 / pr.inputs.dt_s
+    part = pr.opts.imu_fallback if pr.opts.imu_noise == NOISE_FROM_LOG else pr.opts.imu_noise
+    base = Scenario()
+    sections = {"imu": IMUParams(preset=part)}
+    ratio = base.physics.rate_hz / rate
+    if abs(ratio - round(ratio)) > 1e-9:
+        # A replay rate that does not divide the default physics rate: every rate at it.
+        sections = {name: replace(getattr(base, name), rate_hz=rate) for name in RATED_SECTIONS}
+        sections["physics"] = replace(base.physics, rate_hz=rate)
+        sections["imu"] = IMUParams(preset=part, rate_hz=rate)
+    sections["fusion"] = replace(f, rate_hz=rate, **filled)
+    return replace(base, **sections)
+
+
+def own_start(pr: Prepared, name: str) -> tuple:
+    """A registered estimator's ``(consts, x, P)`` at the replay's start (its ``start``, given
+    :func:`replay_scenario` and the start state in the common 12-state layout: the first fix's
+    position and velocity (zero without one), the start attitude, zero rates)."""
+    from ..sim.loop import own_estimator_start
+
+    inp = pr.inputs
+    j = first_fix(pr)
+    x0 = np.zeros(12)
+    x0[0:3] = inp.fix_pos[j]
+    x0[3:6] = pr.euler0
+    x0[6:9] = inp.fix_vel[j] if inp.fix_has_vel[j] else 0.0
+    return own_estimator_start(replay_scenario(pr), get_estimator(name), x0)
+
+
+def imu_samples_per_period(pr: Prepared) -> float:
+    """The primary IMU's samples in one filter period (its median interval), at least 1."""
+    t = np.asarray(pr.log.primary_imu.time_s, dtype=float)
+    step = float(np.median(np.diff(t))) if t.size > 1 else pr.inputs.dt_s
+    return max(1.0, float(round(pr.inputs.dt_s / step))) if step > 0 else 1.0
+
+
+def call_own(pr: Prepared, name: str, start: tuple, k0: int, k1: int, use, nav, cov):
+    """Run registered estimator ``name`` from ``start = (consts, x, P)`` (copied) over periods
+    ``k0 .. k1 - 1`` (:func:`quadnav.playback.kernels.own_replay`); returns the logged
+    estimates (N, 12) and covariances (N, 12, 12), NaN outside the periods run."""
+    inp = pr.inputs
+    consts, x, P = start
+    n = inp.time_s.size
+    out_nav, out_cov = np.full((n, 12), np.nan), np.full((n, 12, 12), np.nan)
+    fixes = (inp.fix_period, inp.fix_offset, inp.fix_pos, inp.fix_pcov, inp.fix_vel,
+             inp.fix_vcov, inp.fix_sats.astype(np.float64))  # fmt: skip
+    own_replay(
+        get_estimator(name).step, consts, x.copy(), P.copy(), k0, k1, inp.time_s, inp.dt_s,
+        imu_samples_per_period(pr), inp.f_body, inp.omega_body, fixes, use, nav, cov, out_nav,
+        out_cov,
+    )  # fmt: skip
+    return out_nav, out_cov
+
+
+def run_own(pr: Prepared, name: str, denied: np.ndarray | None = None) -> StrategyTrack:
+    """A registered estimator over the whole replay (module docstring)."""
+    import time
+
+    denied = pr.fix_denied if denied is None else denied
+    start = own_start(pr, name)
+    use = fix_use(pr, denied)
+    t0 = time.perf_counter()
+    out_nav, out_cov = call_own(pr, name, start, 0, pr.inputs.time_s.size, use,
+                                np.zeros(12), np.zeros((12, 12)))  # fmt: skip
+    secs = time.perf_counter() - t0
+    return replace(own_track(pr, name, out_nav, out_cov, use, secs), raw=start)
+
+
+def own_track(pr: Prepared, name: str, nav, cov, use, secs=math.nan) -> StrategyTrack:
+    """A registered estimator's logged estimates as a :class:`StrategyTrack`: what it reports
+    (estimate and covariance), NaN for what the interface does not carry (biases); its mode
+    is dead reckoning once the last fix handed to it (or the start) is :data:`MODE_SWITCH_S`
+    old, as the fused filters' is."""
+    inp = pr.inputs
+    n, m = inp.time_s.size, inp.fix_time_s.size
+    nan3 = np.full((n, 3), np.nan)
+    var = np.diagonal(cov, axis1=1, axis2=2)
+    handed = inp.fix_time_s[use != 0]
+    i = np.searchsorted(handed, inp.time_s, side="right") - 1
+    last = np.where(i >= 0, handed[np.maximum(i, 0)], inp.t0_s)  # the start counts as one
+    return StrategyTrack(
+        strategy=name,
+        pos=nav[:, 0:3],
+        vel=nav[:, 6:9],
+        euler=nav[:, 3:6],
+        pos_cov=cov[:, 0:3, 0:3].copy(),
+        vel_cov=cov[:, 6:9, 6:9].copy(),
+        euler_std=np.sqrt(np.where(var[:, 3:6] >= 0.0, var[:, 3:6], np.nan)),
+        accel_bias=nan3,
+        accel_bias_std=nan3,
+        gyro_bias=nan3,
+        gyro_bias_std=nan3,
+        position_valid=np.isfinite(nav[:, 0:3]).all(axis=1),
+        status=np.zeros(n, dtype=np.int64),
+        mode=(inp.time_s - last > MODE_SWITCH_S).astype(np.int64),
+        fix_nis=np.full(m, np.nan),
+        fix_dof=np.zeros(m, dtype=np.int64),
+        fix_status=np.zeros(m, dtype=np.int64),
+        fix_innov=np.full((m, 6), np.nan),
+        seconds=secs,
+    )
+
+
 def run_strategy(pr: Prepared, strategy: str, denied=None) -> StrategyTrack:
     if strategy in FILTER_KINDS:
         return run_fused(pr, strategy, denied)
-    return run_paper(pr, denied)
+    if strategy == "paper-switching":
+        return run_paper(pr, denied)
+    return run_own(pr, strategy, denied)

@@ -13,8 +13,8 @@ flights use (:class:`quadnav.sim.results.Event`: time [s, log clock], kind, valu
   time-out), ``pos_reset``, ``repaired`` (covariance repaired), ``update_skipped``,
   ``bad_input``; at each fix that starts a run of rejections, ``fix_rejected`` (value: the
   number of fixes in that run) and ``gnss_inconsistent`` (consistency alarm). The paper's
-  navigation reports its mode switches, ``mode_switch`` (value: the new mode, 0 GPS,
-  1 accelerometer).
+  navigation and a registered estimator (no status bits) report their mode switches,
+  ``mode_switch`` (value: the new mode, 0 GPS, 1 accelerometer or dead reckoning).
 
 Counts are exact (:func:`status_counts`); the event list keeps at most :data:`MAX_EVENTS`
 per strategy and says how many it left out.
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..logs.flightlog import find_gaps, mask_runs
-from ..navigation.fused import STATUS_BITS
+from ..navigation.fused import FILTER_KINDS, STATUS_BITS
 from ..sim.results import Event
 
 #: Events kept per strategy (the counts stay exact beyond it).
@@ -78,7 +78,7 @@ def strategy_events(pr, track) -> list[Event]:
     """A strategy's events (module docstring), in time order."""
     t, ft = pr.inputs.time_s, pr.inputs.fix_time_s
     ev: list[Event] = []
-    if track.strategy == "paper-switching":
+    if track.strategy not in FILTER_KINDS:  # no status bits: the paper's, a registered one
         mode = np.asarray(track.mode)
         for k in np.nonzero(np.diff(mode) != 0)[0] + 1:
             ev.append(Event(float(t[k]), "mode_switch", float(mode[k])))
@@ -104,7 +104,7 @@ def events_summary(pr, tracks: dict) -> dict:
     for name, tr in tracks.items():
         ev = strategy_events(pr, tr)
         out["strategies"][name] = {
-            "counts": status_counts(tr) if name != "paper-switching" else {
+            "counts": status_counts(tr) if name in FILTER_KINDS else {
                 "mode_switch": len(ev)},
             "events": [_as_dict(e) for e in ev[:MAX_EVENTS]],
             "events_dropped": max(len(ev) - MAX_EVENTS, 0),

@@ -407,7 +407,7 @@ def overview_figure(result: ReplayResult, title: str | None = None, figsize=FIGS
     )
     ax_v.set_title("vertical position error", fontsize=10, loc="left")
     no_nis = [s for s in result.tracks if not np.isfinite(result.tracks[s].fix_nis).any()]
-    note = f" ({', '.join(no_nis)}: no GNSS update, no NIS)" if no_nis else ""
+    note = f" ({', '.join(no_nis)}: no NIS reported)" if no_nis else ""
     ax_n.set_title(
         plain(f"GNSS innovations: normalised innovation squared per degree of freedom{note}"),
         fontsize=10,

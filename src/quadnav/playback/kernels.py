@@ -15,6 +15,9 @@ to the bit as a whole-log replay with that cut (``tests/test_replay.py``).
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from .._jit import jit
@@ -24,6 +27,19 @@ from ..navigation.fused import (
     POSITION_INVALID,
     fused_predict,
     fused_update,
+)
+from ..navigation.registry import (
+    G_NEW,
+    G_POS,
+    G_POS_COV,
+    G_SATS,
+    G_VEL,
+    G_VEL_COV,
+    GNSS_WIDTH,
+    I_FORCE,
+    I_RATE,
+    I_SAMPLES,
+    IMU_WIDTH,
 )
 from ..navigation.rotations import _rot_euler
 
@@ -245,3 +261,69 @@ def strapdown_replay(
         out_P[k] = P
         out_mode[k] = 0 if since <= gps_timeout_s else 1
     return j
+
+
+@numba.njit(cache=False)  # a registered step is a type of its own: not for the shared cache
+def own_replay(
+    step, consts, x, P, k0, k1, time_s, dt, n_avg, f_body, omega_body, fixes, fix_use, nav, cov,
+    out_nav, out_cov,
+):  # fmt: skip
+    """Periods ``k0 .. k1-1`` of a registered estimator (:mod:`quadnav.navigation.registry`)
+    through its interface, ``step(t, dt, imu, gnss, consts, x, P, nav, cov)``.
+
+    Each period's IMU input is its mean specific force and rate (``f_body``, ``omega_body``
+    (N, 3)) and ``n_avg``, the IMU samples a period holds. A fix valid inside the period
+    splits it as the fused filters' replay does (:func:`fused_replay`): a call over the time
+    up to the fix, with the fix (``G_NEW`` = 1, ``t`` its valid time), then a call over the
+    rest without it; a fix within :data:`MIN_SPLIT_S` of the last call comes with ``dt`` = 0
+    and no IMU samples. The samples count of a part is ``n_avg`` times its share of the
+    period, at least 1. ``fixes`` = (period (M,), offset (M,) [s], position (M, 3) [m, ENU],
+    its covariance (M, 3, 3), velocity (M, 3) [m/s], its covariance, satellites (M,)); a fix
+    with ``fix_use`` 0 (a denial) is not handed on, one without bit 2 has no velocity (NaN
+    velocity and covariance). ``time_s`` (N,) is the end of each period.
+
+    Logs what the estimator reports after each period: ``out_nav`` (N, 12), ``out_cov``
+    (N, 12, 12). ``x``, ``P``, ``nav`` and ``cov`` are carried in place.
+    """
+    period, offset, fpos, fpcov, fvel, fvcov, fsats = fixes
+    imu = np.zeros(IMU_WIDTH)
+    gnss = np.zeros(GNSS_WIDTH)
+    j = 0
+    nfix = period.shape[0]
+    while j < nfix and period[j] < k0:
+        j += 1
+    for k in range(k0, k1):
+        t_start = time_s[k] - dt
+        for a in range(3):
+            imu[I_FORCE + a] = f_body[k, a]
+            imu[I_RATE + a] = omega_body[k, a]
+        t_in = 0.0
+        while j < nfix and period[j] == k:
+            use = fix_use[j]
+            if use != 0:
+                s = offset[j] - t_in
+                if s > MIN_SPLIT_S:
+                    imu[I_SAMPLES] = max(1.0, math.floor(n_avg * s / dt + 0.5))
+                else:
+                    s = 0.0
+                    imu[I_SAMPLES] = 0.0
+                gnss[G_NEW] = 1.0
+                vel = (use & 2) != 0
+                for a in range(3):
+                    gnss[G_POS + a] = fpos[j, a]
+                    gnss[G_VEL + a] = fvel[j, a] if vel else np.nan
+                    for b in range(3):
+                        gnss[G_POS_COV + 3 * a + b] = fpcov[j, a, b]
+                        gnss[G_VEL_COV + 3 * a + b] = fvcov[j, a, b] if vel else np.nan
+                gnss[G_SATS] = fsats[j]
+                step(t_start + offset[j], s, imu, gnss, consts, x, P, nav, cov)
+                gnss[G_NEW] = 0.0
+                if s > 0.0:
+                    t_in = offset[j]
+            j += 1
+        rest = dt - t_in
+        if rest > MIN_SPLIT_S:
+            imu[I_SAMPLES] = max(1.0, math.floor(n_avg * rest / dt + 0.5))
+            step(time_s[k], rest, imu, gnss, consts, x, P, nav, cov)
+        out_nav[k] = nav
+        out_cov[k] = cov

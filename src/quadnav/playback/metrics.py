@@ -104,9 +104,12 @@ def denial_errors(pr: Prepared, tr: StrategyTrack, deny) -> list[dict]:
             "sigma_v_m": float(math.sqrt(max(C[2, 2], 0.0))),
             "nees_pos": _nees(e, C),
             "nees_h": _nees(e[:2], C[:2, :2]),
+            # None where the estimator claims no covariance (a registered one may not)
             "within_3sigma_h": bool(
                 abs(e[0]) <= 3 * math.sqrt(C[0, 0]) and abs(e[1]) <= 3 * math.sqrt(C[1, 1])
-            ),
+            )
+            if np.isfinite(C[:2, :2]).all()
+            else None,
         }
         sel = (inp.time_s >= s) & (inp.time_s <= s + d)
         rp_in, _, _ = reference_at(pr, inp.time_s[sel])
@@ -192,6 +195,13 @@ def _in_windows(t, deny):
     return out
 
 
+def claimed_fraction(flags) -> float:
+    """The fraction of true among the flags that are not None (the cuts where the estimator
+    claims a covariance); NaN when none is."""
+    known = [bool(f) for f in flags if f is not None]
+    return float(np.mean(known)) if known else math.nan
+
+
 def strategy_metrics(pr: Prepared, tr: StrategyTrack) -> dict:
     """Every metric of one strategy's replay (module docstring)."""
     den = denial_errors(pr, tr, pr.opts.deny)
@@ -206,5 +216,5 @@ def strategy_metrics(pr: Prepared, tr: StrategyTrack) -> dict:
     }
     if den:
         m["horizontal_error_end_m"] = [r["horizontal_error_m"] for r in den]
-        m["within_3sigma_h_fraction"] = float(np.mean([r["within_3sigma_h"] for r in den]))
+        m["within_3sigma_h_fraction"] = claimed_fraction([r["within_3sigma_h"] for r in den])
     return m

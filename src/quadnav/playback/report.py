@@ -164,9 +164,11 @@ def _panel_errors(tl: _Timeline) -> None:
         for key, part in (("err_h", "h"), ("err_v", "v")):
             s3 = e[f"sigma3_{part}"][::ks]
             floor = np.full(t.size, ERROR_FLOOR_M)
-            group = f"{key}-{name}-sigma"
-            _band(tl, key, t, floor, s3, f"{name}: 3\u03c3", c, group, edge=True, opacity=0.06)
-            tl.values[key].append(s3)
+            if np.isfinite(s3).any():  # (an estimator that claims no covariance has none)
+                group = f"{key}-{name}-sigma"
+                _band(tl, key, t, floor, s3, f"{name}: 3\u03c3", c, group, edge=True,
+                      opacity=0.06)  # fmt: skip
+                tl.values[key].append(s3)
             tl.add(key, t, e[part][::ks], f"{name}: |error|", line={"color": c, "width": 1.2})
 
 
@@ -334,7 +336,7 @@ def timeline_figure(result: ReplayResult):
 
 def timeline_spec(result: ReplayResult) -> dict:
     """:func:`timeline_figure` as the figure's dict (what the page writes)."""
-    notes = {"roll": "fused strategies (paper-switching flies the autopilot's attitude)"}
+    notes = {"roll": "the estimates (paper-switching flies the autopilot's attitude)"}
     titles = [t + (f": {notes[k]}" if k in notes else "") for k, t, _ in PANELS]
     tl = _Timeline(result, titles, [TALL_PANELS.get(k, 1.0) for k, _, _ in PANELS])
     for panel in (
@@ -604,7 +606,7 @@ def _denial_table(m: dict) -> str:
                     _n(3 * d["sigma_h_m"], ".2f", "m"),
                     _n(d["vertical_error_m"], ".2f", "m"),
                     _n(3 * d["sigma_v_m"], ".2f", "m"),
-                    "yes" if d["within_3sigma_h"] else "NO",
+                    _inside(d),
                     _n(d["max_horizontal_error_m"], ".2f", "m"),
                     _n(d["nees_h"], ".2f"),
                 )
@@ -625,12 +627,20 @@ def _denial_table(m: dict) -> str:
     return _table(head, rows)
 
 
+def _inside(d: dict) -> str:
+    """Whether a denial's error ended inside the filter's 3 sigma: n/a without a claim."""
+    sigma = d["sigma_h_m"]
+    if sigma is None or not np.isfinite(sigma):
+        return "n/a"
+    return "yes" if d["within_3sigma_h"] else "NO"
+
+
 def _nis_table(m: dict) -> str:
     rows = []
     for name, sm in m["strategies"].items():
         g = sm["gnss_nis"]
         if not g.get("fixes"):
-            rows.append((name, 0, "no GNSS update with a NIS", "", "", "", "", ""))
+            rows.append((name, 0, "no NIS reported", "", "", "", "", ""))
             continue
         rows.append(
             (

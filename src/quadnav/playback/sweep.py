@@ -6,7 +6,9 @@ no-denial replay's posterior at the period where it begins and runs only to its 
 (:mod:`.kernels`): the same numbers to the bit as the whole replay with that denial
 (``tests/test_replay.py``), for the cost of the cut alone. A 25-start, 4-length sweep of the
 243 s ArduCopter log is then about a second of compiled time per strategy; that is why it runs
-in this process (a Dask cluster's start alone takes longer than the whole sweep).
+in this process (a Dask cluster's start alone takes longer than the whole sweep). A
+registered estimator's cut is replayed from the start to the cut's end (its state is its own,
+so it is not logged): the whole replay with that denial by construction.
 """
 
 from __future__ import annotations
@@ -24,9 +26,11 @@ from .engine import (
     Prepared,
     StrategyTrack,
     call_fused,
+    call_own,
     call_strapdown,
     deny_mask,
     fix_use,
+    own_start,
     run_fused,
     run_paper,
 )
@@ -51,7 +55,7 @@ class SweepResult:
         end of the cut, of the vertical error, the fraction of cuts whose horizontal error is
         within the filter's 3 sigma, and the NEES pass fraction (horizontal, 2 dof, inside
         the 95 % upper bound)."""
-        from .metrics import chi2_band
+        from .metrics import chi2_band, claimed_fraction
 
         hi2 = float(chi2_band(2)[1])
         out: dict = {}
@@ -70,8 +74,10 @@ class SweepResult:
                     "horizontal_p90_m": float(np.nanpercentile(eh, 90)),
                     "vertical_median_m": float(np.nanmedian(ev)),
                     "vertical_p90_m": float(np.nanpercentile(ev, 90)),
-                    "within_3sigma_h": float(np.mean([r["within_3sigma_h"] for r in rows])),
-                    "nees_h_below_97_5": float(np.mean(nees <= hi2)),
+                    "within_3sigma_h": claimed_fraction([r["within_3sigma_h"] for r in rows]),
+                    "nees_h_below_97_5": claimed_fraction(
+                        [bool(v <= hi2) if np.isfinite(v) else None for v in nees]
+                    ),
                 }
         return summ
 
@@ -112,6 +118,13 @@ def run_sweep(
     for strat in strategies or pr.opts.strategies:
         fused = strat in FILTER_KINDS
         none = deny_mask(inp.fix_time_s, ())
+        if strat not in FILTER_KINDS and strat != "paper-switching":
+            start = own_start(pr, strat)
+            for d in lengths:
+                for s in starts:
+                    rows.append(_own_cut(pr, strat, start, float(s), d))
+                    n_runs += 1
+            continue
         base = run_fused(pr, strat, none) if fused else run_paper(pr, none)
         ws = make_fusion_workspace() if fused else None
         cut = Buffers(pr, fused)
@@ -151,6 +164,19 @@ def _one_cut(
     pos, cov = cut.x[:, 0:3], cut.P[:, 0:3, 0:3]
     view = _PosView(pos, cov)
     row = denial_errors(pr, view, ((s, d),))[0]
+    row["strategy"] = strat
+    return row
+
+
+def _own_cut(pr: Prepared, strat: str, start: tuple, s: float, d: float) -> dict:
+    """One cut of a registered estimator: replayed from the start to the cut's end (its state
+    is its own business, so a cut cannot restart from a logged posterior as the built-ins'
+    do; the result is the whole replay's with that denial by construction)."""
+    inp = pr.inputs
+    k1 = int(min(math.floor((s + d - inp.t0_s) / inp.dt_s) + 2, inp.time_s.size))
+    use = fix_use(pr, deny_mask(inp.fix_time_s, ((s, d),)))
+    nav, cov = call_own(pr, strat, start, 0, k1, use, np.zeros(12), np.zeros((12, 12)))
+    row = denial_errors(pr, _PosView(nav[:, 0:3], cov[:, 0:3, 0:3]), ((s, d),))[0]
     row["strategy"] = strat
     return row
 
