@@ -63,3 +63,35 @@ def test_stale_cache_folders_of_earlier_sources_are_removed(tmp_path):
     removed = remove_stale(tmp_path, keep=keep)
     assert [p.name for p in removed] == [old]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([keep, fresh, "unrelated"])
+
+
+_MANGLED = """
+import numba, numpy as np, quadnav._jit
+from numba.core.itanium_mangler import mangle_type_or_value as m
+from quadnav.sim.stages import nav_state_dtype
+{warm}
+recs = [numba.typeof(np.zeros(1, nav_state_dtype(n))).dtype for n in (15, 16, 18)]
+nested = [numba.types.NestedArray(numba.float64, (n,)) for n in (16, 18)]
+print(" ".join(m(t) for t in recs + nested))
+"""
+
+
+def test_a_record_or_nested_array_mangles_by_its_content_in_every_process():
+    """Compiled code taking a record is named by the record's content, not by a counter of
+    the process that made the type (numba/numba#7654): two processes that made other types
+    first give every navigation record (15, 16 or 18 fused states) and nested array the same
+    name, and different records different names. Otherwise a loop loaded from the cache
+    links a stage compiled for another variant's record of the same name."""
+    import subprocess
+    import sys
+
+    warm = "numba.typeof(np.zeros(1, np.dtype([('a', 'f8', 3), ('b', 'i8')])))"
+    names = [
+        subprocess.run(
+            [sys.executable, "-c", _MANGLED.format(warm=w)],
+            capture_output=True, text=True, check=True, timeout=120,
+        ).stdout.split()
+        for w in ("", warm)
+    ]  # fmt: skip
+    assert names[0] == names[1]
+    assert len(set(names[0])) == 5

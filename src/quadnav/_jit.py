@@ -132,6 +132,27 @@ _CACHE_NAME = re.compile(r"numba-[0-9a-f]{16}")
 if not os.environ.get("NUMBA_CACHE_DIR"):
     numba.config.CACHE_DIR = str(cache_dir(Path(__file__).resolve().parent))
 
+
+# Symbol names of compiled code that takes a record or a nested array must say which one.
+# Numba mangles a record type by a counter of the process that created it (numba/numba#7654,
+# open) and a nested array without its shape; loaded from the cache, the loop of one variant
+# (a navigation record with 16 fused states: a barometer) then linked a stage compiled for
+# another (18: a magnetometer's three) of the same mangled name, whichever this process
+# loaded first: the second flight of a process logged and fused the first one's aid states.
+# So the name is made from the type's content, the same in every process.
+def _record_mangling_args(self) -> tuple:
+    digest = hashlib.sha1(self.name.encode()).hexdigest()[:20]
+    return type(self).__name__, (f"r{digest}",)
+
+
+def _nested_array_mangling_args(self) -> tuple:
+    base, args = numba.core.types.Array.mangling_args.fget(self)
+    return base, [*args, "x".join(str(n) for n in self.shape) or "scalar"]
+
+
+numba.core.types.Record.mangling_args = property(_record_mangling_args)
+numba.core.types.NestedArray.mangling_args = property(_nested_array_mangling_args)
+
 jit = njit(cache=True, error_model="numpy")
 
 #: For the whole-run kernel: releases the GIL so a progress thread (or a thread pool) can run.
