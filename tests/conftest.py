@@ -51,6 +51,19 @@ def pytest_sessionstart(session):
         print(f"warm_compile: group(s) {', '.join(failed)} failed", file=sys.stderr)
 
 
+@pytest.fixture
+def clean_estimators():
+    """Estimators a test registers (quadnav.register_estimator) are taken back after it."""
+    from quadnav.navigation import registry
+
+    before = dict(registry.ESTIMATORS), dict(registry._BY_KEY)
+    yield
+    registry.ESTIMATORS.clear()
+    registry.ESTIMATORS.update(before[0])
+    registry._BY_KEY.clear()
+    registry._BY_KEY.update(before[1])
+
+
 @pytest.fixture(scope="session")
 def paper_results():
     """The five shipped paper scenarios, each flown once with its own seed."""

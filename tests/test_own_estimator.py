@@ -34,17 +34,6 @@ EXAMPLE = ROOT / "examples" / "complementary_filter.py"
 DOC = ROOT / "docs" / "extending.md"
 
 
-@pytest.fixture
-def clean_registry():
-    """Registrations made by a test are taken back after it."""
-    before = dict(ESTIMATORS), dict(registry._BY_KEY)
-    yield
-    ESTIMATORS.clear()
-    ESTIMATORS.update(before[0])
-    registry._BY_KEY.clear()
-    registry._BY_KEY.update(before[1])
-
-
 @njit
 def _recorder(t, dt, imu, gnss, consts, x, P, nav, cov):
     """Flies on the truth it is not given: holds the start, and records its inputs in x."""
@@ -71,7 +60,7 @@ def _urban(**extra):
     )
 
 
-def test_registration_is_checked_at_the_door(clean_registry):
+def test_registration_is_checked_at_the_door(clean_estimators):
     with pytest.raises(ValueError, match="lower-case"):
         register_estimator("My Filter", _recorder, _recorder_start)
     with pytest.raises(ValueError, match="built in"):
@@ -92,7 +81,7 @@ def test_registration_is_checked_at_the_door(clean_registry):
         quadnav.load_scenario("urban-delivery", {"estimator.strategy": "recorded"})
 
 
-def test_what_it_is_not_given_is_refused_at_load(clean_registry):
+def test_what_it_is_not_given_is_refused_at_load(clean_estimators):
     register_estimator("recorder", _recorder, _recorder_start)
     with pytest.raises(ScenarioError, match="imu.preset"):
         quadnav.load_scenario("fig7-gps", {"estimator.strategy": "recorder"})
@@ -102,7 +91,7 @@ def test_what_it_is_not_given_is_refused_at_load(clean_registry):
         _urban(**{"faults.covariance.kind": "nan", "faults.covariance.start_s": 1.0})
 
 
-def test_a_start_that_gives_the_wrong_shapes_is_one_error(clean_registry):
+def test_a_start_that_gives_the_wrong_shapes_is_one_error(clean_estimators):
     register_estimator("recorder", _recorder, lambda s, x0: (None, np.zeros((2, 2)), np.zeros(3)))
     with pytest.raises(ScenarioError, match=r"x must be \(n,\)"):
         quadnav.simulate(_urban())
@@ -112,7 +101,7 @@ def test_a_start_that_gives_the_wrong_shapes_is_one_error(clean_registry):
 
 
 @pytest.mark.slow  # compiles a loop without the cache (a registered estimator's): ~30 s
-def test_it_is_given_the_imu_and_gnss_as_the_interface_says(clean_registry):
+def test_it_is_given_the_imu_and_gnss_as_the_interface_says(clean_estimators):
     """The recorder sees the period's mean IMU sample and the receiver's fixes: specific force
     near +g along body z at rest, the samples of one period (none at t = 0), a new fix once
     per GPS epoch with a plausible position and a positive-definite covariance. What it writes
@@ -165,7 +154,7 @@ def _doc_blocks(section: str) -> list[str]:
 
 
 @pytest.mark.slow
-def test_the_docs_estimator_flies_from_python(clean_registry, capsys, monkeypatch):
+def test_the_docs_estimator_flies_from_python(clean_estimators, capsys, monkeypatch):
     """docs/extending.md's "Add an estimator", run as the page gives it (from the repository's
     root, where it names examples/complementary_filter.py): the complementary filter flies
     40 s of urban-delivery, the same flight again for the same seed, and its Python

@@ -17,7 +17,6 @@ import pytest
 from numba import njit
 from test_replay import AP_LOG, TRUE_GNSS, TRUE_NOISE, circle_log
 
-from quadnav.navigation import registry
 from quadnav.navigation.fused import (
     FUSED_EKF,
     I_ATT,
@@ -29,7 +28,6 @@ from quadnav.navigation.fused import (
     make_monitor,
 )
 from quadnav.navigation.registry import (
-    ESTIMATORS,
     G_NEW,
     G_POS,
     G_POS_COV,
@@ -58,17 +56,6 @@ from quadnav.validation import ScenarioError
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "complementary_filter.py"
 DOC = ROOT / "docs" / "extending.md"
-
-
-@pytest.fixture
-def clean_registry():
-    """Registrations made by a test are taken back after it."""
-    before = dict(ESTIMATORS), dict(registry._BY_KEY)
-    yield
-    ESTIMATORS.clear()
-    ESTIMATORS.update(before[0])
-    registry._BY_KEY.clear()
-    registry._BY_KEY.update(before[1])
 
 
 @njit
@@ -117,7 +104,7 @@ def _same_track(a, b):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
 
 
-def test_an_ekf_written_to_the_interface_replays_as_the_builtin_to_the_bit(clean_registry):
+def test_an_ekf_written_to_the_interface_replays_as_the_builtin_to_the_bit(clean_estimators):
     """Fixes valid inside a period split it (a call up to the fix, with it, one after): the
     interface's EKF gives the built-in replay's estimate and covariance, bit for bit,
     with a denial in the middle."""
@@ -153,7 +140,7 @@ def _recorder(t, dt, imu, gnss, rec, x, P, nav, cov):
     cov[:, :] = np.nan
 
 
-def test_the_interface_gets_each_fix_at_its_time_and_none_inside_a_denial(clean_registry):
+def test_the_interface_gets_each_fix_at_its_time_and_none_inside_a_denial(clean_estimators):
     log = circle_log(4, duration_s=20.0)
     rec = np.full((4000, 2 + IMU_WIDTH + GNSS_WIDTH), np.nan)
     register_estimator("recorder", _recorder, lambda s, x0: (rec, np.zeros(1), np.zeros((0, 0))))
@@ -209,7 +196,7 @@ def _hold(t, dt, imu, gnss, c, x, P, nav, cov):
     cov[:, :] = np.nan
 
 
-def test_the_start_gets_the_replays_noise_figures(clean_registry):
+def test_the_start_gets_the_replays_noise_figures(clean_estimators):
     seen = {}
 
     def start(scenario, x0):
@@ -233,14 +220,14 @@ def test_the_start_gets_the_replays_noise_figures(clean_registry):
     assert seen["scenario"].physics.rate_hz == pytest.approx(30.0, rel=1e-6)
 
 
-def test_an_unknown_replay_strategy_names_the_registered_ones(clean_registry):
+def test_an_unknown_replay_strategy_names_the_registered_ones(clean_estimators):
     register_estimator("looker", _hold, lambda s, x0: (np.zeros(1),) * 2 + (np.zeros((0, 0)),))
     with pytest.raises(ScenarioError, match="looker"):
         ReplayOptions(strategies=("nope",))
 
 
 @pytest.mark.slow
-def test_on_a_real_log_and_in_a_sweep_the_interface_ekf_is_the_builtin(clean_registry):
+def test_on_a_real_log_and_in_a_sweep_the_interface_ekf_is_the_builtin(clean_estimators):
     """The ArduCopter flight (its fixes at their own times inside the periods): the
     interface's EKF replays the whole log and every cut of a denial sweep as the built-in
     does, to the bit; a cut is the whole replay with that denial."""
