@@ -47,6 +47,14 @@ _TO_UNIT = 1.0 / 9007199254740992.0
 #: Counter domain of the draws made in the loop, and of those made once per run in Python.
 DOMAIN_LOOP, DOMAIN_RUN = 0, 1
 
+# The generator's functions are compiled functions of their own (``jit``), not inlined at
+# Numba's IR level (``jit_inline``): they take only scalars and a key, so LLVM inlines them
+# into the sensor stages anyway and a flight is as fast (measured on urban-delivery and
+# fig9-multimode, bit-for-bit the same), but an IR-level inline re-runs Numba's untyped
+# passes on the callee at every call site, nested: the GNSS stage compiled alone with both
+# receivers took over 13 minutes that way, 25 s this way. Only :func:`fill_normals`, which
+# writes into an array, stays inlined.
+
 
 @intrinsic
 def _mulhi(typingctx, a, b):
@@ -63,13 +71,13 @@ def _mulhi(typingctx, a, b):
     return types.uint64(types.uint64, types.uint64), codegen
 
 
-@jit_inline
+@jit
 def _mulhilo(a, b):
     """High and low 64 bits of the 128-bit product ``a b`` of two uint64."""
     return _mulhi(a, b), a * b
 
 
-@jit_inline
+@jit
 def philox4x64(c0, c1, c2, c3, k0, k1):
     """Philox4x64-10 of the counter ``(c0, c1, c2, c3)`` under the key ``(k0, k1)``: four
     uint64, the same as ``numpy.random.Philox`` gives for that counter and key."""
@@ -118,7 +126,7 @@ _MANTISSA = np.uint64(0x000FFFFFFFFFFFFF)
 _DOMAIN_EXTRA = np.uint64(2)
 
 
-@jit_inline
+@jit
 def _unit(u) -> float:
     """The top 53 bits of a uint64 as a double in [0, 1)."""
     return np.float64(u >> _S11) * _TO_UNIT
@@ -158,7 +166,7 @@ def _ziggurat_slow(u, index, lane, block, word, k0, k1) -> float:
         u = e0
 
 
-@jit_inline
+@jit
 def _ziggurat(u, index, lane, block, word, k0, k1) -> float:
     """A standard normal from the uint64 ``u`` (8 bits of layer, a sign bit, 52 of magnitude):
     99.4 % of draws end at the first comparison."""
@@ -170,7 +178,7 @@ def _ziggurat(u, index, lane, block, word, k0, k1) -> float:
     return _ziggurat_slow(u, index, lane, block, word, k0, k1)
 
 
-@jit_inline
+@jit
 def normal4(key, index, lane, block):
     """Four standard normals at counter ``(index, lane, block, DOMAIN_LOOP)`` of the stream
     whose key is ``key`` ((2,) uint64)."""
@@ -200,7 +208,7 @@ def fill_normals(key, index, lane, out, block0=0) -> None:
             out[b + 3] = z3
 
 
-@jit_inline
+@jit
 def uniform(key, index, lane, block) -> float:
     """One uniform number in [0, 1) at counter ``(index, lane, block, DOMAIN_LOOP)``: the top 53
     bits of the counter's first output (for the integer and Bernoulli draws). A sensor keeps
