@@ -175,7 +175,7 @@ def _kernels():
             veh.on_ground = states[r, 2] <= 0.0
             iw = min(k, nw - 1)
             air = with_wind(air0, inp.wind[iw, 0], inp.wind[iw, 1], inp.wind[iw, 2])
-            sense_imu(k, k * rc.dt, rc, vp, air, inp.imu_err, inp.faults, veh, sen)
+            sense_imu(k, k * rc.dt, rc, vp, air, inp.imu_noise, inp.faults, veh, sen)
 
     return rk4_steps, gnss_simple, gnss_geometry, imu_samples
 
@@ -525,8 +525,9 @@ How each figure is taken:
 
 - **total**: `quadnav.simulate(scenario, seed=1)`; **kernel**: the compiled loop alone on a
   prepared run (`run_prepared`, as `benchmarks/bench_core.py` times it). **Outside the
-  kernel** is total − kernel over total: `prepare` (every sensor's noise drawn up front, the
-  GNSS sky, the wind), the buffers and the result object.
+  kernel** is total − kernel over total: `prepare` (the streams' keys, the GNSS sky, the
+  wind and the measurement sources' noise; the other sensors draw theirs in the kernel), the
+  buffers and the result object.
 - **The parts**, each timed in a compiled loop of its own that calls the loop's own stage as
   the loop calls it: an **RK4 step** is `step_true_dynamics` with the tick's wind and the
   copy of its result (as `integrate` makes it), fed the flight's logged states and inputs; an

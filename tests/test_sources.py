@@ -51,6 +51,7 @@ from quadnav.navigation.sources import (
     source_jacobian,
 )
 from quadnav.navigation.sources import gnss as gnss_source
+from quadnav.noise import stream_key
 from quadnav.sensors.barometer import (
     PA_PER_M,
     BarometerParams,
@@ -79,8 +80,8 @@ def baro_scenario(kind: str = "fused-ekf", **more):
 
 def _bank_and_state(kind: str = "fused-ekf"):
     s = baro_scenario(kind)
-    rngs = {name: np.random.default_rng(i) for i, name in enumerate(REGISTRY)}
-    plan = plan_sources(s, 1000, rngs, N_FUSED)
+    keys = {name: stream_key(0, i) for i, name in enumerate(REGISTRY)}
+    plan = plan_sources(s, 1000, keys, N_FUSED)
     n = N_FUSED + plan.state_std0.shape[0]
     rng = np.random.default_rng(3)
     x = np.zeros(n)
@@ -244,7 +245,8 @@ def test_plan_without_sources_keeps_the_15_state_filter():
     # The loop's own streams keep their indices; the sources' follow in registry order.
     assert STREAMS[:7] == ("gps", "gyro", "accelerometer", "imu", "gnss", "wind", "alignment")
     assert [STREAM_INDEX[n] for n in REGISTRY] == list(range(7, 7 + len(REGISTRY)))
-    np.testing.assert_array_equal(pr.inputs.imu_err, pb.inputs.imu_err)
+    for a, b in zip(pr.inputs.imu_noise, pb.inputs.imu_noise, strict=True):  # same IMU draws
+        np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(pr.inputs.xf0, pb.inputs.xf0[:N_FUSED])
 
 
@@ -266,9 +268,8 @@ def test_barometer_error_statistics():
     rate = 50.0
     runs, n = 600, 2000  # 40 s each
     white, drift0, drift_end, turn_on = [], [], [], []
-    rng = np.random.default_rng(11)
-    for _ in range(runs):
-        e = barometer_errors(spec, n, rate, rng)
+    for r in range(runs):
+        e = barometer_errors(spec, n, rate, stream_key(11, r))
         white.append(e.white_pa[:50])
         drift0.append(e.drift_pa[0])
         drift_end.append(e.drift_pa[-1])
@@ -286,9 +287,9 @@ def test_barometer_error_statistics():
 
 
 def test_barometer_draw_order_is_fixed():
-    a = barometer_errors(bmp388(), 100, 50.0, np.random.default_rng(1))
+    a = barometer_errors(bmp388(), 100, 50.0, stream_key(1, 0))
     noisier = BarometerParams(preset="bmp388", noise_pa=3.0).spec()
-    b = barometer_errors(noisier, 100, 50.0, np.random.default_rng(1))
+    b = barometer_errors(noisier, 100, 50.0, stream_key(1, 0))
     np.testing.assert_array_equal(a.drift_pa, b.drift_pa)
     assert a.turn_on_pa == b.turn_on_pa
     np.testing.assert_allclose(b.white_pa, a.white_pa * (3.0 / bmp388().noise_pa))
@@ -329,19 +330,16 @@ def _nan_as_null(v):
     return v
 
 
-def test_runs_without_a_barometer_are_bit_identical_to_before():
-    """fig9, fused-ekf, ICM-42688-P, seed 0: metrics.json of the commit before the sources."""
-    ref = json.loads((DATA / "fig9_fused_ekf_icm42688p_seed0_metrics.json").read_text())
+def test_runs_without_a_source_are_bit_identical_to_before():
+    """fig9, fused-ekf, ICM-42688-P, seed 0: the summary (metrics and events) recorded in
+    tests/data when the noise streams became counter-based (a run without a source must stay
+    what it was when sources, or anything else, are added)."""
+    ref = json.loads((DATA / "fig9_fused_ekf_icm42688p_seed0_summary.json").read_text())
     s = quadnav.load_scenario("fig9-multimode").with_overrides(
         {"estimator.strategy": "fused-ekf", "imu.preset": "icm42688p"}
     )
     got = _nan_as_null(json.loads(json.dumps(quadnav.simulate(s, seed=0).summary())))
-    assert got["metrics"].pop("source_rejections") == 0  # added with the sources' events
-    # added with the GNSS consistency tests (docs/threats.md): nothing detected, no threat
-    assert got["metrics"].pop("gnss_inconsistent_detections") == 0
-    assert got["metrics"].pop("raim_alarms") == 0
-    for key in ("first_gnss_inconsistent_s", "first_threat_s", "threat_detection_delay_s"):
-        assert got["metrics"].pop(key) is None
+    assert got["metrics"]["source_rejections"] == 0
     assert got["metrics"] == ref["metrics"]
     assert got["events"] == ref["events"]
 

@@ -42,8 +42,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import jit
-from ..noise import gauss_markov_coefficients, gauss_markov_sequence
+from .._jit import jit, jit_inline
+from ..noise import (
+    gauss_markov_coefficients,
+    gauss_markov_sequence,
+    normal4,
+    normal_rows,
+    run_generator,
+)
 from ..validation import (
     ScenarioError,
     check_int_range,
@@ -342,9 +348,20 @@ class IMUErrors:
         return np.arange(self.accel_mps2.shape[0]) / self.rate_hz
 
 
-def imu_errors(
-    spec: IMUSpec, n: int, rng: np.random.Generator, rate_hz: float | None = None
-) -> IMUErrors:
+#: The twelve normals of IMU sample ``i`` (counter-based, :func:`quadnav.noise.normal_rows`):
+#: accelerometer bias drive, gyro bias drive, accelerometer white noise, gyro white noise.
+IMU_DRAWS = 12
+_ACC_BIAS, _GYR_BIAS, _ACC_WHITE, _GYR_WHITE = (slice(i, i + 3) for i in range(0, 12, 3))
+
+
+def _turn_on(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The run's accelerometer and gyro turn-on standard normals (3 each), drawn once per run
+    (:func:`~quadnav.noise.run_generator`)."""
+    z = run_generator(key).standard_normal(6)
+    return z[0:3], z[3:6]
+
+
+def imu_errors(spec: IMUSpec, n: int, key: np.ndarray, rate_hz: float | None = None) -> IMUErrors:
     """Draw ``n`` samples (x 3 axes) of accelerometer and gyroscope error for one run.
 
     Parameters
@@ -352,10 +369,9 @@ def imu_errors(
     spec : IMUSpec
     n : int
         Number of samples.
-    rng : numpy.random.Generator
-        The IMU's own stream. Draw order (fixed, sizes independent of the spec values): accel
-        turn-on (3), gyro turn-on (3), accel bias (n, 3), gyro bias (n, 3), accel white (n, 3),
-        gyro white (n, 3).
+    key : (2,) uint64
+        The IMU stream's key (:func:`quadnav.noise.stream_key`). Sample ``i`` takes the
+        :data:`IMU_DRAWS` normals of its counter; the turn-on offsets are drawn once per run.
     rate_hz : float, optional
         Sample rate [Hz]; defaults to ``spec.rate_hz``.
     """
@@ -364,25 +380,27 @@ def imu_errors(
     check_range("rate_hz", rate, 1e-6, 1e6)
     c = spec.consts()
     sq = math.sqrt(rate)
-    acc_on = rng.standard_normal(3) * c.accel_turn_on_std_mps2
-    gyr_on = rng.standard_normal(3) * c.gyro_turn_on_std_radps
+    z_on_a, z_on_g = _turn_on(key)
+    acc_on = z_on_a * c.accel_turn_on_std_mps2
+    gyr_on = z_on_g * c.gyro_turn_on_std_radps
+    z = normal_rows(key, n, IMU_DRAWS)
     acc_b = gauss_markov_sequence(
-        c.accel_bias_std_mps2, c.accel_bias_correlation_time_s, rate, rng.standard_normal((n, 3))
+        c.accel_bias_std_mps2, c.accel_bias_correlation_time_s, rate, z[:, _ACC_BIAS]
     )
     gyr_b = gauss_markov_sequence(
-        c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate, rng.standard_normal((n, 3))
+        c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate, z[:, _GYR_BIAS]
     )
     acc_b += acc_on
     gyr_b += gyr_on
-    acc = acc_b + rng.standard_normal((n, 3)) * (c.accel_noise_density_mps2_rthz * sq)
-    gyr = gyr_b + rng.standard_normal((n, 3)) * (c.gyro_noise_density_radps_rthz * sq)
+    acc = acc_b + z[:, _ACC_WHITE] * (c.accel_noise_density_mps2_rthz * sq)
+    gyr = gyr_b + z[:, _GYR_WHITE] * (c.gyro_noise_density_radps_rthz * sq)
     return IMUErrors(spec, rate, acc, gyr, acc_b, gyr_b, acc_on, gyr_on)
 
 
 def imu_error_rows(
     spec: IMUSpec,
     n: int,
-    rng: np.random.Generator,
+    key: np.ndarray,
     rate_hz: float | None = None,
     gyro_turn_on_calibrated: bool = False,
 ) -> np.ndarray:
@@ -390,22 +408,20 @@ def imu_error_rows(
     ``gyro_radps`` [rad/s] side by side (body frame), the gyro's turn-on offset taken out if
     ``gyro_turn_on_calibrated`` (a gyro zeroed at rest before take-off).
 
-    The same draws from ``rng`` in the same order, and the same arithmetic element by element,
-    as :func:`imu_errors` followed by ``hstack`` (bit-identical, ``tests/test_imu.py``), but in
-    one compiled pass over the normals (:func:`_imu_rows`) instead of a dozen whole-array
-    NumPy steps: for a 180 s run at 1 kHz, 2.2 million normals, whose drawing is then most of
-    the cost. Campaign runs (issue 8, item 5) need only this, not the bias sequences.
+    The same normals, and the same arithmetic element by element, as :func:`imu_errors`
+    followed by ``hstack`` (bit-identical, ``tests/test_imu.py``), but in one compiled pass
+    over the normals (:func:`_imu_rows`) instead of a dozen whole-array NumPy steps. Campaign
+    runs need only this, not the bias sequences.
     """
     check_int_range("n", n, 0, 2**40)
     rate = spec.rate_hz if rate_hz is None else float(rate_hz)
     check_range("rate_hz", rate, 1e-6, 1e6)
     c = spec.consts()
     sq = math.sqrt(rate)
-    acc_on = rng.standard_normal(3) * c.accel_turn_on_std_mps2
-    gyr_on = rng.standard_normal(3) * c.gyro_turn_on_std_radps
-    z = np.empty((4, n, 3))  # accel bias, gyro bias, accel white, gyro white: imu_errors' order
-    for block in z:
-        rng.standard_normal(out=block)
+    z_on_a, z_on_g = _turn_on(key)
+    acc_on = z_on_a * c.accel_turn_on_std_mps2
+    gyr_on = z_on_g * c.gyro_turn_on_std_radps
+    z = normal_rows(key, n, IMU_DRAWS)
     out = np.empty((n, 6))
     if n == 0:
         return out
@@ -413,10 +429,92 @@ def imu_error_rows(
     pg, qg = gauss_markov_coefficients(c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate)
     ka = c.accel_noise_density_mps2_rthz * sq
     kg = c.gyro_noise_density_radps_rthz * sq
-    _imu_rows(z[0], z[2], c.accel_bias_std_mps2, pa, qa, acc_on, ka, False, out[:, 0:3])
-    _imu_rows(z[1], z[3], c.gyro_bias_std_radps, pg, qg, gyr_on, kg, gyro_turn_on_calibrated,
-              out[:, 3:6])  # fmt: skip
+    _imu_rows(z[:, _ACC_BIAS], z[:, _ACC_WHITE], c.accel_bias_std_mps2, pa, qa, acc_on, ka,
+              False, out[:, 0:3])  # fmt: skip
+    _imu_rows(z[:, _GYR_BIAS], z[:, _GYR_WHITE], c.gyro_bias_std_radps, pg, qg, gyr_on, kg,
+              gyro_turn_on_calibrated, out[:, 3:6])  # fmt: skip
     return out
+
+
+class IMUNoise(NamedTuple):
+    """What the loop needs to draw IMU sample ``i``'s errors where it is used
+    (:func:`imu_error_sample`): the stream's key, the accelerometer's and the gyro's (index 0,
+    1) Gauss-Markov bias std, ``phi`` and ``q`` (:func:`~quadnav.noise.gauss_markov_coefficients`)
+    and white-noise scale, the turn-on offsets, and the ``faults.imu_bias`` step."""
+
+    key: np.ndarray  # (2,) uint64
+    sigma: np.ndarray  # (2,) bias std [m/s^2, rad/s]
+    phi: np.ndarray  # (2,)
+    q: np.ndarray  # (2,)
+    k_white: np.ndarray  # (2,) white noise per sample [m/s^2, rad/s]
+    on: np.ndarray  # (6,) turn-on offsets: accelerometer [m/s^2], gyro [rad/s]
+    remove_gyro_on: bool  # imu.gyro_turn_on_calibrated
+    period_s: float  # sample period [s]: the loop's IMU divisor times its tick
+    step_from: float  # faults.imu_bias: sample times t = i period_s in [step_from, step_to)
+    step_to: float
+    step: np.ndarray  # (6,) the offsets it adds [m/s^2, rad/s]
+
+
+def imu_noise(
+    spec: IMUSpec,
+    key: np.ndarray,
+    rate_hz: float,
+    period_s: float,
+    gyro_turn_on_calibrated: bool = False,
+    step_window: tuple[float, float] = (np.inf, np.inf),
+    step: np.ndarray | None = None,
+) -> IMUNoise:
+    """The :class:`IMUNoise` of a run sampled at ``rate_hz`` every ``period_s`` [s] of the
+    loop (the same rate, as the loop's ticks give it): the figures of :func:`imu_error_rows`,
+    whose rows :func:`imu_error_sample` reproduces bit for bit, and the IMU bias fault's
+    window [s] and offsets (6,)."""
+    rate = float(rate_hz)
+    c = spec.consts()
+    sq = math.sqrt(rate)
+    z_on_a, z_on_g = _turn_on(key)
+    pa, qa = gauss_markov_coefficients(c.accel_bias_std_mps2, c.accel_bias_correlation_time_s, rate)
+    pg, qg = gauss_markov_coefficients(c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate)
+    return IMUNoise(
+        np.asarray(key, dtype=np.uint64),
+        np.array([c.accel_bias_std_mps2, c.gyro_bias_std_radps], dtype=float),
+        np.array([pa, pg]),
+        np.array([qa, qg]),
+        np.array([c.accel_noise_density_mps2_rthz * sq, c.gyro_noise_density_radps_rthz * sq]),
+        np.concatenate([z_on_a * c.accel_turn_on_std_mps2, z_on_g * c.gyro_turn_on_std_radps]),
+        bool(gyro_turn_on_calibrated),
+        float(period_s),
+        float(step_window[0]),
+        float(step_window[1]),
+        np.zeros(6) if step is None else np.asarray(step, dtype=float),
+    )
+
+
+@jit_inline
+def imu_error_sample(i: int, nz: IMUNoise, bias: np.ndarray, out: np.ndarray) -> None:
+    """IMU sample ``i``'s errors into ``out`` (6,): specific force [m/s^2], rate [rad/s]
+    (body), from the :data:`IMU_DRAWS` normals of its counter, updating the Gauss-Markov bias
+    state ``bias`` (6,) (samples must come in order; sample 0 starts it): the arithmetic of
+    :func:`_imu_rows`, then the ``faults.imu_bias`` step at sample times ``i * period_s`` in
+    its window (``nz.period_s``), as the rows drawn up front had it."""
+    key = nz.key
+    z0, z1, z2, z3 = normal4(key, i, 0, 0)
+    z4, z5, z6, z7 = normal4(key, i, 0, 1)
+    z8, z9, z10, z11 = normal4(key, i, 0, 2)
+    z = (z0, z1, z2, z3, z4, z5, z6, z7, z8, z9, z10, z11)
+    ti = i * nz.period_s
+    stepped = nz.step_from <= ti < nz.step_to
+    for s in range(2):
+        sigma, phi, q, kw = nz.sigma[s], nz.phi[s], nz.q[s], nz.k_white[s]
+        for j in range(3):
+            m = 3 * s + j
+            b = sigma * z[m] if i == 0 else q * z[m] + phi * bias[m]
+            bias[m] = b
+            v = (b + nz.on[m]) + z[6 + m] * kw
+            if s == 1 and nz.remove_gyro_on:
+                v = v - nz.on[m]
+            if stepped:
+                v += nz.step[m]
+            out[m] = v
 
 
 @jit
