@@ -479,16 +479,18 @@ def test_a_campaign_at_the_most_points_loads_stores_and_resumes_in_seconds(shape
                 for i in range(MAX_POINTS)
             )
         )
-    t0 = time.perf_counter()
+    # The process's CPU time, not the wall clock: on a shared machine the wall time of this
+    # work varied from 12 to 47 s; the regression it guards against took ~600 s.
+    t0 = time.process_time()
     c = load_campaign(f)
     with CampaignStore(tmp_path / "o", c):
         pass
     again = load_campaign(tmp_path / "o" / "campaign.toml")
     with CampaignStore(tmp_path / "o", again):
         pass
-    took = time.perf_counter() - t0
+    took = time.process_time() - t0
     assert c.n_points == MAX_POINTS and again.fingerprint() == c.fingerprint()
-    assert took < 40.0, took  # ~12 s on a loaded 2-core machine
+    assert took < 60.0, took  # ~12 s of CPU
 
 
 # ============================================================================================
