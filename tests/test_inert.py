@@ -228,11 +228,18 @@ def test_inert_rows_fly_bit_for_bit_the_same():
     assert not np.array_equal(ref.state, used.state)
 
 
-@pytest.mark.slow
-def test_readme_imu_preset_flies_the_same():
-    """The README's example once was ``--set imu.preset=icm42688p`` on fig9: no effect."""
+def test_readme_imu_preset_flies_the_same_in_the_same_loop():
+    """The README's example once was ``--set imu.preset=icm42688p`` on fig9: no effect, and
+    no loop variant of its own to compile (it cost a new user 56 s): the part nothing reads
+    is not sampled."""
+    from quadnav.sim.loop import prepare
+
     base = load_scenario(PAPER, {"physics.duration_s": 1.5, "gps.denial.start_s": 0.5,
                                  "gps.denial.duration_s": 0.5})  # fmt: skip
     sc = base.with_overrides({"imu.preset": "icm42688p", "imu.rate_hz": 500.0})
     assert {h.field for h in inert_settings(sc)} == {"imu.preset", "imu.rate_hz"}
+    assert prepare(sc, 2).key == prepare(base, 2).key
     _same_flight(simulate(base, seed=2), simulate(sc, seed=2))
+    # read by accelerometer mode, the part is sampled: a loop variant of its own
+    read = sc.with_overrides({"accelerometer.model": "strapdown"})
+    assert prepare(read, 2).key.imu and not prepare(sc, 2).key.imu

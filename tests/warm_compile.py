@@ -60,7 +60,10 @@ def paper() -> None:
     from quadnav.analysis.compare import estimator_step_cost_us
 
     fly("fig7-gps (paper)", "fig7-gps", SHORT)
-    fly("fig7-gps (paper, strapdown IMU)", "fig7-gps", {**SHORT, "imu.preset": "icm42688p"})
+    # the IMU part read: accelerometer mode on it, the AHRS (with the oracle accelerometer
+    # the part is not sampled, and the run is the plain paper loop's)
+    imu = {"imu.preset": "icm42688p", "accelerometer.model": "strapdown"}
+    fly("fig7-gps (paper, strapdown IMU)", "fig7-gps", {**SHORT, **imu})
     fly("urban-delivery (paper, GNSS geometry)", "urban-delivery", SHORT)
     baro = quadnav.load_scenario("outage-barometer", {**SHORT, **NO_DENIAL})
     baro = baro.with_overrides(

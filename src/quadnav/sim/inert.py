@@ -60,7 +60,8 @@ class InertSetting:
 
 def _imu_unread(s: Scenario) -> bool:
     """The paper's switching reads the IMU part only for accelerometer mode on it
-    (``accelerometer.model = "strapdown"``) or for the AHRS; the fused filters always."""
+    (``accelerometer.model = "strapdown"``) or for the AHRS; the fused filters always. The
+    loop then does not sample it either (:func:`quadnav.sim.tuning.imu_read`)."""
     if not _paper(s):
         return False
     return accelerometer_mode_source(s) != "imu" and attitude_source(s) != "ahrs"

@@ -115,6 +115,7 @@ from .tuning import (
     accelerometer_mode_source,
     attitude_source,
     fused_sensor_noise,
+    imu_read,
     paper_ukf_sensor_noise,
 )
 
@@ -162,7 +163,7 @@ class KernelKey(NamedTuple):
     """
 
     estimator: str  # the estimator's compile key (quadnav.navigation.registry): its family
-    imu: bool  # a strapdown IMU is sampled (``imu.preset`` set)
+    imu: bool  # a strapdown IMU is sampled (``imu.preset`` set and read: tuning.imu_read)
     geometry: bool  # GNSS from satellite geometry, not the paper's simple receiver
     paper_sources: bool  # the paper UKF fuses the measurement sources (estimator.fuse_sources)
     failsafe: bool  # an autopilot failsafe is emulated ([failsafe] kind, quadnav.sim.failsafe)
@@ -528,7 +529,7 @@ def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> 
             if not s.own_estimator
             else STRATEGY_OWN
         ),
-        s.imu.enabled,
+        imu_read(s),  # an IMU part nothing reads is not sampled
         geometry,
         geometry and s.estimator.gps_position_std_m is None,
         motor_lag_factor(dt, s.motors.time_constant_s),

@@ -52,6 +52,19 @@ def attitude_source(s: Scenario) -> str:
     return "ahrs" if paper and accelerometer_mode_source(s) == "imu" else "oracle"
 
 
+def imu_read(s: Scenario) -> bool:
+    """Whether the loop reads the IMU part (``imu.preset`` set): the fused filters and a
+    registered estimator always; the paper's switching only for accelerometer mode on the part
+    or for the AHRS. A part nothing reads is not sampled: the run is the one without it, bit
+    for bit, in the same loop variant (nothing to compile), and :mod:`quadnav.sim.inert` says
+    that ``imu.*`` has no effect."""
+    if not s.imu.enabled:
+        return False
+    if s.estimator.strategy != "paper-switching":
+        return True
+    return accelerometer_mode_source(s) == "imu" or attitude_source(s) == "ahrs"
+
+
 #: The AHRS's gravity compensation differences GNSS velocities; the geometry receiver's velocity
 #: error is its range-rate noise over a velocity DOP of about 2 (ASSUMED: open sky, 8-12
 #: satellites), the simple receiver's its velocity noise.
