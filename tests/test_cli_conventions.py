@@ -257,6 +257,27 @@ def test_set_twice_is_refused(capsys):
     _one_error_line(capsys, "--set gps.denial.start_s", "given twice")
 
 
+def test_set_says_in_the_description_what_it_changed():
+    """Issue 26: after ``--set gps.denial.duration_s=20`` the report, scenario.toml and the
+    figures still said "5 s GPS denial"."""
+    from quadnav.cli.options import apply_sets, parse_set
+
+    base = load_scenario("fig9-multimode")
+    sets = [parse_set("gps.denial.duration_s=20"), parse_set("estimator.enabled=false"),
+            parse_set("imu.preset=icm42688p")]  # fmt: skip
+    sc = apply_sets(base, sets)
+    assert sc.description == (
+        f"{base.description} [changed: gps.denial.duration_s=20, estimator.enabled=false, "
+        "imu.preset=icm42688p]"
+    )
+    # a description the user gives is theirs; no --set, no change
+    assert apply_sets(base, [parse_set("description=mine")]).description == "mine"
+    assert apply_sets(base, []).description == base.description
+    # however many changes, the description stays within its limit
+    many = [parse_set(f"trajectory.waypoints_m={[[float(i), 0.0] for i in range(400)]}")]
+    assert len(apply_sets(base, many).description) <= 4000
+
+
 @pytest.mark.slow
 def test_set_changes_the_run_and_its_scenario_toml(short_file, tmp_path, capsys):
     out = tmp_path / "out"

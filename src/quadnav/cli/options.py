@@ -159,6 +159,7 @@ def apply_sets(scenario, sets: list[tuple[str, Any]]):
     A field given twice, an unknown field or a bad value raises a :class:`ScenarioError`
     reading ``--set FIELD: what is allowed``.
     """
+    from ..sim.scenarios import MAX_TEXT_CHARS
     from ..validation import ScenarioError
 
     if not sets:
@@ -172,10 +173,28 @@ def apply_sets(scenario, sets: list[tuple[str, Any]]):
         if field in overrides:
             raise ScenarioError(f"--set {field}", "is given twice; set each field once")
         overrides[field] = value
+    if "description" not in overrides:
+        # The description says what was flown: the shipped one ("5 s GPS denial") would be
+        # wrong in the report, scenario.toml and the figures once the denial lasts 20 s.
+        changes = ", ".join(f"{f}={_shown(v)}" for f, v in overrides.items())
+        text = f"{scenario.description} [changed: {changes}]".lstrip()
+        most = MAX_TEXT_CHARS["description"]
+        overrides["description"] = text if len(text) <= most else text[: most - 5] + " ...]"
     try:
         return scenario.with_overrides(overrides)
     except ScenarioError as err:
         raise ScenarioError(f"--set {err.field}" if err.field else "--set", err.message) from None
+
+
+def _shown(value: Any) -> str:
+    """A ``--set`` value as the user would type it (TOML: ``true``, ``20``, ``[1, 2]``)."""
+    import json
+
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float, str)):
+        return str(value)
+    return json.dumps(value, default=str)
 
 
 def _is_string_field(path: str) -> bool:
