@@ -306,3 +306,12 @@ def test_cli_replay_writes_what_it_says_and_refuses_bad_input(tmp_path, capsys):
     assert main(["replay", str(junk), "-o", str(tmp_path / "j"), "--no-progress"]) == 2
     assert "not a format quadnav reads" in capsys.readouterr().err
     assert not (tmp_path / "j").exists()
+    # with progress on too, a file that cannot be read is its one error line alone, not
+    # after "reading ..." (issue 26)
+    for log, why in (
+        (junk, "not a format quadnav reads"),
+        (tmp_path / "none.bin", "does not exist"),
+    ):
+        assert main(["replay", str(log), "-o", str(tmp_path / "j")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and why in err and "reading" not in err, err

@@ -240,13 +240,15 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from ..logs import read_log
+    from ..logs import check_log, read_log
     from ..playback.result import replay
 
     strategies = [s for group in (args.strategy or [["fused-ekf"]]) for s in group]
     out = OutputFolder(args.out, "replay", force=args.force)
     out.check()  # a bad --out is refused before the log is read
     progress = show_progress(args)
+    # a missing, empty or foreign file is its one error line alone, not after "reading"
+    check_log(args.log, truth=args.truth, format=args.format, column_map=args.column_map)
     if progress:
         print(f"reading {args.log} ...", file=sys.stderr, flush=True)
     log = read_log(args.log, truth=args.truth, format=args.format, column_map=args.column_map)

@@ -37,6 +37,7 @@ __all__ = [
     "LogError",
     "Magnetometer",
     "NavTrack",
+    "check_log",
     "read_log",
 ]
 
@@ -73,6 +74,26 @@ def detect_format(path: str | os.PathLike) -> str:
     )
 
 
+def check_log(
+    path: str | os.PathLike,
+    truth: str | os.PathLike | None = None,
+    format: str | None = None,
+    column_map=None,
+) -> tuple[Path, str]:
+    """What :func:`read_log` checks before it reads: ``format`` is one of :data:`FORMATS`,
+    the log and the reference track are non-empty regular files, and the log's format (named,
+    or detected from its first bytes). Returns the log's path and format; a
+    :class:`LogError` otherwise. Cheap: a command calls it before it says it is reading."""
+    if format is not None and format not in FORMATS:
+        raise LogError(f"format must be one of {', '.join(FORMATS)}; got {format!r}")
+    p = _check_file(path, "log")
+    if truth is not None:
+        _check_file(truth, "reference track")
+    if column_map is not None and format is None:
+        format = "csv"
+    return p, format or detect_format(p)
+
+
 def read_log(
     path: str | os.PathLike,
     truth: str | os.PathLike | None = None,
@@ -101,14 +122,7 @@ def read_log(
     """
     from . import ardupilot, csvlog, ulog
 
-    if format is not None and format not in FORMATS:
-        raise LogError(f"format must be one of {', '.join(FORMATS)}; got {format!r}")
-    p = _check_file(path, "log")
-    if truth is not None:
-        _check_file(truth, "reference track")
-    if column_map is not None and format is None:
-        format = "csv"
-    fmt = format or detect_format(p)
+    p, fmt = check_log(path, truth, format, column_map)
     if fmt == "ardupilot":
         log = ardupilot.read(p)
     elif fmt == "ulog":
