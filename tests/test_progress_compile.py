@@ -1,12 +1,15 @@
-"""The progress line while the loop compiles: elapsed time and the function being compiled."""
+"""Progress while Numba compiles: the process's compile notice, and a run's progress line."""
 
 import io
+import threading
 import time
 from types import SimpleNamespace
 
 import numpy as np
+from numba import njit
+from numba.core import event
 
-from quadnav.progress import RunProgress
+from quadnav.progress import CompileNotice, RunProgress, active_notice, announce_compiles
 
 
 def _event(name):
@@ -17,32 +20,90 @@ def _event(name):
     return SimpleNamespace(data={"dispatcher": SimpleNamespace(py_func=f)})
 
 
-def test_line_names_the_function_being_compiled_and_the_time_spent():
-    p = RunProgress("fig7-gps", 1000, 10.0, stream=io.StringIO(), counter=np.zeros(2, np.int64))
-    assert p._line() == "fig7-gps: starting"
-    watch = p._compiling
-    watch.on_start(_event("run_kernel"))
-    watch.on_start(_event("paper_ukf_step"))
-    p._start = time.perf_counter() - 12.3
-    line = p._line()
-    assert line.startswith("fig7-gps: compiling paper_ukf_step (12 s, 2 functions;")
-    watch.on_end(None)
-    assert "compiling run_kernel" in p._line()
-    p.counter[0] = 500  # flying: the usual line
-    assert p._line() == "fig7-gps:  50% (t = 5/10 s)"
+def test_notice_says_what_compiles_after_a_delay_then_how_long_it_took():
+    out = io.StringIO()
+    notice = CompileNotice(out, delay_s=2.0, every_s=15.0)
+    notice.on_start(_event("run_kernel"))
+    notice.on_start(_event("paper_ukf_step"))
+    t0 = notice.started
+    notice.poll(t0 + 1.0)  # a short compile says nothing
+    assert out.getvalue() == ""
+    notice.poll(t0 + 2.5)
+    notice.poll(t0 + 10.0)  # not again before every_s
+    assert out.getvalue().splitlines() == [
+        "quadnav: compiling run_kernel for this machine (first run only, then cached) ..."
+    ]
+    notice.poll(t0 + 18.0)
+    assert out.getvalue().splitlines()[-1] == (
+        "quadnav: ... compiling paper_ukf_step (18 s, 2 functions so far)"
+    )
+    notice.on_end(None)  # paper_ukf_step done: still compiling run_kernel
+    assert notice.compiling and notice.current == "run_kernel"
+    notice.on_end(None)
+    last = out.getvalue().splitlines()[-1]
+    assert last.startswith("quadnav: compiled run_kernel in ") and last.endswith("(2 functions)")
+    assert not notice.compiling
 
 
-def test_a_real_compile_is_seen_and_the_listener_removed():
-    from numba import njit
-    from numba.core import event
+def test_a_short_compile_leaves_no_line_at_all():
+    out = io.StringIO()
+    notice = CompileNotice(out, delay_s=2.0)
+    notice.on_start(_event("small"))
+    notice.poll(notice.started + 0.5)
+    notice.on_end(None)
+    notice.on_end(None)  # an unmatched end is ignored
+    assert out.getvalue() == ""
 
+
+def test_announce_compiles_is_shared_and_removed_by_the_last_user():
+    assert active_notice() is None
+    with announce_compiles(io.StringIO()) as outer:
+        with announce_compiles() as inner:
+            assert inner is outer is active_notice()
+        assert active_notice() is outer
+        assert outer in event._registered.get("numba:compile", [])
+    assert active_notice() is None
+    assert outer not in event._registered.get("numba:compile", [])
+    with announce_compiles(enabled=False) as none:
+        assert none is None and active_notice() is None
+
+
+def test_a_real_compile_in_another_thread_is_seen():
     @njit
     def fresh_function_for_this_test(x):
         return x + 1
 
+    out = io.StringIO()
+    with announce_compiles(out) as notice:
+        notice.delay_s = 0.0
+        seen = []
+
+        def compile_it():
+            fresh_function_for_this_test(1)
+            seen.append(notice.count)
+
+        t = threading.Thread(target=compile_it)
+        t.start()
+        t.join()
+        time.sleep(0.05)
+    assert seen and seen[0] >= 1
+    assert not notice.compiling
+
+
+def test_run_line_defers_to_the_notice_while_compiling():
+    p = RunProgress("fig7-gps", 1000, 10.0, stream=io.StringIO(), counter=np.zeros(2, np.int64))
+    assert p._line() == "fig7-gps: starting"
+    with announce_compiles(io.StringIO()) as notice:
+        notice.on_start(_event("run_kernel"))
+        assert p._line() is None  # the notice says it
+        notice.on_end(None)
+        assert p._line() == "fig7-gps: starting"
+    p.counter[0] = 500  # flying: the usual line
+    assert p._line() == "fig7-gps:  50% (t = 5/10 s)"
+
+
+def test_run_progress_installs_a_notice_for_its_run_and_removes_it():
     p = RunProgress("x", 10, 1.0, delay_s=60.0, stream=io.StringIO())
     with p:
-        fresh_function_for_this_test(1)
-    assert p._compiling.count >= 1
-    assert p._compiling.current == ""
-    assert p._compiling not in event._registered.get("numba:compile", [])
+        assert active_notice() is not None
+    assert active_notice() is None

@@ -14,41 +14,155 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from contextlib import contextmanager
 
 import numpy as np
 from numba.core import event as numba_event
 
+#: A compile shorter than this [s] says nothing; a longer one says so, then again every
+#: :data:`COMPILE_EVERY_S` until it is done.
+COMPILE_DELAY_S = 2.0
+COMPILE_EVERY_S = 15.0
 
-class _CompileWatch(numba_event.Listener):
-    """Which function Numba is compiling now (the innermost one), for the progress line."""
 
-    def __init__(self):
-        self.stack: list[str] = []
-        self.count = 0
+class CompileNotice(numba_event.Listener):
+    """Says on a stream when Numba compiles for longer than :data:`COMPILE_DELAY_S`.
+
+    One per process (:func:`announce_compiles`), listening to the ``numba:compile`` events of
+    every thread (Numba compiles one function at a time, under its own lock). The outermost
+    compile is what a user waits for: a loop variant met for the first time, or a stage it
+    calls. Its lines::
+
+        quadnav: compiling run_kernel for this machine (first run only, then cached) ...
+        quadnav: ... compiling paper_ukf_step (17 s, 41 functions so far)
+        quadnav: compiled run_kernel in 63.2 s (212 functions)
+    """
+
+    def __init__(
+        self, stream=None, delay_s: float = COMPILE_DELAY_S, every_s: float = COMPILE_EVERY_S
+    ):
+        self.stream = stream if stream is not None else sys.stderr
+        self.delay_s, self.every_s = delay_s, every_s
+        self.stack: list[str] = []  # the functions being compiled, outermost first
+        self.count = 0  # functions compiled in the current outermost compile
+        self.started = 0.0  # when it started (perf_counter)
+        self._said = -1.0  # when it was last said (perf_counter); < 0: not yet
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def compiling(self) -> bool:
+        return bool(self.stack)
+
+    @property
+    def current(self) -> str:
+        """The function being compiled now (the innermost one), or ``""``."""
+        stack = self.stack
+        return stack[-1] if stack else ""
 
     def on_start(self, event) -> None:
         dispatcher = (event.data or {}).get("dispatcher")
         name = getattr(getattr(dispatcher, "py_func", None), "__name__", "?")
-        self.stack.append(name)
-        self.count += 1
+        with self._lock:
+            if not self.stack:
+                self.count, self.started, self._said = 0, time.perf_counter(), -1.0
+            self.stack.append(name)
+            self.count += 1
 
     def on_end(self, event) -> None:
-        if self.stack:
-            self.stack.pop()
+        with self._lock:
+            if not self.stack:
+                return
+            name = self.stack.pop()
+            if not self.stack and self._said >= 0:
+                spent = time.perf_counter() - self.started
+                self._write(f"compiled {name} in {spent:.1f} s ({self.count} functions)")
 
-    @property
-    def current(self) -> str:
-        stack = self.stack
-        return stack[-1] if stack else ""
+    def _write(self, text: str) -> None:
+        # on a terminal, over a run's progress line being redrawn in place
+        tty = getattr(self.stream, "isatty", lambda: False)()
+        try:
+            self.stream.write(("\r\033[K" if tty else "") + f"quadnav: {text}\n")
+            self.stream.flush()
+        except (OSError, ValueError):  # a closed or broken stream: say nothing more
+            pass
+
+    def poll(self, now: float | None = None) -> None:
+        """Say what is compiling, if it is time to (the watcher thread calls this)."""
+        now = time.perf_counter() if now is None else now
+        with self._lock:
+            if not self.stack or now - self.started < self.delay_s:
+                return
+            if self._said < 0:
+                self._write(
+                    f"compiling {self.stack[0]} for this machine (first run only, then cached) ..."
+                )
+                self._said = now
+            elif now - self._said >= self.every_s:
+                self._write(
+                    f"... compiling {self.stack[-1]} ({now - self.started:.0f} s, "
+                    f"{self.count} functions so far)"
+                )
+                self._said = now
+
+    def _watch(self) -> None:
+        while not self._stop.wait(0.25):
+            self.poll()
+
+    def start(self) -> None:
+        numba_event.register("numba:compile", self)
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        numba_event.unregister("numba:compile", self)
+
+
+_NOTICE: CompileNotice | None = None
+_NOTICE_USERS = 0
+_NOTICE_LOCK = threading.Lock()
+
+
+def active_notice() -> CompileNotice | None:
+    """The process's :class:`CompileNotice` while one is installed, else None."""
+    return _NOTICE
+
+
+@contextmanager
+def announce_compiles(stream=None, enabled: bool = True):
+    """While active, a long compile says so on ``stream`` (standard error by default; see
+    :class:`CompileNotice`). Nested and concurrent uses share the first one's notice; the
+    last to leave removes it."""
+    global _NOTICE, _NOTICE_USERS
+    if not enabled:
+        yield None
+        return
+    with _NOTICE_LOCK:
+        if _NOTICE is None:
+            _NOTICE = CompileNotice(stream)
+            _NOTICE.start()
+        _NOTICE_USERS += 1
+        notice = _NOTICE
+    try:
+        yield notice
+    finally:
+        with _NOTICE_LOCK:
+            _NOTICE_USERS -= 1
+            if _NOTICE_USERS == 0:
+                _NOTICE.stop()
+                _NOTICE = None
 
 
 class RunProgress:
     """Context manager showing ``label: 45% (t = 99/220 s)`` on stderr for runs over ``delay_s``.
 
-    While the loop is being compiled (a first run) the line shows the time spent and the
-    function being compiled: ``label: compiling paper_ukf_step (12 s, 41 functions; first run
-    only, then cached)``. On a terminal it is rewritten in place; otherwise one line at most
-    every 5 s."""
+    While the run compiles (a first run) the process's :class:`CompileNotice` speaks instead
+    (installed for the run if none is). On a terminal the line is rewritten in place;
+    otherwise one line at most every 5 s."""
 
     def __init__(
         self, label: str, n_ticks: int, duration_s: float, delay_s: float = 1.0, stream=None,
@@ -64,21 +178,15 @@ class RunProgress:
         self._stop = threading.Event()
         self._shown = False
         self._thread = threading.Thread(target=self._watch, daemon=True)
-        self._compiling = _CompileWatch()
+        self._notice = None  # the announce_compiles context while the run is watched
         self._start = time.perf_counter()
 
-    def _line(self) -> str:
+    def _line(self) -> str | None:
+        """The line to show now; None while the run compiles (the compile notice says so)."""
         frac = min(int(self.counter[0]) / self.n_ticks, 1.0)
         if self.counter[0] == 0:
-            watch = self._compiling
-            if watch.count == 0:
-                return f"{self.label}: starting"
-            what = f"compiling {watch.current}" if watch.current else "compiling"
-            spent = time.perf_counter() - self._start
-            return (
-                f"{self.label}: {what} ({spent:.0f} s, {watch.count} functions; "
-                "first run only, then cached)"
-            )
+            notice = active_notice()
+            return None if notice is not None and notice.compiling else f"{self.label}: starting"
         return (
             f"{self.label}: {frac:4.0%} (t = {frac * self.duration_s:.0f}/{self.duration_s:.0f} s)"
         )
@@ -90,7 +198,7 @@ class RunProgress:
         last = ""
         while not self._stop.is_set():
             line = self._line()
-            if line != last:
+            if line is not None and line != last:
                 self.stream.write(("\r\033[K" + line) if tty else line + "\n")
                 self.stream.flush()
                 last = line
@@ -99,14 +207,17 @@ class RunProgress:
 
     def __enter__(self) -> RunProgress:
         self._start = time.perf_counter()
-        numba_event.register("numba:compile", self._compiling)
+        self._notice = announce_compiles(self.stream)
+        self._notice.__enter__()
         self._thread.start()
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self._stop.set()
         self._thread.join()
-        numba_event.unregister("numba:compile", self._compiling)
+        notice, self._notice = self._notice, None
+        if notice is not None:
+            notice.__exit__(None, None, None)
         if self._shown:
             tty = getattr(self.stream, "isatty", lambda: False)()
             if exc_type is not None or self.counter[1] != 0:  # failed or stopped: not "done"

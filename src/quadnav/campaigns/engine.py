@@ -393,10 +393,36 @@ def _quiet_abandoned_clients() -> None:
     sys.unraisablehook = hook
 
 
-def _warm_up(client, scheduler: str | None, campaign: Campaign) -> tuple[float, int, int]:
+#: While the workers warm up, a line this often [s]: on a fresh machine they compile the
+#: campaign's loop variants for minutes.
+WARM_NOTE_EVERY_S = 15.0
+
+
+def _gather_saying(client, futures: list, say, every_s: float = WARM_NOTE_EVERY_S) -> list:
+    """``client.gather(futures)``, saying every ``every_s`` how many are done (``say``: one
+    line of text)."""
+    from distributed import wait
+
+    t0 = time.perf_counter()
+    while True:
+        try:
+            wait(futures, timeout=every_s)
+            break
+        except TimeoutError:
+            done = sum(f.done() for f in futures)
+            say(
+                f"... {done}/{len(futures)} workers ready after {time.perf_counter() - t0:.0f} s "
+                "(a first campaign on this machine compiles its loop variants, then caches them)"
+            )
+    return client.gather(futures)
+
+
+def _warm_up(
+    client, scheduler: str | None, campaign: Campaign, say=lambda text: None
+) -> tuple[float, int, int]:
     """Warm every worker up once, for the campaign's loop variants too (one scenario of each
     kind, :func:`~quadnav.campaigns.runner.variant_scenarios`); returns (slowest warm-up [s],
-    workers, threads)."""
+    workers, threads). ``say`` is told, every :data:`WARM_NOTE_EVERY_S`, how far it is."""
     scenarios = variant_scenarios(p.scenario for p in campaign.points)
     nthreads = client.nthreads()
     if not nthreads:
@@ -418,7 +444,7 @@ def _warm_up(client, scheduler: str | None, campaign: Campaign) -> tuple[float, 
         )
         for w in nthreads
     ]
-    infos = client.gather(futures)
+    infos = _gather_saying(client, futures, say)
     for info in infos:
         if info["version"] != __version__:
             raise CampaignError(
@@ -512,7 +538,7 @@ def run_campaign(
                 t_cluster = time.perf_counter() - t_start
                 t0 = time.perf_counter()
                 bar.note("warming the workers up (loading the compiled simulation) ...")
-                warm, n_workers, n_threads = _warm_up(client, scheduler, campaign)
+                warm, n_workers, n_threads = _warm_up(client, scheduler, campaign, bar.note)
                 t_warm = time.perf_counter() - t0
                 plural = "s" if n_workers != 1 else ""
                 bar.note(f"{n_workers} worker{plural} ready in {t_warm:.1f} s")

@@ -331,6 +331,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             _print_metrics(name, res.metrics())
         figs = {}
         if not args.no_plots:
+            if show_progress(args):  # about 10 s, more on a busy machine
+                print("drawing fig7.png ... fig10.png, fig9-formulations.png ...", file=sys.stderr)
             figs = {
                 "fig7.png": plot_run(results["fig7-gps"], "Fig. 7 - GPS mode"),
                 "fig8.png": plot_run(
@@ -394,7 +396,16 @@ def _reproduce_table2(args: argparse.Namespace, tmp: Path, camp, seeds: int) -> 
 
         def tick(done: int, total: int, label: str) -> None:
             if done == 1 or done % 24 == 0 or done == total:
-                print(f"[table2 {done}/{total}] {label}", file=sys.stderr)
+                print(f"[table2 {done}/{total}] {label}", file=sys.stderr, flush=True)
+
+        points = len(camp.points)
+        print(
+            f"[table2] flying {points * seeds} runs ({points} cells x {seeds} "
+            f"seed{'s' if seeds != 1 else ''}; the first "
+            "run of each loop variant loads or compiles it) ...",
+            file=sys.stderr,
+            flush=True,
+        )
 
     rows = table2.fly_table2(seeds, campaign=camp, progress=tick)
     names = table2.write_table2(tmp, rows, seeds, plots=not args.no_plots)
@@ -817,12 +828,18 @@ def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         _check_environment()
-        if not getattr(args, "quiet", False):
-            return int(args.func(args) or 0)
-        # --quiet: no progress, and nothing on standard output (stderr keeps warnings, errors)
-        args.no_progress = True
-        with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
-            return int(args.func(args) or 0)
+        quiet = getattr(args, "quiet", False)
+        if quiet:  # no progress, and nothing on standard output (stderr keeps warnings, errors)
+            args.no_progress = True
+        from ..progress import announce_compiles
+
+        # A first run on a machine compiles for minutes: say so wherever it happens (a loop
+        # variant met in the middle of Table 2, a filter of a replay), unless told to be quiet.
+        with announce_compiles(enabled=not getattr(args, "no_progress", False)):
+            if not quiet:
+                return int(args.func(args) or 0)
+            with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+                return int(args.func(args) or 0)
     except (ScenarioError, UsageError, OutputError) as err:
         print(f"quadnav: error: {one_line(err)}", file=sys.stderr)
         return 2
