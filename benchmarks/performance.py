@@ -220,6 +220,8 @@ def part_costs(sc, ticks: int, repeats: int) -> dict:
     repeats = 3 * repeats  # a part takes 10-200 ms: more tries at an undisturbed one
     res = quadnav.simulate(sc, seed=1)  # the flight whose states the parts are fed
     pr = prepare(sc, 1)
+    if pr.wind_fill is not None:  # the wind of every tick (a run fills it as it flies)
+        pr.wind_fill.fill_to(pr.wind_fill.rows.shape[0])
     rc, inp = pr.rc, pr.inputs
     states = np.ascontiguousarray(res.state)
     inputs = np.ascontiguousarray(res.inputs)
@@ -524,10 +526,11 @@ METHOD = """\
 How each figure is taken:
 
 - **total**: `quadnav.simulate(scenario, seed=1)`; **kernel**: the compiled loop alone on a
-  prepared run (`run_prepared`, as `benchmarks/bench_core.py` times it). **Outside the
-  kernel** is total − kernel over total: `prepare` (the streams' keys, the GNSS sky, the
-  wind and the measurement sources' noise; the other sensors draw theirs in the kernel), the
-  buffers and the result object.
+  prepared run (`run_prepared`, as `benchmarks/bench_core.py` times it, its wind already
+  filled). **Outside the kernel** is total − kernel over total: `prepare` (the streams' keys,
+  the GNSS sky and the measurement sources' noise; the other sensors draw theirs in the
+  kernel), the wind (filled 8,192 ticks ahead of the loop as it flies, so a run that ends
+  early draws only what it flew), the buffers and the result object.
 - **The parts**, each timed in a compiled loop of its own that calls the loop's own stage as
   the loop calls it: an **RK4 step** is `step_true_dynamics` with the tick's wind and the
   copy of its result (as `integrate` makes it), fed the flight's logged states and inputs; an

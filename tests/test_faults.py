@@ -94,8 +94,11 @@ def test_a_scenario_without_faults_has_an_inert_schedule():
     assert sc.faults.active() == ()
     window, _ = fault_arrays(sc)
     assert np.isinf(window).all()
-    a = prepare(sc, 3).inputs
-    b = prepare(load_scenario("urban-delivery", {"faults.motor.motor": 3}), 3).inputs
+    pa, pb = prepare(sc, 3), prepare(load_scenario("urban-delivery", {"faults.motor.motor": 3}), 3)
+    for pr in (pa, pb):  # the whole wind (a run fills it as it flies)
+        pr.wind_fill.fill_to(pr.inputs.wind.shape[0])
+    a, b = pa.inputs, pb.inputs
+    assert a.wind[1:].std(axis=0).min() > 0.0  # turbulence drawn
     assert a.imu_noise.step_from == math.inf and not a.imu_noise.step.any()
     for x, y in zip(a.imu_noise, b.imu_noise, strict=True):
         assert np.array_equal(x, y)
@@ -141,7 +144,10 @@ def _imu_errors(nz, n: int) -> np.ndarray:
 def test_wind_gust_is_added_to_the_wind_in_its_window():
     base = {**URBAN, "wind.turbulence": "none"}
     fault = {"faults.wind_gust.start_s": 10.0, "faults.wind_gust.duration_s": 5.0}
-    w = prepare(load_scenario("urban-delivery", {**base, **fault}), 0).inputs.wind
+    pr = prepare(load_scenario("urban-delivery", {**base, **fault}), 0)
+    w = pr.inputs.wind
+    assert not w.any()  # filled as the loop flies (run_prepared): here by hand
+    pr.wind_fill.fill_to(w.shape[0])
     t = np.arange(w.shape[0]) * 0.001  # the loop's k * dt
     gust = (t >= 10) & (t < 15)
     assert abs(gust.sum() - 5000) <= 1

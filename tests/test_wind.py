@@ -15,6 +15,7 @@ from quadnav.vehicle.wind import (
     FT,
     W20_MPS,
     DragParams,
+    WindFill,
     WindParams,
     drag_force_world,
     dryden_low_altitude,
@@ -168,3 +169,75 @@ def test_drag_per_axis_in_the_body_frame():
     # a hovering body in a 5 m/s wind blowing towards -x is pushed along the wind
     f = drag_force_world(np.zeros(3), np.array([-5.0, 0.0, 0.0]), np.eye(3), dc)
     assert math.isclose(f[0], -(0.3 + 0.05) * 5)
+
+
+@pytest.mark.parametrize(
+    ("params", "n", "chunk", "steps"),
+    [
+        # urban-delivery's breeze and turbulence, a run's worth of rows at 1 kHz
+        (WindParams((-2.0, 1.0, 0.0), "dryden", 4.0, 10.0, 2.5), 60001, None, [8192] * 8),
+        # chunks of every size: two rows (the least), three, a block and a half, the rest
+        (WindParams((0.3, -4.0, 0.5), "dryden", W20_MPS["light"], 20.0, 6.0), 40000, 1,
+         [1, 1, 2, 3, 8191, 16385, 24577, 5, 40000]),
+        # no turbulence: the mean wind only (nothing drawn)
+        (WindParams((3.0, -1.0, 0.0)), 20000, None, [8192, 8192, 8192]),
+    ],
+)  # fmt: skip
+def test_wind_filled_in_chunks_is_the_whole_sequence_bit_for_bit(
+    params, n, chunk, steps, monkeypatch
+):
+    if chunk is not None:
+        monkeypatch.setattr("quadnav.vehicle.wind.WIND_CHUNK_ROWS", chunk)
+    """A run fills its wind as the loop reaches it (WindFill): row for row the whole-run
+    sequence, gust included, for any chunking (the shaping filters continued across chunks
+    from their state, the normals addressed by their row's counter)."""
+    key = stream_key(7, 5)
+    gust = (slice(12000, 15001), np.array([3.0, -1.0, 0.5]))
+    want = wind_sequence(params, n, 1000.0, key)
+    want[gust[0]] += gust[1]
+    fill = WindFill(params, n, 1000.0, key, gust)
+    k = 0
+    for step in steps:
+        k += step
+        fill.fill_to(k)
+        assert fill.filled >= min(k, n) and n - fill.filled != 1
+        filled = fill.filled
+        np.testing.assert_array_equal(fill.rows[:filled], want[:filled])
+        assert not fill.rows[filled:].any()  # not drawn yet
+    fill.fill_to(n)
+    np.testing.assert_array_equal(fill.rows, want)
+    assert np.array_equal(np.signbit(fill.rows), np.signbit(want))
+
+
+def test_a_run_flown_in_wind_chunks_is_the_one_call_flight_bit_for_bit():
+    """run_prepared flies the loop a chunk of wind at a time, the wind filled just ahead:
+    the same flight as one call of the loop over a wind filled up front."""
+    from quadnav.navigation.fused import make_fusion_workspace
+    from quadnav.navigation.paper_ukf import make_workspace
+    from quadnav.sim.loop import (
+        CLOCK_LOGGED,
+        make_buffers,
+        make_clock,
+        prepare,
+        ready_kernel_call,
+        run_prepared,
+    )
+    from quadnav.sim.scenarios import load_scenario
+
+    sc = load_scenario("urban-delivery", {"physics.duration_s": 20.0})
+    chunked = prepare(sc, 4)
+    buf_a, clock_a = make_buffers(chunked.n_log), make_clock()
+    run_prepared(chunked, buf_a, make_workspace(), make_fusion_workspace(), clock_a)
+    assert chunked.wind_fill.filled == chunked.inputs.wind.shape[0] == 20001
+
+    whole = prepare(sc, 4)
+    whole.wind_fill.fill_to(20001)
+    buf_b, clock_b = make_buffers(whole.n_log), make_clock()
+    kernel, args, _ = ready_kernel_call(
+        whole, buf_b, make_workspace(), make_fusion_workspace(), clock_b
+    )
+    kernel(*args)
+    np.testing.assert_array_equal(chunked.inputs.wind, whole.inputs.wind)
+    assert clock_a[CLOCK_LOGGED] == clock_b[CLOCK_LOGGED] > 0
+    for name in buf_a._fields:
+        np.testing.assert_array_equal(getattr(buf_a, name), getattr(buf_b, name), err_msg=name)

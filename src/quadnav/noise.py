@@ -218,13 +218,15 @@ def uniform(key, index, lane, block) -> float:
 
 
 @jit
-def normal_rows(key: np.ndarray, n: int, width: int, lane: int = 0, block0: int = 0) -> np.ndarray:
-    """``(n, width)`` standard normals: row ``i`` is :func:`fill_normals` of sample ``i`` on
-    ``lane`` from block ``block0``: exactly what the loop draws for its ``i``-th sample (for
-    the generators that draw a whole run at once, and the tests)."""
+def normal_rows(
+    key: np.ndarray, n: int, width: int, lane: int = 0, block0: int = 0, start: int = 0
+) -> np.ndarray:
+    """``(n, width)`` standard normals: row ``i`` is :func:`fill_normals` of sample
+    ``start + i`` on ``lane`` from block ``block0``: exactly what the loop draws for that
+    sample (for the generators that draw a run's samples ahead of the loop, and the tests)."""
     out = np.empty((n, width))
     for i in range(n):
-        fill_normals(key, i, lane, out[i], block0)
+        fill_normals(key, start + i, lane, out[i], block0)
     return out
 
 

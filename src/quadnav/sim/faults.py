@@ -630,16 +630,28 @@ def imu_bias_step(s) -> tuple[tuple[float, float], np.ndarray]:
     return _window(f), step
 
 
+def gust_rows(s, physics_dt_s: float) -> tuple[slice, np.ndarray] | None:
+    """``faults.wind_gust`` as the wind's rows (one per physics tick) it is added to and the
+    velocity [m/s, world] it adds; None without a gust."""
+    f = s.faults
+    if f.wind_gust.start_s is None:
+        return None
+    n = int(round(s.physics.duration_s / physics_dt_s)) + 1
+    rows = _rows(*_window(f.wind_gust), physics_dt_s, n)
+    return rows, np.asarray(f.wind_gust.velocity_mps, dtype=float)
+
+
 def apply_to_wind(s, wind: np.ndarray, physics_dt_s: float) -> np.ndarray:
     """``faults.wind_gust`` added to the wind ``(W, 3)`` [m/s]. Returns a new array (the input
     is not changed); a wind of one row (constant) is expanded to one row per physics tick
-    when a gust needs it."""
-    f = s.faults
-    if f.wind_gust.start_s is not None:
+    when a gust needs it. (A run fills its wind as it flies: :class:`~quadnav.vehicle.wind.
+    WindFill`, with the same :func:`gust_rows`.)"""
+    gust = gust_rows(s, physics_dt_s)
+    if gust is not None:
         n = int(round(s.physics.duration_s / physics_dt_s)) + 1
         wind = np.repeat(wind, n, axis=0) if wind.shape[0] == 1 else wind.copy()
-        rows = _rows(*_window(f.wind_gust), physics_dt_s, n)
-        wind[rows] += np.asarray(f.wind_gust.velocity_mps, dtype=float)
+        rows, velocity = gust
+        wind[rows] += velocity
     return wind
 
 

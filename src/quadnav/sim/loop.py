@@ -70,9 +70,9 @@ from ..validation import ScenarioError, check_seed
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
-from ..vehicle.wind import wind_sequence
+from ..vehicle.wind import WIND_CHUNK_ROWS, WindFill
 from .compiling import compile_kernel, type_only, typing_only
-from .faults import apply_to_wind, fault_consts, gnss_drop_epochs, imu_bias_step
+from .faults import fault_consts, gnss_drop_epochs, gust_rows, imu_bias_step
 from .results import SimulationResult
 from .scenarios import RATED_SECTIONS, Scenario, load_scenario
 from .stages import (
@@ -457,6 +457,9 @@ class PreparedRun(NamedTuple):
     air_model: AeroConsts
     inputs: RunInputs
     n_log: int
+    #: fills ``inputs.wind`` as the loop reaches it (None: a still wind, nothing to fill);
+    #: whatever calls the kernel calls ``fill_to(tick + ticks)`` first (:func:`run_prepared`)
+    wind_fill: WindFill | None = None
 
 
 _EMPTY2 = np.zeros((1, 1))
@@ -598,12 +601,13 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         obstacles = (
             s.world.obstacles() if s.world.buildings or s.world.bridges else np.zeros((0, 7))
         )
-    windy = s.wind.turbulence != "none" or any(s.wind.mean_world_mps)
-    if windy:
-        wind = wind_sequence(s.wind, n_ticks + 1, rate, key["wind"])
-    else:
-        wind = np.zeros((1, 3))
-    wind = apply_to_wind(s, wind, dt)
+    # The wind is filled as the loop reaches it (run_prepared): a run that ends early draws
+    # only what it flew; a still one is a single row of zeros.
+    gust = gust_rows(s, dt)
+    wind_fill = None
+    if s.wind.turbulence != "none" or any(s.wind.mean_world_mps) or gust is not None:
+        wind_fill = WindFill(s.wind, n_ticks + 1, rate, key["wind"], gust)
+    wind = wind_fill.rows if wind_fill is not None else np.zeros((1, 3))
     knot_t, knot_p = s.trajectory.knots()
     fused_noise = fused_sensor_noise(s)
     srcs = plan_sources(s, n_ticks, key, N_FUSED)
@@ -656,6 +660,7 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         still_air(s.drag),
         inputs,
         n_ticks // div["log"] + 2,
+        wind_fill,
     )
 
 
@@ -729,14 +734,23 @@ def ready_kernel_call(
 def run_prepared(
     pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
 ) -> tuple:
-    """Fly a prepared run into ``buf`` in one call of the kernel (``clock``: from
-    :func:`make_clock`, which a progress line or a stop request may watch).
+    """Fly a prepared run into ``buf`` (``clock``: from :func:`make_clock`, which a progress
+    line or a stop request may watch): one call of the kernel, or with a wind to fill
+    (``pr.wind_fill``) one call per chunk of it, each after its rows are filled.
 
     Returns ``(n_logged, n_events_stored, n_events_happened, end_code, saturated_steps,
     control_steps)``.
     """
     run_kernel, args, st = ready_kernel_call(pr, buf, ws, fws, clock)
-    run_kernel(*args)
+    fill = pr.wind_fill
+    if fill is None:
+        run_kernel(*args)
+    else:  # in chunks, the wind filled ahead of each (bit for bit the one-call flight)
+        head = args[:-1]
+        while not clock[CLOCK_DONE]:
+            fill.fill_to(int(clock[CLOCK_TICK]) + WIND_CHUNK_ROWS)
+            if run_kernel(*head, fill.filled - int(clock[CLOCK_TICK])) == 0:
+                break  # nothing left to fly
     n_log = int(clock[CLOCK_LOGGED])
     ctl = st.ctrl[0]
     n_ev, n_happened, end_code = (int(c) for c in st.events.count)

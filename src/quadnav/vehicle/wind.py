@@ -49,7 +49,7 @@ import numpy as np
 from scipy.linalg import cholesky, expm, solve_continuous_lyapunov
 
 from .._jit import jit
-from ..noise import gauss_markov_sequence, normal_rows
+from ..noise import gauss_markov_coefficients, gauss_markov_sequence, normal_rows
 from ..validation import ScenarioError, check_choice, check_int_range, check_positive, check_range
 
 FT = 0.3048  # m
@@ -105,7 +105,8 @@ def dryden_psd(omega_radps, sigma_mps: float, length_m: float, airspeed_mps: flo
 
 @jit
 def _second_order_run(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x0: np.ndarray, z, out):
-    """``x_{k+1} = phi x_k + lq z_{k+1}``, ``out_k = c . x_k`` for the 2-state shaping filter."""
+    """``x_{k+1} = phi x_k + lq z_{k+1}``, ``out_k = c . x_k`` for the 2-state shaping filter,
+    from ``x_0 = x0``; the last state is left in ``x0`` (:class:`WindFill` continues it)."""
     a0 = x0[0]
     a1 = x0[1]
     out[0] = c[0] * a0 + c[1] * a1
@@ -115,6 +116,24 @@ def _second_order_run(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x0: np.nda
         a0 = b0
         a1 = b1
         out[k] = c[0] * a0 + c[1] * a1
+    x0[0] = a0
+    x0[1] = a1
+
+
+@jit
+def _second_order_continue(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x, z, out):
+    """:func:`_second_order_run` continued from the state ``x`` (updated in place): one step
+    per row of ``z``, the same arithmetic in the same order."""
+    a0 = x[0]
+    a1 = x[1]
+    for k in range(out.shape[0]):
+        b0 = phi[0, 0] * a0 + phi[0, 1] * a1 + lq[0, 0] * z[k, 0] + lq[0, 1] * z[k, 1]
+        b1 = phi[1, 0] * a0 + phi[1, 1] * a1 + lq[1, 0] * z[k, 0] + lq[1, 1] * z[k, 1]
+        a0 = b0
+        a1 = b1
+        out[k] = c[0] * a0 + c[1] * a1
+    x[0] = a0
+    x[1] = a1
 
 
 def _dryden_vw(sigma: float, length_m: float, airspeed: float, dt: float, z: np.ndarray):
@@ -238,6 +257,98 @@ def wind_sequence(params: WindParams, n: int, rate_hz: float, key: np.ndarray):
     if params.turbulence == "dryden":
         out += rotate_rows(turb, wind_axes_to_world(params.mean_world_mps))
     return out
+
+
+#: Rows :meth:`WindFill.fill_to` draws at least at a time (8.2 s at 1 kHz): few enough calls
+#: of the loop per run that their cost does not show, few enough rows past the run's end.
+WIND_CHUNK_ROWS = 8192
+
+
+class WindFill:
+    """A run's world-frame wind [m/s], ``rows`` (n, 3), filled in order as the loop reaches
+    them: a run that ends early (a collision at 50 s of 180 s) draws only the wind it flew.
+
+    Row ``i`` is row ``i`` of :func:`wind_sequence` (plus ``gust``), bit for bit: the same
+    counters of the wind stream, the two shaping filters' recurrences continued from their
+    state across chunks, the same rotation. ``gust`` is ``(rows, velocity)``: a slice of rows
+    and the world-frame velocity [m/s] added to them (``faults.wind_gust``). The rows not
+    filled yet are zero.
+    """
+
+    def __init__(self, params: WindParams, n: int, rate_hz: float, key: np.ndarray, gust=None):
+        check_int_range("n", n, 1, 2**40)
+        check_positive("airspeed_mps", params.airspeed_mps)
+        check_positive("rate_hz", rate_hz)
+        self.rows = np.zeros((n, 3))
+        self.filled = 0
+        self.key = key
+        self.mean = np.asarray(params.mean_world_mps, dtype=float)
+        self.dryden = params.turbulence == "dryden"
+        self.rotation = wind_axes_to_world(params.mean_world_mps)
+        self.gust = gust
+        sc, v = params.scales(), params.airspeed_mps
+        dt = 1.0 / rate_hz
+        self._u = (sc.sigma_u_mps, *gauss_markov_coefficients(sc.sigma_u_mps, sc.length_u_m / v,
+                                                                rate_hz))  # fmt: skip
+        self._vw = [
+            _dryden_vw_filter(float(sig), float(length), float(v), float(dt)) if sig != 0.0
+            else None
+            for sig, length in ((sc.sigma_v_mps, sc.length_v_m), (sc.sigma_w_mps, sc.length_w_m))
+        ]  # fmt: skip
+        self._u_last = 0.0
+        self._vw_state = [np.zeros(2), np.zeros(2)]
+
+    def fill_to(self, k: int) -> None:
+        """Fill the rows before ``k`` (all of them for ``k >= n``), at least
+        :data:`WIND_CHUNK_ROWS` at a time and never a single row (NumPy would rotate a lone
+        row by another kernel than a block's)."""
+        n = self.rows.shape[0]
+        if k <= self.filled or self.filled == n:
+            return
+        b = min(n, max(int(k), self.filled + max(WIND_CHUNK_ROWS, 2)))
+        if n - b == 1:
+            b = n
+        self._fill(self.filled, b)
+        self.filled = b
+
+    def _fill(self, a: int, b: int) -> None:
+        rows = self.rows[a:b]
+        rows[:] = self.mean
+        if self.dryden:
+            rows += rotate_rows(self._turbulence(a, b), self.rotation)
+        if self.gust is not None:
+            window, velocity = self.gust
+            lo, hi = max(a, window.start), min(b, window.stop)
+            if lo < hi:
+                self.rows[lo:hi] += velocity
+
+    def _turbulence(self, a: int, b: int) -> np.ndarray:
+        """Rows ``a`` to ``b`` of :func:`dryden_turbulence`, continued from row ``a - 1``."""
+        from scipy.signal import lfilter  # on use, as gauss_markov_sequence
+
+        z = normal_rows(self.key, b - a, 5, 0, 0, a)
+        out = np.zeros((b - a, 3))
+        sigma, phi, q = self._u
+        u = out[:, 0]
+        first = 0
+        if a == 0:
+            u[0] = sigma * z[0, 0]
+            self._u_last, first = u[0], 1
+        if b - a > first:
+            zi = np.array([phi * self._u_last])
+            u[first:], _ = lfilter([q], [1.0, -phi], z[first:, 0], axis=0, zi=zi)
+        self._u_last = u[-1]
+        for j, coefficients in enumerate(self._vw):
+            if coefficients is None:
+                continue
+            Phi, lq, C, lp = coefficients
+            zj, col, state = z[:, 1 + 2 * j : 3 + 2 * j], out[:, 1 + j], self._vw_state[j]
+            if a == 0:  # started from the stationary covariance, as _dryden_vw
+                state[:] = lp @ zj[0]
+                _second_order_run(Phi, lq, C, state, zj, col)
+            else:
+                _second_order_continue(Phi, lq, C, state, zj, col)
+        return out
 
 
 #: Rows per block of :func:`rotate_rows`: below OpenBLAS's threading threshold for a
