@@ -185,6 +185,139 @@ def lines_under_legends(fig) -> list[str]:
     return bad
 
 
+#: ``gid`` of the artists that are a time panel's background, not data: a legend may lie on
+#: them (an outage longer than half the panel leaves no place that is off it).
+BACKGROUND_GIDS = ("gnss-outage",)
+
+
+def _grid(box, step_px: float = 1.5) -> np.ndarray:
+    """Points every ``step_px`` [pixels] inside a box, 1 px in from its edge (fine enough to
+    meet a spike one sample wide: the 3 sigma's at t = 0)."""
+    xs = np.arange(box.x0 + 1.0, box.x1 - 1.0, step_px)
+    ys = np.arange(box.y0 + 1.0, box.y1 - 1.0, step_px)
+    gx, gy = np.meshgrid(xs, ys)
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def _dense(line, ax, step_px: float = 1.0) -> np.ndarray:
+    """The display points [pixels] of a line, its segments filled in every ``step_px``: an
+    ``axhline`` is two vertices at the panel's edges."""
+    xy = line.get_xydata()
+    xy = xy[np.isfinite(xy).all(axis=1)]
+    if not len(xy):
+        return np.empty((0, 2))
+    px = line.get_transform().transform(xy)
+    out = [px[:1]]
+    for a, b in zip(px[:-1], px[1:], strict=True):
+        n = max(1, int(np.hypot(*(b - a)) / step_px))
+        out.append(a + (b - a) * np.linspace(0.0, 1.0, n + 1)[1:, None])
+    return np.vstack(out)
+
+
+def data_under_legends(fig) -> list[str]:
+    """Filled data under an axes' own legend (after a draw), beyond the lines that
+    :func:`lines_under_legends` finds: a ribbon (the filter's 3 sigma, the satellites' range,
+    a mode ribbon along the top), any filled patch or collection but the outage background
+    (:data:`BACKGROUND_GIDS`), and an inset axes. ``["<axes title>: <what>", ...]``. fig7's
+    legend covered the 3 sigma's spike at t = 0; fig10's covered the ends of the ribbons."""
+    from matplotlib.collections import PolyCollection
+    from matplotlib.patches import Patch
+
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    bad = []
+    for ax in all_axes(fig):
+        leg = ax.get_legend()
+        if leg is None or ax.name == "3d":
+            continue
+        box = leg.get_window_extent(renderer)
+        grid = _grid(box)
+        filled = [p for p in ax.patches if isinstance(p, Patch) and p.get_fill()]
+        filled += [c for c in ax.collections if isinstance(c, PolyCollection)]
+        for art in filled:
+            if art.get_gid() in BACKGROUND_GIDS or not art.get_visible():
+                continue
+            paths = art.get_paths() if hasattr(art, "get_paths") else [art.get_path()]
+            tr = art.get_transform()
+            # a point of the legend inside the area, or a vertex of the area inside the legend
+            # (a spike narrower than the grid)
+            corners = [tr.transform(path.vertices) for path in paths]
+            if any(path.contains_points(grid, transform=tr).any() for path in paths) or any(
+                box.contains(x, y) for c in corners for x, y in c if np.isfinite([x, y]).all()
+            ):
+                bad.append(f"{ax.get_title()!r}: {art.get_label() or type(art).__name__!r}")
+        for child in getattr(ax, "child_axes", []):
+            if child.get_window_extent(renderer).overlaps(box):
+                bad.append(f"{ax.get_title()!r}: inset {child.get_gid()!r}")
+    return bad
+
+
+def connectors_crossing_texts(fig, pad_px: float = 0.5) -> list[str]:
+    """Connection lines (an inset's zoom connectors, ``ConnectionPatch``) that cross a text of
+    the figure (after a draw): fig9's ran through its inset's x-axis label."""
+    from matplotlib.patches import ConnectionPatch
+
+    items = texts(fig)
+    renderer = fig.canvas.get_renderer()
+    polys = [(t, text_polygon(t, renderer)) for _, _, t in items]
+    cons = []
+    for art in [c for ax in all_axes(fig) for c in ax.get_children()] + list(fig.artists):
+        if isinstance(art, ConnectionPatch):
+            cons.append(art)
+        # matplotlib >= 3.10: indicate_inset_zoom's InsetIndicator holds its connectors
+        cons += [c for c in getattr(art, "connectors", None) or () if c.get_visible()]
+    bad = []
+    for con in cons:
+        paths = con._get_path_in_displaycoord()[0]  # one path, or a list (the arrow's parts)
+        verts = np.vstack([q.vertices for q in np.atleast_1d(paths)])
+        for a, b in zip(verts[:-1], verts[1:], strict=True):
+            # the segment as a strip 2 px wide: a polygon of two points has no area to overlap
+            d = (b - a) / (np.hypot(*(b - a)) or 1.0)
+            n = np.array([-d[1], d[0]])
+            seg = np.array([a - n, b - n, b + n, a + n])
+            for t, poly in polys:
+                if _overlap_px(seg, poly) > pad_px:
+                    bad.append(f"a connector crosses {t.get_text()!r}")
+    return bad
+
+
+def lines_under_top_ribbons(fig) -> list[str]:
+    """Data lines that run into a ribbon along the top of their panel (a filled patch in the
+    top tenth of the axes: the accelerometer-mode or failsafe ribbon), after a draw. Where a
+    figure keeps headroom for its lines, none may: fig9-formulations' 3 sigma peak and its
+    chi-square bound lay under the accelerometer-mode ribbon."""
+    FigureCanvasAgg(fig).draw()
+    bad = []
+    for ax in all_axes(fig):
+        if ax.name == "3d":
+            continue
+        to_axes = ax.transAxes.inverted()
+        ribbons = []
+        for p in ax.patches:
+            if not p.get_fill() or not p.get_visible():
+                continue
+            ext = p.get_window_extent()
+            (_, y0), (_, y1) = to_axes.transform([(ext.x0, ext.y0), (ext.x1, ext.y1)])
+            if y0 >= 0.9 - 1e-6 and y1 <= 1.0 + 1e-6 and y1 > y0:
+                ribbons.append(ext)
+        for line in ax.get_lines():
+            if line.get_label().startswith("_child") or not line.get_visible():
+                continue
+            pts = _dense(line, ax)
+            for ext in ribbons:
+                inside = (
+                    (pts[:, 0] > ext.x0)
+                    & (pts[:, 0] < ext.x1)
+                    & (pts[:, 1] > ext.y0)
+                    & (pts[:, 1] < ext.y1)
+                )
+                if inside.any():
+                    title = ax.get_title() or ax.get_title(loc="left")
+                    bad.append(f"{title!r}: {line.get_label()!r} under a ribbon")
+                    break
+    return bad
+
+
 def unlabelled_axes(fig) -> list[str]:
     """Axes (with visible ticks) whose x, y (or z) label is empty or has no unit in brackets
     and no quantity before it."""

@@ -4,19 +4,24 @@ uses, the 3-D view is to scale, and the world's obstacles are drawn."""
 
 from __future__ import annotations
 
+from itertools import combinations
+
 import numpy as np
 import pytest
 from figure_checks import (
     all_axes,
+    connectors_crossing_texts,
     crowded_3d_texts,
+    data_under_legends,
     fake_campaign,
     legend_labels,
     lines_under_legends,
+    lines_under_top_ribbons,
     overlapping_texts,
     unlabelled_axes,
 )
 from matplotlib.collections import PolyCollection
-from matplotlib.colors import to_hex
+from matplotlib.colors import to_hex, to_rgb
 from matplotlib.patches import Rectangle
 
 import quadnav
@@ -30,10 +35,12 @@ from quadnav.analysis.plots import (
 from quadnav.analysis.style import (
     BANDS,
     GNSS_BANDS,
+    GNSS_RIBBON_ALPHA,
     OUTAGE_COLOR,
     OUTAGE_GID,
     band_intervals,
     gnss_band_intervals,
+    over_white,
 )
 from quadnav.campaigns.report import (
     _markdown,
@@ -182,7 +189,8 @@ def test_gnss_threat_and_its_detection_are_drawn_and_named(figures, spoofed):
     assert any(lab.startswith(GNSS_BANDS["flagged"][0]) and delay in lab for lab in labels)
     err = next(ax for ax in figures["spoofed"].axes if ax.get_title() == "errors")
     drawn = {to_hex(p.get_facecolor()) for p in err.patches}
-    assert {to_hex(c) for _, c in GNSS_BANDS.values()} <= drawn
+    # opaque, in the colour the ribbon has on white, so that it mixes with no outage
+    assert {over_white(c, GNSS_RIBBON_ALPHA) for _, c in GNSS_BANDS.values()} <= drawn
     fig7 = legend_labels(figures["fig7"])
     assert not any(lab.startswith(GNSS_BANDS["threat"][0]) for lab in fig7)
 
@@ -244,6 +252,80 @@ def test_no_legend_hides_a_line_and_none_is_cut_off(figures, name):
         assert box.x0 >= 0 and box.x1 <= fig.bbox.width, (name, box)
 
 
+@pytest.mark.slow  # draws each figure with a renderer
+@pytest.mark.parametrize("name", NAMES)
+def test_no_legend_hides_filled_data(figures, name):
+    """fig7's errors legend (upper left) covered the 3 sigma's spike at t = 0; fig10's (d)
+    and (e) legends covered the ends of the accelerometer-mode ribbon."""
+    assert data_under_legends(figures[name]) == []
+
+
+@pytest.mark.slow  # draws the figure
+def test_fig9_inset_connectors_cross_no_text(figures):
+    """The zoom connectors ran through the inset's x-axis label and its first tick label: they
+    now reach the inset's lower corners, whose edge carries no text (x axis on top, y axis on
+    the right)."""
+    from matplotlib.patches import ConnectionPatch
+
+    from quadnav.analysis.plots import INSET_GID, ZOOM_GID
+
+    fig = figures["fig9"]
+    assert connectors_crossing_texts(fig) == []
+    parent = next(a for a in fig.axes if a.get_title().startswith("(b)"))
+    connectors = [a for a in parent.patches if isinstance(a, ConnectionPatch)]
+    assert len(connectors) == 2 and {a.get_gid() for a in connectors} == {ZOOM_GID}
+    (ins,) = [a for a in all_axes(fig) if a.get_gid() == INSET_GID]
+    assert ins.xaxis.get_label_position() == "top"
+    assert ins.yaxis.get_label_position() == "right"
+
+
+@pytest.mark.slow  # draws the figure
+def test_fig10_3d_panel_has_a_usable_size(figures):
+    """Fig. 10's 3-D box (12 m by 2 m of accelerometer mode), stood on end and shrunk clear of
+    its title, took 3.8 % of the figure; seen along its length in a taller row, 8 %."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.transforms import Bbox
+
+    fig = figures["fig10"]
+    FigureCanvasAgg(fig).draw()
+    r = fig.canvas.get_renderer()
+    ax = next(a for a in fig.axes if a.name == "3d")
+    box = Bbox.union([a.get_tightbbox(r) for a in (ax.xaxis, ax.yaxis, ax.zaxis)])
+    assert box.width * box.height > 0.06 * fig.bbox.width * fig.bbox.height
+
+
+def test_band_colours_are_distinct_as_drawn():
+    """Outage, accelerometer mode, failsafe, alarm (flagged fixes, RAIM) and GNSS threat, as
+    each is drawn (on white, at its opacity), and the satellites' range that lies over an
+    outage are far apart (over 50 of 255, RGB): the threat's pink ribbon was 39 from the
+    outage's light red. (The 3 sigma's light grey is never drawn over an outage: its edge
+    only.)"""
+    from quadnav.analysis.style import (
+        OUTAGE_ALPHA,
+        RAIM_COLOR,
+        RIBBON_ALPHA,
+        SATELLITE_BAND_ALPHA,
+        SATELLITE_COLOR,
+    )
+
+    drawn = {
+        "outage": over_white(OUTAGE_COLOR, OUTAGE_ALPHA),
+        "outage (legend)": over_white(OUTAGE_COLOR, 2.5 * OUTAGE_ALPHA),
+        "accel": over_white(BANDS["accel"][1], RIBBON_ALPHA),
+        "failsafe": over_white(BANDS["failsafe"][1], RIBBON_ALPHA),
+        "flagged": over_white(GNSS_BANDS["flagged"][1], GNSS_RIBBON_ALPHA),
+        "threat": over_white(GNSS_BANDS["threat"][1], GNSS_RIBBON_ALPHA),
+        "RAIM": RAIM_COLOR,
+        "satellites": over_white(SATELLITE_COLOR, SATELLITE_BAND_ALPHA),
+    }
+    same_meaning = [{"outage", "outage (legend)"}, {"flagged", "RAIM"}]
+    rgb = {k: 255 * np.array(to_rgb(c)) for k, c in drawn.items()}
+    for a, b in combinations(rgb, 2):
+        if {a, b} not in same_meaning:
+            assert np.linalg.norm(rgb[a] - rgb[b]) > 50, (a, b)
+    assert RAIM_COLOR == GNSS_BANDS["flagged"][1]  # one alarm colour
+
+
 def test_fig9_zooms_into_the_denial(figures, paper_results):
     """The 5 s denial of 220 s is a sliver in (b): an inset shows it and the 10 s after, the
     window of max_deviation_denial_m, with the outage shaded and the largest deviation marked."""
@@ -290,6 +372,28 @@ def outage_figures(figures, paper_results):
     out["nees"] = plot_nees(study.strategies[0], short.name, short.trajectory.takeoff_end_s)
     out["replay"] = replay
     return out
+
+
+@pytest.mark.parametrize("name", ["fig8", "fig9", "fig10", "urban", "formulations"])
+def test_fills_over_an_outage_are_opaque_and_in_front_of_it(outage_figures, name):
+    """A translucent fill inside an outage mixes with its light red: the satellites' cyan
+    range became a grey like the failsafe ribbon's (flight.png), the 3 sigma a dark mauve.
+    Every fill of a panel with an outage is opaque and drawn in front of the outage span."""
+    fig = outage_figures[name]
+    checked = 0
+    for ax in all_axes(fig):
+        spans = [p for p in ax.patches if p.get_gid() == OUTAGE_GID]
+        if not spans:
+            continue
+        z = max(p.get_zorder() for p in spans)
+        fills = [p for p in ax.patches if p.get_fill() and p.get_gid() != OUTAGE_GID]
+        fills += [c for c in ax.collections if isinstance(c, PolyCollection)]
+        for f in fills:
+            faces = np.atleast_2d(f.get_facecolor())
+            assert np.all(faces[:, 3] == 1.0) and f.get_alpha() in (None, 1.0), f.get_label()
+            assert f.get_zorder() > z, f.get_label()
+            checked += 1
+    assert checked, name
 
 
 @pytest.mark.parametrize(
@@ -393,6 +497,9 @@ def test_accel_formulations_figure_reads_and_shows_the_covariance_claims(paper_r
     fig = plot_accel_formulations(paper_results["fig9-multimode"], paper, "formulations")
     assert overlapping_texts(fig, pad_px=PAD_PX) == []
     assert unlabelled_axes(fig) == []
+    # the mode ribbon hid the 3 sigma's peak at the end of the mode and the chi-square bound
+    assert lines_under_top_ribbons(fig) == []
+    assert lines_under_legends(fig) == [] and data_under_legends(fig) == []
     labels = legend_labels(fig)
     assert all(any(BANDS[k][0] in lab for lab in labels) for k in BANDS)
     inertial_res = paper_results["fig9-multimode"]

@@ -128,6 +128,48 @@ def test_overview_panels_share_time_and_shade_the_denial(result):
     assert any("band" in lab for lab in legend_labels(fig))
 
 
+def test_overview_style_key_is_neutral_and_colour_key_is_the_lines(result):
+    """The key to the line styles ("solid: the error, dashed: its 3 sigma") is black, a colour
+    no line has (and no spare strategy colour is grey or black); each strategy's entry has its
+    lines' colour, width and style exactly, and its dashed 3 sigma the same colour."""
+    from matplotlib.colors import to_rgb
+
+    fig = figures.overview_figure(result)
+    assert not {"#7f7f7f", "#000000"} & {to_hex(c) for c in figures.SPARE_COLORS}
+    for ax in fig.axes[:2]:
+        leg = ax.get_legend()
+        entries = dict(
+            zip([t.get_text() for t in leg.get_texts()], leg.legend_handles, strict=True)
+        )
+        lines = ax.get_lines()
+        colours = {to_hex(ln.get_color()) for ln in lines}
+        for name in STRATEGIES:
+            (solid,) = [ln for ln in lines if ln.get_label() == name]
+            h = entries[name]
+            assert to_hex(h.get_color()) == to_hex(solid.get_color())
+            assert (h.get_linestyle(), h.get_linewidth()) == ("-", solid.get_linewidth())
+            dashed = [ln for ln in lines if ln.get_linestyle() == "--"
+                      and to_hex(ln.get_color()) == to_hex(solid.get_color())]  # fmt: skip
+            assert len(dashed) == 1
+        keys = {t: h for t, h in entries.items() if t.startswith(("solid:", "dashed:"))}
+        assert len(keys) == 2
+        for h in keys.values():
+            r, g, b = to_rgb(h.get_color())
+            assert r == g == b  # neutral
+            assert to_hex(h.get_color()) not in colours
+
+
+def test_nis_band_is_opaque_in_front_of_the_denial(result):
+    """Translucent, the chi-square band's grey and the denial's red mixed into a third colour
+    inside the denial."""
+    from matplotlib.collections import PolyCollection
+
+    ax = figures.overview_figure(result).axes[2]
+    (band,) = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert np.all(band.get_facecolor()[:, 3] == 1.0)
+    assert band.get_zorder() > max(p.get_zorder() for p in _denial_spans(ax))
+
+
 def test_write_figures_writes_pngs_that_load(result, tmp_path):
     import matplotlib as mpl
     from PIL import Image

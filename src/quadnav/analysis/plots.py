@@ -34,11 +34,14 @@ from .style import (
     RAIM_COLOR,
     RIBBON_ALPHA,
     RIBBON_HEIGHT,
+    SATELLITE_BAND_ALPHA,
+    SATELLITE_COLOR,
     band_intervals,
     band_label,
     gnss_band_intervals,
     gnss_band_label,
     obstacles,
+    over_white,
     plain,
     raim_alarm_times,
     satellite_bins,
@@ -49,36 +52,47 @@ if TYPE_CHECKING:  # pragma: no cover
 
 TRUE_STYLE = {"color": "tab:blue", "lw": 1.2}
 REF_STYLE = {"color": "k", "lw": 1.0, "ls": "--"}
-#: Colour of the satellite count (a band colour for none of the others).
-SATELLITE_COLOR = "#17becf"
 #: ``gid`` of the path lines drawn in accelerometer mode (in the band's colour, on purpose).
 ACCEL_PATH_GID = "accelerometer-mode-path"
 #: ``gid`` of the RAIM alarm markers.
 RAIM_GID = "raim-alarm"
 #: Default size [in] of the four-panel flight figures (fig7-fig10, flight.png).
 FIGSIZE = (13.0, 8.5)
+#: Drawing order in a time panel: the outage span at the back, the opaque fills (satellite
+#: range, GNSS ribbons at the bottom, mode ribbons at the top) in front of it, so that no fill
+#: mixes with the outage's red into another band's colour; data lines (zorder 2) over all.
+Z_OUTAGE, Z_FILL, Z_RIBBON = 0.3, 0.6, 0.8
+#: Opacity the filter's 3 sigma area would have on white (it is drawn opaque in that colour).
+SIGMA_ALPHA = 0.3
+
+
+#: ``gid`` of the mode ribbons along the top of a time panel and of the GNSS ribbons along
+#: its bottom (for tests and callers that look them up).
+RIBBON_GID = "band-ribbon"
 
 
 def _shade(ax, res: SimulationResult) -> None:
     """Outages as a light red span over the panel's height, accelerometer mode and failsafe as
-    a ribbon along its top (labelled ``_nolegend_``: :func:`_figure_legend` names them once)."""
+    a ribbon along its top (labelled ``_nolegend_``: :func:`_figure_legend` names them once).
+    The ribbons are opaque, in the colour they have on white, in front of the outage: the
+    same colour inside an outage as outside it."""
     _shade_gnss(ax, res)
     for key, spans in band_intervals(res).items():
-        color = BANDS[key][1]
         for start, end in spans:
             if key == "outage":
                 ax.axvspan(start, end, color=OUTAGE_COLOR, alpha=OUTAGE_ALPHA, lw=0,
-                           label="_nolegend_", gid=OUTAGE_GID)  # fmt: skip
+                           label="_nolegend_", gid=OUTAGE_GID, zorder=Z_OUTAGE)  # fmt: skip
             else:
                 ax.axvspan(
                     start,
                     end,
                     ymin=1.0 - RIBBON_HEIGHT,
                     ymax=1.0,
-                    color=color,
-                    alpha=RIBBON_ALPHA,
+                    color=over_white(BANDS[key][1], RIBBON_ALPHA),
                     lw=0,
+                    zorder=Z_RIBBON,
                     label="_nolegend_",
+                    gid=RIBBON_GID,
                 )
 
 
@@ -92,11 +106,11 @@ def _shade_gnss(ax, res: SimulationResult) -> None:
                 end,
                 ymin=i * RIBBON_HEIGHT,
                 ymax=(i + 1) * RIBBON_HEIGHT,
-                color=GNSS_BANDS[key][1],
-                alpha=GNSS_RIBBON_ALPHA,
+                color=over_white(GNSS_BANDS[key][1], GNSS_RIBBON_ALPHA),
                 lw=0,
-                zorder=0.5,
+                zorder=Z_RIBBON,
                 label="_nolegend_",
+                gid=RIBBON_GID,
             )
     times = raim_alarm_times(res)
     if times:
@@ -120,10 +134,11 @@ def band_handles(*runs: SimulationResult) -> list:
         for key, v in band_intervals(r).items():
             spans[key] += v
     handles = [
-        Patch(
-            facecolor=BANDS[key][1],
-            alpha=OUTAGE_ALPHA * 2.5 if key == "outage" else RIBBON_ALPHA,
-            label=band_label(key, v) + (" (ribbon at the top)" if key != "outage" and v else ""),
+        Patch(facecolor=OUTAGE_COLOR, alpha=OUTAGE_ALPHA * 2.5, label=band_label(key, v))
+        if key == "outage"
+        else Patch(
+            facecolor=over_white(BANDS[key][1], RIBBON_ALPHA),  # as the ribbon is drawn
+            label=band_label(key, v) + (" (ribbon at the top)" if v else ""),
         )
         for key, v in spans.items()
     ]
@@ -131,8 +146,7 @@ def band_handles(*runs: SimulationResult) -> list:
         res = runs[0]
         handles += [
             Patch(
-                facecolor=GNSS_BANDS[key][1],
-                alpha=GNSS_RIBBON_ALPHA,
+                facecolor=over_white(GNSS_BANDS[key][1], GNSS_RIBBON_ALPHA),
                 label=gnss_band_label(key, res) + " (ribbon at the bottom)",
             )
             for key in GNSS_BANDS
@@ -193,7 +207,8 @@ def _fitting_legend(fig: Figure, handles: list, labels: list[str]) -> None:
 
 #: Style of the free-inertial drift envelope, per multiple of sigma.
 DRIFT_STYLE = {1: {"ls": "--", "lw": 1.0}, 3: {"ls": "-", "lw": 1.2}}
-DRIFT_COLOR = "tab:purple"
+#: Dark teal: its former purple was the alarm colour's (the flagged fixes, RAIM).
+DRIFT_COLOR = "#01665e"
 
 
 def drift_label(spec_name: str, n_sigma: int) -> str:
@@ -328,6 +343,10 @@ def _clear_3d_title(fig: Figure, shrink: float = 0.85, tries: int = 4) -> None:
             ax.set_box_aspect(ax.get_box_aspect(), zoom=ax.quadnav_zoom)
 
 
+#: View azimuth [deg] of a 3-D box more than 1.5 times longer along y than along x.
+AZIM_NORTH_LONG = -155.0
+
+
 #: Share of each 3-D edge at either end where no tick is put: two edges meet at every corner
 #: of the box, and ticks at both ends of the corner (y's last, z's first) overprinted.
 CORNER_FREE = 0.12
@@ -405,7 +424,11 @@ def _path_row(fig: Figure, gs_row, runs, res_world: SimulationResult, desired: n
     everything = np.vstack([desired, *(p for p, _ in runs), *corners])
     _equal_3d(ax3, everything)
     # Seen from the south-west: the z axis and its label on the left, away from the top view.
-    ax3.view_init(elev=35, azim=-120)
+    # A box much longer north than east (Fig. 10's 12 m by 2 m) from the west-south-west, so
+    # that its long side runs across the panel: from the south-west it stood on end, tall
+    # and thin, and had to be drawn small to fit the panel's height.
+    (x0, x1), (y0, y1) = ax3.get_xlim(), ax3.get_ylim()
+    ax3.view_init(elev=35, azim=AZIM_NORTH_LONG if y1 - y0 > 1.5 * (x1 - x0) else -120)
     _inner_ticks_3d(ax3)
     # x along the back edge: on the front edge its label fell on its own tick labels.
     ax3.xaxis.set_ticks_position("upper")
@@ -453,7 +476,10 @@ def _satellite_panel(ax, res: SimulationResult) -> None:
     bin_s = max(1.0, round(float(res.time[-1] - res.time[0]) / 80.0))
     edges, lo, hi = satellite_bins(res.time, res.satellites, bin_s)
     x = edges
-    ax.stairs(hi, x, baseline=lo, fill=True, color=SATELLITE_COLOR, alpha=0.25, lw=0,
+    # Opaque, in front of the outage span: translucent, its cyan and the outage's red mixed
+    # into the grey of a failsafe ribbon.
+    ax.stairs(hi, x, baseline=lo, fill=True, lw=0, zorder=Z_FILL,
+              color=over_white(SATELLITE_COLOR, SATELLITE_BAND_ALPHA),
               label=f"range in each {bin_s:g} s")  # fmt: skip
     ax.stairs(
         lo, x, baseline=None, color=SATELLITE_COLOR, lw=1.3, label=f"fewest in each {bin_s:g} s"
@@ -499,15 +525,26 @@ def _error_panel(err, res: SimulationResult) -> None:
     # What the filter claims about that error: 3 sigma of the 3-D error, sqrt(trace P_pos).
     three_sigma = 3.0 * np.sqrt(np.sum(res.covariance_diag[:, 0:3], axis=1))
     if np.isfinite(three_sigma).any():
+        # An area, opaque, outside the outages; inside one, its edge alone. Translucent over
+        # the outage its grey and the outage's red mixed into a dark mauve that read as the
+        # failsafe ribbon; opaque it hid the outage in the panel.
+        out = np.zeros(t.size, dtype=bool)
+        for a, b in outage_windows(t, res.satellites, res.scenario.modes.min_satellites):
+            out |= (t >= a) & (t <= b)
         err.fill_between(
             t,
             0.0,
             three_sigma,
-            color=ERROR_COLORS["sigma"],
-            alpha=0.3,
+            where=~out,
+            color=over_white(ERROR_COLORS["sigma"], SIGMA_ALPHA),
             lw=0,
-            label="filter's 3\N{GREEK SMALL LETTER SIGMA} of that error (\N{SQUARE ROOT}trace P)",
+            zorder=Z_FILL,
+            label="filter's 3\N{GREEK SMALL LETTER SIGMA} of that error (\N{SQUARE ROOT}trace P"
+            + ("; its edge alone where no fix)" if out.any() else ")"),
         )
+        if out.any():
+            err.plot(t, np.where(out, three_sigma, np.nan), color=ERROR_COLORS["sigma"],
+                     lw=1.0, zorder=Z_FILL, label="_nolegend_")  # fmt: skip
     _shade(err, res)
     err.set_xlabel("time [s]")
     err.set_ylabel("position error, distance [m]")
@@ -515,11 +552,12 @@ def _error_panel(err, res: SimulationResult) -> None:
         # A vehicle that flies away: keep the metre-level part readable next to the large one.
         err.set_yscale("symlog", linthresh=1.0)
     err.set_title("errors", fontsize=10)
-    if _drift_envelope(err, res):
-        # Six entries: below the panel, where they cannot hide a line.
-        err.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncols=2)
-    else:
-        err.legend(fontsize=7, loc="upper left")
+    drift = _drift_envelope(err, res)
+    # Below the panel, where it can hide nothing: inside, in the upper left, it covered the
+    # 3 sigma's spike at t = 0 (the filter's initial covariance), and no corner of a flight
+    # that drifts off is free of data.
+    err.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16),
+               ncols=2 if drift else 4)  # fmt: skip
 
 
 #: Farthest a drawn position may be from the origin [m] (beyond any flight's
@@ -620,7 +658,10 @@ def _denial_inset(ax, res: SimulationResult, dist: np.ndarray):
         return None
     top = float(np.nanmax(dist)) if np.isfinite(dist).any() else 1.0
     ax.set_ylim(0.0, 2.3 * top)
-    ins = ax.inset_axes((0.3, 0.56, 0.66, 0.4))
+    # The inset's x axis on its top, its y axis on its right: its bottom edge carries no text,
+    # so that the connectors from the zoomed box below it cross none (to its lower corners
+    # they crossed its x label). Under the top ribbon, whose mode may span the inset's width.
+    ins = ax.inset_axes((0.26, 0.47, 0.62, 0.31))
     ins.set_gid(INSET_GID)
     m = (t >= lo) & (t <= hi)
     ins.plot(t[m], dist[m], color=ERROR_COLORS["path"], lw=1.1)
@@ -637,11 +678,59 @@ def _denial_inset(ax, res: SimulationResult, dist: np.ndarray):
     ins.set_ylim(0.0, 1.3 * float(np.nanmax(dist[m])) if m.any() else 1.0)
     ins.xaxis.set_major_locator(MaxNLocator(5, steps=[1, 2, 5, 10]))
     ins.yaxis.set_major_locator(MaxNLocator(3))
-    ins.tick_params(labelsize=7)
-    ins.set_xlabel("time [s]" + note, fontsize=7, labelpad=1)
-    ins.set_ylabel("distance [m]", fontsize=7, labelpad=1)
-    ax.indicate_inset_zoom(ins, edgecolor="0.4", lw=0.8)
+    ins.tick_params(labelsize=7, top=True, labeltop=True, bottom=False, labelbottom=False,
+                    right=True, labelright=True, left=False, labelleft=False)  # fmt: skip
+    ins.xaxis.set_label_position("top")
+    ins.yaxis.set_label_position("right")
+    ins.set_xlabel("time [s]" + note, fontsize=7, labelpad=2)
+    ins.set_ylabel("distance [m]", fontsize=7, labelpad=2)
+    _zoom_box(ax, ins)
     return ins
+
+
+#: ``gid`` of the zoomed box and of its two connectors (:func:`_zoom_box`).
+ZOOM_GID = "inset-zoom"
+
+
+def _zoom_box(ax, ins) -> None:
+    """The box ``ins`` zooms into, drawn on ``ax``, and a straight connector from each of its
+    top corners to the inset's lower corners (an inset above its box: the connectors cross
+    only the space between them; matplotlib's own indicator picks corners by itself)."""
+    from matplotlib.patches import ConnectionPatch
+
+    (x0, x1), (y0, y1) = ins.get_xlim(), ins.get_ylim()
+    style = {"edgecolor": "0.4", "lw": 0.8, "gid": ZOOM_GID}
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, zorder=4.5, **style))
+    for x, corner in ((x0, (0.0, 0.0)), (x1, (1.0, 0.0))):
+        con = ConnectionPatch(xyA=(x, y1), coordsA=ax.transData, xyB=corner,
+                              coordsB=ins.transAxes, zorder=4.5, clip_on=False,
+                              **style)  # fmt: skip
+        con.set_in_layout(False)
+        ax.add_artist(con)
+
+
+def _headroom(ax, free: float) -> None:
+    """Raise ``ax``'s upper y limit so that its lines (every sample within the x limits, an
+    ``axhline`` too) stay below the top ``free`` share of the panel (in decades on a log
+    axis): the mode ribbon along the top (:data:`RIBBON_HEIGHT`) hid the peak under it."""
+    (x0, x1), (lo, hi) = ax.get_xlim(), ax.get_ylim()
+    log = ax.get_yscale() == "log"
+    ys = []
+    for line in ax.get_lines():
+        xy = line.get_xydata()
+        if line.get_transform() is not ax.transData:  # axhline: x in axes coordinates
+            ys.append(xy[:, 1])
+            continue
+        ys.append(xy[(xy[:, 0] >= x0) & (xy[:, 0] <= x1), 1])
+    y = np.concatenate(ys) if ys else np.array([])
+    y = y[np.isfinite(y) & ((y > 0) if log else True)]
+    if not y.size:
+        return
+    f = np.log10 if log else (lambda v: v)
+    top = f(lo) + (f(float(y.max())) - f(lo)) / (1.0 - free)
+    top = 10.0**top if log else top
+    if top > hi:
+        ax.set_ylim(lo, top)
 
 
 def _accel_window(*runs: SimulationResult) -> tuple[float, float] | None:
@@ -651,6 +740,10 @@ def _accel_window(*runs: SimulationResult) -> tuple[float, float] | None:
     if not times:
         return None
     return min(float(t[0]) for t in times), max(float(t[-1]) for t in times)
+
+
+#: Widths of Fig. 10's 3-D, top and side views.
+TOP_ROW_RATIOS_FIG10 = (1.35, 0.75, 1.0)
 
 
 def plot_ukf_comparison(
@@ -668,7 +761,9 @@ def plot_ukf_comparison(
     from .metrics import FLUCTUATION_WINDOW_S, fluctuation_series
 
     fig = Figure(figsize=FIGSIZE, layout="constrained")
-    gs = fig.add_gridspec(2, 6, height_ratios=(1.1, 1.0))
+    # A taller path row than the other figures': a 3-D panel is square, so its height is
+    # what sizes the box; the time panels below show two curves and need less.
+    gs = fig.add_gridspec(2, 6, height_ratios=(1.45, 1.0))
     runs = ((without_ukf, "without UKF", "tab:blue"), (with_ukf, "with UKF", "tab:green"))
     accel_any = [r.mode == MODE_ACCEL for r, _, _ in runs]
     mask = accel_any[0] | accel_any[1]
@@ -677,9 +772,13 @@ def plot_ukf_comparison(
         (np.where(acc[:, None], r.state[:, :3], np.nan), {"color": c, "lw": 1.2, "label": lab})
         for (r, lab, c), acc in zip(runs, accel_any, strict=True)
     ]
+    # The 3-D view wide, the top view narrow: 30 s of accelerometer mode is a path some 12 m
+    # long and 2 m wide, whose top view at equal aspect needs little width; in equal thirds
+    # the 3-D box shrank to a quarter of its panel.
+    row = gs[0, :].subgridspec(1, 3, width_ratios=TOP_ROW_RATIOS_FIG10)
     ax3, top, _ = _path_row(
         fig,
-        [gs[0, 0:2], gs[0, 2:4], gs[0, 4:6]],
+        [row[0, 0], row[0, 1], row[0, 2]],
         paths,
         with_ukf,
         rr,
@@ -724,10 +823,12 @@ def plot_ukf_comparison(
     fluct.set_ylim(bottom=0.05, top=fluct.get_ylim()[1] * 4)
     drift.set_ylabel("horizontal distance from path [m]")
     drift.set_title("(d) drift: distance from the desired path", fontsize=10)
-    drift.legend(fontsize=7, loc="upper left")
     fluct.set_ylabel("distance from 2 s moving average [cm]")
     fluct.set_title("(e) fluctuation about the smoothed path, accelerometer mode", fontsize=10)
-    fluct.legend(fontsize=7, loc="upper right")
+    # In the headroom, just under the mode ribbon: in the corners they covered its ends.
+    below_ribbon = 1.0 - RIBBON_HEIGHT - 0.01
+    drift.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, below_ribbon))
+    fluct.legend(fontsize=7, loc="upper right", bbox_to_anchor=(1.0, below_ribbon))
     _figure_legend(fig, (ax3, top), with_ukf, without_ukf)
     oracle = accel_mode_label(with_ukf) != "accelerometer mode"
     fig.suptitle(plain(title) + ("\n" + accel_mode_label(with_ukf) if oracle else ""))
@@ -764,15 +865,23 @@ def plot_accel_formulations(
         name = f'"{key}"' + (" (default)" if key == "inertial" else " (literal eq. 33)")
         err = np.linalg.norm(res.estimate[m, 0:3] - res.state[m, 0:3], axis=1)
         sigma3 = 3.0 * np.sqrt(res.covariance_diag[m, 0:3].sum(axis=1))
-        ax_err.plot(t, err, color=color, lw=1.2, label=f"{name}: estimation error")
-        ax_err.plot(t, sigma3, color=color, lw=1.0, ls="--", label=f"{name}: filter's 3σ")
-        ax_nees.plot(t, res.nees[m, 0], color=color, lw=1.0, label=name)
+        # Up to the mode switch the two flights are the same: "inertial" wider and under
+        # "paper", so that both show where they coincide instead of one hiding the other.
+        w = 2.0 if key == "inertial" else 1.0
+        ax_err.plot(t, err, color=color, lw=w + 0.2, label=f"{name}: estimation error")
+        ax_err.plot(t, sigma3, color=color, lw=w, ls="--", label=f"{name}: filter's 3σ")
+        ax_nees.plot(t, res.nees[m, 0], color=color, lw=w, label=name)
     for ax in (ax_err, ax_nees):
         _shade(ax, inertial)
     b_lo, b_hi = chi2_bounds(3, 1)
     ax_nees.axhline(b_lo, color="k", ls=":", lw=0.9, label="95 % χ² bounds, 3 dof, one run")
     ax_nees.axhline(b_hi, color="k", ls=":", lw=0.9, label="_nolegend_")
     ax_nees.set_yscale("log")
+    for ax in (ax_err, ax_nees):
+        ax.set_xlim(lo, hi)
+        # the 3 sigma's peak at the end of the mode and the upper chi-square bound under the
+        # mode ribbon, with a margin: the ribbon hid both
+        _headroom(ax, RIBBON_HEIGHT + 0.06)
     ax_err.set_ylabel("position error, distance [m]")
     ax_nees.set_ylabel("position NEES (3 dof)")
     for ax in (ax_err, ax_nees):

@@ -3,7 +3,13 @@
 Colours: the bands (GPS outage, accelerometer mode, failsafe) use colours that no data line
 uses. The outage is a light red span over the whole height of a time panel; the navigation
 modes are a ribbon along the top of the panel, so that an outage and a mode that coincide (the
-usual case) stay two colours instead of mixing into one.
+usual case) stay two colours instead of mixing into one. One hue per meaning, in every figure:
+red an outage, amber accelerometer mode, dark grey failsafe, purple an alarm (the fixes the
+filter flagged, RAIM), dark brown a GNSS threat acting. A filled area that can lie inside an
+outage (the satellites' range, the ribbons) is drawn opaque in the colour it has on white
+(:func:`over_white`), in front of the outage span: translucent, the satellites' cyan and the
+outage's red mixed into a grey that read as failsafe. The filter's 3 sigma area is drawn
+only outside outages (inside one, its edge).
 """
 
 from __future__ import annotations
@@ -46,13 +52,15 @@ BANDS = {
 #: and when the fused filter's consistency test flags the fixes, what the filter noticed.
 #: Drawn only for a run that has either (:func:`gnss_band_intervals`).
 GNSS_BANDS = {
-    "threat": ("GNSS threat acting", "#e377c2"),
+    # dark brown: its former pink, at the ribbon's opacity, read as the outage's light red
+    "threat": ("GNSS threat acting", "#543005"),
     "flagged": ("fixes flagged by the filter's NIS test", "#5e3c99"),
 }
 #: Opacity of the GNSS ribbons: they lie under the data lines at the bottom of a panel.
 GNSS_RIBBON_ALPHA = 0.5
-#: Colour of the RAIM alarm markers (an alarm's onset: the residual test has no end event).
-RAIM_COLOR = "#5e3c99"
+#: Colour of the RAIM alarm markers (an alarm's onset: the residual test has no end event):
+#: the alarm colour, the flagged fixes' purple.
+RAIM_COLOR = GNSS_BANDS["flagged"][1]
 #: Opacity of the outage span and of the mode ribbons.
 OUTAGE_ALPHA = 0.14
 RIBBON_ALPHA = 0.85
@@ -65,6 +73,24 @@ ERROR_COLORS = {
     "estimation": "#000000",
     "sigma": "#8c8c8c",
 }
+#: Colour of the satellite count in the flight figures (a band colour for none of the others).
+SATELLITE_COLOR = "#17becf"
+#: Opacity of the satellites' range band, as it would look drawn translucent on white.
+SATELLITE_BAND_ALPHA = 0.25
+
+
+def over_white(color, alpha: float) -> str:
+    """``color`` drawn with opacity ``alpha`` on white, as an opaque colour (``"#rrggbb"``).
+
+    A translucent fill inside an outage mixes with the outage's light red: the satellites'
+    cyan range became a grey like the failsafe's. Drawn opaque in this colour above the outage
+    span, it looks as it does elsewhere, and so does the outage around it."""
+    from matplotlib.colors import to_hex, to_rgb
+
+    rgb = np.asarray(to_rgb(color))
+    return to_hex(alpha * rgb + (1.0 - alpha) * np.ones(3))
+
+
 #: Obstacles of ``scenario.world`` in the path views.
 OBSTACLE_COLORS = {"building": "#8c8c8c", "bridge": "#8c564b"}
 

@@ -181,6 +181,7 @@ def plot_survival(labels: list[str], rows: list[dict[str, Any]]):
     labels = [plain(label) for label in labels]  # case labels and override values
     ax0.set_xticks(x, labels, rotation=30, ha="right", fontsize=8)
     ax0.set_title("How the runs ended")
+    ax0.set_xlabel("grid point")  # the tick labels name each; the axis had no label
     ax0.set_xlim(-0.6, n - 0.4)
     fig.legend(loc="outside lower center", ncol=6, fontsize=8)
     med = np.array([r["dead_reckoning_distance_m_median"] for r in rows], dtype=float)
@@ -190,6 +191,7 @@ def plot_survival(labels: list[str], rows: list[dict[str, Any]]):
     ax1.set_ylabel("distance flown without GNSS [m]")
     ax1.set_xticks(x, labels, rotation=30, ha="right", fontsize=8)
     ax1.set_title("Distance without GNSS (median, 5th-95th pct.)")
+    ax1.set_xlabel("grid point")
     ax1.set_xlim(-0.6, n - 0.4)
     ax1.set_ylim(bottom=0)
     return fig

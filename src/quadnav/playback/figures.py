@@ -44,6 +44,7 @@ from ..analysis.style import (  # noqa: F401 -- Limits, ROBUST_PERCENTILES: re-e
     OUTAGE_GID,
     ROBUST_PERCENTILES,
     Limits,
+    over_white,
     plain,
     robust_limits,
 )
@@ -94,10 +95,18 @@ def _plain_text(fn):
     return inner
 
 
+#: Colour of the line-style key (solid: the error, dashed: its 3 sigma): black, a colour no
+#: strategy has, so that the key reads as "any colour" rather than as one more line.
+STYLE_KEY_COLOR = "#000000"
+#: Colours of strategies beyond :data:`STRATEGY_COLORS` (a registered estimator's): no grey
+#: among them, which would read as the neutral style key, nor black.
+SPARE_COLORS = ("#17becf", "#bcbd22", "#ff7f0e")
+
+
 def strategy_color(name: str, i: int = 0) -> str:
-    """The line colour of strategy ``name`` (:data:`STRATEGY_COLORS`)."""
-    spare = ("#17becf", "#7f7f7f", "#bcbd22")
-    return STRATEGY_COLORS.get(name, spare[i % len(spare)])
+    """The line colour of strategy ``name`` (:data:`STRATEGY_COLORS`, then
+    :data:`SPARE_COLORS` by its place ``i``)."""
+    return STRATEGY_COLORS.get(name, SPARE_COLORS[i % len(SPARE_COLORS)])
 
 
 def shade_denials(ax, deny, label: bool = False) -> None:
@@ -277,11 +286,16 @@ def _legend_outside(ax, handles=None, **kw) -> None:
 
 
 # ------------------------------------------------------------------------------ replay.png
+#: Widths of a strategy's error (solid) and 3 sigma (dashed) lines in the error panels.
+ERROR_LW, SIGMA_LW = 1.0, 0.9
+
+
 def _line_key(solid: str, dashed: str) -> list:
-    """Two grey legend entries saying what a strategy's solid and dashed lines are."""
+    """Two legend entries in :data:`STYLE_KEY_COLOR` saying what every strategy's solid and
+    dashed lines are; the strategies' own entries are their colours."""
     return [
-        Line2D([], [], color="0.35", lw=1.2, label=solid),
-        Line2D([], [], color="0.35", lw=1.0, ls="--", label=dashed),
+        Line2D([], [], color=STYLE_KEY_COLOR, lw=ERROR_LW, label=f"solid: {solid}"),
+        Line2D([], [], color=STYLE_KEY_COLOR, lw=SIGMA_LW, ls="--", label=f"dashed: {dashed}"),
     ]
 
 
@@ -291,12 +305,14 @@ ERROR_FLOOR_M = 0.01
 
 def _error_panel(ax, result: ReplayResult, errs: dict, key: str, what: str) -> None:
     """``key`` = ``"h"`` or ``"v"``: each strategy's error magnitude (solid) and its 3 sigma
-    (dashed, same colour); one legend entry per strategy and a key to the line styles."""
+    (dashed, same colour); one legend entry per strategy (its solid line itself: the colour
+    key is the lines' own colour) and a black key to the line styles."""
     vals, handles = [], []
     for i, (name, e) in enumerate(errs.items()):
         c = strategy_color(name, i)
-        (h,) = ax.plot(e["time_s"], e[key], color=c, lw=1.0, label=plain(name))
-        ax.plot(e["time_s"], e[f"sigma3_{key}"], color=c, lw=0.9, ls="--", label="_nolegend_")
+        (h,) = ax.plot(e["time_s"], e[key], color=c, lw=ERROR_LW, label=plain(name))
+        ax.plot(e["time_s"], e[f"sigma3_{key}"], color=c, lw=SIGMA_LW, ls="--",
+                label="_nolegend_")  # fmt: skip
         handles.append(h)
         vals += [e[key], e[f"sigma3_{key}"]]
     shade_denials(ax, result.options.deny)
@@ -340,14 +356,16 @@ def _nis_panel(ax, result: ReplayResult) -> None:
         t = np.concatenate(all_t)
         order = np.argsort(t, kind="stable")
         lo, hi = chi2_band_per_dof(np.concatenate(all_d)[order])
+        # Opaque, in front of the denial span: translucent, its grey and the denial's red mixed
+        # into a third colour inside the denial.
         ax.fill_between(
             t[order],
             lo,
             hi,
-            color="0.5",
-            alpha=0.25,
+            color=over_white("0.5", 0.25),
             lw=0,
             step="mid",
+            zorder=0.5,
             label=f"95 % {CHI2} band of one fix (its dof)",
         )
         ax.set_yscale("log")
