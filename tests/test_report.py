@@ -72,8 +72,120 @@ def test_path_figure_draws_each_obstacle_in_3d_top_and_side(urban):
     filled = [t for t in fig.data if t.type == "scatter" and t.fill == "toself"]
     assert len(filled) == 2 * n_obstacles  # top and side view
     assert {"buildings", "bridges"} <= _legend_names(fig)
-    assert fig.layout.scene.aspectmode == "data"
-    assert fig.layout.scene.zaxis.title.text == "z up [m]"
+
+
+def test_path_3d_view_reads_level_and_to_scale(urban):
+    """The 3-D axes: z's title a level label (Plotly turned the axis title a quarter, read as
+    "[m] dn z") inside the box (outside its ranges Plotly hides it); the box to scale, seen
+    orthographically; the z range padded, so the ground's tick is off the corner where the y
+    ticks end."""
+    scene = report.path_figure(urban).layout.scene
+    assert not scene.zaxis.title.text
+    (label,) = scene.annotations
+    assert label.text == report.Z_TITLE == "z up [m]" and label.showarrow is False
+    for a in "xyz":
+        lo, hi = scene[f"{a}axis"].range
+        assert lo < label[a] < hi
+    spans = [scene[f"{a}axis"].range[1] - scene[f"{a}axis"].range[0] for a in "xyz"]
+    ratio = [scene.aspectratio[a] for a in "xyz"]
+    assert scene.aspectmode == "manual"
+    assert ratio[0] / ratio[1] == pytest.approx(spans[0] / spans[1])  # to scale
+    assert ratio[2] / ratio[0] == pytest.approx(spans[2] / spans[0])
+    assert scene.camera.projection.type == "orthographic"
+    z_lo, z_hi = scene.zaxis.range
+    assert z_lo < -0.05 * (z_hi - z_lo) < 0.0 <= min(urban.state[:, 2])  # ground above the floor
+
+
+def test_path_views_have_room_and_truth_is_drawn_over_the_estimate(fig9):
+    """The 3-D view across the figure, the top and side views side by side under it, each
+    near half the width; in every view the truth drawn after (over) the translucent estimate,
+    so that it shows where the two coincide (fig10-no-ukf: the raw measurement hid it), and
+    the set-point last, dashed. Without the estimator, the legend says what the line is."""
+    import dataclasses
+
+    fig = report.path_figure(fig9)
+    lay = fig.layout
+    assert list(lay.scene.domain.x) == [0.0, 1.0]
+    assert lay.scene.domain.y[0] > lay.yaxis.domain[1] == lay.yaxis2.domain[1]
+    for ax in (lay.xaxis, lay.xaxis2):
+        assert ax.domain[1] - ax.domain[0] > 0.45
+    assert lay.height >= 1000
+    for view in ({"scene": "scene"}, {"xaxis": "x"}, {"xaxis": "x2"}):
+        key, ref = next(iter(view.items()))
+        order = [t.name for t in fig.data if getattr(t, key, None) == ref and t.meta is None]
+        assert order.index("actual (truth)") > order.index("estimate")
+        assert order.index("desired") > order.index("actual (truth)")
+        est = next(t for t in fig.data if getattr(t, key, None) == ref and t.name == "estimate")
+        assert est.opacity < 1
+    ranked = sorted(
+        (t.legendrank, t.name) for t in fig.data if t.type == "scatter3d" and t.legendrank
+    )
+    assert [name for _, name in ranked][:3] == ["desired", "actual (truth)", "estimate"]
+    off = fig9.scenario.with_overrides({"estimator.enabled": False})
+    names = {t.name for t in report.path_figure(dataclasses.replace(fig9, scenario=off)).data}
+    assert "estimate: the raw measurement (estimator off)" in names
+
+
+def test_a_jump_in_the_reference_leaves_the_velocity_range_to_the_flight(fig9):
+    """A reference that jumps (re-planned after a failsafe) has a slope of thousands of m/s
+    there: it no longer sets the velocity panel's range (the flight's velocity was a flat line
+    at its bottom), and the panel's title says the slope leaves the axis. The events' top row
+    sits below the mode ribbon along the panel's top."""
+    import dataclasses
+
+    ref = fig9.reference.copy()
+    ref[len(ref) // 2 :, 0] += 40.0  # 40 m in one log step
+    fig = report.timeline_figure(dataclasses.replace(fig9, reference=ref))
+    keys = timeline.timeline_panels(fig9)
+    vx = fig.get_subplot(1 + keys.index("vx"), 1).yaxis
+    assert vx.range[1] < 5.0  # the vehicle's velocity, not the slope's 4,000 m/s
+    titles = [a.text for a in fig.layout.annotations]
+    assert "leaves the axis" in titles[keys.index("vx")]
+    plain = report.timeline_figure(fig9)
+    assert not any("leaves the axis" in a.text for a in plain.layout.annotations)
+    kinds = {e.kind for e in fig9.events}
+    events = plain.get_subplot(1 + keys.index("events"), 1).yaxis
+    assert events.range[1] - (len(kinds) - 1) > report.RIBBON_HEIGHT * (events.range[1] + 0.6)
+
+
+def test_spectrum_legends_sit_above_their_panels(fig9):
+    """Each spectrum's legend a row above its panel, under the panel's title: inside the
+    plot, it covered the f_z trace."""
+    fig = timeline.imu_spectrum_figure(fig9)
+    titles = sorted(a.x for a in fig.layout.annotations)
+    for name, ax in (("legend", fig.layout.xaxis), ("legend2", fig.layout.xaxis2)):
+        legend = fig.layout[name]
+        assert legend.orientation == "h" and legend.y >= 1.0 and legend.yanchor == "bottom"
+        assert ax.domain[0] <= legend.x < ax.domain[1]
+    assert all(a.yshift >= 20 for a in fig.layout.annotations) and len(titles) == 2
+    assert fig.layout.margin.t >= 70
+
+
+def test_reproduce_index_links_every_file_a_reader_opens(tmp_path):
+    """index.html links each report, each experiment's data, and the top-level files that are
+    there (summary, figures, Table 2), not the missing ones nor plotly.min.js."""
+    from quadnav.cli.report import READER_FILES, write_reproduce_index
+
+    for name in ("fig7-gps", "fig8-denied-no-fallback"):
+        (tmp_path / name).mkdir()
+        for f in ("report.html", "metrics.json", "scenario.toml", "timeseries.parquet"):
+            (tmp_path / name / f).touch()
+    present = ["summary.json", "fig7.png", "table2.md", "table2.json", "table2.png"]
+    for f in [*present, "notes.csv", webpage.PLOTLY_JS, ".quadnav-output.json"]:
+        (tmp_path / f).touch()
+    page = write_reproduce_index(
+        tmp_path, {"fig7-gps": "Fig. 7", "fig8-denied-no-fallback": "Fig. 8"}, ["fig7.png"]
+    )
+    hrefs = re.findall(r"<a href='([^']*)'", page.read_text())
+    for f in [*present, "notes.csv"]:
+        assert hrefs.count(f) == 1, f
+    for name in ("fig7-gps", "fig8-denied-no-fallback"):
+        for f in ("report.html", "metrics.json", "scenario.toml", "timeseries.parquet"):
+            assert f"{name}/{f}" in hrefs
+    missing = set(READER_FILES) - set(present)
+    assert missing and not missing & set(hrefs)  # fig8.png ... not written: not linked
+    assert webpage.PLOTLY_JS not in hrefs and ".quadnav-output.json" not in hrefs
+    assert "<img src='fig7.png'" in page.read_text()
 
 
 def test_timeline_has_a_legend_entry_per_band_and_shared_time_axis(fig9):
@@ -228,8 +340,12 @@ def test_path_views_are_padded(fig9):
     assert lo < x.min() and hi > x.max()  # the path is not on the frame
     cursor = [t for t in fig.data if t.meta == "qn-cursor"]
     assert len(cursor) == 3  # a marker in each view for the timeline's cursor
-    # the views' titles clear of Plotly's mode bar (about 30 px at the top right)
-    assert fig.layout.margin.t >= 60 and all(a.y == 1.0 for a in fig.layout.annotations)
+    # the views' titles clear of Plotly's mode bar (about 30 px at the top right); the lower
+    # views' titles on their top edge
+    titles = {a.text: a.y for a in fig.layout.annotations}
+    assert fig.layout.margin.t >= 60 and titles["3-D path"] == 1.0
+    top = fig.layout.yaxis.domain[1]
+    assert titles["top view (x-y)"] == titles["side view (x-z)"] == top < 1.0
 
 
 @pytest.mark.slow

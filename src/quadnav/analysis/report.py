@@ -7,8 +7,10 @@ folder), so it opens offline from disk with no server. Its parts, top to bottom:
 * **what went wrong**: one row per kind of trouble (outages, alarms, failsafes, rejected
   measurements, collisions, saturated motors) with its count and merged spells
   (:mod:`quadnav.analysis.findings`);
-* **the path**: 3-D (with the world's buildings and bridge decks), top (x-y) and side (x-z)
-  views, padded so the path never lies on the frame; a marker follows the timeline's cursor;
+* **the path**: 3-D across the page (with the world's buildings and bridge decks; to scale,
+  orthographic), the top (x-y) and side (x-z) views side by side under it, padded so the path
+  never lies on the frame; the truth drawn over the estimate; a marker follows the timeline's
+  cursor;
 * **the timeline** (:mod:`quadnav.analysis.timeline`): position, errors with the filter's 3
   sigma, velocity, attitude and rates against their set-points, the ideal IMU, aid states,
   satellites and HDOP, NEES and the NIS test ratio, each motor's normalised output, events;
@@ -43,8 +45,11 @@ from .style import (
     padded_range,
 )
 from .timeline import (
+    ESTIMATE_COLOR,
     MAX_POINTS,
     PANELS,
+    SETPOINT_COLOR,
+    TRUTH_COLOR,
     _stride,
     axis_refs,
     imu_spectrum_spec,
@@ -78,6 +83,8 @@ PATH_DIV = "qn-path"
 TIMELINE_DIV = "qn-timeline"
 SPECTRUM_DIV = "qn-spectrum"
 FINDINGS_ID = "qn-findings"
+#: The vertical axis's title in the path views (z is up: :mod:`quadnav.frames`).
+Z_TITLE = "z up [m]"
 #: Most samples drawn per line of the path views.
 PATH_POINTS = MAX_POINTS // 2
 #: Every timeline panel the review can have (a run has those of
@@ -236,64 +243,162 @@ def path_figure(res: SimulationResult):
     return figure_of(path_spec(res))
 
 
-def path_spec(res: SimulationResult) -> dict:
-    """:func:`path_figure` as the figure's dict (what the page writes)."""
-    # Half the timeline's samples, as float32: a path needs fewer points than a time series,
-    # and these were half of the page (1.47 MB of fig9's 2.75).
-    k = _stride(len(res.time), PATH_POINTS)
+#: Heights [px] of the 3-D view (full width, on top) and of the top and side views (side by
+#: side under it), and the gap between the two rows (the lower views' titles sit in it).
+SCENE_PX = 620
+FLAT_PX = 440
+ROW_GAP_PX = 80
+#: The path figure's margins [px]: the views' titles below Plotly's mode bar (its icons, top
+#: right, covered "side view (x-z)" with a top margin of 40 px); the legend in the bottom one.
+PATH_MARGIN = {"l": 10, "r": 10, "t": 70, "b": 110}
+#: The 3-D box's zoom (1: Plotly's), the most it is zoomed, the room it may then take [px]
+#: (the width of a 1,000 px figure; the 3-D view's height less its labels), and how many of
+#: the scene's height one unit of an orthographic box takes (measured: :func:`_box_ratio`).
+SCENE_ZOOM = 1.25
+SCENE_FIT_PX = (1000.0, 540.0)
+SCENE_PX_PER_UNIT = 0.26
+#: The 3-D camera: from the south-west, as the PNGs, 20 degrees above the horizon.
+CAMERA_EYE = {"x": -1.3, "y": -1.55, "z": 0.75}
+#: Where the camera looks, a little below the box's centre: the box sits a little higher,
+#: under the level "z up [m]" label and clear of the lower views' titles.
+CAMERA_CENTER = {"x": 0.0, "y": 0.0, "z": -0.12}
+
+
+def _path_lines(res: SimulationResult, k: int) -> list[tuple]:
+    """The path's lines, in the order they are drawn (the last on top), each ``(name, points,
+    colour, dash, legend rank, (width, opacity) in 3-D, (width, opacity) in the flat views)``.
+
+    The estimate goes under the truth and translucent: where the two coincide (a good filter,
+    or fig10-no-ukf's raw measurement scattered about the truth) the truth stays visible, with
+    the estimate as a halo in the flat views, and where they part both show. In 3-D, where
+    depth and not the order decides what is in front, the truth is the wider line. The
+    accelerometer mode is a band under the truth in the flat views (it is the truth's own
+    path); the set-point a thin dashed line on top, so the truth shows through its gaps."""
     with np.errstate(over="ignore"):  # a diverged flight's 1e300 is infinity in float32
         pos = res.state[::k, :3].astype(np.float32)
         ref = res.reference[::k, :3].astype(np.float32)
         est = res.estimate[::k, :3].astype(np.float32)
-    accel = res.mode[::k] == MODE_ACCEL
-    lines = (
-        ("desired", ref, {"color": "black", "dash": "dash", "width": 2}),
-        ("actual (truth)", pos, {"color": "#1f77b4", "width": 3}),
-        ("estimate", est, {"color": "#2ca02c", "width": 1.5}),
-        (
-            BANDS["accel"][0],
-            np.where(accel[:, None], pos, np.nan),
-            {"color": BANDS["accel"][1], "width": 5},
-        ),
-    )
+    accel = np.where((res.mode[::k] == MODE_ACCEL)[:, None], pos, np.nan)
+    estimate = "estimate"
+    if not res.scenario.estimator.enabled:  # what the controller was fed instead
+        estimate = "estimate: the raw measurement (estimator off)"
+    return [
+        (BANDS["accel"][0], accel, BANDS["accel"][1], "solid", 4, (7.0, 1.0), (7.0, 0.6)),
+        (estimate, est, ESTIMATE_COLOR, "solid", 3, (3.0, 0.4), (4.0, 0.4)),
+        ("actual (truth)", pos, TRUTH_COLOR, "solid", 2, (4.0, 1.0), (1.8, 1.0)),
+        ("desired", ref, SETPOINT_COLOR, "dash", 1, (1.5, 1.0), (1.2, 1.0)),
+    ]
+
+
+def _box_ratio(spans) -> list[float]:
+    """The 3-D box's sides for axis ``spans`` [m]: to scale, as Plotly's ``aspectmode="data"``
+    draws them (sides whose product is 1), times the largest zoom (at most
+    :data:`SCENE_ZOOM`) that keeps the box, seen orthographically from :data:`CAMERA_EYE`,
+    within :data:`SCENE_FIT_PX` (width, height). Plotly's orthographic camera draws one unit
+    of the box as :data:`SCENE_PX_PER_UNIT` of the scene's height, whatever its width (measured
+    on fig7, fig8 and table2-base): at zoom 1 a compact flight (fig7, 20 m a side) left a
+    third of the view empty."""
+    s = np.maximum(np.asarray(spans, dtype=float), 1e-9)
+    ratio = s / np.prod(s) ** (1.0 / 3.0)
+    eye = -np.array([CAMERA_EYE[a] for a in "xyz"])
+    eye /= np.linalg.norm(eye)
+    right = np.cross(eye, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, eye)
+    corners = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]) * ratio
+    unit_px = SCENE_PX_PER_UNIT * SCENE_PX
+    width, height = (np.ptp(corners @ v) * unit_px for v in (right, up))
+    zoom = min(SCENE_ZOOM, SCENE_FIT_PX[0] / width, SCENE_FIT_PX[1] / height)
+    return [float(v) for v in ratio * zoom]
+
+
+def _scene(extent, domain_y: list[float]) -> dict:
+    """The 3-D view's layout over ``extent`` (``[(lo, hi)]`` per axis [m]): to scale, seen
+    from the south-west in an orthographic projection.
+
+    Plotly writes a 3-D axis title along its axis: the vertical one came out turned a quarter
+    clockwise ("z up [m]" read as "[m] dn z"). The z title is instead a label that stays level,
+    over the top of the edge the z ticks are on at the default camera (x lowest, y highest),
+    just inside the box (Plotly hides a label outside the axes' ranges). The ranges are padded
+    as the flat views' are: the lowest z tick (the ground, 0) no longer sits on the box's
+    corner, on the y tick there ("20" over "0"). In perspective, a camera close enough to make
+    a compact flight (fig7, 20 m a side) readable cut off the near end of a long one (fig8's
+    80 m, table2-base's 500 m); orthographic, one camera frames them all."""
+    pads = (0.05, 0.05, 0.1)
+    ranges = [padded_range(lo, hi, pad) for (lo, hi), pad in zip(extent, pads, strict=True)]
+    inset = [(lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo)) for lo, hi in ranges]
+    title = {"font": {"size": 13}}
+    return {
+        "domain": {"x": [0.0, 1.0], "y": domain_y},
+        "aspectmode": "manual",
+        "aspectratio": dict(zip("xyz", _box_ratio([hi - lo for lo, hi in ranges]), strict=True)),
+        "camera": {
+            "eye": CAMERA_EYE,
+            "center": CAMERA_CENTER,
+            "projection": {"type": "orthographic"},
+        },
+        # few ticks: a flat scene (fig8: 80 m by 16 m high) packed its z labels into one
+        "xaxis": {"nticks": 7, "range": ranges[0], "title": {"text": "x east [m]", **title}},
+        "yaxis": {"nticks": 6, "range": ranges[1], "title": {"text": "y north [m]", **title}},
+        "zaxis": {"nticks": 5, "range": ranges[2], "title": {"text": ""}},
+        "annotations": [
+            {
+                "x": inset[0][0],
+                "y": inset[1][1],
+                "z": inset[2][1],
+                "text": Z_TITLE,
+                "showarrow": False,
+                "yanchor": "bottom",
+                "yshift": 8,
+                "font": {"size": 13},
+            }
+        ],
+    }
+
+
+def path_spec(res: SimulationResult) -> dict:
+    """:func:`path_figure` as the figure's dict (what the page writes): the 3-D view across
+    the page, the top (x-y) and side (x-z) views side by side under it."""
+    # Half the timeline's samples, as float32: a path needs fewer points than a time series,
+    # and these were half of the page (1.47 MB of fig9's 2.75).
+    k = _stride(len(res.time), PATH_POINTS)
+    lines = _path_lines(res, k)
     t = res.time[::k].astype(np.float32)
     hover = "%{fullData.name}<br>t = %{customdata:.2f} s<extra></extra>"
     data = []
-    for name, p, line in lines:
-        common = {"mode": "lines", "name": name, "legendgroup": name, "customdata": t}
-        common["hovertemplate"] = hover
+    for name, p, color, dash, rank, (w3, a3), (w2, a2) in lines:
+        common = {
+            "mode": "lines",
+            "name": name,
+            "legendgroup": name,
+            "legendrank": rank,
+            "customdata": t,
+            "hovertemplate": hover,
+        }
         data.append(
-            {"type": "scatter3d", "x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "line": line}
+            {"type": "scatter3d", "x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "opacity": a3}
+            | {"line": {"color": color, "width": w3, "dash": dash}}
             | common
             | _VIEWS[0]
         )
         for view, (i, j) in ((1, (0, 1)), (2, (0, 2))):
             flat = {"type": "scatter", "x": p[:, i], "y": p[:, j], "showlegend": False}
-            flat["line"] = {**line, "width": min(line["width"], 2.5)}
+            flat |= {"opacity": a2, "line": {"color": color, "width": w2, "dash": dash}}
             data.append(flat | common | _VIEWS[view])
     data += _obstacle_traces(res) + _cursor_traces(res.state[0, :3])
-    (x0, x1), (y0, y1), (z0, z1) = _extent(res, (pos, ref, est))
+    extent = _extent(res, [p for _, p, *_ in lines])
+    (x0, x1), (y0, y1), (z0, z1) = extent
+    # The rows' heights as fractions of the plotting area (the figure less its margins).
+    area = SCENE_PX + ROW_GAP_PX + FLAT_PX
+    flat_top = FLAT_PX / area
     x_axis = {"title": {"text": "x east [m]"}, "range": padded_range(x0, x1)}
-    (c1, c2, c3) = column_domains((0.4, 0.3, 0.3), 0.06)
+    c2, c3 = column_domains((1, 1), 0.07)
     layout = {
-        "scene": {
-            "domain": {"x": c1, "y": [0.0, 1.0]},
-            "aspectmode": "data",
-            # From the south-west, as the PNGs; the centre moved so the z title on the left of
-            # the box stays inside the scene (it was clipped at the scene's edge).
-            "camera": {
-                "eye": {"x": -2.2, "y": -2.2, "z": 1.4},
-                "center": {"x": -0.22, "y": 0.22, "z": -0.05},
-            },
-            # few ticks: a flat scene (fig8: 80 m by 16 m high) packed its z labels into one
-            "xaxis": {"nticks": 6, "title": {"text": "x east [m]"}},
-            "yaxis": {"nticks": 5, "title": {"text": "y north [m]"}},
-            "zaxis": {"nticks": 4, "title": {"text": "z up [m]"}},
-        },
+        "scene": _scene(extent, [(FLAT_PX + ROW_GAP_PX) / area, 1.0]),
         "xaxis": {"anchor": "y", "domain": c2, **x_axis},
         "yaxis": {
             "anchor": "x",
-            "domain": [0.0, 1.0],
+            "domain": [0.0, flat_top],
             "title": {"text": "y north [m]"},
             "range": padded_range(y0, y1),
             "scaleanchor": "x",
@@ -303,18 +408,16 @@ def path_spec(res: SimulationResult) -> dict:
         "xaxis2": {"anchor": "y2", "domain": c3, **x_axis},
         "yaxis2": {
             "anchor": "x2",
-            "domain": [0.0, 1.0],
-            "title": {"text": "z up [m]"},
+            "domain": [0.0, flat_top],
+            "title": {"text": Z_TITLE},
             "range": padded_range(z0, z1),
         },
-        "annotations": subplot_titles(
-            ("3-D path", "top view (x-y)", "side view (x-z)"), (c1, c2, c3)
-        ),
-        # The views' titles sit below Plotly's mode bar (its icons, top right, covered "side
-        # view (x-z)" with a top margin of 40 px); the views keep their 470 px.
-        "height": 550,
-        "margin": {"l": 10, "r": 10, "t": 70, "b": 10},
-        "legend": {"orientation": "h", "y": -0.12},
+        "annotations": subplot_titles(("3-D path",), ([0.0, 1.0],))
+        + subplot_titles(("top view (x-y)", "side view (x-z)"), (c2, c3), y=flat_top),
+        "height": area + PATH_MARGIN["t"] + PATH_MARGIN["b"],
+        "margin": PATH_MARGIN,
+        # Under the lower views' x titles (about 55 px below their axes), in the margin.
+        "legend": {"orientation": "h", "x": 0.0, "y": -62.0 / area, "yanchor": "top"},
     }
     return {"data": data, "layout": layout}
 

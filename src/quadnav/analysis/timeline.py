@@ -235,16 +235,37 @@ def _panel_tracking(tl: _Timeline) -> None:
         for j, key in enumerate(keys):
             conv = _wrap_deg if key == "yaw" else unit
             if setpoint is not None:
+                # The reference's slope does not set a velocity panel's range: where the
+                # reference jumps (re-planned after a failsafe) it is a spike of 400 m/s, and
+                # the vehicle's own velocity was a flat line at the bottom of the panel.
+                slope = col == 6
                 tl.add(
                     key,
                     conv(setpoint[:, j]),
                     sp_name,
+                    keep=not slope,
                     line={"color": SETPOINT_COLOR, "width": 1.2, "dash": "dash"},
                 )
+                if slope:
+                    _note_off_axis(tl, key, setpoint[:, j], (est[:, col + j], x[:, col + j]))
             tl.add(
                 key, conv(est[:, col + j]), "estimate", line={"color": ESTIMATE_COLOR, "width": 1.2}
             )
             tl.add(key, conv(x[:, col + j]), "truth", line={"color": TRUTH_COLOR, "width": 1.2})
+
+
+def _note_off_axis(tl: _Timeline, key: str, y, within) -> None:
+    """Say in panel ``key``'s title when ``y`` (a line that does not set the range) goes well
+    outside the range of the ``within`` lines (which do)."""
+    with np.errstate(invalid="ignore"):
+        v = np.concatenate([np.asarray(w, dtype=float) for w in within])
+        v = v[np.isfinite(v)]
+        y = np.asarray(y, dtype=float)
+        if not v.size or not np.isfinite(y).any():
+            return
+        pad = 0.5 * max(float(v.max() - v.min()), 1e-3)
+        if np.nanmax(y) > v.max() + pad or np.nanmin(y) < v.min() - pad:
+            tl.notes[key] = "the reference's slope leaves the axis where the reference jumps"
 
 
 def _panel_errors(tl: _Timeline) -> None:
@@ -460,6 +481,8 @@ def _panel_events(tl: _Timeline) -> None:
     if not kinds:
         tl.notes["events"] = "none in this run"
         tl.yaxis("events")["showticklabels"] = False
+    else:  # the top row clear of the mode ribbon along the panel's top (it covered its markers)
+        tl.yaxis("events")["range"] = [-0.6, len(kinds) - 0.2]
     for i, kind in enumerate(kinds):
         ev = tl.res.events_of(kind)
         tl.add(
@@ -658,7 +681,11 @@ def imu_spectrum_spec(res: SimulationResult) -> dict | None:
     w = res.state[:, 9:12]
     columns = column_domains((1, 1), 0.1)
     titles = ("specific force (ideal IMU), body x, y, z", "body rates (truth), roll, pitch, yaw")
+    # Each panel's title above its legend, the legend a row above the panel: drawn inside,
+    # the legend covered f_z's trace (wherever it sits, some run's spectrum is under it).
     layout = {"annotations": subplot_titles(titles, columns)}
+    for a in layout["annotations"]:
+        a["yshift"] = 24
     data = []
     nper = int(min(1024, 2 ** int(math.log2(t.size // 4))))
     for col, (series, names, unit) in enumerate(
@@ -701,11 +728,19 @@ def imu_spectrum_spec(res: SimulationResult) -> dict | None:
             "title": {"text": unit},
         }
     layout.update(
-        height=360,
+        height=400,
         template="plotly_white",
-        margin={"l": 70, "r": 20, "t": 40, "b": 50},
-        legend={"x": 0.36, "y": 1.0, "xanchor": "right", "font": {"size": 10}},
-        legend2={"x": 0.99, "y": 1.0, "xanchor": "right", "font": {"size": 10}},
+        margin={"l": 70, "r": 20, "t": 80, "b": 50},
+        **{
+            name: {
+                "orientation": "h",
+                "x": columns[i][0],
+                "y": 1.0,
+                "yanchor": "bottom",
+                "font": {"size": 10},
+            }
+            for i, name in enumerate(("legend", "legend2"))
+        },
     )
     return {"data": data, "layout": layout}
 
