@@ -186,6 +186,15 @@ def test_reproduce_index_links_every_file_a_reader_opens(tmp_path):
     assert missing and not missing & set(hrefs)  # fig8.png ... not written: not linked
     assert webpage.PLOTLY_JS not in hrefs and ".quadnav-output.json" not in hrefs
     assert "<img src='fig7.png'" in page.read_text()
+    # reproduce --only table2: no experiment, the Table 2 files linked and its figure shown
+    only = tmp_path / "only-table2"
+    only.mkdir()
+    for f in ("table2.md", "table2.json", "table2.png"):
+        (only / f).touch()
+    page = write_reproduce_index(only, {}, ["table2.png"])
+    hrefs = re.findall(r"<a href='([^']*)'", page.read_text())
+    assert sorted(hrefs) == ["table2.json", "table2.md", "table2.png"]
+    assert "<img src='table2.png'" in page.read_text()
 
 
 def test_timeline_has_a_legend_entry_per_band_and_shared_time_axis(fig9):

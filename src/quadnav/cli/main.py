@@ -290,6 +290,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if "paper" not in only:
         with _staged(args, "reproduce") as tmp:
             names = _reproduce_table2(args, tmp, camp, t2_seeds)
+            figures = [n for n in names if n.endswith(".png")]
+            if not args.no_report and write_reproduce_index(tmp, {}, figures) is not None:
+                names.append("index.html")
         print(f"wrote {args.out}/" + ", ".join(names))
         print("\n".join(written_summary(args.out)))
         return 0

@@ -65,9 +65,7 @@ def write_reproduce_index(
     """``index.html`` in ``out`` linking each experiment's ``NAME/report.html`` (``experiments``
     maps the folder name to a one-line description) and the other files of its folder, then
     every file written at the top of ``out`` that a reader opens (:data:`READER_FILES`: the
-    summary, the figures, Table 2; only those there), then showing ``figures`` (PNG names).
-    Before, it linked the six reports only: table2.md, summary.json and the figures were
-    there, unlinked."""
+    summary, the figures, Table 2; only those there), then showing ``figures`` (PNG names)."""
     import html
 
     from ..analysis.report import report_available, write_index
