@@ -109,34 +109,27 @@ def test_run_progress_installs_a_notice_for_its_run_and_removes_it():
     assert active_notice() is None
 
 
-def test_campaign_warm_up_says_how_far_it_is(monkeypatch):
+def test_campaign_warm_up_says_how_far_it_is():
     """A campaign's workers compile in their own processes: the client says every 15 s how
     many are warm instead of waiting silently (issue 26)."""
-    import distributed
-
     from quadnav.campaigns import engine
 
-    outcomes = iter([TimeoutError, TimeoutError, None])
-
-    def fake_wait(futures, timeout):
-        error = next(outcomes)
-        if error is not None:
-            raise error()
-
     class Future:
-        def __init__(self, done):
-            self._done = done
+        def __init__(self, polls):
+            self.polls = polls  # done after this many looks
 
         def done(self):
-            return self._done
+            self.polls -= 1
+            return self.polls < 0
 
     class Client:
         def gather(self, futures):
+            assert all(f.done() for f in futures)
             return ["info"] * len(futures)
 
-    monkeypatch.setattr(distributed, "wait", fake_wait)
     said = []
-    futures = [Future(True), Future(False)]
-    assert engine._gather_saying(Client(), futures, said.append, every_s=0.01) == ["info"] * 2
-    assert len(said) == 2
+    futures = [Future(0), Future(40)]
+    got = engine._gather_saying(Client(), futures, said.append, every_s=0.05, poll_s=0.01)
+    assert got == ["info"] * 2
+    assert said, "nothing said while a worker was not ready"
     assert said[0].startswith("... 1/2 workers ready after ") and "compiles" in said[0]

@@ -398,20 +398,21 @@ def _quiet_abandoned_clients() -> None:
 WARM_NOTE_EVERY_S = 15.0
 
 
-def _gather_saying(client, futures: list, say, every_s: float = WARM_NOTE_EVERY_S) -> list:
+def _gather_saying(
+    client, futures: list, say, every_s: float = WARM_NOTE_EVERY_S, poll_s: float = 0.1
+) -> list:
     """``client.gather(futures)``, saying every ``every_s`` how many are done (``say``: one
-    line of text)."""
-    from distributed import wait
-
-    t0 = time.perf_counter()
-    while True:
-        try:
-            wait(futures, timeout=every_s)
-            break
-        except TimeoutError:
+    line of text). Polled, not ``distributed.wait``: that looks for a default client, and
+    the campaign's is not one (it would be every later ``dask`` call's)."""
+    t0 = last = time.perf_counter()
+    while not all(f.done() for f in futures):
+        time.sleep(poll_s)
+        now = time.perf_counter()
+        if now - last >= every_s:
+            last = now
             done = sum(f.done() for f in futures)
             say(
-                f"... {done}/{len(futures)} workers ready after {time.perf_counter() - t0:.0f} s "
+                f"... {done}/{len(futures)} workers ready after {now - t0:.0f} s "
                 "(a first campaign on this machine compiles its loop variants, then caches them)"
             )
     return client.gather(futures)
