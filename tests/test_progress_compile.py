@@ -31,7 +31,7 @@ def test_notice_says_what_compiles_after_a_delay_then_how_long_it_took():
     notice.poll(t0 + 2.5)
     notice.poll(t0 + 10.0)  # not again before every_s
     assert out.getvalue().splitlines() == [
-        "quadnav: compiling run_kernel for this machine (first run only, then cached) ..."
+        "quadnav: compiling run_kernel (once on this machine, then cached) ..."
     ]
     notice.poll(t0 + 18.0)
     assert out.getvalue().splitlines()[-1] == (
@@ -43,6 +43,33 @@ def test_notice_says_what_compiles_after_a_delay_then_how_long_it_took():
     last = out.getvalue().splitlines()[-1]
     assert last.startswith("quadnav: compiled run_kernel in ") and last.endswith("(2 functions)")
     assert not notice.compiling
+
+
+def test_a_labelled_function_is_named_by_its_label_and_counts_are_plural_only_above_one():
+    from quadnav.progress import LABELS, label_compiles
+    from quadnav.sim.loop import KernelKey, describe_key
+
+    def run_kernel():
+        pass
+
+    dispatcher = SimpleNamespace(py_func=run_kernel)
+    key = KernelKey("fused", True, True, False, True, "pid")
+    label_compiles(dispatcher, describe_key(key))
+    try:
+        out = io.StringIO()
+        notice = CompileNotice(out, delay_s=0.0)
+        notice.on_start(SimpleNamespace(data={"dispatcher": dispatcher}))
+        notice.poll()
+        notice.on_end(None)
+        first, last = out.getvalue().splitlines()
+        label = "the loop for the fused filters, IMU part, GNSS from geometry, failsafe"
+        assert first == f"quadnav: compiling {label} (once on this machine, then cached) ..."
+        assert last.startswith(f"quadnav: compiled {label} in ") and last.endswith("(1 function)")
+    finally:
+        LABELS.pop(id(run_kernel), None)
+    assert describe_key(KernelKey("mine@3f2a", False, False, False, False, "hold@9c")) == (
+        "the loop for estimator 'mine', controller 'hold'"
+    )
 
 
 def test_a_short_compile_leaves_no_line_at_all():

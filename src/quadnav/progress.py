@@ -19,6 +19,21 @@ from contextlib import contextmanager
 import numpy as np
 from numba.core import event as numba_event
 
+#: What a compiled function is called in the compile lines, by the ``id`` of its Python
+#: function (:func:`label_compiles`); others by their name.
+LABELS: dict[int, str] = {}
+
+
+def label_compiles(dispatcher, label: str) -> None:
+    """Call ``dispatcher``'s compile ``label`` in the compile lines (a loop variant: "the
+    loop for the fused filters, GNSS from geometry"), not its function's name."""
+    LABELS[id(dispatcher.py_func)] = label
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
 #: A compile shorter than this [s] says nothing; a longer one says so, then again every
 #: :data:`COMPILE_EVERY_S` until it is done.
 COMPILE_DELAY_S = 2.0
@@ -33,9 +48,9 @@ class CompileNotice(numba_event.Listener):
     compile is what a user waits for: a loop variant met for the first time, or a stage it
     calls. Its lines::
 
-        quadnav: compiling run_kernel for this machine (first run only, then cached) ...
+        quadnav: compiling the loop for the paper UKF (once on this machine, then cached) ...
         quadnav: ... compiling paper_ukf_step (17 s, 41 functions so far)
-        quadnav: compiled run_kernel in 63.2 s (212 functions)
+        quadnav: compiled the loop for the paper UKF in 63.2 s (212 functions)
     """
 
     def __init__(
@@ -63,7 +78,8 @@ class CompileNotice(numba_event.Listener):
 
     def on_start(self, event) -> None:
         dispatcher = (event.data or {}).get("dispatcher")
-        name = getattr(getattr(dispatcher, "py_func", None), "__name__", "?")
+        fn = getattr(dispatcher, "py_func", None)
+        name = LABELS.get(id(fn)) or getattr(fn, "__name__", "?")
         with self._lock:
             if not self.stack:
                 self.count, self.started, self._said = 0, time.perf_counter(), -1.0
@@ -77,7 +93,8 @@ class CompileNotice(numba_event.Listener):
             name = self.stack.pop()
             if not self.stack and self._said >= 0:
                 spent = time.perf_counter() - self.started
-                self._write(f"compiled {name} in {spent:.1f} s ({self.count} functions)")
+                count = _plural(self.count, "function")
+                self._write(f"compiled {name} in {spent:.1f} s ({count})")
 
     def _write(self, text: str) -> None:
         # on a terminal, over a run's progress line being redrawn in place
@@ -95,14 +112,12 @@ class CompileNotice(numba_event.Listener):
             if not self.stack or now - self.started < self.delay_s:
                 return
             if self._said < 0:
-                self._write(
-                    f"compiling {self.stack[0]} for this machine (first run only, then cached) ..."
-                )
+                self._write(f"compiling {self.stack[0]} (once on this machine, then cached) ...")
                 self._said = now
             elif now - self._said >= self.every_s:
                 self._write(
                     f"... compiling {self.stack[-1]} ({now - self.started:.0f} s, "
-                    f"{self.count} functions so far)"
+                    f"{_plural(self.count, 'function')} so far)"
                 )
                 self._said = now
 

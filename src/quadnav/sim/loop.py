@@ -62,7 +62,7 @@ from ..navigation.registry import (
 )
 from ..navigation.sources import plan_sources, sense_sources, source_streams
 from ..noise import run_generator, stream_key
-from ..progress import RunProgress, StopOnInterrupt
+from ..progress import RunProgress, StopOnInterrupt, label_compiles
 from ..sensors.basic import AccelConsts, accel_bias, basic_noise
 from ..sensors.gnss import GNSSConsts, gnss_noise_consts, gnss_sky
 from ..sensors.imu import IMUNoise, imu_noise
@@ -393,7 +393,28 @@ def kernel_for(key: KernelKey):
             _KERNELS[key] = _make_kernel(*key)
         else:
             _KERNELS[key] = _uncached_kernel(key)
+        label_compiles(_KERNELS[key], describe_key(key))
     return _KERNELS[key]
+
+
+def describe_key(key: KernelKey) -> str:
+    """A loop variant in words, for the compile lines: "the loop for the paper UKF, IMU
+    part, GNSS from geometry"."""
+    paper, fused, _ = _family(key.estimator)
+    if paper or fused:
+        what = ["the paper UKF" if paper else "the fused filters"]
+    else:
+        what = [f"estimator {key.estimator.split('@')[0]!r}"]
+    switches = (
+        (key.imu, "IMU part"),
+        (key.geometry, "GNSS from geometry"),
+        (key.paper_sources, "measurement sources"),
+        (key.failsafe, "failsafe"),
+    )
+    what += [text for on, text in switches if on]
+    if key.controller != "pid":
+        what.append(f"controller {key.controller.split('@')[0]!r}")
+    return "the loop for " + ", ".join(what)
 
 
 def _uncached(fn):
