@@ -41,7 +41,8 @@ def test_run_writes_metrics_timeseries_and_plot(short_file, tmp_path, capsys):
     assert metrics["seed"] == 3 and metrics["scenario"] == "short"
     assert metrics["metrics"]["time_in_accelerometer_mode_s"] == pytest.approx(3.0, abs=0.11)
     assert [e["kind"] for e in metrics["events"]] == ["mode_switch", "mode_switch"]
-    assert (out / "timeseries.csv").stat().st_size > 0
+    assert (out / "timeseries.parquet").stat().st_size > 0  # the default, as reproduce's
+    assert not (out / "timeseries.csv").exists()
     assert (out / "flight.png").read_bytes()[:4] == b"\x89PNG"
     assert "short" in (out / "scenario.toml").read_text()
     assert not list(tmp_path.glob(".quadnav-*"))  # no staging folder left behind

@@ -70,7 +70,7 @@ def test_rerun_into_an_output_folder_replaces_it_whole(short_file, tmp_path):
 
     html = ["report.html", "plotly.min.js"] if report_available() else []
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [MARKER, "metrics.json", "scenario.toml", "timeseries.csv", *html]
+        [MARKER, "metrics.json", "scenario.toml", "timeseries.parquet", *html]
     )
     assert not list(tmp_path.glob(".quadnav-*"))
 
@@ -258,10 +258,11 @@ def test_the_toml_writer_round_trips_any_table(data):
 def test_resolved_scenario_beside_results_reproduces_them(short_file, tmp_path):
     """scenario.toml held the file's seed, not the --seed the results came from."""
     first, again = tmp_path / "first", tmp_path / "again"
-    assert main(["run", str(short_file), "--out", str(first), "--seed", "7", "--no-plots"]) == 0
+    flags = ["--no-plots", "--timeseries", "csv"]
+    assert main(["run", str(short_file), "--out", str(first), "--seed", "7", *flags]) == 0
     resolved = first / "scenario.toml"
     assert load_scenario(resolved).seed == 7
-    assert main(["run", str(resolved), "--out", str(again), "--no-plots"]) == 0
+    assert main(["run", str(resolved), "--out", str(again), *flags]) == 0
     assert (again / "metrics.json").read_text() == (first / "metrics.json").read_text()
     assert (again / "timeseries.csv").read_bytes() == (first / "timeseries.csv").read_bytes()
 

@@ -106,9 +106,10 @@ def test_unreadable_folders_and_files_are_one_line(fig9, tmp_path):
         load_run(tmp_path)
 
 
-def test_reproduce_writes_parquet_unless_asked_for_csv():
+def test_run_and_reproduce_write_parquet_unless_asked_for_csv():
+    """A new user found ``reproduce`` writing Parquet and ``run`` an 18.7 MB CSV (issue 26):
+    both write Parquet by default now, and spell the option the same way."""
     parse = build_parser().parse_args
-    assert parse(["reproduce", "-o", "o"]).timeseries == "parquet"
-    assert parse(["reproduce", "-o", "o", "--timeseries", "csv"]).timeseries == "csv"
-    # run keeps its default, and both commands spell the option the same way
-    assert parse(["run", "fig7-gps", "-o", "o"]).timeseries == "csv"
+    for argv in (["reproduce", "-o", "o"], ["run", "fig7-gps", "-o", "o"]):
+        assert parse(argv).timeseries == "parquet"
+        assert parse([*argv, "--timeseries", "csv"]).timeseries == "csv"

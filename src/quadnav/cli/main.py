@@ -46,11 +46,11 @@ PAPER_EXPERIMENTS = (
 )
 
 
-#: Time series formats of ``run --timeseries`` (as ``SimulationResult.save``; kept here so the
-#: parser does not import the simulation).
-TIMESERIES_FORMATS = ("csv", "parquet", "none")
-#: The same for ``reproduce --timeseries``, whose default is Parquet (a third of the CSV's size).
-REPRODUCE_TIMESERIES = ("parquet", "csv", "none")
+#: Time series formats of ``run --timeseries`` and ``reproduce --timeseries`` (as
+#: ``SimulationResult.save``; kept here so the parser does not import the simulation). Both
+#: default to Parquet, a third of the CSV's size.
+TIMESERIES_FORMATS = ("parquet", "csv", "none")
+REPRODUCE_TIMESERIES = TIMESERIES_FORMATS
 
 #: Estimation strategies (``estimator.strategy``; kept here so the parser does not import the
 #: filters).
@@ -621,8 +621,9 @@ def _add_run(sub) -> None:
     s.add_argument(
         "--timeseries",
         choices=TIMESERIES_FORMATS,
-        default="csv",
-        help="time series file: timeseries.csv (default), timeseries.parquet, or none",
+        default="parquet",
+        help="time series file: timeseries.parquet (default; read back with quadnav.load_run), "
+        "timeseries.csv (about three times the size), or none",
     )
     s.add_argument(
         "--tlog",

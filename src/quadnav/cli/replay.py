@@ -359,10 +359,20 @@ def _events_line(ev: dict) -> str:
             where = ", ".join(f"{e['value']:.1f} s at {e['time_s']:.1f} s" for e in got[:3])
             more = f" and {len(got) - 3} more" if len(got) > 3 else ""
             parts.append(f"{len(got)} {label}{'s' if len(got) > 1 else ''} ({where}{more})")
+    from ..playback.events import _FIX_BITS
+
     for strat, se in ev["strategies"].items():
         bad = {k: v for k, v in se["counts"].items() if v and k != "mode_switch"}
         if bad:
-            parts.append(f"{strat}: " + ", ".join(f"{k} {v}" for k, v in bad.items()))
+            # the counts are of filter periods (of fixes for a fix's bits), not of events:
+            # "position_invalid 761" read as 761 events where there was one 15 s spell
+            parts.append(
+                f"{strat}: "
+                + ", ".join(
+                    f"{k} in {v} {'fixes' if k in _FIX_BITS else 'filter periods'}"
+                    for k, v in bad.items()
+                )
+            )
     return "  events: " + ("; ".join(parts) if parts else "none (no gaps, no filter trouble)")
 
 
