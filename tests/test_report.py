@@ -8,6 +8,7 @@ where no Chromium is installed; ``.ci/run`` installs it.
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import subprocess
@@ -574,3 +575,206 @@ def test_compare_figure_has_a_row_per_run_with_its_own_outages():
         spans = [s for s in fig.layout.shapes if s.xref == xref and s.legendgroup == "outage"]
         assert [(s.x0, s.x1) for s in spans] == [tr.bands["outage"][0]]
     assert run_label(traces[2]) in [a.text.split(":")[0] for a in fig.layout.annotations]
+
+
+# ------------------------------------------------- empty panels, log ticks, wraps, legends
+def _panel_of(fig, keys, key):
+    sub = fig.get_subplot(1 + keys.index(key), 1)
+    return sub.xaxis.plotly_name.replace("axis", ""), sub.yaxis.plotly_name.replace("axis", "")
+
+
+def _empty_notes(fig) -> dict[str, str]:
+    """``{yref: text}`` of the notes written across empty panels."""
+    return {
+        a.yref.split()[0]: a.text
+        for a in fig.layout.annotations
+        if a.yref and a.yref.endswith(" domain")
+    }
+
+
+def test_log_ticks_are_written_in_full():
+    """No bare "2" and "5" after 10 (Plotly's own labels of 20 and 50): 1-2-5 in full over a
+    short span, decades only over a long one."""
+    from quadnav.analysis.panels import log_ticks
+
+    short = log_ticks(0.1, 50.0, full_decades=3.0)
+    labels = dict(zip(short["tickvals"], short["ticktext"], strict=True))
+    assert labels[20.0] == "20" and labels[50.0] == "50" and labels[0.2] == "0.2"
+    assert labels[1000.0] == "1,000"
+    long = log_ticks(1e-3, 1e3)
+    assert all(math.isclose(math.log10(v), round(math.log10(v))) for v in long["tickvals"])
+    assert "10<sup>\u22124</sup>" in long["ticktext"]
+
+
+def test_consistency_panels_of_a_run_without_a_filter_say_so(fig9):
+    """Estimator off: the NEES and NIS panels say why they are empty, with no ticks (no log
+    axis of 1 to 10 with stray "5" and "2" labels) and no chi-square lines; with the filter
+    on, no such note and log ticks in full."""
+    import dataclasses
+
+    sc = fig9.scenario
+    off = dataclasses.replace(
+        fig9,
+        scenario=dataclasses.replace(
+            sc, estimator=dataclasses.replace(sc.estimator, enabled=False)
+        ),
+        nees=np.full_like(fig9.nees, np.nan),
+        nis=np.full_like(fig9.nis, np.nan),
+    )
+    keys = timeline.timeline_panels(off)
+    fig = report.timeline_figure(off)
+    notes = _empty_notes(fig)
+    for key in ("nees", "nis"):
+        x, y = _panel_of(fig, keys, key)
+        assert notes[y] == "no filter in this run: estimator.enabled = false"
+        ax = fig.layout["yaxis" + y[1:]]
+        assert ax.showticklabels is False and ax.type == "linear"
+        assert not [t for t in fig.data if t.yaxis == y]  # not even the chi-square bounds
+    assert len(notes) == 2  # the other panels have data
+    on = report.timeline_figure(fig9)
+    assert not _empty_notes(on)
+    y = _panel_of(on, keys, "nees")[1]
+    ax = on.layout["yaxis" + y[1:]]
+    assert ax.type == "log" and ax.tickmode == "array" and "2" not in ax.ticktext[3:]
+
+
+def test_spectrum_frequency_axis_reads_in_full(fig9):
+    """The log frequency axes label 20 and 50 Hz as "20" and "50", not "2" and "5"."""
+    fig = timeline.imu_spectrum_figure(fig9)
+    for ax in (fig.layout.xaxis, fig.layout.xaxis2):
+        labels = dict(zip(ax.tickvals, ax.ticktext, strict=True))
+        assert ax.type == "log" and labels[20.0] == "20" and labels[10.0] == "10"
+
+
+def test_every_angle_breaks_at_its_wraps(fig9):
+    """A roll and a yaw turning through +-180 deg: NaN at each wrap, no line across the panel
+    from +180 to -180."""
+    import dataclasses
+
+    state = fig9.state.copy()
+    ramp = np.linspace(0.0, 6.0 * np.pi, state.shape[0])
+    state[:, 3], state[:, 5] = ramp, -ramp  # roll and yaw, truth
+    res = dataclasses.replace(fig9, state=state)
+    keys = timeline.timeline_panels(res)
+    fig = report.timeline_figure(res)
+    for key in ("roll", "yaw"):
+        y = _panel_of(fig, keys, key)[1]
+        truth = next(t for t in fig.data if t.yaxis == y and t.name == "truth")
+        v = np.asarray(truth.y, dtype=float)
+        assert np.isnan(v).sum() >= 2 and np.nanmax(np.abs(v)) <= 180.0
+        finite = np.isfinite(v[1:]) & np.isfinite(v[:-1])
+        assert np.abs(np.diff(v)[finite]).max() < 180.0
+
+
+def test_each_timeline_legend_lists_only_its_own_panel(urban):
+    """A legend sits beside one panel and lists only what that panel draws (beside f_x, f_y
+    it listed f_z, and beside motor 1 the other motors, drawn in panels further down); the
+    bands' entries (shapes over every panel) aside."""
+    keys = timeline.timeline_panels(urban)
+    fig = report.timeline_figure(urban)
+    top_of = {}
+    for key in keys:
+        y = _panel_of(fig, keys, key)[1]
+        refs = {y} | ({f"y{int(y[1:] or 1) + 1}"} if key == "sats" else set())  # HDOP: right
+        top_of[fig.layout["yaxis" + y[1:]].domain[1]] = {
+            t.name for t in fig.data if t.yaxis in refs
+        }
+    for t in fig.data:
+        if t.showlegend is not False and t.name:
+            legend = fig.layout[t.legend or "legend"]
+            assert t.name in top_of[legend.y], (t.name, t.legend)
+    for key in ("imu_z", "m2"):
+        y = _panel_of(fig, keys, key)[1]
+        shown = {t.name for t in fig.data if t.yaxis == y and t.showlegend is not False}
+        assert shown  # its lines in its own legend
+    imu_xy = _panel_of(fig, keys, "imu_xy")[1]
+    legend = next(t.legend for t in fig.data if t.yaxis == imu_xy)
+    assert "f_z (body)" not in {t.name for t in fig.data if t.legend == legend and t.showlegend}
+
+
+def test_a_reproduced_report_links_back_to_its_index(fig9, tmp_path):
+    """write_run_report(..., index_href=...) (what reproduce passes): the page links back to
+    the index above it; without it, no link."""
+    from quadnav.cli.report import write_run_report
+
+    page = write_run_report(fig9, tmp_path / "fig9" / "report.html", plotly_dir=tmp_path,
+                            index_href="../index.html")  # fmt: skip
+    assert "<a id='qn-index-link' href='../index.html'>" in page.read_text()
+    plain = write_run_report(fig9, tmp_path / "plain" / "report.html", plotly_dir=tmp_path)
+    assert "qn-index-link" not in plain.read_text()
+    assert not (tmp_path / "fig9" / "plotly.min.js").exists()  # the one above the pages
+
+
+# ------------------------------------------------------------------ the replay's review
+@pytest.fixture(scope="module")
+def replay_circle():
+    """A replay of the synthetic circle (its yaw wraps every lap) with a 10 s denial."""
+    from replay_helpers import make_circle_log
+
+    from quadnav.playback.result import replay
+
+    log = make_circle_log(seed=0, duration_s=60, rate_hz=50)
+    return replay(log, ("fused-ekf", "paper-switching"), deny=[(30, 10)])
+
+
+@pytest.mark.slow
+def test_replay_bias_sigmas_are_lines_in_the_axis_colour(replay_circle):
+    """Each axis's +-1 sigma as two dotted lines in that axis's colour (three translucent
+    bands overlapped into one brown); no fill on the bias panels, no strategy dotted."""
+    from quadnav.playback import report
+
+    fig = report.timeline_figure(replay_circle)
+    keys = [k for k, _, _ in report.PANELS]
+    for key in ("accel_bias", "gyro_bias"):
+        y = _panel_of(fig, keys, key)[1]
+        on = [t for t in fig.data if t.yaxis == y]
+        assert not [t for t in on if t.fill]
+        sigma = [t for t in on if "\u00b11\u03c3" in t.name]
+        assert sigma and all(t.line.dash == "dot" for t in sigma)
+        lines = [t for t in on if t not in sigma]
+        assert all(t.line.dash != "dot" for t in lines)
+        colours = {t.line.color for t in sigma if t.visible is not False}
+        assert colours == set(report.AXIS_COLORS)
+
+
+@pytest.mark.slow
+def test_replay_yaw_breaks_at_wraps_on_the_whole_circle(replay_circle):
+    """The circle's yaw wraps each lap: NaN there (no line from +180 to -180), drawn on the
+    whole circle so a wrap reads as one."""
+    from quadnav.playback import report
+
+    fig = report.timeline_figure(replay_circle)
+    keys = [k for k, _, _ in report.PANELS]
+    y = _panel_of(fig, keys, "yaw")[1]
+    ax = fig.layout["yaxis" + y[1:]]
+    assert list(ax.range) == [-185.0, 185.0] and "wraps" in ax.title.text
+    for t in (t for t in fig.data if t.yaxis == y):
+        v = np.asarray(t.y, dtype=float)
+        ok = np.isfinite(v[1:]) & np.isfinite(v[:-1])
+        assert np.isnan(v).any() and np.abs(np.diff(v)[ok]).max() < 180.0, t.name
+
+
+@pytest.mark.slow
+def test_replay_empty_panels_say_why(replay_circle):
+    """Paper-switching alone: the NIS and gyro-bias panels are empty and say why, without
+    ticks; the full replay has no such note."""
+    import dataclasses
+
+    from quadnav.playback import report
+
+    keys = [k for k, _, _ in report.PANELS]
+    assert not _empty_notes(report.timeline_figure(replay_circle))
+    alone = dataclasses.replace(
+        replay_circle, tracks={"paper-switching": replay_circle.tracks["paper-switching"]}
+    )
+    fig = report.timeline_figure(alone)
+    notes = _empty_notes(fig)
+    y = _panel_of(fig, keys, "nis")[1]
+    assert "no fused strategy" in notes[y]
+    assert fig.layout["yaxis" + y[1:]].showticklabels is False
+    assert fig.layout["yaxis" + y[1:]].type == "linear"
+    for key in keys:  # a note only where nothing is drawn
+        yk = _panel_of(fig, keys, key)[1]
+        drawn = any(np.isfinite(np.asarray(t.y, dtype=float)).any() for t in fig.data
+                    if t.yaxis == yk)  # fmt: skip
+        assert drawn != (yk in notes), key

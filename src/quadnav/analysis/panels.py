@@ -66,6 +66,26 @@ def wrap_deg(a_rad: np.ndarray) -> np.ndarray:
     return np.where(jump, np.nan, d)
 
 
+def _tick_text(v: float) -> str:
+    """A log axis's tick label written in full ("20", "0.05", "1,000"); beyond those,
+    10 to the power."""
+    n = round(math.log10(v))
+    if math.isclose(v, 10.0**n) and not -2 <= n <= 3:
+        return f"10<sup>{n}</sup>".replace("-", "\u2212")
+    return f"{v:,.0f}" if v >= 1 else f"{v:.3g}"
+
+
+def log_ticks(lo: float, hi: float, full_decades: float = 1.5) -> dict:
+    """Tick properties of a log axis from ``lo`` to ``hi`` (both > 0): at 1, 2 and 5 of each
+    decade when it spans at most ``full_decades``, else at the decades only; every label a
+    whole number (Plotly's own labels after 10 read "2" and "5" for 20 and 50)."""
+    a, b = math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1
+    steps = (1, 2, 5) if math.log10(hi / lo) <= full_decades else (1,)
+    # a decade beyond each end, so that a little zoom or pan still has ticks
+    vals = [m * 10.0**n for n in range(a, b + 1) for m in steps]
+    return {"tickmode": "array", "tickvals": vals, "ticktext": [_tick_text(v) for v in vals]}
+
+
 def _name(kind: str, i: int) -> str:
     return f"{kind}{i if i > 1 else ''}"
 
@@ -217,6 +237,38 @@ class Panels:
             )
         )
 
+    def is_empty(self, key: str) -> bool:
+        """Whether no trace on panel ``key`` has a finite value (nothing drawn)."""
+        refs = {self._refs[k] for k in ((key, False), (key, True)) if k in self._refs}
+        for t in self.data:
+            if (t["xaxis"], t["yaxis"]) in refs and np.size(t.get("y", ())):
+                y = np.asarray(t["y"])
+                if y.dtype.kind in "OUS" or np.isfinite(y).any():  # (text: event kinds)
+                    return False
+        return True
+
+    def say_empty(self, key: str, why: str) -> None:
+        """Write ``why`` across the empty panel ``key`` and leave its y axis without ticks (a
+        log axis with no data has Plotly's default 1 to 10 with stray "2" and "5" labels)."""
+        xref, yref = self.refs(key)
+        ax = self.yaxis(key)
+        for prop in ("tickvals", "ticktext", "tickmode", "dtick"):
+            ax.pop(prop, None)
+        ax.update(type="linear", range=[0, 1], showticklabels=False, showgrid=False)
+        ax.update(zeroline=False)
+        self.layout["annotations"].append(
+            {
+                "text": why,
+                "showarrow": False,
+                "x": 0.5,
+                "y": 0.5,
+                "xref": f"{xref} domain",
+                "yref": f"{yref} domain",
+                "font": {"size": 12, "color": "#444"},
+                "bgcolor": "rgba(255,255,255,0.85)",
+            }
+        )
+
     def legend_beside(self, name: str, key: str, x: float, bgcolor: str) -> None:
         """Legend ``name`` at ``x`` (of the figure's width), beside the top of panel ``key``."""
         self.layout[name] = {"x": x, "y": self.domain(key)[1], "bgcolor": bgcolor, **LEGEND}
@@ -231,7 +283,7 @@ class Panels:
             ax = self.layout[_name("xaxis", r)]
             ax.update(showticklabels=True, range=list(x_range), **SPIKES, **x_axis)
         self.axis(self.refs(self.keys[-1])[0])["title"] = {"text": x_title}
-        for key, a in zip(self.keys, self.layout["annotations"], strict=True):
+        for key, a in zip(self.keys, self.layout["annotations"], strict=False):
             a["yshift"] = title_yshift
             if (notes or {}).get(key):
                 a["text"] += f" ({notes[key]})"

@@ -502,8 +502,9 @@ def _meta_html(res: SimulationResult, k: int) -> str:
     )
 
 
-def report_body(res: SimulationResult, title: str) -> str:
-    """The review's ``<body>`` content (figures as divs; plotly.js is the page's to load)."""
+def report_body(res: SimulationResult, title: str, index_href: str | None = None) -> str:
+    """The review's ``<body>`` content (figures as divs; plotly.js is the page's to load);
+    with ``index_href`` (e.g. ``"../index.html"``), a link back to the index above it."""
     sc = res.scenario
     k = _stride(len(res.time))
     spectrum = imu_spectrum_spec(res)
@@ -513,7 +514,13 @@ def report_body(res: SimulationResult, title: str) -> str:
         if spectrum is None
         else figure_div(spectrum, SPECTRUM_DIV)
     )
-    return f"""
+    back = (
+        ""
+        if index_href is None
+        else f"<p class='meta'><a id='qn-index-link' href='{html.escape(index_href)}'>"
+        "\u2190 back to the index</a></p>"
+    )
+    return f"""{back}
 <h1>{html.escape(title)}</h1>
 {_meta_html(res, k)}
 <h2>What went wrong</h2>{findings_html(findings(res))}
@@ -543,11 +550,13 @@ the motion's spectrum, not the sensor's.</p>
 """
 
 
-def report_html(res: SimulationResult, title: str | None = None) -> str:
+def report_html(
+    res: SimulationResult, title: str | None = None, index_href: str | None = None
+) -> str:
     """The flight review of ``res`` as one HTML document that stands alone (plotly.js
     inlined; :func:`write_report` writes it beside the page instead)."""
     title = title or f"quadnav flight review: {res.scenario.name}"
-    return page(title, report_body(res, title), plotly_head())
+    return page(title, report_body(res, title, index_href), plotly_head())
 
 
 def write_report(
@@ -555,13 +564,16 @@ def write_report(
     path: str | Path,
     title: str | None = None,
     plotly_dir: str | Path | None = None,
+    index_href: str | None = None,
 ) -> Path:
     """Write the flight review of ``res`` to ``path``, loading the folder's one copy of
-    plotly.js (written into ``plotly_dir``, default the page's folder, if not there yet).
+    plotly.js (written into ``plotly_dir``, default the page's folder, if not there yet);
+    ``index_href``: a link back to the index the page is listed in (relative to the page).
     Raises :class:`ReportUnavailable` without Plotly."""
     _plotly()
     title = title or f"quadnav flight review: {res.scenario.name}"
-    return write_page(path, title, report_body(res, title), plotly_dir=plotly_dir)
+    body = report_body(res, title, index_href)
+    return write_page(path, title, body, plotly_dir=plotly_dir)
 
 
 def write_index(

@@ -13,8 +13,11 @@ set-point (the paper's PI-D attitude law puts its D term on the measured rate, e
 no velocity set-point (the reference's slope is drawn instead); the IMU's own samples, the
 filters' accelerometer and gyro bias states and the per-source innovations are not logged.
 
-Panels of one family (x, y, z; the velocities; the angles; the rates; the motors) share one
-legend beside the family's first panel, and a family's entries toggle together. The GNSS
+Panels of one family (x, y, z; the velocities; the angles; the rates), drawing the same
+lines, share one legend beside the family's first panel, and a family's entries toggle
+together; f_z and each motor, drawn alone, have their own. Every angle is broken at its wraps
+of +-180 deg. A panel with nothing to draw (NEES and NIS without a filter) says why across it,
+with no ticks; log axes label their ticks in full (no "2" for 20). The GNSS
 outages are a light red span over every panel; accelerometer mode and failsafe a ribbon along
 the top of each panel; a GNSS threat and the filter's flags ribbons along the bottom of the
 GNSS panels. y ranges are the data's unless a few samples lie far out (an HDOP spike of
@@ -30,7 +33,7 @@ import numpy as np
 
 from ..sim.results import TERMINAL_EVENTS
 from .metrics import distance_to_polyline
-from .panels import Panels, column_domains, figure_of, stride, subplot_titles
+from .panels import Panels, column_domains, figure_of, log_ticks, stride, subplot_titles
 from .panels import f32 as _f32
 from .panels import rgba as _rgba
 from .panels import wrap_deg as _wrap_deg
@@ -102,7 +105,9 @@ PANELS = {
         1.0,
         "imu",
     ),
-    "imu_z": ("specific force, body z (thrust axis)", "f_z [m/s\u00b2]", 0.8, "imu"),
+    # f_z its own family: a family's legend lists every panel's lines, and beside f_x, f_y it
+    # listed f_z, drawn in the panel below
+    "imu_z": ("specific force, body z (thrust axis)", "f_z [m/s\u00b2]", 0.8, "imu_z"),
     "aid": ("the fused filter's aid states \u00b11\u03c3", "aid state", 1.0, "aid"),
     "sats": ("satellites and HDOP", "satellites", 1.0, "sats"),
     "nees": ("NEES per state group, 95 % \u03c7\u00b2 bounds (3 dof)", "NEES", 1.1, "nees"),
@@ -118,9 +123,9 @@ PANELS = {
         0.55,
         "motor",
     ),
-    "m2": ("motor 2", "motor 2", 0.55, "motor"),
-    "m3": ("motor 3", "motor 3", 0.55, "motor"),
-    "m4": ("motor 4", "motor 4", 0.55, "motor"),
+    "m2": ("motor 2", "motor 2", 0.55, "motor2"),  # (each motor its own legend, as f_z)
+    "m3": ("motor 3", "motor 3", 0.55, "motor3"),
+    "m4": ("motor 4", "motor 4", 0.55, "motor4"),
     "events": ("events", "", 0.8, "events"),
 }
 #: Panels drawn on a log y axis, and the panels that carry the GNSS ribbons.
@@ -233,7 +238,8 @@ def _panel_tracking(tl: _Timeline) -> None:
     )
     for keys, col, setpoint, sp_name, unit in groups:
         for j, key in enumerate(keys):
-            conv = _wrap_deg if key == "yaw" else unit
+            # every angle (a roll through 180 deg too): NaN at a wrap, no line across the panel
+            conv = _wrap_deg if key in _ANGLES else unit
             if setpoint is not None:
                 # The reference's slope does not set a velocity panel's range: where the
                 # reference jumps (re-planned after a failsafe) it is a spike of 400 m/s, and
@@ -395,7 +401,8 @@ def _panel_consistency(tl: _Timeline) -> None:
                 visible=True if j == 0 else "legendonly",
             )
     lo3, hi3 = chi2_bounds(3, 1, 0.95)
-    for b, shown in ((lo3, False), (hi3, True)):
+    # bounds without a NEES would set the empty panel's range (:func:`_empty_panels`)
+    for b, shown in ((lo3, False), (hi3, True)) if not tl.is_empty("nees") else ():
         tl.add(
             "nees",
             [b, b],
@@ -587,7 +594,7 @@ def _ranges(tl: _Timeline) -> None:
             lo, hi = lim.lo, lim.hi
             if log:
                 kw["range"] = [math.log10(lo), math.log10(hi)]
-                kw["dtick"] = 1 if math.log10(hi / lo) > 1.0 else None
+                kw.update(log_ticks(lo, hi))
             else:
                 kw["range"] = [lo, hi]
             note = lim.note()
@@ -596,6 +603,7 @@ def _ranges(tl: _Timeline) -> None:
         axes = [tl.yaxis(key)] + ([tl.yaxis(key, True)] if key == "sats" else [])
         for ax in axes:
             ax.update(title={"font": {"size": 11}, "text": ytitle}, **kw)
+    _empty_panels(tl)
     if "sats" in tl.keys and np.isfinite(tl.res.hdop).any():
         hdop = tl.res.hdop
         top, biggest = hdop_ceiling(hdop), float(np.nanmax(hdop))
@@ -607,6 +615,24 @@ def _ranges(tl: _Timeline) -> None:
             range=[0, 1.04 * min(top, biggest)],
             tickmode="auto",
         )
+
+
+def _empty_panels(tl: _Timeline) -> None:
+    """Say on each panel that has nothing to draw why (an empty frame with ticks read as a
+    plotting bug); the events panel says so in its title (:func:`_panel_events`)."""
+    sc = tl.res.scenario
+    no_filter = "no filter in this run: estimator.enabled = false"
+    why = {
+        "nees": no_filter if not sc.estimator.enabled else "no NEES logged in this run",
+        "nis": no_filter
+        if not sc.estimator.enabled
+        else f"no measurement update in this run (the {sc.estimator.strategy} estimator "
+        "logged no NIS)",
+        "sats": "no satellites logged in this run",
+    }
+    for key in tl.keys:
+        if key != "events" and tl.is_empty(key):
+            tl.say_empty(key, why.get(key, "nothing logged for this panel in this run"))
 
 
 def hdop_ceiling(hdop: np.ndarray) -> float:
@@ -713,11 +739,13 @@ def imu_spectrum_spec(res: SimulationResult) -> dict | None:
                     "yaxis": y,
                 }
             )
+        # Ticks written in full (Plotly's labels 20 and 50 Hz as "2" and "5" after 10)
         layout["xaxis" + x[1:]] = {
             "anchor": y,
             "domain": columns[col - 1],
             "type": "log",
             "title": {"text": "frequency [Hz]"},
+            **log_ticks(float(freq[1]), float(freq[-1]), full_decades=3.0),
         }
         layout["yaxis" + y[1:]] = {
             "anchor": x,

@@ -330,7 +330,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             _write_json(tmp / name / "metrics.json", res.summary())
             if not args.no_report:
                 # one plotly.js for the six pages, in the folder above them
-                write_run_report(res, tmp / name / "report.html", plotly_dir=tmp)
+                write_run_report(
+                    res, tmp / name / "report.html", plotly_dir=tmp, index_href="../index.html"
+                )
             _print_metrics(name, res.metrics())
         figs = {}
         if not args.no_plots:

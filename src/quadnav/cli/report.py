@@ -16,14 +16,19 @@ MISSING = (
 
 
 def write_run_report(
-    res, path: Path, title: str | None = None, plotly_dir: Path | None = None
+    res,
+    path: Path,
+    title: str | None = None,
+    plotly_dir: Path | None = None,
+    index_href: str | None = None,
 ) -> Path | None:
     """Write ``report.html`` of one run to ``path``, with the folder's one ``plotly.min.js``
-    in ``plotly_dir`` (default: beside it); None (and a one-line note) without Plotly."""
+    in ``plotly_dir`` (default: beside it) and, with ``index_href``, a link back to the
+    index; None (and a one-line note) without Plotly."""
     from ..analysis.report import ReportUnavailable, write_report
 
     try:
-        return write_report(res, path, title, plotly_dir=plotly_dir)
+        return write_report(res, path, title, plotly_dir=plotly_dir, index_href=index_href)
     except ReportUnavailable:
         print(MISSING, file=sys.stderr)
         return None

@@ -16,13 +16,16 @@ JavaScript error trap that shows any error in ``#qn-errors``). Its parts:
   strategy against the reference and the autopilot's estimate; horizontal and vertical
   error with the 3 sigma band (the filter's with the reference's, as in
   :mod:`quadnav.playback.figures`); the NIS per fix against the chi-square 95 % band; roll,
-  pitch and yaw of each fused strategy against the autopilot's attitude [deg]; the
-  estimated accelerometer and gyro biases with 1 sigma; the raw IMU. The denials are shaded
-  in every panel, and every panel has its own legend beside it;
+  pitch and yaw of each fused strategy against the autopilot's attitude [deg] (broken at
+  each wrap of +-180; a heading that wraps drawn on the whole circle); the estimated
+  accelerometer and gyro biases with their 1 sigma as dotted lines in each axis's colour; the
+  raw IMU. The denials are shaded in every panel, and every panel has its own legend beside
+  it; a panel with nothing to draw says why across it;
 * **the path** (east-north, equal aspect) and, with a sweep, **the drift curve**.
 
 Every y range is the data's, except where a few samples (a crash at the end of a log) lie far
-beyond the 0.5-99.5 percentiles: it is then clipped to them and the axis title says so. Every
+beyond the 0.5-99.5 percentiles: it is then clipped to them and the axis title says so. Log
+axes label their ticks in full (:func:`quadnav.analysis.panels.log_ticks`). Every
 text that comes from the log is escaped (:func:`html.escape`).
 """
 
@@ -35,7 +38,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..analysis.panels import Panels, figure_of
+from ..analysis.panels import Panels, figure_of, log_ticks
 from ..analysis.panels import f32 as _f32
 from ..analysis.panels import rgba as _rgba
 from ..analysis.panels import wrap_deg as _wrap_deg
@@ -78,15 +81,17 @@ PANELS = (
     ("imu_accel", "raw specific force (body FLU)", "f [m/s\u00b2]"),
     ("imu_gyro", "raw angular rate (body FLU)", "\u03c9 [rad/s]"),
 )
-#: Panels drawn on a log y axis.
+#: Panels drawn on a log y axis, and the angle panels (NaN at each wrap of +-180 deg).
 LOG_PANELS = ("err_h", "err_v", "nis")
+ANGLE_PANELS = ("roll", "pitch", "yaw")
 #: Height of one timeline panel [px], and the gap between two (tick labels, next title).
 PANEL_PX = 215
 GAP_PX = 52
 #: Panels taller than the others (relative height): the biases' legends have up to 12 lines.
 TALL_PANELS = {"accel_bias": 1.35, "gyro_bias": 1.15}
-#: Dash of each strategy's line where colour tells the axis (biases).
-STRATEGY_DASH = ("solid", "dash", "dot", "dashdot")
+#: Dash of each strategy's line where colour tells the axis (biases); "dot" is left for the
+#: biases' 1 sigma lines (:func:`_sigma_edges`).
+STRATEGY_DASH = ("solid", "dash", "dashdot", "longdash")
 #: Fill opacity of the sigma bands.
 BAND_OPACITY = 0.13
 #: The denial shading's opacity (the outage span of :mod:`quadnav.analysis.style`, a little
@@ -252,18 +257,7 @@ def _panel_biases(tl: _Timeline) -> None:
             for j, axis in enumerate("xyz"):
                 c = AXIS_COLORS[j]
                 if has_sd:
-                    _band(
-                        tl,
-                        key,
-                        tl.t,
-                        b[:, j] - sd[:, j],
-                        b[:, j] + sd[:, j],
-                        f"{name}: \u00b11\u03c3 bands",
-                        c,
-                        bands,
-                        legend=j == 0,
-                        visible=True if not shown else "legendonly",
-                    )
+                    _sigma_edges(tl, key, b[:, j], sd[:, j], name, c, bands, j == 0, shown)
                 tl.add(
                     key,
                     tl.t,
@@ -272,6 +266,25 @@ def _panel_biases(tl: _Timeline) -> None:
                     line={"color": c, "width": 1.2, "dash": dash},
                 )
             shown = shown or has_sd
+
+
+def _sigma_edges(tl, key, b, sd, name, color, group, legend, hidden) -> None:
+    """``b`` +- ``sd`` of one axis as two thin dotted lines in the axis's colour, toggled with
+    ``group`` (one legend entry when ``legend``; a click away when ``hidden``). Three axes'
+    translucent bands overlapped into one brown where no axis could be told from another."""
+    for sign, shown in ((-1.0, False), (1.0, legend)):
+        tl.add(
+            key,
+            tl.t,
+            b + sign * sd,
+            f"{name}: \u00b11\u03c3 (dotted)",
+            keep=False,
+            hoverinfo="skip",
+            legendgroup=group,
+            showlegend=shown,
+            visible="legendonly" if hidden else True,
+            line={"color": color, "width": 0.8, "dash": "dot"},
+        )
 
 
 def _panel_imu(tl: _Timeline) -> None:
@@ -323,9 +336,32 @@ def _ranges(tl: _Timeline) -> None:
             if note:
                 title += f"<br>({note})"
             kw["range"] = [math.log10(lo), math.log10(hi)] if log else [lo, hi]
-            if log and math.log10(hi / lo) > 2.0:
-                kw["dtick"] = 1  # decades only: no "2" and "5" between them
+            if log:  # every label in full: no bare "2" and "5" meaning 20 and 50
+                kw.update(log_ticks(lo, hi))
+        if key in ANGLE_PANELS and lim is not None and lim.hi - lim.lo > 180.0:
+            # a heading that wraps: the whole circle (nothing clipped), so a wrap reads as
+            # one, +180 being -180; the line is broken there (``wrap_deg``)
+            kw.update(range=[-185.0, 185.0], tickvals=[-180, -90, 0, 90, 180])
+            title = ytitle + "<br>(wraps at \u00b1180)"
         tl.yaxis(key).update(title={"text": title}, exponentformat="power", **kw)
+    _empty_panels(tl)
+
+
+def _empty_panels(tl: _Timeline) -> None:
+    """Say on each panel that has nothing to draw why (an empty frame with ticks read as a
+    plotting bug)."""
+    fused = [n for n in tl.result.tracks if n != "paper-switching"]
+    none_fused = "no fused strategy in this replay (paper-switching does not fuse GNSS)"
+    why = {
+        "nis": none_fused if not fused else "no GNSS fix was fused in this replay",
+        "accel_bias": "no strategy in this replay estimates IMU biases",
+        "gyro_bias": "no strategy in this replay estimates IMU biases",
+    }
+    for key in ANGLE_PANELS:
+        why[key] = "no attitude: the log has none and no fused strategy ran"
+    for key in tl.keys:
+        if tl.is_empty(key):
+            tl.say_empty(key, why.get(key, "nothing in the log for this panel"))
 
 
 def timeline_figure(result: ReplayResult):
@@ -515,6 +551,7 @@ def drift_figure(result: ReplayResult):
         type="log" if log else "linear",
         rangemode="normal" if log else "tozero",
         exponentformat="power",
+        **(log_ticks(float(v.min()), float(v.max())) if log else {}),
     )
     fig.update_xaxes(
         title_text="length of the GNSS cut [s]",
