@@ -155,6 +155,42 @@ def crowded_3d_texts(fig, gap_px: float = 4.0) -> list[str]:
     return bad
 
 
+def stacked_3d_ticks(fig, gap_labels: float = 1.5) -> list[str]:
+    """Tick labels of one 3-D edge stacked in line with another edge's column of tick labels:
+    Fig. 10's x ticks "22", "20" sat directly above the z ticks "15.0", "12.5" (the x edge
+    seen end-on) and read as z values. A label is stacked when it overlaps the other column
+    horizontally and is closer above or below it than ``gap_labels`` times the column's own
+    spacing (or label height): where a further tick of that column could stand."""
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    bad = []
+    for ax in all_axes(fig):
+        if ax.name != "3d":
+            continue
+        cols = []
+        for axis in _axis_objects(ax):
+            lo, hi = sorted(axis.get_view_interval())
+            labs = [t.label1 for t in axis.get_major_ticks()
+                    if t.get_loc() is not None and lo <= t.get_loc() <= hi
+                    and t.label1.get_visible() and t.label1.get_text().strip()]  # fmt: skip
+            cols.append([(t.get_text(), t.get_window_extent(renderer)) for t in labs])
+        for i, j in ((i, j) for i in range(3) for j in range(3) if i != j):
+            if not cols[j]:
+                continue
+            x0 = min(b.x0 for _, b in cols[j])
+            x1 = max(b.x1 for _, b in cols[j])
+            y0 = min(b.y0 for _, b in cols[j])
+            y1 = max(b.y1 for _, b in cols[j])
+            ys = sorted(0.5 * (b.y0 + b.y1) for _, b in cols[j])
+            spacing = max([b.height for _, b in cols[j]] + list(np.diff(ys)))
+            for text, b in cols[i]:
+                shared = min(b.x1, x1) - max(b.x0, x0)
+                gap = max(y0 - b.y1, b.y0 - y1)
+                if shared > 0 and gap < gap_labels * spacing:
+                    bad.append(f"{text!r} stacked on the column of {cols[j][0][0]!r}")
+    return bad
+
+
 def lines_under_legends(fig) -> list[str]:
     """Data lines of an axes with samples inside that axes' own legend box (after a draw):
     ``["<axes title>: <line label> (<n> samples)", ...]``. A legend that hides a line is a

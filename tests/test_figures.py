@@ -18,6 +18,7 @@ from figure_checks import (
     lines_under_legends,
     lines_under_top_ribbons,
     overlapping_texts,
+    stacked_3d_ticks,
     unlabelled_axes,
 )
 from matplotlib.collections import PolyCollection
@@ -123,10 +124,74 @@ def test_3d_ticks_keep_off_the_corners(figures, name):
     assert spans.min() >= MIN_BOX_SIDE * spans.max() * (1 - 1e-9)
     for axis, (lo, hi), span in zip((ax.xaxis, ax.yaxis, ax.zaxis), lims, spans, strict=True):
         ticks = axis.get_ticklocs()
-        assert len(ticks) >= 1
-        assert all(lo + CORNER_FREE * span <= t <= hi - CORNER_FREE * span for t in ticks) or (
-            len(ticks) == 1
-        ), (name, axis.axis_name, ticks)
+        # two at least: Fig. 8's y north had one, no scale to read (second walkthrough)
+        assert len(ticks) >= 2, (name, axis.axis_name, ticks)
+        assert all(lo + CORNER_FREE * span <= t <= hi - CORNER_FREE * span for t in ticks), (
+            name,
+            axis.axis_name,
+            ticks,
+        )
+
+
+@pytest.mark.slow  # draws each figure with a renderer
+@pytest.mark.parametrize("name", NAMES)
+def test_3d_ticks_are_each_edge_s_own_and_the_box_is_whole(figures, name):
+    """Fig. 10's x edge, seen end-on, stacked its ticks on the z column (read as z values);
+    Fig. 8's box was cut off at its panel's right edge (second walkthrough)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from quadnav.analysis.plots import _box_corners_px
+
+    fig = figures[name]
+    assert stacked_3d_ticks(fig) == []
+    FigureCanvasAgg(fig).draw()
+    ax = next(a for a in fig.axes if a.name == "3d")
+    inside = ax.bbox.padded(1.0)
+    for x, y in _box_corners_px(ax, fig.canvas.get_renderer()):
+        assert inside.contains(x, y), (name, x, y, ax.bbox)
+
+
+def test_legend_columns_spread_the_entries_evenly():
+    from quadnav.analysis.plots import legend_columns
+
+    assert legend_columns(5) == [5, 3, 2, 1]  # never 4: one entry alone on a second row
+    assert legend_columns(6) == [6, 3, 2, 1]
+    assert legend_columns(1) == [1]
+
+
+@pytest.mark.parametrize("name", ("fig7", "fig8", "urban", "spoofed", "street"))
+def test_figure_legend_rows_are_full_and_error_colours_mean_one_thing(figures, name):
+    """The bottom legend put "actual (truth)" alone under "desired" (5 entries in 4
+    columns), and the path's blue was also the tracking error's (second walkthrough)."""
+    from matplotlib.lines import Line2D
+
+    fig = figures[name]
+    leg = fig.legends[0]
+    n, cols = len(leg.legend_handles), leg._ncols
+    rows = -(-n // cols)
+    assert cols == -(-n // rows), (n, cols)  # the fewest columns for its rows: none orphaned
+    # A colour and line style in the path row is one meaning (the desired path's dashed
+    # black is not the estimation error's solid black); the errors panel uses none of them.
+    ax3, top, side, err = fig.axes[:4]
+    path = {(to_hex(ln.get_color()), ln.get_linestyle()) for a in (ax3, top, side)
+            for ln in a.get_lines()}  # fmt: skip
+    errors = {
+        (to_hex(ln.get_color()), ln.get_linestyle())
+        for ln in err.get_lines()
+        if not ln.get_label().startswith("_") and isinstance(ln, Line2D)
+    }
+    assert errors and not errors & path, (errors, path)
+
+
+def test_fig8_errors_say_symlog_and_tick_the_peak(figures):
+    """fig8's errors panel switched to symlog unsaid, ticked 0, 10^0, 10^1 under a 50 m peak."""
+    err = figures["fig8"].axes[3]
+    assert err.get_yscale() == "symlog" and "symlog" in err.get_ylabel()
+    peak = max(np.nanmax(ln.get_ydata()) for ln in err.get_lines())
+    ticks = [t for t in err.get_yticks() if t <= err.get_ylim()[1]]
+    assert max(ticks) >= 0.5 * peak and len(ticks) >= 5, (peak, ticks)
+    labels = [t.get_text() for t in err.get_yticklabels()]
+    assert not any("^" in lab or "$" in lab for lab in labels), labels
 
 
 @pytest.mark.parametrize("name", NAMES)

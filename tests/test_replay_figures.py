@@ -316,3 +316,34 @@ def test_report_renders_in_headless_chromium(result, tmp_path):
     img = np.asarray(Image.open(shot).convert("L"), dtype=np.float64)
     assert img.shape == (3000, 1400)
     assert img.std() > 10.0 and (img < 128).mean() > 0.005
+
+
+def test_a_track_is_broken_at_its_re_acquisition_jump():
+    """path.png joined the end of a denial (its X) to the re-acquired track by a line, as if
+    the estimate travelled back (second walkthrough): the line breaks there, and only there."""
+    t = np.arange(0.0, 30.0, 0.02)
+    xy = np.column_stack([t, np.zeros_like(t)])
+    xy[t >= 20.0, 1] = 0.0
+    xy[(t >= 10.0) & (t < 20.0), 1] = 0.3 * (t[(t >= 10.0) & (t < 20.0)] - 10.0)  # drift
+    out = figures.broken_at_reacquisition(t, xy, ((10.0, 10.0),))
+    assert len(out) == len(xy) + 1
+    k = int(np.flatnonzero(np.isnan(out[:, 0]))[0])
+    assert out[k - 1, 1] > 2.5 and out[k + 1, 1] == 0.0  # the drifted end, then the track
+    # no jump, no break; no denial, no break
+    smooth = np.column_stack([t, np.sin(t)])
+    assert len(figures.broken_at_reacquisition(t, smooth, ((10.0, 10.0),))) == len(t)
+    assert len(figures.broken_at_reacquisition(t, xy, ())) == len(t)
+
+
+def test_path_figure_draws_no_re_acquisition_jump(result):
+    """No drawn step of a strategy's line in path.png is longer than its largest step away
+    from a denial's end."""
+    fig = figures.path_figure(result)
+    ax = fig.axes[0]
+    for name in result.tracks:
+        line = next(ln for ln in ax.get_lines() if ln.get_label() == name)
+        xy = np.asarray(line.get_xydata(), dtype=float)
+        step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+        tr = result.tracks[name].pos[:, :2]
+        raw = np.linalg.norm(np.diff(tr, axis=0), axis=1)
+        assert np.nanmax(step) <= figures.JUMP_FACTOR * np.nanpercentile(raw, 99) + 1e-9

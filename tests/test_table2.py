@@ -386,8 +386,9 @@ def test_a_failing_cell_says_which_condition_of_the_success_rule_failed():
 
 
 def test_the_console_summary_says_nowhere_and_why():
-    """Issue 26: ``reproduce`` printed "in the open up to 0 m" where table2.md says
-    "nowhere"; it now says nowhere, and why the method stops working in the open."""
+    """Issue 26: ``reproduce`` printed "in the open up to 0 m"; then "works in none ... in the
+    open nowhere" (second walkthrough); it says so in words, and why the method stops working
+    in the open."""
     rows = [_row("multimode+5s", "open", d, seed=k, position=True, destination=True)
             for d in (50.0, 200.0) for k in range(2)]  # fmt: skip
     rows += [_row("searchlights+5s", "open", 50.0, seed=k) for k in range(2)]
@@ -396,7 +397,8 @@ def test_the_console_summary_says_nowhere_and_why():
     data = table2.table2_data(rows, seeds=2)
     lines = {ln.split(":")[0]: ln for ln in table2.console_lines(data)}
     mm = lines["table2 multimode+5s"]
-    assert "in the open nowhere (paper: Large)" in mm and "up to 0 m" not in mm
+    assert "in the open at no distance (paper: Large)" in mm and "up to 0 m" not in mm
+    assert "works in no environment" in mm and "nowhere" not in mm and " none " not in mm
     assert mm.endswith("; at 50 m: gave up its position (2 of 2 runs)")
     sl = lines["table2 searchlights+5s"]
     assert "in the open up to 50 m" in sl
@@ -404,5 +406,25 @@ def test_the_console_summary_says_nowhere_and_why():
     rf = lines["table2 rf-station+5s"]
     assert "in the open up to 200 m" in rf and "; at" not in rf  # works at every distance flown
     md = table2.markdown(data["cells"], data["claims"], 2)
-    assert "| nowhere |" in md and "up to 0 m" not in md
+    assert "| at no distance |" in md and "up to 0 m" not in md
     assert data["definition"]["success_conditions"]["position"] == "gave up its position"
+    header = next(ln for ln in md.splitlines() if ln.startswith("| method | time-out | paper"))
+    assert all(h.strip() for h in header.strip("|").split("|")), header  # no blank column
+
+
+def test_the_colour_bar_spans_the_heat_maps_and_the_key_explains_a_bare_failure():
+    """table2.png's colour bar stopped at half the heat maps' height; a 0 % cell without the
+    arrow gave no reason and the key did not say where to find it (second walkthrough)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    rows = [_row(m, e, d, seed=k, destination=m == "rf-station+5s")
+            for m in ("multimode+5s", "searchlights+5s", "rf-station+5s", "multimode+none",
+                      "fused-ins+none", "fused-ins+5s", "gps-map+5s")
+            for e in ("open", "canyon") for d in (50.0, 200.0) for k in range(2)]  # fmt: skip
+    fig = table2.plot_table2(table2.table2_data(rows, seeds=2)["cells"])
+    FigureCanvasAgg(fig).draw()
+    bar = next(a for a in fig.axes if a.get_label() == "<colorbar>")
+    maps = [a for a in fig.axes if a is not bar]
+    lo, hi = min(a.bbox.y0 for a in maps), max(a.bbox.y1 for a in maps)
+    assert bar.bbox.height >= 0.97 * (hi - lo), (bar.bbox, lo, hi)
+    assert "without ↓" in fig._suptitle.get_text()

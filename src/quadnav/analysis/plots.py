@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
-from matplotlib.ticker import FixedLocator, MaxNLocator
+from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
 
 from ..navigation.modes import MODE_ACCEL
 from .metrics import distance_to_polyline, outage_windows
@@ -31,6 +31,7 @@ from .style import (
     OUTAGE_ALPHA,
     OUTAGE_COLOR,
     OUTAGE_GID,
+    POSITION_COLORS,
     RAIM_COLOR,
     RIBBON_ALPHA,
     RIBBON_HEIGHT,
@@ -184,13 +185,26 @@ def _figure_legend(fig: Figure, path_axes, *runs: SimulationResult) -> None:
     _fitting_legend(fig, handles + bands, labels + band_labels)
 
 
+def legend_columns(n: int) -> list[int]:
+    """Column counts to try for a legend of ``n`` entries, fewest rows first, each the fewest
+    columns that give that many rows: in 4 columns, 5 entries put one alone on a second
+    row ("actual (truth)" under "desired", as if wrapped); in 3 they fill two rows evenly."""
+    cols = []
+    for rows in range(1, n + 1):
+        c = -(-n // rows)
+        if c not in cols:
+            cols.append(c)
+    return cols
+
+
 def _fitting_legend(fig: Figure, handles: list, labels: list[str]) -> None:
-    """The figure's legend under the axes in as many columns (four at most) as fit its width:
-    the long labels (the GNSS ribbons', accelerometer mode's) were cut off at both edges."""
+    """The figure's legend under the axes in as few rows as fit its width, the entries spread
+    evenly over them (:func:`legend_columns`): the long labels (the GNSS ribbons',
+    accelerometer mode's) were cut off at both edges."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     renderer = FigureCanvasAgg(fig).get_renderer()
-    for ncols in (4, 3, 2, 1):
+    for ncols in legend_columns(len(handles)):
         leg = fig.legend(
             handles=handles,
             labels=labels,
@@ -323,28 +337,91 @@ def _equal_3d(ax, points: np.ndarray, zoom: float = 0.9) -> None:
     ax.set_box_aspect(tuple(span), zoom=ax.quadnav_zoom)
 
 
-def _clear_3d_title(fig: Figure, shrink: float = 0.85, tries: int = 4) -> None:
-    """Shrink each 3-D box of the finished ``fig`` until its x axis' label and tick labels
-    clear the panel's title. Where the box's back edge lands depends on its proportions and
-    the view (a narrow box seen from the south-west put "x east [m]" on Fig. 10's title), so
-    the figure is drawn and measured (a draw, about 0.1 s, for each try)."""
+def _box_corners_px(ax, renderer) -> np.ndarray:
+    """The 3-D box's eight corners (8, 2) in display pixels, as last drawn."""
+    from mpl_toolkits.mplot3d import proj3d
+
+    c = np.array([[x, y, z] for x in ax.get_xlim() for y in ax.get_ylim() for z in ax.get_zlim()])
+    xs, ys, _ = proj3d.proj_transform(c[:, 0], c[:, 1], c[:, 2], ax.get_proj())
+    return ax.transData.transform(np.column_stack([xs, ys]))
+
+
+def _3d_texts(ax) -> list[list]:
+    """Per axis (x, y, z) of a drawn 3-D ``ax``, its label and the tick labels it drew (those
+    of ticks in view: ``get_ticklabels`` also returns unplaced ones, far off the figure)."""
+    out = []
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        lo, hi = sorted(axis.get_view_interval())
+        own = [axis.label] if axis.label.get_text().strip() else []
+        for tick in axis.get_major_ticks():
+            loc = tick.get_loc()
+            if loc is not None and lo <= loc <= hi and tick.label1.get_visible():
+                own += [tick.label1] if tick.label1.get_text().strip() else []
+        out.append(own)
+    return out
+
+
+def _3d_misfit(fig: Figure, ax, renderer) -> bool:
+    """Whether the drawn 3-D ``ax`` needs shrinking: a corner of its box outside its panel
+    (Fig. 8's box was cut off at the right edge), its x axis' text on the panel's title, or
+    any of its axis or tick labels outside the figure or on another panel."""
+    inside = ax.bbox.padded(1.0)
+    if not all(inside.contains(x, y) for x, y in _box_corners_px(ax, renderer)):
+        return True
+    title = ax.title.get_window_extent(renderer).padded(3.0)
+    per_axis = _3d_texts(ax)
+    if any(t.get_window_extent(renderer).overlaps(title) for t in per_axis[0]):
+        return True
+    axes_texts = [t for texts in per_axis for t in texts]
+    others = [a.get_tightbbox(renderer) for a in fig.axes if a is not ax and a.get_visible()]
+    for t in axes_texts:
+        box = t.get_window_extent(renderer)
+        if not fig.bbox.contains(box.x0, box.y0) or not fig.bbox.contains(box.x1, box.y1):
+            return True
+        if any(o is not None and box.overlaps(o) for o in others):
+            return True
+    return False
+
+
+def _clear_3d_title(fig: Figure, shrink: float = 0.88, tries: int = 6) -> None:
+    """Shrink each 3-D box of the finished ``fig`` until it fits its panel
+    (:func:`_3d_misfit`): its whole box inside, its x axis' label and tick labels clear of the
+    title, its texts on no other panel. Where the box's corners and back edge land depends on
+    its proportions and the view, so the figure is drawn and measured (a draw, about 0.1 s,
+    for each try)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     canvas = FigureCanvasAgg(fig)
     for ax in (a for a in fig.axes if a.name == "3d"):
         for _ in range(tries):
             canvas.draw()
-            r = canvas.get_renderer()
-            title = ax.title.get_window_extent(r).padded(3.0)
-            texts = [ax.xaxis.label, *ax.xaxis.get_ticklabels()]
-            if not any(t.get_text() and t.get_window_extent(r).overlaps(title) for t in texts):
+            if not _3d_misfit(fig, ax, canvas.get_renderer()):
                 break
             ax.quadnav_zoom = getattr(ax, "quadnav_zoom", 1.0) * shrink
             ax.set_box_aspect(ax.get_box_aspect(), zoom=ax.quadnav_zoom)
 
 
-#: View azimuth [deg] of a 3-D box more than 1.5 times longer along y than along x.
-AZIM_NORTH_LONG = -155.0
+#: View azimuth [deg] of a 3-D box more than 1.5 times longer along y than along x: its long
+#: side across the panel, but no nearer end-on to x than 40 deg (at -155 deg Fig. 10's x
+#: edge was seen nearly end-on, its two ticks stacked on the z ticks, read as z values).
+AZIM_NORTH_LONG = -140.0
+
+
+#: View azimuth [deg] of a 3-D box more than 1.5 times longer along x than along y (Fig. 8,
+#: a street): its short y edge at 45 deg rather than 30 deg from end-on, long enough for its
+#: ticks not to run together nor into the z axis' column above them.
+AZIM_EAST_LONG = -135.0
+
+
+def _azimuth(x_span: float, y_span: float) -> float:
+    """The 3-D view's azimuth [deg] for a box ``x_span`` by ``y_span`` [m]: from the south-west,
+    no horizontal edge nearer end-on than 40 deg (:data:`AZIM_NORTH_LONG`,
+    :data:`AZIM_EAST_LONG`), -120 deg for a box about as long as wide."""
+    if y_span > 1.5 * x_span:
+        return AZIM_NORTH_LONG
+    if x_span > 1.5 * y_span:
+        return AZIM_EAST_LONG
+    return -120.0
 
 
 #: Share of each 3-D edge at either end where no tick is put: two edges meet at every corner
@@ -352,18 +429,40 @@ AZIM_NORTH_LONG = -155.0
 CORNER_FREE = 0.12
 
 
+#: Share of the z edge at its foot where no tick is put (see :func:`_inner_ticks_3d`).
+Z_FOOT_FREE = 0.3
+
+
+def inner_ticks(lo: float, hi: float, n: int, low_free: float = CORNER_FREE) -> list[float]:
+    """About ``n`` (2 at least) nice tick values inside ``[lo, hi]`` away from its ends
+    (:data:`CORNER_FREE`): a single tick on an edge (Fig. 8's y north) gave its scale no
+    second point to read it by. Finer steps are tried until two fit. ``low_free``: the share
+    kept free at the low end instead."""
+    span = hi - lo
+    a, b = lo + low_free * span, hi - CORNER_FREE * span
+    inner = []
+    for bins in range(max(2, n) + 1, 12):
+        ticks = MaxNLocator(bins, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
+        inner = [float(t) for t in ticks if a <= t <= b]
+        if len(inner) >= 2:
+            break
+    if len(inner) < 2:
+        return [a, b]
+    # no more than asked for: a short edge seen at an angle had three ticks run together
+    return inner[:: -(-len(inner) // max(2, n))] if len(inner) > max(2, n) else inner
+
+
 def _inner_ticks_3d(ax3) -> None:
     """Ticks on the 3-D box's edges away from its corners (:data:`CORNER_FREE`), fewer on a
-    short edge (four on the longest), so that no tick label meets another edge's."""
+    short edge (four on the longest, two at least), so that no tick label meets another
+    edge's."""
     lims = (ax3.get_xlim(), ax3.get_ylim(), ax3.get_zlim())
     spans = np.array([hi - lo for lo, hi in lims])
     for axis, (lo, hi), span in zip((ax3.xaxis, ax3.yaxis, ax3.zaxis), lims, spans, strict=True):
-        n = max(1, round(4 * span / spans.max()))
-        ticks = MaxNLocator(n + 1).tick_values(lo, hi)
-        inner = [t for t in ticks if lo + CORNER_FREE * span <= t <= hi - CORNER_FREE * span]
-        if not inner:  # the nicest value nearest the middle
-            inner = [min(ticks, key=lambda t: abs(t - 0.5 * (lo + hi)))]
-        axis.set_major_locator(FixedLocator(inner))
+        n = max(2, round(4 * span / spans.max()))
+        # z's foot is where the y edge starts: its low ticks sat in line over y's (a street)
+        low = Z_FOOT_FREE if axis is ax3.zaxis else CORNER_FREE
+        axis.set_major_locator(FixedLocator(inner_ticks(lo, hi, n, low)))
 
 
 def _box_faces(x0, x1, y0, y1, z0, z1) -> list[np.ndarray]:
@@ -428,11 +527,14 @@ def _path_row(fig: Figure, gs_row, runs, res_world: SimulationResult, desired: n
     # that its long side runs across the panel: from the south-west it stood on end, tall
     # and thin, and had to be drawn small to fit the panel's height.
     (x0, x1), (y0, y1) = ax3.get_xlim(), ax3.get_ylim()
-    ax3.view_init(elev=35, azim=AZIM_NORTH_LONG if y1 - y0 > 1.5 * (x1 - x0) else -120)
+    ax3.view_init(elev=35, azim=_azimuth(x1 - x0, y1 - y0))
     _inner_ticks_3d(ax3)
-    # x along the back edge: on the front edge its label fell on its own tick labels.
-    ax3.xaxis.set_ticks_position("upper")
-    ax3.xaxis.set_label_position("upper")
+    # x along the back edge when the box is long east (Fig. 8: on the front edge its label
+    # fell on its own tick labels); along the front when it is long north, where x's back
+    # edge is a short stub on top of the z axis, its ticks above z's and read as z values.
+    x_edge = "upper" if x1 - x0 >= y1 - y0 else "lower"
+    ax3.xaxis.set_ticks_position(x_edge)
+    ax3.xaxis.set_label_position(x_edge)
     ax3.set_xlabel("x east [m]", labelpad=10)
     ax3.set_ylabel("y north [m]", labelpad=10)
     ax3.zaxis.set_rotate_label(False)  # upright, read from the left
@@ -548,9 +650,10 @@ def _error_panel(err, res: SimulationResult) -> None:
     _shade(err, res)
     err.set_xlabel("time [s]")
     err.set_ylabel("position error, distance [m]")
-    if max(line.get_ydata().max() for line in err.get_lines()) > 10.0:
+    peak = max(np.nanmax(line.get_ydata()) for line in err.get_lines())
+    if peak > 10.0:
         # A vehicle that flies away: keep the metre-level part readable next to the large one.
-        err.set_yscale("symlog", linthresh=1.0)
+        _symlog_axis(err, peak)
     err.set_title("errors", fontsize=10)
     drift = _drift_envelope(err, res)
     # Below the panel, where it can hide nothing: inside, in the upper left, it covered the
@@ -558,6 +661,23 @@ def _error_panel(err, res: SimulationResult) -> None:
     # that drifts off is free of data.
     err.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16),
                ncols=2 if drift else 4)  # fmt: skip
+
+
+def _symlog_axis(ax, peak: float) -> None:
+    """A symlog y axis (linear up to 1 m, logarithmic above), said in its label, with ticks
+    at 0, 0.5 and 1-2-5 up to past ``peak`` [m] in plain numbers: its default ticks (0,
+    10^0, 10^1) left a 50 m peak unreadable and the switch from linear unsaid."""
+    ax.set_yscale("symlog", linthresh=1.0)
+    ticks = [0.0, 0.5]
+    decade = 1.0
+    while not ticks or ticks[-1] < peak:
+        ticks += [decade, 2 * decade, 5 * decade]
+        decade *= 10
+    ticks = [t for t in ticks if t <= 2.5 * peak]
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    ax.set_ylabel(ax.get_ylabel() + "\n(symlog: linear below 1 m, log above)")
 
 
 #: Farthest a drawn position may be from the origin [m] (beyond any flight's
@@ -606,7 +726,7 @@ def plot_side_top(res: SimulationResult, title: str) -> Figure:
     t = res.time
     a = fig.add_subplot(gs[1, 0])
     for j, (name, color) in enumerate(
-        (("x east", "tab:blue"), ("y north", "tab:green"), ("z up", "tab:purple"))
+        zip(("x east", "y north", "z up"), POSITION_COLORS, strict=True)
     ):
         a.plot(t, ref[:, j], **{**REF_STYLE, "lw": 0.8})
         a.plot(t, pos[:, j], color=color, lw=1.1, label=name)

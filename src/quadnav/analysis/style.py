@@ -66,13 +66,17 @@ OUTAGE_ALPHA = 0.14
 RIBBON_ALPHA = 0.85
 #: Share of a panel's height, at its top, taken by the mode ribbon.
 RIBBON_HEIGHT = 0.07
-#: Data-line colours of the error panels (none of them a band colour).
+#: Data-line colours of the error panels (none of them a band colour, nor the path views'
+#: blue of the true path: the tracking error in that blue read as "actual (truth)").
 ERROR_COLORS = {
-    "tracking": "#1f77b4",
+    "tracking": "#e7298a",
     "path": "#2ca02c",
     "estimation": "#000000",
     "sigma": "#8c8c8c",
 }
+#: Colours of the x, y, z positions over time (Fig. 9 (a)): none the true path's blue, nor
+#: the distance from the path's green of the same figure.
+POSITION_COLORS = ("#7570b3", "#e7298a", "#a6761d")
 #: Colour of the satellite count in the flight figures (a band colour for none of the others).
 SATELLITE_COLOR = "#17becf"
 #: Opacity of the satellites' range band, as it would look drawn translucent on white.

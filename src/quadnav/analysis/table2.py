@@ -872,8 +872,14 @@ def failure_text(cell: dict[str, Any]) -> str:
 
 
 def _reach_text(distance_m: float) -> str:
-    """The open-field reach of a claim: ``500 m``, or ``nowhere`` when it works at no distance."""
-    return f"{distance_m:g} m" if distance_m else "nowhere"
+    """The open-field reach of a claim: ``500 m``, or ``at no distance`` when it works at
+    none ("in the open nowhere" read as a typo)."""
+    return f"{distance_m:g} m" if distance_m else "at no distance"
+
+
+def _envs_text(claim) -> str:
+    """The environments a claim works in, ``no environment`` for none ("works in none")."""
+    return ", ".join(claim["environments_measured"]) or "no environment"
 
 
 def console_lines(data: dict[str, Any]) -> list[str]:
@@ -885,7 +891,7 @@ def console_lines(data: dict[str, Any]) -> list[str]:
     for c in data["claims"]:
         reach = _reach_text(c["distance_measured_m"])
         line = (
-            f"table2 {c['method']}: works in {', '.join(c['environments_measured']) or 'none'}"
+            f"table2 {c['method']}: works in {_envs_text(c)}"
             f" (paper: {c['environments_claim'] or '-'}), in the open "
             + (f"up to {reach}" if c["distance_measured_m"] else reach)
             + f" (paper: {c['distance_claim'] or '-'})"
@@ -1005,12 +1011,13 @@ def _claims_lines(claims) -> list[str]:
         "## The paper's claims beside the measurement",
         "",
         "| method | time-out | paper's column | environments: paper | works in (at the "
-        "shortest distance) | | delivery distance: paper | works in the open up to | | "
+        "shortest distance) | environments agree | delivery distance: paper | works in the "
+        "open up to | distance agrees | "
         "applications: paper |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in claims:
-        envs = ", ".join(c["environments_measured"]) or "none"
+        envs = _envs_text(c)
         reach = _reach_text(c["distance_measured_m"])
         lines.append(
             f"| {c['label']} | {TIMEOUT_LABELS[c['timeout']]} | "
@@ -1149,13 +1156,17 @@ def plot_table2(cells):
     axes[0].set_yticks(range(len(methods)), [m.label + _TIMEOUT_TICKS[m.timeout] for m in methods])
     axes[0].set_ylabel("method · time-out policy")
     if image is not None:
-        bar = fig.colorbar(image, ax=list(axes), shrink=0.9, pad=0.01)
+        # The heat maps' full height: at shrink 0.9 and the default aspect (20: the bar is
+        # 20 times as long as wide) it stopped at half of a 17-row table.
+        bar = fig.colorbar(image, ax=list(axes), shrink=1.0, pad=0.01, fraction=0.02,
+                           aspect=4.0 * len(methods) + 10)  # fmt: skip
         n = cells[0]["runs"]
         bar.set_label(f"success rate [%] ({n} seed{'s' if n != 1 else ''} per cell)")
     fig.suptitle(
         "Table 2 measured: success rate, worst deviation from the route (median) and, after ↓, "
         "the share of runs that gave up their position\nby method and time-out policy, "
-        "environment and delivery distance"
+        "environment and delivery distance; a failing cell without ↓ failed another "
+        "condition of the success rule (table2.md names it)"
     )
     return fig
 

@@ -464,12 +464,47 @@ def _path_limits(ref_xy: np.ndarray, all_xy: np.ndarray):
     return ab, False
 
 
+#: A step between two samples of a track this many times its 99th percentile step, near a
+#: denial's end, is the filter's re-acquisition jump (the first fix after the denial).
+JUMP_FACTOR = 5.0
+#: How long before and after a denial's end [s] its re-acquisition jump is looked for.
+JUMP_WINDOW_S = (0.5, 3.0)
+
+
+def broken_at_reacquisition(time_s: np.ndarray, xy: np.ndarray, deny) -> np.ndarray:
+    """``xy`` (N, 2) [m] with a NaN row inserted before the re-acquisition jump after each
+    denial ``(start_s, duration_s)``: the largest step within :data:`JUMP_WINDOW_S` of the
+    denial's end, when it is :data:`JUMP_FACTOR` times the track's 99th percentile step. The
+    estimate does not travel back to the track: drawn joined, the jump looked as if it did."""
+    xy = np.asarray(xy, dtype=float)
+    if len(xy) < 3 or not deny:
+        return xy
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    finite = step[np.isfinite(step)]
+    if not finite.size:
+        return xy
+    typical = float(np.percentile(finite, 99))
+    breaks = []
+    for s, d in deny:
+        end = s + d
+        w = np.flatnonzero(
+            (time_s[1:] >= end - JUMP_WINDOW_S[0]) & (time_s[1:] <= end + JUMP_WINDOW_S[1])
+        )
+        w = w[np.isfinite(step[w])]
+        if w.size:
+            k = int(w[np.argmax(step[w])])
+            if step[k] > JUMP_FACTOR * max(typical, 1e-9):
+                breaks.append(k + 1)
+    return np.insert(xy, sorted(set(breaks)), np.nan, axis=0) if breaks else xy
+
+
 @_plain_text
 def path_figure(result: ReplayResult, title: str | None = None, figsize=(10.0, 8.0)) -> Figure:
     """``path.png``: the east-north path [m] of each strategy, the reference (the GNSS fixes,
     or the reference track), the autopilot's estimate where the log has one; the reference
     inside each denial drawn over in the denial colour, each strategy's position at a
-    denial's end marked. Equal aspect."""
+    denial's end marked, each track broken at its re-acquisition jump after a denial
+    (:func:`broken_at_reacquisition`). Equal aspect."""
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
@@ -504,9 +539,10 @@ def path_figure(result: ReplayResult, title: str | None = None, figsize=(10.0, 8
         pts.append(est.pos_world_m[:, :2])
     grid = result.time_s
     for i, (name, tr) in enumerate(result.tracks.items()):
+        xy = broken_at_reacquisition(grid, tr.pos[:, :2], deny)
         ax.plot(
-            tr.pos[:, 0],
-            tr.pos[:, 1],
+            xy[:, 0],
+            xy[:, 1],
             color=strategy_color(name, i),
             lw=1.1,
             label=plain(name),
@@ -543,7 +579,16 @@ def path_figure(result: ReplayResult, title: str | None = None, figsize=(10.0, 8
                 zorder=6,
             )
     if deny:
-        ax.plot([], [], ls="", marker="X", ms=8, color="0.3", label="position at a denial's end")
+        ax.plot(
+            [],
+            [],
+            ls="",
+            marker="X",
+            ms=8,
+            color="0.3",
+            label="position at a denial's end\n(then a break: the jump back at\n"
+            "re-acquisition not drawn)",
+        )
     if rp.size:
         ax.plot(
             rp[0, 0],
