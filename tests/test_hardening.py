@@ -656,8 +656,11 @@ CONCURRENT = {
 
 
 def _snapshot(root: Path) -> dict[str, str]:
+    """Every file's text (a binary file's, such as timeseries.parquet, as Latin-1)."""
     return {
-        str(p.relative_to(root)): ("-> link" if p.is_symlink() else p.read_text())
+        str(p.relative_to(root)): (
+            "-> link" if p.is_symlink() else p.read_bytes().decode("latin-1")
+        )
         for p in sorted(root.rglob("*"))
         if p.is_symlink() or p.is_file()
     }
