@@ -347,3 +347,26 @@ def test_path_figure_draws_no_re_acquisition_jump(result):
         tr = result.tracks[name].pos[:, :2]
         raw = np.linalg.norm(np.diff(tr, axis=0), axis=1)
         assert np.nanmax(step) <= figures.JUMP_FACTOR * np.nanpercentile(raw, 99) + 1e-9
+
+
+def test_review_path_panel_draws_no_re_acquisition_jump(result):
+    """The review's path panel breaks each strategy's line at the jump back after a denial,
+    as path.png does (the circle's own jump is small: the track is made to drift 30 m east
+    during its denial and jump back at its end); the hover text stays aligned."""
+    import dataclasses
+
+    pytest.importorskip("plotly")
+    from quadnav.playback import report as replay_report
+
+    name = next(iter(result.tracks))
+    tr = result.tracks[name]
+    ((start, duration),) = result.options.deny
+    pos = np.array(tr.pos, dtype=float)
+    inside = (result.time_s >= start) & (result.time_s < start + duration)
+    pos[inside, 0] += 30.0 * (result.time_s[inside] - start) / duration
+    drifted = dataclasses.replace(result, tracks={name: dataclasses.replace(tr, pos=pos)})
+    fig = replay_report.path_figure(drifted)
+    trace = next(t for t in fig.data if t.name == name)
+    x, y = np.asarray(trace.x, dtype=float), np.asarray(trace.y, dtype=float)
+    assert len(trace.text) == len(x) and np.isnan(x).sum() == 1
+    assert np.nanmax(np.hypot(np.diff(x), np.diff(y))) < 10.0  # the 30 m jump is not drawn

@@ -471,18 +471,18 @@ JUMP_FACTOR = 5.0
 JUMP_WINDOW_S = (0.5, 3.0)
 
 
-def broken_at_reacquisition(time_s: np.ndarray, xy: np.ndarray, deny) -> np.ndarray:
-    """``xy`` (N, 2) [m] with a NaN row inserted before the re-acquisition jump after each
-    denial ``(start_s, duration_s)``: the largest step within :data:`JUMP_WINDOW_S` of the
-    denial's end, when it is :data:`JUMP_FACTOR` times the track's 99th percentile step. The
-    estimate does not travel back to the track: drawn joined, the jump looked as if it did."""
+def reacquisition_breaks(time_s: np.ndarray, xy: np.ndarray, deny) -> list[int]:
+    """The rows of ``xy`` (N, 2) [m] that start a re-acquisition jump after a denial
+    ``(start_s, duration_s)``: the largest step within :data:`JUMP_WINDOW_S` of the denial's
+    end, when it is :data:`JUMP_FACTOR` times the track's 99th percentile step (for
+    :func:`broken_at_reacquisition` and the review's path panel)."""
     xy = np.asarray(xy, dtype=float)
     if len(xy) < 3 or not deny:
-        return xy
+        return []
     step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
     finite = step[np.isfinite(step)]
     if not finite.size:
-        return xy
+        return []
     typical = float(np.percentile(finite, 99))
     breaks = []
     for s, d in deny:
@@ -495,7 +495,16 @@ def broken_at_reacquisition(time_s: np.ndarray, xy: np.ndarray, deny) -> np.ndar
             k = int(w[np.argmax(step[w])])
             if step[k] > JUMP_FACTOR * max(typical, 1e-9):
                 breaks.append(k + 1)
-    return np.insert(xy, sorted(set(breaks)), np.nan, axis=0) if breaks else xy
+    return sorted(set(breaks))
+
+
+def broken_at_reacquisition(time_s: np.ndarray, xy: np.ndarray, deny) -> np.ndarray:
+    """``xy`` (N, 2) [m] with a NaN row inserted before the re-acquisition jump after each
+    denial (:func:`reacquisition_breaks`). The estimate does not travel back to the track:
+    drawn joined, the jump looked as if it did."""
+    xy = np.asarray(xy, dtype=float)
+    breaks = reacquisition_breaks(time_s, xy, deny)
+    return np.insert(xy, breaks, np.nan, axis=0) if breaks else xy
 
 
 @_plain_text

@@ -53,6 +53,7 @@ from .figures import (
     REFERENCE_COLOR,
     chi2_band_per_dof,
     nis_per_dof,
+    reacquisition_breaks,
     reference_samples,
     strategy_color,
     strategy_errors,
@@ -452,13 +453,18 @@ def path_figure(result: ReplayResult):
     k = _stride(grid.size, MAX_POINTS)
     for i, (name, tr) in enumerate(result.tracks.items()):
         c = strategy_color(name, i)
+        # broken at the jump back to the fixes after a denial, as in path.png: joined, it
+        # looked as if the estimate travelled back
+        t_k, xy = grid[::k], tr.pos[::k, :2]
+        cut = reacquisition_breaks(t_k, xy, deny)
+        xy, t_k = np.insert(xy, cut, np.nan, axis=0), np.insert(t_k, cut, np.nan)
         add(
-            tr.pos[::k, 0],
-            tr.pos[::k, 1],
+            xy[:, 0],
+            xy[:, 1],
             name,
             line={"color": c, "width": 1.4},
             legendgroup=name,
-            text=[f"{v:.1f} s" for v in grid[::k]],
+            text=["" if v != v else f"{v:.1f} s" for v in t_k],
             hovertemplate="%{text}: %{x:.1f} E, %{y:.1f} N m",
         )
         if deny:
