@@ -104,26 +104,10 @@ def dryden_psd(omega_radps, sigma_mps: float, length_m: float, airspeed_mps: flo
 
 
 @jit
-def _second_order_run(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x0: np.ndarray, z, out):
-    """``x_{k+1} = phi x_k + lq z_{k+1}``, ``out_k = c . x_k`` for the 2-state shaping filter,
-    from ``x_0 = x0``; the last state is left in ``x0`` (:class:`WindFill` continues it)."""
-    a0 = x0[0]
-    a1 = x0[1]
-    out[0] = c[0] * a0 + c[1] * a1
-    for k in range(1, out.shape[0]):
-        b0 = phi[0, 0] * a0 + phi[0, 1] * a1 + lq[0, 0] * z[k, 0] + lq[0, 1] * z[k, 1]
-        b1 = phi[1, 0] * a0 + phi[1, 1] * a1 + lq[1, 0] * z[k, 0] + lq[1, 1] * z[k, 1]
-        a0 = b0
-        a1 = b1
-        out[k] = c[0] * a0 + c[1] * a1
-    x0[0] = a0
-    x0[1] = a1
-
-
-@jit
 def _second_order_continue(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x, z, out):
-    """:func:`_second_order_run` continued from the state ``x`` (updated in place): one step
-    per row of ``z``, the same arithmetic in the same order."""
+    """``x_{k+1} = phi x_k + lq z_k``, ``out_k = c . x_{k+1}`` for the 2-state shaping filter:
+    one step per row of ``z``, from the state ``x``, which is left at the last step's (so a
+    later call continues it: :class:`WindFill`)."""
     a0 = x[0]
     a1 = x[1]
     for k in range(out.shape[0]):
@@ -134,6 +118,14 @@ def _second_order_continue(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x, z,
         out[k] = c[0] * a0 + c[1] * a1
     x[0] = a0
     x[1] = a1
+
+
+@jit
+def _second_order_run(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x0: np.ndarray, z, out):
+    """``x_{k+1} = phi x_k + lq z_{k+1}``, ``out_k = c . x_k`` for the 2-state shaping filter,
+    from ``x_0 = x0``; the last state is left in ``x0`` (:class:`WindFill` continues it)."""
+    out[0] = c[0] * x0[0] + c[1] * x0[1]
+    _second_order_continue(phi, lq, c, x0, z[1:], out[1:])
 
 
 def _dryden_vw(sigma: float, length_m: float, airspeed: float, dt: float, z: np.ndarray):
