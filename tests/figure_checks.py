@@ -24,6 +24,18 @@ def _axis_objects(ax):
     return [getattr(ax, n) for n in names if hasattr(ax, n)]
 
 
+def _axis_tick_labels(axis) -> list:
+    """The visible, non-empty first labels of ``axis``'s major ticks inside its view (a 3-D
+    edge's column of tick labels)."""
+    lo, hi = sorted(axis.get_view_interval())
+    return [
+        t.label1
+        for t in axis.get_major_ticks()
+        if t.get_loc() is not None and lo <= t.get_loc() <= hi
+        and t.label1.get_visible() and t.label1.get_text().strip()
+    ]  # fmt: skip
+
+
 def _tick_labels(ax):
     out = []
     for axis in _axis_objects(ax):
@@ -140,12 +152,7 @@ def crowded_3d_texts(fig, gap_px: float = 4.0) -> list[str]:
         groups = []
         for axis in _axis_objects(ax):
             own = [axis.label] if axis.label.get_text().strip() else []
-            lo, hi = sorted(axis.get_view_interval())
-            for tick in axis.get_major_ticks():
-                loc = tick.get_loc()
-                if loc is not None and lo <= loc <= hi and tick.label1.get_visible():
-                    if tick.label1.get_text().strip():
-                        own.append(tick.label1)
+            own += _axis_tick_labels(axis)
             groups.append([(t, text_polygon(t, renderer)) for t in own])
         for g1, g2 in combinations(groups, 2):
             for t1, p1 in g1:
@@ -169,10 +176,7 @@ def stacked_3d_ticks(fig, gap_labels: float = 1.5) -> list[str]:
             continue
         cols = []
         for axis in _axis_objects(ax):
-            lo, hi = sorted(axis.get_view_interval())
-            labs = [t.label1 for t in axis.get_major_ticks()
-                    if t.get_loc() is not None and lo <= t.get_loc() <= hi
-                    and t.label1.get_visible() and t.label1.get_text().strip()]  # fmt: skip
+            labs = _axis_tick_labels(axis)
             cols.append([(t.get_text(), t.get_window_extent(renderer)) for t in labs])
         for i, j in ((i, j) for i in range(3) for j in range(3) if i != j):
             if not cols[j]:
