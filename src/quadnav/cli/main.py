@@ -50,7 +50,6 @@ PAPER_EXPERIMENTS = (
 #: ``SimulationResult.save``; kept here so the parser does not import the simulation). Both
 #: default to Parquet, a third of the CSV's size.
 TIMESERIES_FORMATS = ("parquet", "csv", "none")
-REPRODUCE_TIMESERIES = TIMESERIES_FORMATS
 
 #: Estimation strategies (``estimator.strategy``; kept here so the parser does not import the
 #: filters).
@@ -681,7 +680,7 @@ def _add_reproduce(sub) -> None:
     s.add_argument("--no-report", action="store_true", help="skip report.html and index.html")
     s.add_argument(
         "--timeseries",
-        choices=REPRODUCE_TIMESERIES,
+        choices=TIMESERIES_FORMATS,
         default="parquet",
         help="each experiment's full-rate time series: timeseries.parquet (default; about 7 MB "
         "each, read back with quadnav.load_run), timeseries.csv (about 19 MB each), or none",
