@@ -11,7 +11,10 @@ from scipy import stats
 
 from quadnav.noise import (
     DOMAIN_RUN,
+    gauss_markov_coefficients,
+    gauss_markov_sequence,
     lane_normals,
+    normal1,
     normal4,
     normal_rows,
     philox4x64,
@@ -107,6 +110,33 @@ def test_a_sample_depends_on_its_counter_only():
     np.testing.assert_array_equal(lane_normals(key, 300, 2, 7)[:, 0], long)
     # the same key gives the same numbers, bit for bit
     np.testing.assert_array_equal(normal_rows(stream_key(9, 4), 300, 7), long)
+
+
+def test_the_first_normal_alone_is_the_first_of_four():
+    key = stream_key(3, 2)
+    for index in range(0, 200_000, 97):  # some in the ziggurat's slow path (0.6 %)
+        assert normal1(key, index, 1, 1) == normal4(key, index, 1, 1)[0]
+
+
+@pytest.mark.parametrize("shape", [(5000,), (3000, 3), (800, 2, 4), (1,), (2, 3)])
+def test_gauss_markov_sequence_is_scipys_lfilter_bit_for_bit(shape):
+    """The compiled recursion gives SciPy's direct-form filter's numbers to the bit, column
+    for column, from the stationary start, in any shape (an independent implementation)."""
+    from scipy.signal import lfilter
+
+    z = normal_rows(stream_key(5, 1), int(np.prod(shape)), 1)[:, 0].reshape(shape)
+    sigma, tc, rate = 0.7, 3.0, 100.0
+    got = gauss_markov_sequence(sigma, tc, rate, z)
+    phi, q = gauss_markov_coefficients(sigma, tc, rate)
+    want = np.empty_like(z)
+    want[0] = sigma * z[0]
+    if shape[0] > 1:
+        want[1:], _ = lfilter([q], [1.0, -phi], z[1:], axis=0, zi=(phi * want[0])[np.newaxis])
+    assert got.shape == z.shape
+    np.testing.assert_array_equal(got, want)
+    # and from a strided view (a column of a wider array), as the sensors pass it
+    wide = np.stack([z, -z], axis=-1)
+    np.testing.assert_array_equal(gauss_markov_sequence(sigma, tc, rate, wide[..., 0]), want)
 
 
 def _max_abs_correlation(rows: np.ndarray) -> float:

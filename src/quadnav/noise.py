@@ -192,6 +192,15 @@ def normal4(key, index, lane, block):
     )
 
 
+@jit
+def normal1(key, index, lane, block) -> float:
+    """The first of :func:`normal4`'s four normals at that counter, the other three not
+    computed: the same number (each comes from its own 64-bit word)."""
+    k0, k1 = key[0], key[1]
+    o0, _, _, _ = philox4x64(index, lane, block, _ZERO, k0, k1)
+    return _ziggurat(o0, index, lane, block, 0, k0, k1)
+
+
 @jit_inline
 def fill_normals(key, index, lane, out, block0=0) -> None:
     """``out[:]`` = standard normals of sample ``index`` on ``lane``: blocks ``block0``,
@@ -286,15 +295,31 @@ def gauss_markov_sequence(
     with ``phi = exp(-1 / (rate_hz T_c))``. The result has the shape of ``z`` and stationary
     standard deviation ``sigma``; its continuous-time PSD is ``2 sigma^2 T_c / (1 + (w T_c)^2)``.
     """
-    from scipy.signal import lfilter  # on use: scipy.signal takes over a second to import
-
     z = np.asarray(z, dtype=float)
-    if z.shape[0] == 0:
+    n = z.shape[0]
+    if n == 0:
         return z.copy()
     phi, q = gauss_markov_coefficients(sigma, correlation_time_s, rate_hz)
-    out = np.empty_like(z)
-    out[0] = sigma * z[0]
-    if z.shape[0] > 1:
-        zi = (phi * out[0])[np.newaxis, ...]
-        out[1:], _ = lfilter([q], [1.0, -phi], z[1:], axis=0, zi=zi)
-    return out
+    z2 = np.ascontiguousarray(z).reshape(n, -1)
+    out = np.empty_like(z2)
+    out[0] = sigma * z2[0]
+    gauss_markov_continue(phi, q, out[0], z2[1:], out[1:])
+    return out.reshape(z.shape)
+
+
+@jit
+def gauss_markov_continue(phi: float, q: float, last: np.ndarray, z: np.ndarray, out) -> None:
+    """``out_k = q z_k + phi out_{k-1}`` down each column of ``z`` (n, m), from
+    ``out_{-1} = last`` (m,): the recursion of :func:`gauss_markov_sequence` after its first
+    sample, or continued from an earlier call's last row (the wind's :class:`WindFill`).
+
+    The same two products and one sum per element as ``scipy.signal.lfilter([q], [1, -phi],
+    z, zi=phi * last)`` (its direct form: ``y_k = q z_k + s``, ``s = phi y_k``), so the same
+    numbers bit for bit (``tests/test_noise.py``), without importing ``scipy.signal``, which
+    took a second: a campaign worker's first run paid it inside the run phase.
+    """
+    for j in range(z.shape[1]):
+        b = last[j]
+        for k in range(z.shape[0]):
+            b = q * z[k, j] + phi * b
+            out[k, j] = b
