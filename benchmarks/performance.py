@@ -121,13 +121,16 @@ def _kernels():
     from quadnav._jit import jit
     from quadnav.sim.stages import sense_gnss, sense_imu, step_true_dynamics
     from quadnav.vehicle.dynamics import with_wind
+    from quadnav.vehicle.wind import WIND_FILTER_SLOTS, WIND_STILL, blow
 
     @jit
     def rk4_steps(vp, air0, dt, wind, states, inputs, rotor, log_div, vehicle, n):
-        """``n`` RK4 steps as ``integrate`` makes them (the tick's wind, the step, the copy
-        of its result), from the flight's logged state at each log row."""
+        """``n`` RK4 steps as ``integrate`` makes them (the tick's wind drawn, the step, the
+        copy of its result), from the flight's logged state at each log row."""
         veh = vehicle[0]
-        nw, nrow = wind.shape[0], states.shape[0]
+        nrow = states.shape[0]
+        wind_filter = np.zeros(WIND_FILTER_SLOTS)
+        wind_kind, wind_key, wind_c = wind.kind, wind.key, wind.c
         for k in range(n):
             if k % log_div == 0:
                 r = min(k // log_div, nrow - 1)
@@ -136,8 +139,10 @@ def _kernels():
                 for j in range(4):
                     veh.u_del[j] = inputs[r, j]
                 veh.rotor = rotor[r]
-            iw = min(k, nw - 1)
-            air = with_wind(air0, wind[iw, 0], wind[iw, 1], wind[iw, 2])
+            wx = wy = wz = 0.0
+            if wind_kind != WIND_STILL:  # as the loop draws it
+                wx, wy, wz = blow(wind_kind, wind_key, wind_c, k, wind_filter)
+            air = with_wind(air0, wx, wy, wz)
             step_true_dynamics(vp, air, dt, veh)
             for j in range(12):
                 veh.x[j] = veh.nxt[j]
@@ -163,9 +168,9 @@ def _kernels():
             sense_gnss(k, k * rc.dt, rc, gc, inp, veh, sen, True)
 
     @jit
-    def imu_samples(rc, vp, air0, inp, vehicle, sensors, states, inputs, log_div, n):
+    def imu_samples(rc, vp, air0, inp, wind, vehicle, sensors, states, inputs, log_div, n):
         veh, sen = vehicle[0], sensors[0]
-        nw = inp.wind.shape[0]
+        nw = wind.shape[0]
         for i in range(n):
             k = i * rc.imu_div
             r = min(k // log_div, states.shape[0] - 1)
@@ -174,7 +179,7 @@ def _kernels():
             veh.u_del[0] = inputs[r, 0]
             veh.on_ground = states[r, 2] <= 0.0
             iw = min(k, nw - 1)
-            air = with_wind(air0, inp.wind[iw, 0], inp.wind[iw, 1], inp.wind[iw, 2])
+            air = with_wind(air0, wind[iw, 0], wind[iw, 1], wind[iw, 2])
             sense_imu(k, k * rc.dt, rc, vp, air, inp.imu_noise, inp.faults, veh, sen)
 
     return rk4_steps, gnss_simple, gnss_geometry, imu_samples
@@ -215,14 +220,14 @@ def part_costs(sc, ticks: int, repeats: int) -> dict:
     from quadnav.sim.loop import make_buffers, prepare
     from quadnav.sim.stages import make_states
     from quadnav.vehicle.mixer import rotor_sum
+    from quadnav.vehicle.wind import wind_rows
 
     rk4_steps, gnss_simple, gnss_geometry, imu_samples = kernels()
     repeats = 3 * repeats  # a part takes 10-200 ms: more tries at an undisturbed one
     res = quadnav.simulate(sc, seed=1)  # the flight whose states the parts are fed
     pr = prepare(sc, 1)
-    if pr.wind_fill is not None:  # the wind of every tick (a run fills it as it flies)
-        pr.wind_fill.fill_to(pr.wind_fill.rows.shape[0])
     rc, inp = pr.rc, pr.inputs
+    wind = wind_rows(inp.wind, rc.n_ticks + 1)  # each tick's, as the loop draws it
     states = np.ascontiguousarray(res.state)
     inputs = np.ascontiguousarray(res.inputs)
     rotor = np.array([rotor_sum(w) for w in res.motor_speeds])
@@ -262,7 +267,7 @@ def part_costs(sc, ticks: int, repeats: int) -> dict:
         n = out["imu_n"]
         out["imu_us"] = best_us(
             lambda: imu_samples(
-                rc, pr.vp, pr.air, inp, st.vehicle, st.sensors, states, inputs, log_div, n
+                rc, pr.vp, pr.air, inp, wind, st.vehicle, st.sensors, states, inputs, log_div, n
             ),
             n,
             repeats,
@@ -526,21 +531,22 @@ METHOD = """\
 How each figure is taken:
 
 - **total**: `quadnav.simulate(scenario, seed=1)`; **kernel**: the compiled loop alone on a
-  prepared run (`run_prepared`, as `benchmarks/bench_core.py` times it, its wind already
-  filled). **Outside the kernel** is total − kernel over total: `prepare` (the streams' keys,
-  the GNSS sky and the measurement sources' noise; the other sensors draw theirs in the
-  kernel), the wind (filled 8,192 ticks ahead of the loop as it flies, so a run that ends
-  early draws only what it flew), the buffers and the result object.
+  prepared run (`run_prepared`, as `benchmarks/bench_core.py` times it). **Outside the
+  kernel** is total − kernel over total: `prepare` (the streams' keys, the GNSS sky and the
+  measurement sources' noise; the other sensors and the wind draw theirs in the kernel, tick
+  by tick, so a run that ends early draws only what it flew), the buffers and the result
+  object.
 - **The parts**, each timed in a compiled loop of its own that calls the loop's own stage as
-  the loop calls it: an **RK4 step** is `step_true_dynamics` with the tick's wind and the
-  copy of its result (as `integrate` makes it), fed the flight's logged states and inputs; an
-  **estimator period** is `quadnav.analysis.compare.estimator_step_cost_us` (the filter's
-  predict and updates at a noisy hover, a GNSS fix every GPS period; a fused filter's own
-  states only: the aid states and updates of the measurement sources are in the rest); a
-  **GNSS epoch** is `sense_gnss` with the scenario's receiver (`simple`: the paper's
-  satellite count and white noise; `geometry`: the sky, line of sight against the buildings
-  and bridges, the weighted fix and RAIM), fed the flight's logged positions; an **IMU
-  sample** is `sense_imu` (with its AHRS step where the attitude comes from an AHRS).
+  the loop calls it: an **RK4 step** is `step_true_dynamics` with the tick's wind (drawn, as
+  the loop draws it: `quadnav.vehicle.wind.blow`) and the copy of its result (as `integrate`
+  makes it), fed the flight's logged states and inputs; an **estimator period** is
+  `quadnav.analysis.compare.estimator_step_cost_us` (the filter's predict and updates at a
+  noisy hover, a GNSS fix every GPS period; a fused filter's own states only: the aid states
+  and updates of the measurement sources are in the rest); a **GNSS epoch** is `sense_gnss`
+  with the scenario's receiver (`simple`: the paper's satellite count and white noise;
+  `geometry`: the sky, line of sight against the buildings and bridges, the weighted fix and
+  RAIM), fed the flight's logged positions; an **IMU sample** is `sense_imu` (with its AHRS
+  step where the attitude comes from an AHRS).
 - **Σ parts** = ticks × RK4 step + ⌈ticks / estimator divisor⌉ × period + ⌈ticks / GPS
   divisor⌉ × epoch + ⌈ticks / IMU divisor⌉ × sample. What it leaves out is the **rest**:
   control and the mixer at their rate, the motors every tick, the paper's mode selection and

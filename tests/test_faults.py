@@ -30,6 +30,7 @@ from quadnav.sim.faults import (
 )
 from quadnav.sim.loop import CLOCK_STOP, make_buffers, make_clock, prepare, run_prepared
 from quadnav.sim.scenarios import load_scenario, scenario_from_dict
+from quadnav.vehicle.wind import wind_rows
 
 FUSED = {"estimator.strategy": "fused-ukf"}
 #: fig10-no-ukf feeds the raw fix and attitude to the controller: the log's estimate is the
@@ -95,14 +96,13 @@ def test_a_scenario_without_faults_has_an_inert_schedule():
     window, _ = fault_arrays(sc)
     assert np.isinf(window).all()
     pa, pb = prepare(sc, 3), prepare(load_scenario("urban-delivery", {"faults.motor.motor": 3}), 3)
-    for pr in (pa, pb):  # the whole wind (a run fills it as it flies)
-        pr.wind_fill.fill_to(pr.inputs.wind.shape[0])
     a, b = pa.inputs, pb.inputs
-    assert a.wind[1:].std(axis=0).min() > 0.0  # turbulence drawn
+    wind_a, wind_b = (wind_rows(x.wind, pa.rc.n_ticks + 1) for x in (a, b))  # as the loop draws
+    assert wind_a[1:].std(axis=0).min() > 0.0  # turbulence drawn
     assert a.imu_noise.step_from == math.inf and not a.imu_noise.step.any()
     for x, y in zip(a.imu_noise, b.imu_noise, strict=True):
         assert np.array_equal(x, y)
-    assert np.array_equal(a.wind, b.wind)
+    assert np.array_equal(wind_a, wind_b)
 
 
 def test_fault_tables_round_trip_through_toml():
@@ -145,9 +145,7 @@ def test_wind_gust_is_added_to_the_wind_in_its_window():
     base = {**URBAN, "wind.turbulence": "none"}
     fault = {"faults.wind_gust.start_s": 10.0, "faults.wind_gust.duration_s": 5.0}
     pr = prepare(load_scenario("urban-delivery", {**base, **fault}), 0)
-    w = pr.inputs.wind
-    assert not w.any()  # filled as the loop flies (run_prepared): here by hand
-    pr.wind_fill.fill_to(w.shape[0])
+    w = wind_rows(pr.inputs.wind, pr.rc.n_ticks + 1)  # as the loop draws it, tick by tick
     t = np.arange(w.shape[0]) * 0.001  # the loop's k * dt
     gust = (t >= 10) & (t < 15)
     assert abs(gust.sum() - 5000) <= 1

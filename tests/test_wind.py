@@ -15,7 +15,6 @@ from quadnav.vehicle.wind import (
     FT,
     W20_MPS,
     DragParams,
-    WindFill,
     WindParams,
     drag_force_world,
     dryden_low_altitude,
@@ -23,6 +22,8 @@ from quadnav.vehicle.wind import (
     dryden_turbulence,
     rotate_rows,
     wind_axes_to_world,
+    wind_consts,
+    wind_rows,
     wind_sequence,
 )
 
@@ -172,49 +173,45 @@ def test_drag_per_axis_in_the_body_frame():
 
 
 @pytest.mark.parametrize(
-    ("params", "n", "chunk", "steps"),
+    ("params", "n"),
     [
-        # urban-delivery's breeze and turbulence, a run's worth of rows at 1 kHz
-        (WindParams((-2.0, 1.0, 0.0), "dryden", 4.0, 10.0, 2.5), 60001, None, [8192] * 8),
-        # chunks of every size: two rows (the least), three, a block and a half, the rest
-        (WindParams((0.3, -4.0, 0.5), "dryden", W20_MPS["light"], 20.0, 6.0), 40000, 1,
-         [1, 1, 2, 3, 8191, 16385, 24577, 5, 40000]),
+        # urban-delivery's breeze and turbulence, a minute at 1 kHz
+        (WindParams((-2.0, 1.0, 0.0), "dryden", 4.0, 10.0, 2.5), 60001),
+        # another direction (every term of the rotation), a stronger wind
+        (WindParams((0.3, -4.0, 0.5), "dryden", W20_MPS["light"], 20.0, 6.0), 40000),
+        # turbulence with no mean wind (u along world x), and no intensity at all
+        (WindParams((0.0, 0.0, 0.0), "dryden", 3.0, 30.0, 1.0), 5000),
+        (WindParams((1.0, 1.0, 0.0), "dryden", 0.0, 30.0, 1.0), 5000),
         # no turbulence: the mean wind only (nothing drawn)
-        (WindParams((3.0, -1.0, 0.0)), 20000, None, [8192, 8192, 8192]),
+        (WindParams((3.0, -1.0, 0.0)), 20000),
     ],
 )  # fmt: skip
-def test_wind_filled_in_chunks_is_the_whole_sequence_bit_for_bit(
-    params, n, chunk, steps, monkeypatch
-):
-    if chunk is not None:
-        monkeypatch.setattr("quadnav.vehicle.wind.WIND_CHUNK_ROWS", chunk)
-    """A run fills its wind as the loop reaches it (WindFill): row for row the whole-run
-    sequence, gust included, for any chunking (the shaping filters continued across chunks
-    from their state, the normals addressed by their row's counter)."""
+def test_the_loops_wind_is_the_whole_run_sequence_bit_for_bit(params, n):
+    """The loop draws its wind tick by tick (blow): row for row the whole-run sequence of
+    wind_sequence (NumPy's shaping filters, BLAS's rotation), gust included, down to the sign
+    of zeros; the filters carried from tick to tick, the normals addressed by the tick."""
     key = stream_key(7, 5)
     gust = (slice(12000, 15001), np.array([3.0, -1.0, 0.5]))
     want = wind_sequence(params, n, 1000.0, key)
     want[gust[0]] += gust[1]
-    fill = WindFill(params, n, 1000.0, key, gust)
-    k = 0
-    for step in steps:
-        k += step
-        fill.fill_to(k)
-        assert fill.filled >= min(k, n) and n - fill.filled != 1
-        filled = fill.filled
-        np.testing.assert_array_equal(fill.rows[:filled], want[:filled])
-        assert not fill.rows[filled:].any()  # not drawn yet
-    fill.fill_to(n)
-    np.testing.assert_array_equal(fill.rows, want)
-    assert np.array_equal(np.signbit(fill.rows), np.signbit(want))
+    got = wind_rows(wind_consts(params, 1000.0, key, gust), n)
+    np.testing.assert_array_equal(got, want)
+    assert np.array_equal(np.signbit(got), np.signbit(want))
 
 
-def test_a_run_flown_in_wind_chunks_is_the_one_call_flight_bit_for_bit():
-    """run_prepared flies the loop a chunk of wind at a time, the wind filled just ahead:
-    the same flight as one call of the loop over a wind filled up front."""
+def test_still_air_blows_nothing():
+    got = wind_rows(wind_consts(WindParams(), 1000.0, stream_key(1, 5)), 100)
+    assert not got.any()
+
+
+def test_a_run_flown_in_several_calls_of_the_loop_is_the_one_call_flight_bit_for_bit():
+    """The wind's shaping filters ride in the vehicle's state bundle: a run flown in calls of
+    the loop that stop anywhere (as the Gymnasium environment steps it) is the one-call
+    flight, in turbulence."""
     from quadnav.navigation.fused import make_fusion_workspace
     from quadnav.navigation.paper_ukf import make_workspace
     from quadnav.sim.loop import (
+        CLOCK_DONE,
         CLOCK_LOGGED,
         make_buffers,
         make_clock,
@@ -225,19 +222,18 @@ def test_a_run_flown_in_wind_chunks_is_the_one_call_flight_bit_for_bit():
     from quadnav.sim.scenarios import load_scenario
 
     sc = load_scenario("urban-delivery", {"physics.duration_s": 20.0})
-    chunked = prepare(sc, 4)
-    buf_a, clock_a = make_buffers(chunked.n_log), make_clock()
-    run_prepared(chunked, buf_a, make_workspace(), make_fusion_workspace(), clock_a)
-    assert chunked.wind_fill.filled == chunked.inputs.wind.shape[0] == 20001
-
     whole = prepare(sc, 4)
-    whole.wind_fill.fill_to(20001)
-    buf_b, clock_b = make_buffers(whole.n_log), make_clock()
+    buf_a, clock_a = make_buffers(whole.n_log), make_clock()
+    run_prepared(whole, buf_a, make_workspace(), make_fusion_workspace(), clock_a)
+
+    pieces = prepare(sc, 4)
+    buf_b, clock_b = make_buffers(pieces.n_log), make_clock()
     kernel, args, _ = ready_kernel_call(
-        whole, buf_b, make_workspace(), make_fusion_workspace(), clock_b
+        pieces, buf_b, make_workspace(), make_fusion_workspace(), clock_b
     )
-    kernel(*args)
-    np.testing.assert_array_equal(chunked.inputs.wind, whole.inputs.wind)
+    steps = iter([1, 2, 997, 4096, 7, 3001])
+    while not clock_b[CLOCK_DONE]:
+        kernel(*args[:-1], next(steps, 10_000))
     assert clock_a[CLOCK_LOGGED] == clock_b[CLOCK_LOGGED] > 0
     for name in buf_a._fields:
         np.testing.assert_array_equal(getattr(buf_a, name), getattr(buf_b, name), err_msg=name)

@@ -231,8 +231,6 @@ class GNSSDeniedEnv(gym.Env):
         n = self.ticks_per_step
         if r.clock[CLOCK_TICK] + n == pr.rc.n_ticks:
             n += 1  # the last tick only senses and logs (t = duration): it ends the last step
-        if pr.wind_fill is not None:  # the wind of the ticks this step flies
-            pr.wind_fill.fill_to(int(r.clock[CLOCK_TICK]) + n + 1)
         ran = r.kernel(*r.args, n)
         dt = min(ran, self.ticks_per_step) * pr.rc.dt
         reward = -min(self._distance(), self.distance_cap_m) * dt

@@ -2,7 +2,7 @@
 
 A run holds its sensor noise for the whole flight (drawn up front, so one seed gives one noise
 sequence) and its log at ``log.rate_hz``. Both grow with ``physics.duration_s``; the noise also
-with the sensor rates and ``physics.rate_hz`` (wind is drawn per physics tick). :func:`check_memory`
+with the sensor rates. :func:`check_memory`
 refuses a run whose estimate exceeds what the machine has free, with one line naming the
 fields to change, instead of letting NumPy try to allocate tens of gigabytes.
 
@@ -46,10 +46,7 @@ def run_memory_bytes(scenario: Scenario, result_copy: bool = True) -> int:
     total += samples("gyro") * 6 * 8 + samples("accelerometer") * 3 * 8
     if s.imu.enabled:
         total += samples("imu") * 6 * 8 * 3  # accel, gyro, stacked
-    if s.wind.turbulence != "none" or any(s.wind.mean_world_mps):
-        total += (ticks + 1) * 3 * 8 * 4  # the sequence and the filter's work arrays
-    if s.faults.wind_gust.start_s is not None:
-        total += (ticks + 1) * 3 * 8 * 3  # the gust's copy of the sequence and its times
+    # (the wind is drawn in the loop, tick by tick: nothing stored)
     gps = samples("gps")
     total += gps * (7 * 8 + 1)
     if s.gps.model == "geometry":

@@ -644,8 +644,8 @@ def gust_rows(s, physics_dt_s: float) -> tuple[slice, np.ndarray] | None:
 def apply_to_wind(s, wind: np.ndarray, physics_dt_s: float) -> np.ndarray:
     """``faults.wind_gust`` added to the wind ``(W, 3)`` [m/s]. Returns a new array (the input
     is not changed); a wind of one row (constant) is expanded to one row per physics tick
-    when a gust needs it. (A run fills its wind as it flies: :class:`~quadnav.vehicle.wind.
-    WindFill`, with the same :func:`gust_rows`.)"""
+    when a gust needs it. (A run's loop draws its wind tick by tick,
+    :func:`~quadnav.vehicle.wind.blow`, with the same :func:`gust_rows`.)"""
     gust = gust_rows(s, physics_dt_s)
     if gust is not None:
         n = int(round(s.physics.duration_s / physics_dt_s)) + 1

@@ -67,10 +67,10 @@ from ..sensors.basic import AccelConsts, accel_bias, basic_noise
 from ..sensors.gnss import GNSSConsts, gnss_noise_consts, gnss_sky
 from ..sensors.imu import IMUNoise, imu_noise
 from ..validation import ScenarioError, check_seed
-from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
+from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
-from ..vehicle.wind import WIND_CHUNK_ROWS, WindFill
+from ..vehicle.wind import air_at, wind_consts
 from .compiling import compile_kernel, type_only, typing_only
 from .faults import fault_consts, gnss_drop_epochs, gust_rows, imu_bias_step
 from .results import SimulationResult
@@ -218,7 +218,7 @@ def _make_kernel(
         (``ev.count[2]``, 0 for none), and the tick reached every 4096 ticks
         (``CLOCK_PROGRESS``); a non-zero ``CLOCK_STOP`` (set from another thread, e.g. on
         Ctrl-C) stops the run there with an ``interrupted`` event. ``air0``: the airframe's
-        drag (the wind from ``inp.wind`` each tick); ``air_model``: the estimator's model of
+        drag (the wind drawn from ``inp.wind`` each tick); ``air_model``: the estimator's model of
         the air; ``cc``: the controller's constants; ``ec``, ``ew``: the estimator's constants
         and work arrays (:func:`estimator_arguments`).
         """
@@ -229,13 +229,13 @@ def _make_kernel(
         # The run's input arrays, taken out of their tuple once: read inside the tick loop,
         # each would be reference-counted at every read (two atomic operations a tick).
         wind, obstacles, x0, imu_noise = inp.wind, inp.obstacles, inp.x0, inp.imu_noise
+        wind_kind, wind_key, wind_c, wind_filter = wind.kind, wind.key, wind.c, veh.wind_filter
         basic_noise = inp.basic_noise
         knot_t, knot_p, srcs = inp.knot_t, inp.knot_p, inp.sources
         # The paper UKF without estimator.fuse_sources gets no sources (a constant None): a
         # bank passed on is 15 arrays counted at every estimator step.
         paper_srcs = inp.sources if PAPER_SOURCES else None
         n_log = clock[CLOCK_LOGGED]
-        n_wind = wind.shape[0]
         k0 = clock[CLOCK_TICK]
         src_due = k0  # the first tick asks the sources when they are due
         k = k0
@@ -246,8 +246,7 @@ def _make_kernel(
                 if clock[CLOCK_STOP] != 0:
                     end_run(ev, EV_INTERRUPTED, t, 0.0)
                     break
-            iw = min(k, n_wind - 1)  # scalars, not a row view: a view costs a reference count
-            air = with_wind(air0, wind[iw, 0], wind[iw, 1], wind[iw, 2])
+            air = air_at(air0, wind_kind, wind_key, wind_c, k, wind_filter)  # the tick's wind
             # 1. sense
             if IMU and due(ctl, C_IMU, k, rc.imu_div):
                 sense_imu(k, t, rc, vp, air, imu_noise, fl, veh, sen)
@@ -478,9 +477,6 @@ class PreparedRun(NamedTuple):
     air_model: AeroConsts
     inputs: RunInputs
     n_log: int
-    #: fills ``inputs.wind`` as the loop reaches it (None: a still wind, nothing to fill);
-    #: whatever calls the kernel calls ``fill_to(tick + ticks)`` first (:func:`run_prepared`)
-    wind_fill: WindFill | None = None
 
 
 _EMPTY2 = np.zeros((1, 1))
@@ -622,13 +618,9 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         obstacles = (
             s.world.obstacles() if s.world.buildings or s.world.bridges else np.zeros((0, 7))
         )
-    # The wind is filled as the loop reaches it (run_prepared): a run that ends early draws
-    # only what it flew; a still one is a single row of zeros.
-    gust = gust_rows(s, dt)
-    wind_fill = None
-    if s.wind.turbulence != "none" or any(s.wind.mean_world_mps) or gust is not None:
-        wind_fill = WindFill(s.wind, n_ticks + 1, rate, key["wind"], gust)
-    wind = wind_fill.rows if wind_fill is not None else np.zeros((1, 3))
+    # The wind is drawn by the loop tick by tick (vehicle.wind.blow): a run that ends early
+    # draws only what it flew, and nothing is drawn here.
+    wind = wind_consts(s.wind, rate, key["wind"], gust_rows(s, dt))
     knot_t, knot_p = s.trajectory.knots()
     fused_noise = fused_sensor_noise(s)
     srcs = plan_sources(s, n_ticks, key, N_FUSED)
@@ -681,7 +673,6 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         still_air(s.drag),
         inputs,
         n_ticks // div["log"] + 2,
-        wind_fill,
     )
 
 
@@ -756,22 +747,13 @@ def run_prepared(
     pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
 ) -> tuple:
     """Fly a prepared run into ``buf`` (``clock``: from :func:`make_clock`, which a progress
-    line or a stop request may watch): one call of the kernel, or with a wind to fill
-    (``pr.wind_fill``) one call per chunk of it, each after its rows are filled.
+    line or a stop request may watch): one call of the kernel.
 
     Returns ``(n_logged, n_events_stored, n_events_happened, end_code, saturated_steps,
     control_steps)``.
     """
     run_kernel, args, st = ready_kernel_call(pr, buf, ws, fws, clock)
-    fill = pr.wind_fill
-    if fill is None:
-        run_kernel(*args)
-    else:  # in chunks, the wind filled ahead of each (bit for bit the one-call flight)
-        head = args[:-1]
-        while not clock[CLOCK_DONE]:
-            fill.fill_to(int(clock[CLOCK_TICK]) + WIND_CHUNK_ROWS)
-            if run_kernel(*head, fill.filled - int(clock[CLOCK_TICK])) == 0:
-                break  # nothing left to fly
+    run_kernel(*args)
     n_log = int(clock[CLOCK_LOGGED])
     ctl = st.ctrl[0]
     n_ev, n_happened, end_code = (int(c) for c in st.events.count)

@@ -122,6 +122,7 @@ from ..sensors.imu import IMUNoise, imu_error_sample
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, rk4_step, specific_force_body
 from ..vehicle.mixer import MotorConsts, forces_to_inputs, mix, rotor_sum
 from ..vehicle.motors import motor_lag_step
+from ..vehicle.wind import WIND_FILTER_SLOTS, WindConsts
 from .failsafe import STATE_FIELDS as FAILSAFE_FIELDS
 from .failsafe import FailsafeConsts, failsafe_step
 from .faults import LATENCY_SLOTS, FaultConsts
@@ -225,7 +226,7 @@ class RunConsts(NamedTuple):
 
 class RunInputs(NamedTuple):
     """A run's inputs (see :func:`prepare`): arrays computed up front, and what the loop
-    draws its sensors' noise from."""
+    draws its sensors' noise and the wind from."""
 
     knot_t: np.ndarray  # (K,) reference knot times [s]
     knot_p: np.ndarray  # (K, 3) reference knot positions [m]
@@ -235,7 +236,7 @@ class RunInputs(NamedTuple):
     imu_noise: IMUNoise  # the IMU part
     gnss_noise: GNSSNoiseConsts  # the geometry receiver's per-satellite errors
     gnss_rows: np.ndarray  # (4, S) its latest epoch's errors (range, rate, multipath, C/N0)
-    wind: np.ndarray  # (W, 3) world-frame wind [m/s] per physics tick (W = 1: constant)
+    wind: WindConsts  # the wind the loop draws each tick (quadnav.vehicle.wind.blow)
     sky_az: np.ndarray  # (E, S) satellite azimuths [rad] (geometry model)
     sky_el: np.ndarray  # (E, S) elevations [rad]
     obstacles: np.ndarray  # (M, 7) obstacle boxes
@@ -354,6 +355,8 @@ VEHICLE_STATE = np.dtype(
         ("contact_dv", _F, 3),
         ("contact_rot", _F, 3),
         ("contact_pending", _B),  # either is nonzero
+        # the wind's shaping filters, carried from tick to tick (quadnav.vehicle.wind.blow)
+        ("wind_filter", _F, WIND_FILTER_SLOTS),
     ],
     align=True,
 )

@@ -33,6 +33,10 @@ horizontal wind, u is along world x. For a quadcopter V is the speed relative to
 (Taylor's frozen-field hypothesis), so for a hover in wind W it is about |W|; the field is
 generated for one V and one altitude per run.
 
+In a run the loop draws the wind tick by tick (:func:`blow`, the shaping filters' state
+carried in the vehicle's state bundle), the same numbers as :func:`wind_sequence` computes for
+a whole run at once, bit for bit; a run that ends early draws only the wind it flew.
+
 Drag: in the body frame each axis feels ``F_i = -(c1_i v_i + c2_i |v_i| v_i)`` with ``v`` the
 air-relative velocity ``R^T (v_world - wind_world)``, then ``F_world = R F_body``; add
 ``F_world / m`` to the accelerations of eq. (15).
@@ -46,11 +50,21 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
 from scipy.linalg import cholesky, expm, solve_continuous_lyapunov
 
 from .._jit import jit
-from ..noise import gauss_markov_coefficients, gauss_markov_sequence, normal_rows
+from ..noise import (
+    gauss_markov_coefficients,
+    gauss_markov_sequence,
+    normal1,
+    normal4,
+    normal_rows,
+)
 from ..validation import ScenarioError, check_choice, check_int_range, check_positive, check_range
+from .dynamics import AeroConsts, with_wind
 
 FT = 0.3048  # m
 KNOT = 1852.0 / 3600.0  # m/s
@@ -251,96 +265,162 @@ def wind_sequence(params: WindParams, n: int, rate_hz: float, key: np.ndarray):
     return out
 
 
-#: Rows :meth:`WindFill.fill_to` draws at least at a time (8.2 s at 1 kHz): few enough calls
-#: of the loop per run that their cost does not show, few enough rows past the run's end.
-WIND_CHUNK_ROWS = 8192
+# --------------------------------------------------------------------------------------------
+# The wind as the loop flies it
 
 
-class WindFill:
-    """A run's world-frame wind [m/s], ``rows`` (n, 3), filled in order as the loop reaches
-    them: a run that ends early (a collision at 50 s of 180 s) draws only the wind it flew.
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a b + c`` rounded once (LLVM's ``llvm.fma``: the processor's fused multiply-add where
+    it has one, a correctly rounded library call where not, the same number either way)."""
+    if not all(t == types.float64 for t in (a, b, c)):
+        return None
 
-    Row ``i`` is row ``i`` of :func:`wind_sequence` (plus ``gust``), bit for bit: the same
-    counters of the wind stream, the two shaping filters' recurrences continued from their
-    state across chunks, the same rotation. ``gust`` is ``(rows, velocity)``: a slice of rows
-    and the world-frame velocity [m/s] added to them (``faults.wind_gust``). The rows not
-    filled yet are zero.
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+#: :attr:`WindConsts.kind`: no wind at all; a mean wind (and gust) without turbulence; Dryden.
+WIND_STILL, WIND_MEAN, WIND_DRYDEN = 0, 1, 2
+#: Slots of the wind's filter state (``VEHICLE_STATE["wind_filter"]``): the u filter's last
+#: output, then the v and the w filter's two states.
+WIND_FILTER_SLOTS = 5
+
+# Offsets in WindConsts.c: the mean wind (3), the rotation R (3 x 3, row-major), the u filter's
+# sigma, phi, q; then for v and w each: on (1.0 or 0.0), Phi (2 x 2), L_Q (2 x 2), C (2),
+# L_P (2 x 2); the gust's first and stop tick and velocity (3).
+_MEAN, _ROT, _U = 0, 3, 12
+_VW, _VW_SIZE = 15, 15  # on 0, Phi 1-4, L_Q 5-8, C 9-10, L_P 11-14
+_GUST = _VW + 2 * _VW_SIZE
+WIND_CONSTS_SIZE = _GUST + 5
+
+
+class WindConsts(NamedTuple):
+    """A run's wind as the loop draws it, tick by tick (:func:`blow`): its kind, the wind
+    stream's key ((2,) uint64, :func:`quadnav.noise.stream_key`) and every number of the model
+    in one vector (:data:`WIND_CONSTS_SIZE`,): the mean wind [m/s, world], the wind axes'
+    rotation to the world frame, the shaping filters' coefficients (:func:`wind_consts`), the
+    gust's ticks and velocity [m/s, world]. One vector, not a record of arrays: the loop passes
+    it every tick, and each array of a record would be passed (and counted) on its own."""
+
+    kind: int  # WIND_STILL, WIND_MEAN or WIND_DRYDEN
+    key: np.ndarray
+    c: np.ndarray
+
+
+def wind_consts(params: WindParams, rate_hz: float, key: np.ndarray, gust=None) -> WindConsts:
+    """The constants of :func:`blow` for ``params`` at ``rate_hz`` (the physics rate) under the
+    wind stream's ``key``; ``gust``: ``(rows, velocity)`` of ``faults.gust_rows`` or None."""
+    check_positive("airspeed_mps", params.airspeed_mps)
+    check_positive("rate_hz", rate_hz)
+    if params.turbulence == "dryden":
+        kind = WIND_DRYDEN
+    else:
+        kind = WIND_MEAN if any(params.mean_world_mps) or gust is not None else WIND_STILL
+    c = np.zeros(WIND_CONSTS_SIZE)
+    c[_MEAN : _MEAN + 3] = params.mean_world_mps
+    c[_ROT : _ROT + 9] = wind_axes_to_world(params.mean_world_mps).ravel()
+    sc, v = params.scales(), params.airspeed_mps
+    c[_U] = sc.sigma_u_mps
+    c[_U + 1 : _U + 3] = gauss_markov_coefficients(sc.sigma_u_mps, sc.length_u_m / v, rate_hz)
+    for j, (sig, length) in enumerate(
+        ((sc.sigma_v_mps, sc.length_v_m), (sc.sigma_w_mps, sc.length_w_m))
+    ):
+        if sig != 0.0:
+            Phi, lq, C, lp = _dryden_vw_filter(float(sig), float(length), float(v), 1.0 / rate_hz)
+            o = _VW + j * _VW_SIZE
+            c[o] = 1.0
+            c[o + 1 : o + 5], c[o + 5 : o + 9] = Phi.ravel(), lq.ravel()
+            c[o + 9 : o + 11], c[o + 11 : o + 15] = C, lp.ravel()
+    if gust is not None:
+        window, velocity = gust
+        c[_GUST], c[_GUST + 1] = window.start, window.stop
+        c[_GUST + 2 : _GUST + 5] = velocity
+    return WindConsts(kind, np.asarray(key, dtype=np.uint64), c)
+
+
+@jit
+def _shaping_step(c: np.ndarray, j: int, k: int, za: float, zb: float, x: np.ndarray) -> float:
+    """Tick ``k`` of the v (``j`` 0) or w (1) shaping filter, whose state is
+    ``x[1 + 2 j : 3 + 2 j]``: ``x_0 = L_P z_0`` (stationary start),
+    ``x_k = Phi x_{k-1} + L_Q z_k``; returns ``C x_k``.
+
+    The operations of :func:`wind_sequence`'s, in order: ``L_P z_0`` as NumPy's matrix-vector
+    product computes it (``fma(l00, z0, l01 z1)``), the rest as :func:`_second_order_continue`.
     """
+    o = _VW + j * _VW_SIZE
+    if k == 0:
+        a0 = _fma(c[o + 11], za, c[o + 12] * zb)
+        a1 = _fma(c[o + 13], za, c[o + 14] * zb)
+    else:
+        x0, x1 = x[1 + 2 * j], x[2 + 2 * j]
+        a0 = c[o + 1] * x0 + c[o + 2] * x1 + c[o + 5] * za + c[o + 6] * zb
+        a1 = c[o + 3] * x0 + c[o + 4] * x1 + c[o + 7] * za + c[o + 8] * zb
+    x[1 + 2 * j] = a0
+    x[2 + 2 * j] = a1
+    return c[o + 9] * a0 + c[o + 10] * a1
 
-    def __init__(self, params: WindParams, n: int, rate_hz: float, key: np.ndarray, gust=None):
-        check_int_range("n", n, 1, 2**40)
-        check_positive("airspeed_mps", params.airspeed_mps)
-        check_positive("rate_hz", rate_hz)
-        self.rows = np.zeros((n, 3))
-        self.filled = 0
-        self.key = key
-        self.mean = np.asarray(params.mean_world_mps, dtype=float)
-        self.dryden = params.turbulence == "dryden"
-        self.rotation = wind_axes_to_world(params.mean_world_mps)
-        self.gust = gust
-        sc, v = params.scales(), params.airspeed_mps
-        dt = 1.0 / rate_hz
-        self._u = (sc.sigma_u_mps, *gauss_markov_coefficients(sc.sigma_u_mps, sc.length_u_m / v,
-                                                                rate_hz))  # fmt: skip
-        self._vw = [
-            _dryden_vw_filter(float(sig), float(length), float(v), float(dt)) if sig != 0.0
-            else None
-            for sig, length in ((sc.sigma_v_mps, sc.length_v_m), (sc.sigma_w_mps, sc.length_w_m))
-        ]  # fmt: skip
-        self._u_last = 0.0
-        self._vw_state = [np.zeros(2), np.zeros(2)]
 
-    def fill_to(self, k: int) -> None:
-        """Fill the rows before ``k`` (all of them for ``k >= n``), at least
-        :data:`WIND_CHUNK_ROWS` at a time and never a single row (NumPy would rotate a lone
-        row by another kernel than a block's)."""
-        n = self.rows.shape[0]
-        if k <= self.filled or self.filled == n:
-            return
-        b = min(n, max(int(k), self.filled + max(WIND_CHUNK_ROWS, 2)))
-        if n - b == 1:
-            b = n
-        self._fill(self.filled, b)
-        self.filled = b
+@jit
+def blow(kind: int, key: np.ndarray, c: np.ndarray, k: int, state: np.ndarray) -> tuple:
+    """The world-frame wind [m/s] ``(wx, wy, wz)`` of physics tick ``k``: row ``k`` of
+    :func:`wind_sequence` (plus the gust in its ticks), bit for bit, drawn as the loop reaches
+    it, so a run that ends at 50 s of 180 s draws 50 s of wind and nothing up front.
+    ``kind``, ``key``, ``c``: the fields of :class:`WindConsts`.
 
-    def _fill(self, a: int, b: int) -> None:
-        rows = self.rows[a:b]
-        rows[:] = self.mean
-        if self.dryden:
-            rows += rotate_rows(self._turbulence(a, b), self.rotation)
-        if self.gust is not None:
-            window, velocity = self.gust
-            lo, hi = max(a, window.start), min(b, window.stop)
-            if lo < hi:
-                self.rows[lo:hi] += velocity
+    ``state`` (:data:`WIND_FILTER_SLOTS`,) carries the shaping filters from tick to tick:
+    call it for ``k`` = 0, 1, 2, ... in order, once each. Tick ``k`` takes five standard
+    normals of the wind stream's counter ``k`` (u, v1, v2, w1, w2: blocks 0 and 1 of
+    :func:`~quadnav.noise.fill_normals`). The rotation to the world frame is the fused
+    multiply-add chain ``fma(w, R[i,2], fma(v, R[i,1], u R[i,0]))`` that BLAS's matrix product
+    computed for :func:`rotate_rows` on the development machine; written out here it is the
+    same on every processor.
+    """
+    if kind == WIND_STILL:
+        return 0.0, 0.0, 0.0
+    wx, wy, wz = c[_MEAN], c[_MEAN + 1], c[_MEAN + 2]
+    if kind == WIND_DRYDEN:
+        z0, z1, z2, z3 = normal4(key, k, 0, 0)
+        z4 = normal1(key, k, 0, 1)
+        sigma, phi, q = c[_U], c[_U + 1], c[_U + 2]
+        tu = sigma * z0 if k == 0 else q * z0 + phi * state[0]
+        state[0] = tu
+        tv = _shaping_step(c, 0, k, z1, z2, state) if c[_VW] != 0.0 else 0.0
+        tw = _shaping_step(c, 1, k, z3, z4, state) if c[_VW + _VW_SIZE] != 0.0 else 0.0
+        r = _ROT
+        wx += _fma(tw, c[r + 2], _fma(tv, c[r + 1], tu * c[r]))
+        wy += _fma(tw, c[r + 5], _fma(tv, c[r + 4], tu * c[r + 3]))
+        wz += _fma(tw, c[r + 8], _fma(tv, c[r + 7], tu * c[r + 6]))
+    if c[_GUST] <= k < c[_GUST + 1]:
+        wx += c[_GUST + 2]
+        wy += c[_GUST + 3]
+        wz += c[_GUST + 4]
+    return wx, wy, wz
 
-    def _turbulence(self, a: int, b: int) -> np.ndarray:
-        """Rows ``a`` to ``b`` of :func:`dryden_turbulence`, continued from row ``a - 1``."""
-        from scipy.signal import lfilter  # on use, as gauss_markov_sequence
 
-        z = normal_rows(self.key, b - a, 5, 0, 0, a)
-        out = np.zeros((b - a, 3))
-        sigma, phi, q = self._u
-        u = out[:, 0]
-        first = 0
-        if a == 0:
-            u[0] = sigma * z[0, 0]
-            self._u_last, first = u[0], 1
-        if b - a > first:
-            zi = np.array([phi * self._u_last])
-            u[first:], _ = lfilter([q], [1.0, -phi], z[first:, 0], axis=0, zi=zi)
-        self._u_last = u[-1]
-        for j, coefficients in enumerate(self._vw):
-            if coefficients is None:
-                continue
-            Phi, lq, C, lp = coefficients
-            zj, col, state = z[:, 1 + 2 * j : 3 + 2 * j], out[:, 1 + j], self._vw_state[j]
-            if a == 0:  # started from the stationary covariance, as _dryden_vw
-                state[:] = lp @ zj[0]
-                _second_order_run(Phi, lq, C, state, zj, col)
-            else:
-                _second_order_continue(Phi, lq, C, state, zj, col)
-        return out
+@jit
+def air_at(air0: AeroConsts, kind: int, key, c, k: int, state: np.ndarray) -> AeroConsts:
+    """The airframe's drag ``air0`` (in still air) in the wind of physics tick ``k``
+    (:func:`blow`, whose arguments follow): ``air0`` itself in still air, with no draw."""
+    if kind == WIND_STILL:
+        return air0
+    wx, wy, wz = blow(kind, key, c, k, state)
+    return with_wind(air0, wx, wy, wz)
+
+
+@jit
+def wind_rows(wc: WindConsts, n: int) -> np.ndarray:
+    """The first ``n`` ticks of :func:`blow` as rows ``(n, 3)`` [m/s, world]: the wind a run
+    of ``n`` ticks flies (for the tests, the benchmarks and a look at it)."""
+    state = np.zeros(WIND_FILTER_SLOTS)
+    out = np.empty((n, 3))
+    for k in range(n):
+        out[k, 0], out[k, 1], out[k, 2] = blow(wc.kind, wc.key, wc.c, k, state)
+    return out
 
 
 #: Rows per block of :func:`rotate_rows`: below OpenBLAS's threading threshold for a
