@@ -171,7 +171,12 @@ def test_real_scheduler_gives_the_same_parquet_as_local(
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["timing"]["workers"] == 2
     # the first task's latency, apart from the run phase it is part of
-    assert 0 < manifest["timing"]["first_result_s"] <= manifest["timing"]["run_s"]
+    timing = manifest["timing"]
+    assert 0 < timing["first_result_s"] <= timing["run_s"]
+    # the tasks flew their runs inside the run phase, on the cluster's threads
+    assert 0 < timing["compute_s"] <= timing["threads"] * timing["run_s"] + 0.01
+    busy = timing["compute_s"] / (timing["threads"] * timing["run_s"])
+    assert abs(timing["busy"] - busy) < 0.002
 
 
 def test_workers_warm_the_campaigns_own_loop_variants():

@@ -74,7 +74,9 @@ class CampaignRun:
 
     ``timing`` holds ``cluster_start_s``, ``warm_up_s`` (slowest worker), ``run_s`` (first task
     sent to last part written), ``finish_s`` (writing ``runs.parquet``), ``runs`` (computed in
-    this session), ``runs_per_s`` (``runs / run_s``), ``workers`` and ``threads``.
+    this session), ``runs_per_s`` (``runs / run_s``), ``workers`` and ``threads``,
+    ``first_result_s`` (the first task's latency), ``compute_s`` (the tasks' time flying runs,
+    summed) and ``busy`` (``compute_s / (threads run_s)``: how busy the run phase kept them).
     """
 
     out: Path
@@ -547,7 +549,7 @@ def run_campaign(
                 t_run0 = time.perf_counter()
                 bar.start()
                 try:
-                    computed, stopped, first_s = _execute(
+                    computed, stopped, first_s, compute_s = _execute(
                         client, campaign, store,
                         _batches(campaign, todo, size, None if batch_size else n_threads),
                         n_threads, bar, max_batches,
@@ -565,8 +567,8 @@ def run_campaign(
                     client.close()
                 if cluster is not None:
                     cluster.close()
-        timing = _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size)
-        timing["first_result_s"] = None if first_s is None else round(first_s, 3)
+        timing = _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size,
+                         first_s, compute_s)  # fmt: skip
         complete = not stopped and len(store.done) == campaign.n_runs
         if complete:
             t0 = time.perf_counter()
@@ -615,8 +617,13 @@ def _check_options(campaign, workers, scheduler, batch_size, security, connect_t
     return scheduler, security, timeout_s
 
 
-def _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size) -> dict:
-    """What the manifest records of a campaign's execution [s, runs per s]."""
+def _timing(
+    t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size, first_s, compute_s
+) -> dict:
+    """What the manifest records of a campaign's execution [s, runs per s]. ``compute_s``:
+    the worker threads' time inside their tasks, flying runs; against ``threads * run_s`` it
+    says how busy the run phase kept them (the rest: scheduling, transport, waiting)."""
+    busy = n_threads * run_s
     return {
         "cluster_start_s": round(t_cluster, 3),
         "warm_up_s": round(warm, 3),
@@ -627,6 +634,9 @@ def _timing(t_cluster, warm, t_warm, run_s, computed, n_workers, n_threads, size
         "workers": n_workers,
         "threads": n_threads,
         "batch_size": size,
+        "first_result_s": None if first_s is None else round(first_s, 3),
+        "compute_s": round(compute_s, 3),
+        "busy": round(compute_s / busy, 3) if busy > 0 else None,
     }
 
 
@@ -646,8 +656,9 @@ def _check_memory(campaign: Campaign, copies: int) -> None:
 
 def _execute(client, campaign, store, batches, n_threads, bar, max_batches):
     """Send batches (at most two per thread in flight), write each as it finishes. Returns
-    the runs computed, whether ``max_batches`` stopped it, and the seconds to the first
-    result (the first task's latency: its runs, transport and scheduling; None for none)."""
+    the runs computed, whether ``max_batches`` stopped it, the seconds to the first result
+    (the first task's latency: its runs, transport and scheduling; None for none) and the
+    seconds the tasks spent flying their runs, summed."""
     from distributed import as_completed
 
     schema = store.schema
@@ -672,6 +683,7 @@ def _execute(client, campaign, store, batches, n_threads, bar, max_batches):
         submit_next()
     computed = 0
     written = 0
+    compute_s = 0.0
     try:
         while not running.is_empty():
             ready = running.next_batch(block=False)
@@ -692,14 +704,15 @@ def _execute(client, campaign, store, batches, n_threads, bar, max_batches):
                 if first_s is None:
                     first_s = time.perf_counter() - t0
                 rows = result["rows"]
+                compute_s += result["seconds"]
                 store.write_part(rows_to_table(campaign, rows, schema))
                 computed += len(rows)
                 written += 1
                 bar.update(len(rows))
                 if max_batches is not None and written >= max_batches:
-                    return computed, True, first_s
+                    return computed, True, first_s, compute_s
                 submit_next()
     finally:
         if in_flight:
             client.cancel(list(in_flight))
-    return computed, False, first_s
+    return computed, False, first_s, compute_s
