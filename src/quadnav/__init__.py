@@ -18,6 +18,7 @@ from .logs import read_log
 from .navigation.registry import register_estimator
 from .playback import replay
 from .sim.loop import simulate
+from .sim.many import simulate_many
 from .sim.results import Event, SimulationResult
 from .sim.scenarios import Scenario, builtin_scenarios, load_scenario
 from .validation import ScenarioError
@@ -39,4 +40,5 @@ __all__ = [
     "register_estimator",
     "replay",
     "simulate",
+    "simulate_many",
 ]

@@ -26,14 +26,8 @@ import numpy as np
 from ..analysis.metrics import POST_DENIAL_WINDOW_S, distance_to_polyline, outage_windows
 from ..navigation.fused import make_fusion_workspace
 from ..navigation.paper_ukf import make_workspace
-from ..sim.loop import (
-    make_buffers,
-    make_clock,
-    prepare,
-    ready_kernel_call,
-    run_prepared,
-    simulate,
-)
+from ..sim.loop import make_buffers, make_clock, prepare, ready_kernel_call, simulate
+from ..sim.many import Flyer
 from ..sim.results import COUNTED_EVENTS, TRUNCATED_EVENT, SimulationResult
 from ..sim.scenarios import Scenario
 from .spec import escape_column
@@ -121,19 +115,16 @@ def run_row(
 
 
 class _Scratch(threading.local):
-    """This thread's lean log buffers and filter workspaces, reused from run to run.
+    """This thread's flyers (:class:`quadnav.sim.many.Flyer`, one per log kind): lean log
+    buffers and filter workspaces reused from run to run.
 
-    Reuse is safe because the kernel writes every field of every row it logs, and each run is
-    reduced to its row before the next one starts. It matters: a run's logs are about 12 MB,
-    and Dask's workers return freed memory to the system at once (``MALLOC_TRIM_THRESHOLD_``),
-    so fresh buffers cost page faults on every run (measured: 0.23 s instead of 0.19 s).
+    Reuse matters: a run's logs are about 12 MB, and Dask's workers return freed memory to the
+    system at once (``MALLOC_TRIM_THRESHOLD_``), so fresh buffers cost page faults on every run
+    (measured: 0.23 s instead of 0.19 s).
     """
 
-    n_log = -1
-    lean = False
-    buf = None
-    ws = None
-    fws = None
+    def __init__(self) -> None:
+        self.flyers: dict[bool, Flyer] = {}
 
 
 _scratch = _Scratch()
@@ -155,13 +146,10 @@ def fly_row(
     scenario's log rate, so the row is the same to the bit as from a full log
     (``tests/test_campaigns_lean.py``) for a little over half the memory.
     """
-    pr = prepare(scenario, seed, lean=lean)
-    s = _scratch
-    if s.n_log != pr.n_log or s.lean != lean:
-        s.buf, s.n_log, s.lean = make_buffers(pr.n_log, lean=lean), pr.n_log, lean
-        s.ws, s.fws = make_workspace(), make_fusion_workspace()
-    out = run_prepared(pr, s.buf, s.ws, s.fws, make_clock())
-    res = SimulationResult.from_buffers(scenario, seed, s.buf, *out, copy=False)
+    flyer = _scratch.flyers.get(lean)
+    if flyer is None:
+        flyer = _scratch.flyers[lean] = Flyer(lean=lean)
+    res = flyer.fly(scenario, seed, copy=False)
     return run_row(res, metrics, thresholds_m, corridor_width_m)
 
 
