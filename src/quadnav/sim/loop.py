@@ -70,7 +70,7 @@ from ..validation import ScenarioError, check_seed
 from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
-from ..vehicle.wind import air_at, wind_consts
+from ..vehicle.wind import WIND_STILL, air_at, wind_consts
 from .compiling import compile_kernel, type_only, typing_only
 from .faults import fault_consts, gnss_drop_epochs, gust_rows, imu_bias_step
 from .results import SimulationResult
@@ -230,6 +230,7 @@ def _make_kernel(
         # each would be reference-counted at every read (two atomic operations a tick).
         wind, obstacles, x0, imu_noise = inp.wind, inp.obstacles, inp.x0, inp.imu_noise
         wind_kind, wind_key, wind_c, wind_filter = wind.kind, wind.key, wind.c, veh.wind_filter
+        still = wind_kind == WIND_STILL  # the airframe's own drag each tick, nothing drawn
         basic_noise = inp.basic_noise
         knot_t, knot_p, srcs = inp.knot_t, inp.knot_p, inp.sources
         # The paper UKF without estimator.fuse_sources gets no sources (a constant None): a
@@ -246,7 +247,7 @@ def _make_kernel(
                 if clock[CLOCK_STOP] != 0:
                     end_run(ev, EV_INTERRUPTED, t, 0.0)
                     break
-            air = air_at(air0, wind_kind, wind_key, wind_c, k, wind_filter)  # the tick's wind
+            air = air0 if still else air_at(air0, wind_kind, wind_key, wind_c, k, wind_filter)
             # 1. sense
             if IMU and due(ctl, C_IMU, k, rc.imu_div):
                 sense_imu(k, t, rc, vp, air, imu_noise, fl, veh, sen)
