@@ -53,7 +53,8 @@ SCENARIOS = (
 )
 #: The first compiles of the README's table (``bench_compile.py`` scenario arguments).
 COMPILES = ("fig7-gps", "urban-delivery --set estimator.strategy=fused-ekf")
-CAMPAIGN_SCENARIO = "fig9-multimode"
+#: The campaigns of the page: one that flies every run to its end, one whose runs end early.
+CAMPAIGN_SCENARIOS = ("fig9-multimode", "urban-delivery")
 HEADLINE_STRATEGIES = ("fused-ukf", "fused-ekf", "paper-switching")
 
 
@@ -363,34 +364,31 @@ def compile_figures() -> dict:
     return {"date": today(), "load": load_average(), "rows": rows}
 
 
-def campaign_figures(runs: int) -> dict:
-    """A ``runs``-run campaign of :data:`CAMPAIGN_SCENARIO` on 2 workers (``quadnav campaign``,
-    run phase) against the ideal: twice the runs per second of the runner's own path (lean log)
-    in this process (``bench_campaign.py``)."""
-    from bench_campaign import campaign_text, lean_vs_full, run_cli
+def campaign_figures(runs: int, repeats: int = 3) -> dict:
+    """``runs``-run campaigns of each of :data:`CAMPAIGN_SCENARIOS` on 2 workers (``quadnav
+    campaign``, run phase), ``repeats`` of each, against the ideal: twice the runs per second
+    of the workers' own function on the same runs in this process, measured before and after
+    each campaign (``bench_campaign.py --efficiency-runs``); their mean, not the best."""
+    from bench_campaign import efficiency
 
-    per_core = lean_vs_full(5, CAMPAIGN_SCENARIO)["lean"]["runs_per_s"]
-    with tempfile.TemporaryDirectory(prefix="perf-campaign-") as tmp:
-        f = Path(tmp) / "campaign.toml"
-        f.write_text(campaign_text(runs, "perf-campaign"))
-        wall, timing = run_cli(f, Path(tmp) / "out", "--workers", "2")
-    out = {
-        "date": today(),
-        "runs": runs,
-        "workers": int(timing["workers"]),
-        "wall_s": wall,
-        "cluster_start_s": timing["cluster_start_s"],
-        "run_s": timing["run_s"],
-        "runs_per_s": timing["runs_per_s"],
-        "per_core_runs_per_s": per_core,
-    }
-    out["efficiency"] = out["runs_per_s"] / (2.0 * per_core)
-    out["load"] = load_average()
-    print(
-        f"campaign: {runs} runs, {out['runs_per_s']:.2f} runs/s on 2 workers, ideal "
-        f"{2 * per_core:.2f}: efficiency {out['efficiency']:.2f}"
-    )
-    return out
+    rows = []
+    for name in CAMPAIGN_SCENARIOS:
+        e = efficiency(runs, name, None, repeats)
+        cs = e["campaigns"]
+
+        def mean(key: str, cs=cs) -> float:
+            return sum(float(c[key]) for c in cs) / len(cs)
+
+        slower = sum(c["compute_s"] / c["runs"] * c["per_core_runs_per_s"] for c in cs) / len(cs)
+        rows.append({
+            "scenario": name, "runs": runs, "repeats": repeats, "workers": int(cs[0]["workers"]),
+            "efficiency": e["mean_efficiency"], "efficiencies": [c["efficiency"] for c in cs],
+            "runs_per_s": mean("runs_per_s"), "per_core_runs_per_s": mean("per_core_runs_per_s"),
+            "busy": mean("busy"), "worker_run_ratio": slower,
+            "cluster_start_s": mean("cluster_start_s"), "first_result_s": mean("first_result_s"),
+            "wall_s": mean("wall_s"),
+        })  # fmt: skip
+    return {"date": today(), "load": load_average(), "rows": rows}
 
 
 def today() -> str:
@@ -486,14 +484,18 @@ def headline_table(rows: list[dict], h: dict | None, comp: dict | None, camp: di
             f"{c['cached'][0]:.1f} s / {c['cached'][1]:.1f} s (load {comp['load']}{kept}){bad} | "
             "`benchmarks/bench_compile.py` |"
         )
-    if camp:
+    for c in (camp or {}).get("rows", []):
         kept = "" if camp.get("fresh") else f", kept from {camp['date']}"
+        each = ", ".join(f"{e:.2f}" for e in c["efficiencies"])
         out.append(
-            f"| campaign of {camp['runs']} `{CAMPAIGN_SCENARIO}` runs on {camp['workers']} "
-            f"workers, run phase | {camp['runs_per_s']:.2f} runs/s, {camp['efficiency']:.2f} of "
-            f"the ideal ({2 * camp['per_core_runs_per_s']:.2f} runs/s: twice one process's "
-            f"rate); cluster start {camp['cluster_start_s']:.1f} s, {camp['wall_s']:.0f} s "
-            f"end to end (load {camp['load']}{kept}) | `benchmarks/bench_campaign.py` |"
+            f"| campaign of {c['runs']} `{c['scenario']}` runs on {c['workers']} workers, run "
+            f"phase (mean of {c['repeats']}) | {c['runs_per_s']:.2f} runs/s, "
+            f"**{c['efficiency']:.2f} of the ideal** ({each}; ideal: twice one process's "
+            f"{c['per_core_runs_per_s']:.2f} runs/s); the threads busy {c['busy']:.2f} of the "
+            f"run phase, a run on a worker {c['worker_run_ratio']:.2f}x as long as in one "
+            f"process; cluster start {c['cluster_start_s']:.1f} s, first result after "
+            f"{c['first_result_s']:.1f} s, {c['wall_s']:.0f} s end to end (load {camp['load']}"
+            f"{kept}) | `benchmarks/bench_campaign.py` |"
         )
     return out
 
@@ -648,7 +650,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--only", default=None, help="scenarios whose label contains TEXT")
     ap.add_argument("--compile", action="store_true", help="measure the first compiles")
-    ap.add_argument("--campaign", action="store_true", help="measure a campaign on 2 workers")
+    ap.add_argument("--campaign", action="store_true", help="measure campaigns on 2 workers")
     ap.add_argument("--campaign-runs", type=int, default=120)
     ap.add_argument(
         "--clock",

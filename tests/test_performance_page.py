@@ -68,15 +68,25 @@ COMPILE = {
 }
 CAMPAIGN = {
     "date": "2020-01-03",
-    "runs": 120,
-    "workers": 2,
-    "wall_s": 40.0,
-    "cluster_start_s": 5.0,
-    "run_s": 30.0,
-    "runs_per_s": 4.0,
-    "per_core_runs_per_s": 2.5,
-    "efficiency": 0.8,
     "load": "0.5",
+    "rows": [
+        {
+            "scenario": name,
+            "runs": 120,
+            "repeats": 3,
+            "workers": 2,
+            "efficiency": eff,
+            "efficiencies": [eff - 0.01, eff, eff + 0.01],
+            "runs_per_s": 4.0,
+            "per_core_runs_per_s": 2.5,
+            "busy": 0.99,
+            "worker_run_ratio": 1.05,
+            "cluster_start_s": 5.0,
+            "first_result_s": 2.5,
+            "wall_s": 40.0,
+        }  # fmt: skip
+        for name, eff in (("fig9-multimode", 0.8), ("urban-delivery", 0.95))
+    ],
 }
 
 
@@ -118,9 +128,13 @@ def test_page_tables_and_markers(perf, tmp_path):
     assert "kept from 20" not in text
     for what in ("fig9-multimode", "fig10-no-ukf", "fused-ekf", "UKF predict", "compile", "runs/s"):
         assert any(what in line for line in head), what
+    # a campaign row per scenario, with what its efficiency is made of
+    camp = [line for line in head if line.startswith("| campaign of 120")]
+    assert len(camp) == 2 and "`urban-delivery`" in camp[1] and "0.95 of the ideal" in camp[1]
+    assert "busy 0.99" in camp[0] and "1.05x as long" in camp[0] and "0.79, 0.80, 0.81" in camp[0]
     # written again without new compile or campaign figures: the previous ones, with their date
     prev = perf.previous(page)
-    assert prev["compile"]["rows"] == COMPILE["rows"] and prev["campaign"]["runs"] == 120
+    assert prev["compile"]["rows"] == COMPILE["rows"] and prev["campaign"]["rows"][1]["runs"] == 120
     perf.write(page, perf.render(rows[:1], HEADLINE, prev["compile"], prev["campaign"], MACHINE, 3))
     text2 = page.read_text()
     assert text2.count(perf.MARK) == 2 and text2.startswith("# Performance")
