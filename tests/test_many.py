@@ -62,3 +62,24 @@ def test_wrong_arguments_say_what_is_wrong():
         simulate_many("fig7-gps", "12")
     with pytest.raises(ValueError, match="lean=True needs reduce"):
         simulate_many("fig7-gps", [1], lean=True)
+
+
+def test_a_batch_says_how_far_it_is_and_how_long_it_took():
+    import io
+    import time
+
+    from quadnav.sim.many import BatchProgress
+
+    out = io.StringIO()  # not a terminal: a line at most every 5 s
+    with BatchProgress("urban", 3, delay_s=0.0, stream=out) as bar:
+        time.sleep(0.2)
+        bar.done = 3
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "urban: 0 of 3 runs (0 s)"
+    assert lines[-1].startswith("urban: 3 runs in ") and lines[-1].endswith(" s")
+
+
+def test_a_short_batch_with_progress_says_nothing(capsys):
+    sc = load_scenario("fig7-gps", {"physics.duration_s": 2.0})
+    assert len(simulate_many(sc, [1, 2], progress=True)) == 2
+    assert capsys.readouterr().err == ""

@@ -12,17 +12,22 @@ Not imported by compiled code, so editing it keeps the compiled-code cache.
 
 from __future__ import annotations
 
+import contextlib
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
 from ..navigation.fused import make_fusion_workspace
 from ..navigation.paper_ukf import make_workspace
+from ..progress import active_notice, announce_compiles
 from ..validation import check_seed
 from .loop import make_buffers, make_clock, prepare, run_prepared
 from .results import SimulationResult
 from .scenarios import Scenario, load_scenario
 
-__all__ = ["Flyer", "simulate_many"]
+__all__ = ["BatchProgress", "Flyer", "simulate_many"]
 
 
 class Flyer:
@@ -53,11 +58,67 @@ class Flyer:
         return SimulationResult.from_buffers(scenario, seed, self.buf, *out, copy=copy)
 
 
+class BatchProgress:
+    """Context manager showing ``label: 12 of 200 runs (35 s)`` on stderr once a batch has
+    taken ``delay_s``: rewritten in place on a terminal, else a line at most every 5 s; then
+    ``label: 200 runs in 71.2 s``. While a run compiles (a first run) the process's compile
+    notice speaks instead. ``done`` is the runs finished so far (the caller counts)."""
+
+    def __init__(self, label: str, n: int, delay_s: float = 1.0, stream=None):
+        self.label, self.n, self.delay_s = label, n, delay_s
+        self.stream = stream if stream is not None else sys.stderr
+        self.done = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+        self._shown = False
+        self._notice = announce_compiles(self.stream)
+        self._start = time.perf_counter()
+
+    def _watch(self) -> None:
+        if self._stop.wait(self.delay_s):
+            return
+        tty = getattr(self.stream, "isatty", lambda: False)()
+        last = ""
+        while not self._stop.is_set():
+            notice = active_notice()
+            if notice is None or not notice.compiling:
+                took = time.perf_counter() - self._start
+                line = f"{self.label}: {self.done} of {self.n} runs ({took:.0f} s)"
+                if line != last:
+                    self.stream.write(("\r\033[K" + line) if tty else line + "\n")
+                    self.stream.flush()
+                    last, self._shown = line, True
+            self._stop.wait(0.5 if tty else 5.0)
+
+    def __enter__(self) -> BatchProgress:
+        self._notice.__enter__()
+        self._start = time.perf_counter()
+        self._thread.start()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._notice.__exit__(None, None, None)
+        if self._shown:
+            tty = getattr(self.stream, "isatty", lambda: False)()
+            end = (
+                ""
+                if exc_type is not None
+                else (
+                    f"{self.label}: {self.done} runs in {time.perf_counter() - self._start:.1f} s\n"
+                )
+            )
+            self.stream.write(("\r\033[K" + end) if tty else end)
+            self.stream.flush()
+
+
 def simulate_many(
     scenario: Scenario | str,
     seeds: Iterable[int],
     reduce: Callable[[SimulationResult], Any] | None = None,
     lean: bool = False,
+    progress: bool | str = False,
 ) -> list:
     """Fly ``scenario`` once for each of ``seeds``, one run after another in the same buffers.
 
@@ -78,6 +139,9 @@ def simulate_many(
     lean : bool
         Log only the columns the metrics and escape times read (with ``reduce``): the same
         metrics to the bit, for a little over half the memory.
+    progress : bool or str
+        Show ``12 of 200 runs (35 s)`` on stderr once the batch has taken a second (a string
+        is the label; :class:`BatchProgress`).
 
     For thousands of runs on every core, with results written as they land and resumable,
     use a campaign (:func:`quadnav.campaigns.run_campaign`, ``quadnav campaign``), which flies
@@ -94,6 +158,12 @@ def simulate_many(
 
     check_memory(scenario)
     flyer = Flyer(lean=lean)
-    if reduce is None:
-        return [flyer.fly(scenario, s) for s in seeds]
-    return [reduce(flyer.fly(scenario, s, copy=False)) for s in seeds]
+    out = []
+    label = progress if isinstance(progress, str) else scenario.name
+    with BatchProgress(label, len(seeds)) if progress else contextlib.nullcontext() as bar:
+        for s in seeds:
+            res = flyer.fly(scenario, s, copy=reduce is None)
+            out.append(res if reduce is None else reduce(res))
+            if bar is not None:
+                bar.done += 1
+    return out
