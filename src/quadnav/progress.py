@@ -206,6 +206,10 @@ class RunProgress:
             f"{self.label}: {frac:4.0%} (t = {frac * self.duration_s:.0f}/{self.duration_s:.0f} s)"
         )
 
+    def _done_line(self, took_s: float) -> str:
+        """The last line, once the run is done after ``took_s`` seconds."""
+        return f"{self.label}: done in {took_s:.1f} s"
+
     def _watch(self) -> None:
         if self._stop.wait(self.delay_s):
             return
@@ -240,7 +244,7 @@ class RunProgress:
                     self.stream.write("\r\033[K")
                     self.stream.flush()
                 return
-            done = f"{self.label}: done in {time.perf_counter() - self._start:.1f} s"
+            done = self._done_line(time.perf_counter() - self._start)
             self.stream.write(("\r\033[K" + done + "\n") if tty else done + "\n")
             self.stream.flush()
 

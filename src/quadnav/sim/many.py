@@ -13,15 +13,13 @@ Not imported by compiled code, so editing it keeps the compiled-code cache.
 from __future__ import annotations
 
 import contextlib
-import sys
-import threading
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
 from ..navigation.fused import make_fusion_workspace
 from ..navigation.paper_ukf import make_workspace
-from ..progress import active_notice, announce_compiles
+from ..progress import RunProgress, active_notice
 from ..validation import check_seed
 from .loop import make_buffers, make_clock, prepare, run_prepared
 from .results import SimulationResult
@@ -58,59 +56,34 @@ class Flyer:
         return SimulationResult.from_buffers(scenario, seed, self.buf, *out, copy=copy)
 
 
-class BatchProgress:
+class BatchProgress(RunProgress):
     """Context manager showing ``label: 12 of 200 runs (35 s)`` on stderr once a batch has
     taken ``delay_s``: rewritten in place on a terminal, else a line at most every 5 s; then
     ``label: 200 runs in 71.2 s``. While a run compiles (a first run) the process's compile
-    notice speaks instead. ``done`` is the runs finished so far (the caller counts)."""
+    notice speaks instead. ``done`` is the runs finished so far (the caller counts). A run's
+    progress line (:class:`quadnav.progress.RunProgress`) with lines of its own."""
 
     def __init__(self, label: str, n: int, delay_s: float = 1.0, stream=None):
-        self.label, self.n, self.delay_s = label, n, delay_s
-        self.stream = stream if stream is not None else sys.stderr
-        self.done = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._watch, daemon=True)
-        self._shown = False
-        self._notice = announce_compiles(self.stream)
-        self._start = time.perf_counter()
+        super().__init__(label, n, float(n), delay_s, stream)
+        self.n = n
 
-    def _watch(self) -> None:
-        if self._stop.wait(self.delay_s):
-            return
-        tty = getattr(self.stream, "isatty", lambda: False)()
-        last = ""
-        while not self._stop.is_set():
-            notice = active_notice()
-            if notice is None or not notice.compiling:
-                took = time.perf_counter() - self._start
-                line = f"{self.label}: {self.done} of {self.n} runs ({took:.0f} s)"
-                if line != last:
-                    self.stream.write(("\r\033[K" + line) if tty else line + "\n")
-                    self.stream.flush()
-                    last, self._shown = line, True
-            self._stop.wait(0.5 if tty else 5.0)
+    @property
+    def done(self) -> int:
+        return int(self.counter[0])
 
-    def __enter__(self) -> BatchProgress:
-        self._notice.__enter__()
-        self._start = time.perf_counter()
-        self._thread.start()
-        return self
+    @done.setter
+    def done(self, value: int) -> None:
+        self.counter[0] = value
 
-    def __exit__(self, exc_type, exc, tb) -> None:
-        self._stop.set()
-        self._thread.join()
-        self._notice.__exit__(None, None, None)
-        if self._shown:
-            tty = getattr(self.stream, "isatty", lambda: False)()
-            end = (
-                ""
-                if exc_type is not None
-                else (
-                    f"{self.label}: {self.done} runs in {time.perf_counter() - self._start:.1f} s\n"
-                )
-            )
-            self.stream.write(("\r\033[K" + end) if tty else end)
-            self.stream.flush()
+    def _line(self) -> str | None:
+        notice = active_notice()
+        if notice is not None and notice.compiling:
+            return None
+        took = time.perf_counter() - self._start
+        return f"{self.label}: {self.done} of {self.n} runs ({took:.0f} s)"
+
+    def _done_line(self, took_s: float) -> str:
+        return f"{self.label}: {self.done} runs in {took_s:.1f} s"
 
 
 def simulate_many(
