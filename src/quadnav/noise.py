@@ -227,15 +227,13 @@ def uniform(key, index, lane, block) -> float:
 
 
 @jit
-def normal_rows(
-    key: np.ndarray, n: int, width: int, lane: int = 0, block0: int = 0, start: int = 0
-) -> np.ndarray:
-    """``(n, width)`` standard normals: row ``i`` is :func:`fill_normals` of sample
-    ``start + i`` on ``lane`` from block ``block0``: exactly what the loop draws for that
-    sample (for the generators that draw a run's samples ahead of the loop, and the tests)."""
+def normal_rows(key: np.ndarray, n: int, width: int, lane: int = 0, block0: int = 0) -> np.ndarray:
+    """``(n, width)`` standard normals: row ``i`` is :func:`fill_normals` of sample ``i`` on
+    ``lane`` from block ``block0``: exactly what the loop draws for that sample (for the
+    generators that draw a run's samples ahead of the loop, and the tests)."""
     out = np.empty((n, width))
     for i in range(n):
-        fill_normals(key, start + i, lane, out[i], block0)
+        fill_normals(key, i, lane, out[i], block0)
     return out
 
 
@@ -311,7 +309,7 @@ def gauss_markov_sequence(
 def gauss_markov_continue(phi: float, q: float, last: np.ndarray, z: np.ndarray, out) -> None:
     """``out_k = q z_k + phi out_{k-1}`` down each column of ``z`` (n, m), from
     ``out_{-1} = last`` (m,): the recursion of :func:`gauss_markov_sequence` after its first
-    sample, or continued from an earlier call's last row (the wind's :class:`WindFill`).
+    sample.
 
     The same two products and one sum per element as ``scipy.signal.lfilter([q], [1, -phi],
     z, zi=phi * last)`` (its direct form: ``y_k = q z_k + s``, ``s = phi y_k``), so the same

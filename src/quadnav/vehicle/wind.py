@@ -118,28 +118,18 @@ def dryden_psd(omega_radps, sigma_mps: float, length_m: float, airspeed_mps: flo
 
 
 @jit
-def _second_order_continue(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x, z, out):
-    """``x_{k+1} = phi x_k + lq z_k``, ``out_k = c . x_{k+1}`` for the 2-state shaping filter:
-    one step per row of ``z``, from the state ``x``, which is left at the last step's (so a
-    later call continues it: :class:`WindFill`)."""
-    a0 = x[0]
-    a1 = x[1]
-    for k in range(out.shape[0]):
+def _second_order_run(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x0: np.ndarray, z, out):
+    """``x_{k+1} = phi x_k + lq z_{k+1}``, ``out_k = c . x_k`` for the 2-state shaping filter,
+    from ``x_0 = x0``."""
+    a0 = x0[0]
+    a1 = x0[1]
+    out[0] = c[0] * a0 + c[1] * a1
+    for k in range(1, out.shape[0]):
         b0 = phi[0, 0] * a0 + phi[0, 1] * a1 + lq[0, 0] * z[k, 0] + lq[0, 1] * z[k, 1]
         b1 = phi[1, 0] * a0 + phi[1, 1] * a1 + lq[1, 0] * z[k, 0] + lq[1, 1] * z[k, 1]
         a0 = b0
         a1 = b1
         out[k] = c[0] * a0 + c[1] * a1
-    x[0] = a0
-    x[1] = a1
-
-
-@jit
-def _second_order_run(phi: np.ndarray, lq: np.ndarray, c: np.ndarray, x0: np.ndarray, z, out):
-    """``x_{k+1} = phi x_k + lq z_{k+1}``, ``out_k = c . x_k`` for the 2-state shaping filter,
-    from ``x_0 = x0``; the last state is left in ``x0`` (:class:`WindFill` continues it)."""
-    out[0] = c[0] * x0[0] + c[1] * x0[1]
-    _second_order_continue(phi, lq, c, x0, z[1:], out[1:])
 
 
 def _dryden_vw(sigma: float, length_m: float, airspeed: float, dt: float, z: np.ndarray):
@@ -350,7 +340,7 @@ def _shaping_step(c: np.ndarray, j: int, k: int, za: float, zb: float, x: np.nda
     ``x_k = Phi x_{k-1} + L_Q z_k``; returns ``C x_k``.
 
     The operations of :func:`wind_sequence`'s, in order: ``L_P z_0`` as NumPy's matrix-vector
-    product computes it (``fma(l00, z0, l01 z1)``), the rest as :func:`_second_order_continue`.
+    product computes it (``fma(l00, z0, l01 z1)``), the rest as :func:`_second_order_run`.
     """
     o = _VW + j * _VW_SIZE
     if k == 0:
