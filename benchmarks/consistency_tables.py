@@ -41,7 +41,7 @@ from quadnav.sim.scenarios import builtin_scenarios
 from quadnav.validation import ScenarioError
 
 #: Strategies in table order.
-STRATEGIES = ("paper-switching", "fused-ekf", "fused-ukf")
+STRATEGIES = ("paper-switching", "fused-ekf", "fused-ukf", "eskf")
 
 
 def strategies_for(sc) -> list[str]:

@@ -70,8 +70,9 @@ GNSS_WIDTH = 26
 
 class Estimator(NamedTuple):
     """A registered estimator: its name, compile key (module docstring), compiled ``step``
-    and ``start`` (``None`` for the built-ins, which the loop calls in their own stages), and
-    one line saying what it is."""
+    and ``start`` (``None`` for the paper's and the fused filters, which the loop calls in
+    their own stages), one line saying what it is, whether it ships with quadnav, and the
+    ``[fusion]`` fields it reads (dotted; :mod:`quadnav.sim.inert`)."""
 
     name: str
     key: str
@@ -79,6 +80,12 @@ class Estimator(NamedTuple):
     start: Callable | None
     summary: str
     builtin: bool
+    reads: tuple = ("fusion.rate_hz", "fusion.gnss_error_correlation_s")
+
+    @property
+    def interfaced(self) -> bool:
+        """True if the loop flies it through the estimators' interface (``step``)."""
+        return self.start is not None
 
 
 #: Registered estimators by name, in registration order.
@@ -93,7 +100,31 @@ for _name, _family, _summary in (
     ("fused-ukf", FUSED_FAMILY, "15-state GNSS/INS error-state UKF on the IMU, with aids"),
     ("fused-ekf", FUSED_FAMILY, "15-state GNSS/INS error-state EKF on the IMU, with aids"),
 ):
-    ESTIMATORS[_name] = Estimator(_name, _family, None, None, _summary, True)
+    ESTIMATORS[_name] = Estimator(_name, _family, None, None, _summary, True, ("fusion.*",))
+
+#: The built-in estimators flown through the interface: each a module of this package with a
+#: ``register()`` (one line here per estimator), imported when the registry is first read.
+_INTERFACED_BUILTINS = ("eskf",)
+
+
+def register_builtin_estimator(name: str, step, start, summary: str, reads: tuple) -> None:
+    """Register an estimator that ships with quadnav and flies through the estimators'
+    interface (:mod:`quadnav.navigation.eskf`). Unlike a user's, its compile key is its name
+    (the compiled code's cache folder is already keyed on the package's sources) and its loop
+    is cached on disk, its constants being a type of this package."""
+    e = Estimator(name, name, step, start, summary, True, tuple(reads))
+    ESTIMATORS[name] = e
+    _BY_KEY[name] = e
+
+
+def _load_builtins() -> None:
+    """Import the interfaced built-ins (each registers itself) once."""
+    if all(name in ESTIMATORS for name in _INTERFACED_BUILTINS):
+        return
+    import importlib
+
+    for name in _INTERFACED_BUILTINS:
+        importlib.import_module(f"{__package__}.{name}").register()
 
 
 def register_estimator(name: str, step, start, summary: str = "") -> None:
@@ -148,20 +179,28 @@ def _through_objmode(fn):
 
 
 def estimator_names() -> tuple[str, ...]:
-    """The registered estimators' names, plug-ins loaded (:mod:`quadnav.plugins`)."""
+    """The registered estimators' names, built-ins first, plug-ins loaded
+    (:mod:`quadnav.plugins`)."""
+    _load_builtins()
     plugins.load()
     return tuple(ESTIMATORS)
 
 
 def get_estimator(name: str) -> Estimator:
     """The registered estimator ``name``, plug-ins loaded."""
+    _load_builtins()
     plugins.load()
     return ESTIMATORS[name]
 
 
 def is_builtin_estimator_key(key: str) -> bool:
-    """True if ``key`` is a built-in family's (it can be compiled in a helper process)."""
-    return key in (PAPER_FAMILY, FUSED_FAMILY)
+    """True if ``key`` is a built-in estimator's (its loop is cached on disk and can be
+    compiled in a helper process)."""
+    if key in (PAPER_FAMILY, FUSED_FAMILY):
+        return True
+    _load_builtins()
+    e = _BY_KEY.get(key)
+    return e is not None and e.builtin
 
 
 def estimator_step(key, t, dt, imu, gnss, consts, x, P, nav, cov):

@@ -28,6 +28,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from ..navigation.eskf import NAME as ESKF
+from ..navigation.eskf import READS as ESKF_READS
 from .faults import FAULT_KINDS
 from .scenarios import Scenario
 from .tuning import accelerometer_mode_source, attitude_source
@@ -78,7 +80,14 @@ def _fused(s: Scenario) -> bool:
 
 
 def _own(s: Scenario) -> bool:
-    return s.own_estimator
+    """An estimator registered from outside the package (a built-in has its own rule)."""
+    from ..navigation.registry import get_estimator
+
+    return s.own_estimator and not get_estimator(s.estimator.strategy).builtin
+
+
+def _eskf(s: Scenario) -> bool:
+    return s.estimator.strategy == ESKF
 
 
 def _no_ukf(s: Scenario) -> bool:
@@ -216,6 +225,14 @@ RULES: tuple[InertRule, ...] = (
         _paper,
         f"{_PAPER}: the fused filters' tuning (estimator.strategy = 'fused-ekf' or 'fused-ukf')",
         keep=("fusion.gnss_error_correlation_s",),  # the paper UKF's too, on geometry fixes
+    ),
+    InertRule(
+        ("fusion.*", "modes.failsafe", "modes.failsafe_descent_mps"),
+        _eskf,
+        f"estimator.strategy = {ESKF!r} (it reads [fusion]'s noise figures, gates, reset "
+        "time-out and initial figures; no sigma points, consistency tests or dead-reckoning "
+        "time-out)",
+        keep=ESKF_READS,
     ),
     InertRule(
         ("fusion.*", "modes.failsafe", "modes.failsafe_descent_mps"),

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import inspect
 import math
 import types
 from typing import NamedTuple
@@ -325,29 +326,35 @@ def _no_paper_estimate(t, rc, vp, air_model, uc, ws, fl, srcs, veh, sen, nav, ev
     """Stand-in for :func:`~quadnav.sim.stages.estimate_paper` (:func:`type_stages`)."""
 
 
+@jit_stage_once
+def _no_own_estimate(t, rc, key, consts, work, veh, sen, nav, ev):
+    """Stand-in for :func:`~quadnav.sim.stages.estimate_own` (:func:`type_stages`)."""
+
+
 def type_stages(key: tuple, sig: tuple) -> None:
     """Type the loop of variant ``key`` for the argument types ``sig`` with the estimator
     left out (stand-ins for its stages), which compiles and caches every other stage's
     callees (:mod:`quadnav.sim.compiling`). The stand-ins take the stages' names only while
     that loop is typed (Numba reads a function's globals when it compiles it)."""
-    global estimate_fused, estimate_paper  # noqa: PLW0603
-    stages = estimate_fused, estimate_paper
+    global estimate_fused, estimate_paper, estimate_own  # noqa: PLW0603
+    stages = estimate_fused, estimate_paper, estimate_own
     estimate_fused, estimate_paper = _no_fused_estimate, _no_paper_estimate
+    estimate_own = _no_own_estimate
     try:
         type_only(_make_kernel(*key, decorate=typing_only), sig)
     finally:
-        estimate_fused, estimate_paper = stages
+        estimate_fused, estimate_paper, estimate_own = stages
 
 
 def estimator_typing(
     ESTIMATOR: str, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
     CONTROLLER: str,
 ):  # fmt: skip
-    """The loop's estimate stage of a built-in family's variant alone, called as the loop
+    """The loop's estimate stage of a built-in estimator's variant alone, called as the loop
     calls it (the same arguments from the same expressions), to be typed only
     (:mod:`quadnav.sim.compiling`): typing it compiles the estimator's callees with the loop's
     argument types."""
-    FUSED = _family(ESTIMATOR)[1]
+    _, FUSED, OWN = _family(ESTIMATOR)
 
     @typing_only
     def estimate_only(
@@ -359,6 +366,8 @@ def estimator_typing(
         t = clock[CLOCK_TICK] * rc.dt
         if FUSED:
             estimate_fused(t, rc, ec, ew, inp.sources, veh, sen, nav, ev, fl)
+        elif OWN:
+            estimate_own(t, rc, ESTIMATOR, ec, ew, veh, sen, nav, ev)
         else:
             paper_srcs = inp.sources if PAPER_SOURCES else None
             estimate_paper(
@@ -661,7 +670,7 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     estimator = get_estimator(s.estimator.strategy)
     return PreparedRun(
         kernel_key(rc, estimator.key, compile_key(s.control.law)),
-        own_estimator_start(s, estimator, x0),
+        own_estimator_start(s, estimator, x0, run_generator(key["alignment"])),
         rc,
         s.vehicle.consts(),
         s.motors.consts(),
@@ -688,16 +697,21 @@ def _imu_noise(s: Scenario, key: np.ndarray, period_s: float) -> IMUNoise:
                      window, step)  # fmt: skip
 
 
-def own_estimator_start(s: Scenario, estimator, x0: np.ndarray) -> tuple | None:
-    """A registered estimator's ``(consts, x, P)`` for the run (its ``start``, called with
-    the scenario and the true initial state), checked: ``None`` for a built-in. What is not
+def own_estimator_start(
+    s: Scenario, estimator, x0: np.ndarray, rng: np.random.Generator | None = None
+) -> tuple | None:
+    """An interfaced estimator's ``(consts, x, P)`` for the run (its ``start``, called with
+    the scenario, the true initial state and, if it takes a third argument, ``rng``: the run's
+    ``alignment`` stream, which the fused filters draw their initial error from; ``None`` in
+    a log replay), checked; ``None`` for the paper's and the fused filters. What is not
     a state vector and a matching square covariance is a
     :class:`~quadnav.validation.ScenarioError` naming the estimator."""
-    if estimator.builtin:
+    if not estimator.interfaced:
         return None
     what = f"estimator {estimator.name!r}"
+    args = (s, x0.copy(), rng) if _takes_rng(estimator.start) else (s, x0.copy())
     try:
-        out = estimator.start(s, x0.copy())
+        out = estimator.start(*args)
     except ScenarioError:
         raise
     except Exception as exc:  # noqa: BLE001 -- the user's start, whatever it raises
@@ -714,6 +728,19 @@ def own_estimator_start(s: Scenario, estimator, x0: np.ndarray) -> tuple | None:
             "x must be (n,) and P (m, m) (an error state's size may differ from the state's)",
         )
     return consts, x, P
+
+
+def _takes_rng(start) -> bool:
+    """Whether an estimator's ``start`` takes a third positional argument (the generator)."""
+    try:
+        params = inspect.signature(start).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    kinds = [p.kind for p in params]
+    if inspect.Parameter.VAR_POSITIONAL in kinds:
+        return True
+    positional = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    return sum(k in positional for k in kinds) >= 3
 
 
 def kernel_call(

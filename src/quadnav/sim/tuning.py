@@ -177,7 +177,14 @@ class NoiseFigure:
 def noise_figures(s: Scenario) -> list[NoiseFigure]:
     """The noise figures of the scenario's estimator, each beside its sensor's value."""
     out = []
-    if s.fused:
+    if s.own_estimator:
+        from ..navigation.registry import get_estimator
+
+        # An interfaced estimator that takes [fusion]'s noise figures (the built-in ESKF) has
+        # the fused filters' table; a user's own says nothing of its noise to the loop.
+        if "fusion.accel_noise_density" not in get_estimator(s.estimator.strategy).reads:
+            return out
+    if s.fused or s.own_estimator:
         sensor = fused_sensor_noise(s)
         used = s.fusion.noise(sensor)
         src = f"imu.preset = {s.imu.preset!r}" if s.imu.enabled else "the built-in defaults"
