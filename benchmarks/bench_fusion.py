@@ -1,4 +1,4 @@
-"""CPU time per estimator step: fused-ukf and fused-ekf against the paper's 12-state UKF.
+"""CPU time per estimator step: fused-ukf, fused-ekf and the ESKF against the paper's UKF.
 
 Run with ``python benchmarks/bench_fusion.py``. Every figure is a compiled loop over
 ``--steps`` filter periods (as inside the simulation), compiled or loaded from Numba's cache
@@ -148,6 +148,45 @@ def bench_paper(pos_every: int, use_att: bool, data: dict, repeats: int) -> floa
     return best_of(run, repeats) / n * 1e6
 
 
+@jit
+def _interface_steps(step, dt, imu, gnss, consts, x, P, nav, cov):
+    for k in range(imu.shape[0]):
+        step((k + 1) * dt, dt, imu[k], gnss[k], consts, x, P, nav, cov)
+
+
+def bench_interfaced(name: str, every: int, data: dict, repeats: int) -> float:
+    """The same for an estimator on the estimators' interface (the built-in ESKF), its inputs
+    in the interface's layout (quadnav.navigation.registry), its start the urban scenario's."""
+    from quadnav.navigation import registry as r
+    from quadnav.sim.loop import own_estimator_start
+
+    est = r.get_estimator(name)
+    sc = quadnav.load_scenario("urban-delivery", {"estimator.strategy": name})
+    x0 = np.zeros(12)
+    x0[2] = 10.0
+    consts, x, P = own_estimator_start(sc, est, x0)
+    n = data["f"].shape[0]
+    imu = np.zeros((n, r.IMU_WIDTH))
+    imu[:, r.I_FORCE : r.I_FORCE + 3] = data["f"]
+    imu[:, r.I_RATE : r.I_RATE + 3] = data["w"]
+    imu[:, r.I_SAMPLES] = 10
+    gnss = np.zeros((n, r.GNSS_WIDTH))
+    if every > 0:
+        gnss[every - 1 :: every, r.G_NEW] = 1.0
+    gnss[:, r.G_POS : r.G_POS + 3] = data["gp"]
+    gnss[:, r.G_POS_COV : r.G_POS_COV + 9] = data["pv"].reshape(n, 9)
+    gnss[:, r.G_VEL : r.G_VEL + 3] = data["gv"]
+    gnss[:, r.G_VEL_COV : r.G_VEL_COV + 9] = data["vv"].reshape(n, 9)
+    nav, cov = np.zeros(12), np.zeros((12, 12))
+    dt = 1.0 / sc.fusion.rate_hz
+
+    def run():
+        _interface_steps(est.step, dt, imu, gnss, consts, x.copy(), P.copy(), nav, cov)
+
+    run()
+    return best_of(run, repeats) / n * 1e6
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
@@ -171,6 +210,12 @@ def main() -> None:
             bench_fused(FUSED_EKF, 0, data, args.repeats),
             bench_fused(FUSED_EKF, 1, data, args.repeats),
             bench_fused(FUSED_EKF, 10, data, args.repeats),
+        ),
+        (
+            "eskf (15 error states, the interface)",
+            bench_interfaced("eskf", 0, data, args.repeats),
+            bench_interfaced("eskf", 1, data, args.repeats),
+            bench_interfaced("eskf", 10, data, args.repeats),
         ),
         (
             "paper UKF (12 states, 25 sigma points)",

@@ -38,6 +38,7 @@ quadnav.register_estimator(
     "inert-own", _never_flown, lambda s, x0: ((), np.zeros(1), np.zeros((1, 1)))
 )
 OWN = {"estimator.strategy": "inert-own"}
+ESKF = {"estimator.strategy": "eskf"}
 
 #: (field, value, (scenario, changes) where it is unused, (scenario, changes) where it is used)
 CASES = [
@@ -64,6 +65,11 @@ CASES = [
                                                      "accelerometer.model": "strapdown"})),
     ("fusion.position_gate_sigma", 4.0, (PAPER, {}), (PAPER, TO_FUSED)),
     ("fusion.position_gate_sigma", 4.0, (URBAN, OWN), (URBAN, {"estimator.strategy": "fused-ekf"})),
+    # The built-in ESKF reads the gates, not the sigma points or the dead-reckoning time-out.
+    ("fusion.alpha", 0.5, (URBAN, ESKF), (URBAN, {"estimator.strategy": "fused-ukf"})),
+    ("fusion.dead_reckoning_timeout_s", 4.0, (URBAN, ESKF),
+     (URBAN, {"estimator.strategy": "fused-ekf"})),
+    ("fusion.position_gate_sigma", 4.0, (PAPER, {}), (URBAN, ESKF)),
     ("fusion.gnss_error_correlation_s", 1.0, (PAPER, {}), (PAPER, {"gps.model": "geometry"})),
     ("fusion.alpha", 0.5, (FUSED, {}), (FUSED, {"estimator.strategy": "fused-ukf"})),
     ("fusion.consistency_window", 5, (FUSED, {"fusion.gnss_consistency": "off"}), (FUSED, {})),

@@ -328,7 +328,12 @@ def print_summary(res) -> None:
                 f"GNSS NIS/dof {nis['mean_nis_per_dof']:.2f} over {nis['fixes']} fixes, "
                 f"{100 * nis['inside_95_band']:.0f} % inside the 95 % band"
             )
-        line = f"  {strat}: " + ("; ".join(parts) or "no denial, no NIS (it fuses no covariance)")
+        if not parts:
+            # The paper's switching fuses no GNSS covariance; an estimator on the estimators'
+            # interface fuses its own way and hands the loop no NIS.
+            why = "it fuses no covariance" if strat == "paper-switching" else "it reports none"
+            parts = [f"no denial, no NIS ({why})"]
+        line = f"  {strat}: " + "; ".join(parts)
         print(line)
     if "sweep" in m:
         sw = m["sweep"]
