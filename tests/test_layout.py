@@ -202,3 +202,25 @@ def test_no_module_imports_itself_around_a_circle():
                 if len(comp) > 1:
                     cycles.append(tuple(sorted(p.relative_to(PKG).as_posix() for p in comp)))
     assert set(cycles) == set(KNOWN_CYCLES), f"import cycles: {cycles}"
+
+
+def test_the_loop_takes_a_record_per_role_not_a_flat_argument_list():
+    """The compiled loop's signature fits on a line: the constants (one record per block),
+    the run's inputs, the state it changes and the ticks to run; each record built by
+    keyword in one place (sim.loop.kernel_call)."""
+    import ast
+    import inspect
+
+    from quadnav.sim import loop
+    from quadnav.sim.loop import LoopConsts, LoopState, _make_kernel
+
+    kernel = _make_kernel("paper", False, False, False, False, "pid", decorate=lambda f: f)
+    assert list(inspect.signature(kernel).parameters) == ["c", "inp", "s", "n_steps"]
+    assert len(LoopConsts._fields) <= 10 and len(LoopState._fields) <= 10
+    calls = [
+        node
+        for node in ast.walk(ast.parse(inspect.getsource(loop.kernel_call)))
+        if isinstance(node, ast.Call)
+        and getattr(node.func, "id", "") in ("LoopConsts", "LoopState")
+    ]
+    assert len(calls) == 2 and all(not c.args and c.keywords for c in calls)

@@ -379,8 +379,8 @@ class _Run:
 
     @property
     def clock(self) -> np.ndarray:
-        """The loop's ``clock`` (:func:`quadnav.sim.loop.make_clock`), one of its arguments."""
-        return self.args[-1]
+        """The loop's ``clock`` (:func:`quadnav.sim.loop.make_clock`), in its state argument."""
+        return self.args[2].clock
 
     def __init__(self, **kw) -> None:
         for k, v in kw.items():

@@ -139,6 +139,8 @@ STREAMS = tuple(STREAM_INDEX)
 
 __all__ = [
     "LogBuffers",
+    "LoopConsts",
+    "LoopState",
     "estimator_arguments",
     "make_buffers",
     "make_clock",
@@ -146,6 +148,38 @@ __all__ = [
     "run_prepared",
     "simulate",
 ]
+
+
+class LoopConsts(NamedTuple):
+    """What the loop reads and a run never changes: one record per block (the kernel's first
+    argument, :func:`kernel_call`)."""
+
+    run: RunConsts  # rates, switches and figures the stages share (quadnav.sim.stages)
+    vehicle: VehicleConsts  # the airframe (quadnav.vehicle.dynamics)
+    motors: MotorConsts  # the mixer and motors (quadnav.vehicle.mixer)
+    controller: tuple  # control.law's constants (quadnav.control.registry)
+    estimator: tuple  # the estimator's constants (estimator_arguments)
+    accelerometer: AccelConsts  # the paper's accelerometer mode (quadnav.sensors.basic)
+    gnss: GNSSConsts  # the geometry receiver (quadnav.sensors.gnss)
+    airframe: AeroConsts  # the airframe's drag; the wind is drawn from inputs.wind each tick
+    air_model: AeroConsts  # the paper UKF's model of the air
+
+
+class LoopState(NamedTuple):
+    """What the loop changes (the kernel's third argument): each block's state bundle (a
+    1-element record array, :mod:`quadnav.bundles`), the estimator's work arrays, the event
+    log, the log buffers and the ``clock`` it shares with its caller (:func:`make_clock`)."""
+
+    vehicle: np.ndarray  # VEHICLE_STATE
+    sensors: np.ndarray  # SENSOR_STATE
+    navigation: np.ndarray  # NAV_STATE
+    control: np.ndarray  # CTRL_STATE
+    estimator: tuple  # the estimator's work arrays (estimator_arguments)
+    events: EventLog
+    log: LogBuffers
+    clock: (
+        np.ndarray
+    )  # (5,) int64: CLOCK_PROGRESS, CLOCK_STOP, CLOCK_TICK, CLOCK_LOGGED, CLOCK_DONE
 
 
 class KernelKey(NamedTuple):
@@ -203,27 +237,25 @@ def _make_kernel(
     PAPER, FUSED, OWN = _family(ESTIMATOR)  # as the branches below read it
 
     @decorate
-    def run_kernel(
-        rc: RunConsts, vp: VehicleConsts, mc: MotorConsts, cc: tuple, ec: tuple, ew: tuple,
-        ac: AccelConsts, gc: GNSSConsts, air0: AeroConsts, air_model: AeroConsts,
-        inp: RunInputs, buf: LogBuffers, vehicle: np.ndarray, sensors: np.ndarray,
-        navigation: np.ndarray, control: np.ndarray, ev: EventLog, clock: np.ndarray,
-        n_steps: int,
-    ) -> int:  # fmt: skip
-        """Fly up to ``n_steps`` ticks from tick ``clock[CLOCK_TICK]``; returns the ticks run.
+    def run_kernel(c: LoopConsts, inp: RunInputs, s: LoopState, n_steps: int) -> int:
+        """Fly up to ``n_steps`` ticks from tick ``s.clock[CLOCK_TICK]``; returns the ticks run.
 
-        :func:`simulate` runs the whole flight in one call; the Gymnasium environment
-        (:mod:`quadnav.gym`) runs it a step at a time, the state bundles carrying over between
-        calls. ``clock`` (:func:`make_clock`) also holds the rows logged (``CLOCK_LOGGED``), 1
-        in ``CLOCK_DONE`` once the run is over, at its duration or at the event that ended it
-        (``ev.count[2]``, 0 for none), and the tick reached every 4096 ticks
-        (``CLOCK_PROGRESS``); a non-zero ``CLOCK_STOP`` (set from another thread, e.g. on
-        Ctrl-C) stops the run there with an ``interrupted`` event. ``air0``: the airframe's
-        drag (the wind drawn from ``inp.wind`` each tick); ``air_model``: the estimator's model of
-        the air; ``cc``: the controller's constants; ``ec``, ``ew``: the estimator's constants
-        and work arrays (:func:`estimator_arguments`).
+        ``c``: what the run never changes, a record per block (:class:`LoopConsts`); ``inp``:
+        the run's inputs drawn or built before it (:class:`~quadnav.sim.stages.RunInputs`);
+        ``s``: what the loop changes (:class:`LoopState`). :func:`simulate` runs the whole
+        flight in one call; the Gymnasium environment (:mod:`quadnav.gym`) runs it a step at a
+        time, the state carrying over between calls. ``s.clock`` (:func:`make_clock`) also
+        holds the rows logged (``CLOCK_LOGGED``), 1 in ``CLOCK_DONE`` once the run is over, at
+        its duration or at the event that ended it (``ev.count[2]``, 0 for none), and the tick
+        reached every 4096 ticks (``CLOCK_PROGRESS``); a non-zero ``CLOCK_STOP`` (set from
+        another thread, e.g. on Ctrl-C) stops the run there with an ``interrupted`` event.
         """
-        veh, sen, nav, ctl = vehicle[0], sensors[0], navigation[0], control[0]
+        # Each block's record taken out of its tuple once, before the ticks (a read of a
+        # tuple's member inside the tick loop would count a reference at every tick).
+        rc, vp, mc, cc, ec = c.run, c.vehicle, c.motors, c.controller, c.estimator
+        ac, gc, air0, air_model = c.accelerometer, c.gnss, c.airframe, c.air_model
+        ew, ev, buf, clock = s.estimator, s.events, s.log, s.clock
+        veh, sen, nav, ctl = s.vehicle[0], s.sensors[0], s.navigation[0], s.control[0]
         if clock[CLOCK_DONE] != 0:
             return 0
         fl = inp.faults
@@ -357,11 +389,10 @@ def estimator_typing(
     _, FUSED, OWN = _family(ESTIMATOR)
 
     @typing_only
-    def estimate_only(
-        rc, vp, mc, cc, ec, ew, ac, gc, air0, air_model, inp, buf, vehicle, sensors,
-        navigation, control, ev, clock, n_steps,
-    ) -> None:  # fmt: skip
-        veh, sen, nav = vehicle[0], sensors[0], navigation[0]
+    def estimate_only(c, inp, s, n_steps) -> None:
+        rc, vp, ec, air_model = c.run, c.vehicle, c.estimator, c.air_model
+        ew, ev, clock = s.estimator, s.events, s.clock
+        veh, sen, nav = s.vehicle[0], s.sensors[0], s.navigation[0]
         fl = inp.faults
         t = clock[CLOCK_TICK] * rc.dt
         if FUSED:
@@ -670,7 +701,9 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     estimator = get_estimator(s.estimator.strategy)
     return PreparedRun(
         kernel_key(rc, estimator.key, compile_key(s.control.law)),
-        own_estimator_start(s, estimator, x0, run_generator(key["alignment"])),
+        own_estimator_start(s, estimator, x0, run_generator(key["alignment"]))
+        if estimator.interfaced
+        else None,
         rc,
         s.vehicle.consts(),
         s.motors.consts(),
@@ -752,11 +785,28 @@ def kernel_call(
         raise ValueError("lean log buffers need a lean run and the other way round")
     st = make_states(pr.rc, pr.inputs, buf)
     ec, ew = estimator_arguments(pr, ws, fws)
-    args = (
-        pr.rc, pr.vp, pr.mc, pr.cc, ec, ew, pr.ac, pr.gc, pr.air, pr.air_model, pr.inputs,
-        buf, st.vehicle, st.sensors, st.nav, st.ctrl, st.events, clock, pr.rc.n_ticks + 1,
-    )  # fmt: skip
-    return kernel_for(pr.key), args, st
+    consts = LoopConsts(
+        run=pr.rc,
+        vehicle=pr.vp,
+        motors=pr.mc,
+        controller=pr.cc,
+        estimator=ec,
+        accelerometer=pr.ac,
+        gnss=pr.gc,
+        airframe=pr.air,
+        air_model=pr.air_model,
+    )
+    state = LoopState(
+        vehicle=st.vehicle,
+        sensors=st.sensors,
+        navigation=st.nav,
+        control=st.ctrl,
+        estimator=ew,
+        events=st.events,
+        log=buf,
+        clock=clock,
+    )
+    return kernel_for(pr.key), (consts, pr.inputs, state, pr.rc.n_ticks + 1), st
 
 
 def ready_kernel_call(
