@@ -141,18 +141,7 @@ def _module_file(target: list[str]) -> Path | None:
 
 #: Cycles still there, each with the issue that removes it. A new cycle fails the test below;
 #: removing one of these makes it fail too, until it leaves the list.
-KNOWN_CYCLES = {
-    # The sources import SourceSetup from the package that imports them, below its definitions
-    # (issue 24, item 2: the sources' hand-written registry becomes a generated dispatcher).
-    (
-        "navigation/sources/__init__.py",
-        "navigation/sources/barometer.py",
-        "navigation/sources/beacons.py",
-        "navigation/sources/magnetometer.py",
-        "navigation/sources/map_aid.py",
-        "navigation/sources/ranging.py",
-    ): "issue 24",
-}
+KNOWN_CYCLES: dict = {}
 
 
 def test_no_module_imports_itself_around_a_circle():

@@ -26,12 +26,19 @@ A source is described once, in its own module, by:
     velocity and the aid states are additive; attitude is the world-frame rotation ``E d_eta``),
     written into a zeroed ``H``.
 
-The registration is :data:`REGISTRY` (the order gives each source its code and its random
-stream, so new sources go at the end) and one branch per source in :func:`source_measure`,
-:func:`source_h` and :func:`source_jacobian` (Numba cannot call through a list of different
-functions). The loop body does not change: it calls :func:`sense_sources` on the ticks a source
-is due and the fused filters call :func:`quadnav.navigation.update.update_sources` with what is
-fresh.
+A module may also say ``FIXES_POSITION = True``: an accepted sample of it counts as a position
+fix for the fused filters' dead-reckoning clock (:func:`source_fixes_position`).
+
+The registration is one line per source in :data:`SOURCES` (the order gives each source its
+code and its random stream, so a new source goes at the end). The compiled dispatchers
+:func:`source_measure`, :func:`source_h`, :func:`source_jacobian` and
+:func:`source_fixes_position` are generated from it: a branch per source on its code (Numba
+cannot call through a list of different functions), written out once by :func:`_dispatcher`
+instead of by hand in each. The loop body does not change: it calls :func:`sense_sources` on
+the ticks a source is due and the fused filters call
+:func:`quadnav.navigation.update.update_sources` with what is fresh. What the modules and the
+bank share (:class:`SourceSetup`, :class:`SourceBank`, the monitor's layout) is in
+:mod:`.base`, which the source modules import.
 
 GNSS (:mod:`.gnss`) is described the same way on the filter side (``h``, ``jacobian``) and
 fused through the same measurement-update path
@@ -47,104 +54,52 @@ from typing import NamedTuple
 import numpy as np
 
 from ..._jit import jit
+from . import barometer, beacons, magnetometer, map_aid, ranging
+from . import gnss as _gnss
+from .base import (
+    MAX_DIM,
+    NEVER,
+    NOISE_WIDTH,
+    PAR_WIDTH,
+    SEV_NONE,
+    SEV_REJECTED,
+    SEV_RESUMED,
+    SMON_CAL,
+    SMON_CAL_DONE,
+    SMON_EVENT,
+    SMON_N_ACCEPTED,
+    SMON_N_REJECTED,
+    SMON_NIS,
+    SMON_REJECT_RUN,
+    SMON_RUN_LENGTH,
+    SMON_SIZE,
+    SMON_T_CAL,
+    SMON_TEST_RATIO,
+    SourceBank,
+    SourceSetup,
+    landmark_setups,
+)
 
-#: "No source is due": the tick :func:`sense_sources` returns for a bank without sources.
-NEVER = np.int64(2**62)
-#: Largest measurement of a source (rows), largest ``par`` and noise row.
-MAX_DIM = 6
-PAR_WIDTH = 24
-NOISE_WIDTH = 4
+__all__ = [
+    "MAX_DIM", "NEVER", "NOISE_WIDTH", "PAR_WIDTH", "REGISTRY", "SEV_NONE", "SEV_REJECTED",
+    "SEV_RESUMED", "SMON_CAL", "SMON_CAL_DONE", "SMON_EVENT", "SMON_N_ACCEPTED",
+    "SMON_N_REJECTED", "SMON_NIS", "SMON_REJECT_RUN", "SMON_RUN_LENGTH", "SMON_SIZE", "SMON_T_CAL",
+    "SMON_TEST_RATIO", "SOURCES", "SRC_GNSS", "SourceBank", "SourcePlan", "SourceSetup",
+    "empty_bank", "landmark_setups", "plan_sources", "reset_bank", "sense_sources",
+    "source_fixes_position", "source_h", "source_jacobian", "source_measure", "source_streams",
+]  # fmt: skip
 
-# Layout of a source's monitor row (``SourceBank.mon[s]``).
-SMON_N_ACCEPTED = 0
-SMON_N_REJECTED = 1
-SMON_TEST_RATIO = 2  #: largest per-row test ratio of the last sample (> 1: rejected)
-SMON_NIS = 3  #: NIS of the last fused sample
-SMON_REJECT_RUN = 4  #: samples rejected in a row so far (0 while samples are accepted)
-#: What the last sample changed, for the event log (:func:`quadnav.sim.stages.source_events`):
-#: ``SEV_NONE``, ``SEV_REJECTED`` (a run of rejections began) or ``SEV_RESUMED``
-SMON_EVENT = 5
-SMON_RUN_LENGTH = 6  #: length of the run of rejections that acceptance just ended
-SMON_CAL_DONE = 7  #: 1 once the paper UKF has calibrated the source (first sample)
-SMON_CAL = 8  #: the paper UKF's calibrated value of the source's first aid state
-SMON_T_CAL = 9  #: the time of that calibration [s]
-SMON_SIZE = 10
-SEV_NONE, SEV_REJECTED, SEV_RESUMED = 0.0, 1.0, 2.0
-
-
-class SourceSetup(NamedTuple):
-    """What a source module's ``setup`` returns for one run (Python side)."""
-
-    name: str
-    dim: int
-    div: int  # physics ticks per sample
-    gate_sigma: float  # innovation gate per row [standard deviations]
-    par: np.ndarray  # (<= PAR_WIDTH,) constants of the compiled functions
-    noise: np.ndarray  # (n_samples, <= NOISE_WIDTH) pre-drawn noise, one row per sample
-    state_names: tuple  # aid states it adds to the fused state
-    state_std0: np.ndarray  # (len(state_names),) their initial std
-    state_psd: np.ndarray  # (len(state_names),) their random-walk PSD [unit^2/s]
-
-
-def landmark_setups(
-    name: str, dim: int, div: int, gate_sigma: float, pars: list, noise: np.ndarray
-) -> list[SourceSetup]:
-    """One :class:`SourceSetup` per landmark of a source without aid states (a ranging
-    station, a beacon): ``name[i]``, its constants ``pars[i]`` and noise ``noise[i]``, so each
-    is gated and counted on its own."""
-    return [
-        SourceSetup(
-            name=f"{name}[{i}]",
-            dim=dim,
-            div=div,
-            gate_sigma=float(gate_sigma),
-            par=par,
-            noise=noise[i],
-            state_names=(),
-            state_std0=np.zeros(0),
-            state_psd=np.zeros(0),
-        )
-        for i, par in enumerate(pars)
-    ]
-
-
-class SourceBank(NamedTuple):
-    """The sources of one run, for compiled code: constants, pre-drawn noise, latest sample.
-
-    ``nxt``, ``z``, ``R``, ``fresh`` and ``mon`` change during a run (:func:`reset_bank`
-    clears them before one); the rest is fixed.
-    """
-
-    code: np.ndarray  # (S,) int64 registry code
-    dim: np.ndarray  # (S,) int64
-    div: np.ndarray  # (S,) int64 physics ticks per sample
-    aid0: np.ndarray  # (S,) int64 index of the first aid state in the fused state
-    gate: np.ndarray  # (S,) gate [sigma]
-    par: np.ndarray  # (S, PAR_WIDTH)
-    row0: np.ndarray  # (S,) int64 first row of the source's noise in ``noise``
-    noise: np.ndarray  # (N, NOISE_WIDTH)
-    nxt: np.ndarray  # (S,) int64 next tick with a sample
-    z: np.ndarray  # (S, MAX_DIM) latest measurement
-    R: np.ndarray  # (S, MAX_DIM, MAX_DIM) its covariance
-    fresh: np.ndarray  # (S,) bool: a sample not yet fused
-    mon: np.ndarray  # (S, SMON_SIZE)
-    n_aid: np.ndarray  # (S,) int64 aid states the source adds
-    aid_psd: np.ndarray  # (S,) random-walk PSD of the source's first aid state (0: none)
-
-
-def _modules():
-    from . import barometer, beacons, magnetometer, map_aid, ranging
-
-    return (barometer, ranging, beacons, map_aid, magnetometer)
-
-
-#: Registered source names; the index is the source's code. Append only.
-REGISTRY = ("barometer", "ranging", "beacons", "map", "magnetometer")
-SRC_BAROMETER = np.int64(0)
-SRC_RANGING = np.int64(1)
-SRC_BEACONS = np.int64(2)
-SRC_MAP = np.int64(3)
-SRC_MAGNETOMETER = np.int64(4)
+#: The registered sources, one line each; the index is the source's code and its random
+#: stream's offset (:data:`quadnav.sim.loop.STREAM_INDEX`). Append only.
+SOURCES = (
+    barometer,
+    ranging,
+    beacons,
+    map_aid,
+    magnetometer,
+)
+#: Their names, in code order.
+REGISTRY = tuple(m.NAME for m in SOURCES)
 #: GNSS position and velocity (:mod:`.gnss`): fused through the same path, but not a bank
 #: entry (the loop's receiver stage senses it), so outside the registry's codes.
 SRC_GNSS = np.int64(-1)
@@ -172,8 +127,8 @@ def plan_sources(scenario, n_ticks: int, keys: dict, n_core: int) -> SourcePlan:
     is the size of the fused core state (15): the aid states follow it in bank order.
     """
     setups = []
-    for code, mod in enumerate(_modules()):
-        s = mod.setup(scenario, n_ticks, keys[REGISTRY[code]])
+    for code, mod in enumerate(SOURCES):
+        s = mod.setup(scenario, n_ticks, keys[mod.NAME])
         if s is None:
             continue
         for one in s if isinstance(s, list) else (s,):
@@ -251,78 +206,70 @@ def reset_bank(bank: SourceBank) -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# The compiled dispatch: one branch per registered source.
-
-from . import barometer as _baro  # noqa: E402  (the modules import SourceSetup from here)
-from . import beacons as _beacons  # noqa: E402
-from . import gnss as _gnss  # noqa: E402
-from . import magnetometer as _mag  # noqa: E402
-from . import map_aid as _map  # noqa: E402
-from . import ranging as _ranging  # noqa: E402
+# The compiled dispatch, generated from SOURCES: a branch per source on its code.
 
 
-@jit
-def source_measure(code: int, par: np.ndarray, e: np.ndarray, x_true: np.ndarray,
-                   world: np.ndarray, z: np.ndarray, R: np.ndarray) -> bool:  # fmt: skip
-    """The sensor side of source ``code`` (module docstring)."""
-    if code == SRC_BAROMETER:
-        return _baro.measure(par, e, x_true, world, z, R)
-    if code == SRC_RANGING:
-        return _ranging.measure(par, e, x_true, world, z, R)
-    if code == SRC_BEACONS:
-        return _beacons.measure(par, e, x_true, world, z, R)
-    if code == SRC_MAP:
-        return _map.measure(par, e, x_true, world, z, R)
-    if code == SRC_MAGNETOMETER:
-        return _mag.measure(par, e, x_true, world, z, R)
-    return False
+def _compiled(name: str, text: str, doc: str):
+    """The function ``name`` defined by the generated source ``text``, compiled and cached like
+    any stage. It is compiled under this file's name (Numba's cache finds a function by its
+    file, which the text depends on) and keeps its text as ``__source__``."""
+    namespace = {"__name__": __name__, "_gnss": _gnss}
+    namespace.update({f"_source{code}": mod for code, mod in enumerate(SOURCES)})
+    exec(compile(text, __file__, "exec"), namespace)  # noqa: S102 -- our own generated text
+    fn = namespace[name]
+    fn.__doc__, fn.__source__ = doc, text
+    return jit(fn)
 
 
-@jit
-def source_h(
-    code: int, par: np.ndarray, a0: int, x: np.ndarray, rot: np.ndarray, out: np.ndarray
-) -> None:
-    """The filter side of source ``code``: its predicted measurement of the state ``x``."""
-    if code == SRC_GNSS:
-        _gnss.h(par, a0, x, rot, out)
-    elif code == SRC_BAROMETER:
-        _baro.h(par, a0, x, rot, out)
-    elif code == SRC_RANGING:
-        _ranging.h(par, a0, x, rot, out)
-    elif code == SRC_BEACONS:
-        _beacons.h(par, a0, x, rot, out)
-    elif code == SRC_MAP:
-        _map.h(par, a0, x, rot, out)
-    elif code == SRC_MAGNETOMETER:
-        _mag.h(par, a0, x, rot, out)
+def _ladder(name: str, part: str, args: str, fallback: str, with_gnss: bool) -> str:
+    """``def name(code, args)`` calling ``part`` of the source of that code (GNSS's first,
+    when ``with_gnss``), else returning ``fallback``."""
+    cases = [(int(SRC_GNSS), "_gnss")] if with_gnss else []
+    cases += [(code, f"_source{code}") for code in range(len(SOURCES))]
+    lines = [f"def {name}(code, {args}):"]
+    for code, module in cases:
+        lines += [f"    if code == {code}:", f"        return {module}.{part}({args})"]
+    lines.append(f"    return {fallback}")
+    return "\n".join(lines) + "\n"
 
 
-@jit
-def source_jacobian(
-    code: int, par: np.ndarray, a0: int, x: np.ndarray, rot: np.ndarray, H: np.ndarray
-) -> None:
-    """``d h / d (error)`` of source ``code`` into a zeroed ``H`` (DIM, n)."""
-    if code == SRC_GNSS:
-        _gnss.jacobian(par, a0, x, rot, H)
-    elif code == SRC_BAROMETER:
-        _baro.jacobian(par, a0, x, rot, H)
-    elif code == SRC_RANGING:
-        _ranging.jacobian(par, a0, x, rot, H)
-    elif code == SRC_BEACONS:
-        _beacons.jacobian(par, a0, x, rot, H)
-    elif code == SRC_MAP:
-        _map.jacobian(par, a0, x, rot, H)
-    elif code == SRC_MAGNETOMETER:
-        _mag.jacobian(par, a0, x, rot, H)
+_MEASURE = "par, e, x_true, world, z, R"
+_FILTER = "par, a0, x, rot, out"
+_FIXERS = [code for code, mod in enumerate(SOURCES) if getattr(mod, "FIXES_POSITION", False)]
 
-
-@jit
-def source_fixes_position(code: int) -> bool:
-    """Whether an accepted sample of source ``code`` counts as a position fix for the fused
-    filters' dead-reckoning clock: the ranging stations and the beacons (each sample bounds the
-    horizontal position; ours: even one station's range counts). The barometer, the map (one
-    direction only) and the magnetometer do not."""
-    return code == SRC_RANGING or code == SRC_BEACONS
+#: ``source_measure(code, par, e, x_true, world, z, R) -> bool``: the sensor side of source
+#: ``code`` (module docstring); False for a code without a source.
+source_measure = _compiled(
+    "source_measure",
+    _ladder("source_measure", "measure", _MEASURE, "False", False),
+    "The sensor side of source ``code`` (module docstring).",
+)
+#: ``source_h(code, par, a0, x, rot, out)``: the filter side of source ``code`` (GNSS
+#: included): its predicted measurement of the state ``x``.
+source_h = _compiled(
+    "source_h",
+    _ladder("source_h", "h", _FILTER, "None", True),
+    "The filter side of source ``code``: its predicted measurement of the state ``x``.",
+)
+#: ``source_jacobian(code, par, a0, x, rot, H)``: ``d h / d (error)`` of source ``code`` into
+#: a zeroed ``H`` (DIM, n).
+source_jacobian = _compiled(
+    "source_jacobian",
+    _ladder("source_jacobian", "jacobian", _FILTER.replace("out", "H"), "None", True),
+    "``d h / d (error)`` of source ``code`` into a zeroed ``H`` (DIM, n).",
+)
+#: ``source_fixes_position(code) -> bool``.
+source_fixes_position = _compiled(
+    "source_fixes_position",
+    "def source_fixes_position(code):\n    return "
+    + (" or ".join(f"code == {c}" for c in _FIXERS) or "False")
+    + "\n",
+    "Whether an accepted sample of source ``code`` counts as a position fix for the fused "
+    "filters' dead-reckoning clock: the sources whose module says ``FIXES_POSITION = True`` "
+    "(the ranging stations and the beacons: each sample bounds the horizontal position; "
+    "even one station's range counts). The barometer, the map (one direction only) and the "
+    "magnetometer do not.",
+)
 
 
 @jit

@@ -27,7 +27,7 @@ from ...sensors.barometer import (
     isa_pa_per_m,
     isa_pressure,
 )
-from . import SourceSetup
+from .base import SourceSetup
 
 NAME = "barometer"
 DIM = 1

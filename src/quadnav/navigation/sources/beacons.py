@@ -30,11 +30,13 @@ from ..._jit import jit
 from ...sensors.beacons import beacon_noise
 from ...sensors.ranging import segment_blocked
 from ..rotations import _euler_jac, _rot_euler
-from . import SourceSetup, landmark_setups
+from .base import SourceSetup, landmark_setups
 
 NAME = "beacons"
 DIM = 3
 STATE_NAMES = ()
+#: An accepted sample counts as a position fix (the dead-reckoning clock).
+FIXES_POSITION = True
 
 
 def setup(scenario, n_ticks: int, key: np.ndarray) -> list[SourceSetup] | None:

@@ -24,7 +24,7 @@ import numpy as np
 from ..._jit import jit
 from ...sensors.magnetometer import magnetometer_noise
 from ..rotations import _euler_jac, _rot_euler
-from . import SourceSetup
+from .base import SourceSetup
 from .beacons import rotated_skew_rows
 
 NAME = "magnetometer"

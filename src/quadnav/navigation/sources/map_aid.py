@@ -21,7 +21,7 @@ import numpy as np
 from ..._jit import jit
 from ...noise import lane_normals, run_generator
 from ...sensors.map_aid import route_legs
-from . import SourceSetup
+from .base import SourceSetup
 
 NAME = "map"
 DIM = 1

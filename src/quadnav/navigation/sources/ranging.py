@@ -22,11 +22,13 @@ import numpy as np
 
 from ..._jit import jit
 from ...sensors.ranging import ranging_noise, segment_blocked
-from . import SourceSetup, landmark_setups
+from .base import SourceSetup, landmark_setups
 
 NAME = "ranging"
 DIM = 1
 STATE_NAMES = ()
+#: An accepted sample counts as a position fix (the dead-reckoning clock).
+FIXES_POSITION = True
 
 
 def setup(scenario, n_ticks: int, key: np.ndarray) -> list[SourceSetup] | None:
