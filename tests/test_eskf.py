@@ -313,3 +313,16 @@ def test_its_settings_and_noise_table_are_the_ones_it_reads():
     fields = [f.field for f in noise_figures(s)]
     assert "fusion.accel_noise_density" in fields
     assert not any(f.startswith("estimator.") for f in fields)
+
+
+def test_compare_flies_it_beside_the_fused_ekf_and_claims_no_rejection_count():
+    """quadnav compare: the ESKF's row beside the fused EKF's on the same seeds; its GNSS
+    rejections are not reported to the loop, so the cell is NaN ("–"), not 0; its estimator
+    period is timed through the interface."""
+    from quadnav.analysis.compare import compare
+
+    rows = {r["strategy"]: r for r in compare(_urban(20.0), ("fused-ekf", "eskf"), seeds=(0,))}
+    assert rows["eskf"]["completed"] == rows["fused-ekf"]["completed"] == 1
+    assert math.isnan(rows["eskf"]["gnss_rejections"])
+    assert rows["fused-ekf"]["gnss_rejections"] == 0.0
+    assert rows["eskf"]["estimator_us_per_step"] > 0.0

@@ -237,12 +237,15 @@ def compare(
             overrides["imu.preset"] = "icm42688p"
             note = "imu.preset = icm42688p (the scenario has no IMU)"
         sc = scenario.with_overrides(overrides)
+        # An estimator on the estimators' interface gates its fixes its own way and reports no
+        # rejection to the loop: "–", not a count of zero.
+        reports_rejections = not get_estimator(strategy).interfaced
         ms, rejections, failsafe, per_seed = [], [], [], []
         for seed in seeds:
             res = simulate(sc, seed=seed)
             m = res.metrics()
             ms.append(m)
-            rejections.append(res.count("gnss_rejected"))
+            rejections.append(res.count("gnss_rejected") if reports_rejections else math.nan)
             failsafe.append(float(np.count_nonzero(res.mode == 2)) / sc.log.rate_hz)
             per_seed.append(
                 {"strategy": strategy, "seed": seed, **{c: m[c] for c in SEED_COLUMNS[2:6]},

@@ -381,16 +381,15 @@ def stack_runs(runs: Sequence) -> StackedRuns:
     for res, n in zip(runs, keep, strict=True):
         if not np.allclose(res.time[:n], time[:n], rtol=0.0, atol=1e-9):
             raise RuntimeError("runs of one scenario logged on different time grids")
+    both = list(zip(runs, keep, strict=True))
     return StackedRuns(
-        time,
-        np.stack([_pad(res.nees[:n], k, np.nan) for res, n in zip(runs, keep, strict=True)]),
-        np.stack([_pad(res.nis[:n], k, np.nan) for res, n in zip(runs, keep, strict=True)]),
-        np.stack([_pad(res.nis_dof[:n].astype(np.int64), k, 0)
-                  for res, n in zip(runs, keep, strict=True)]),
-        np.stack([_pad(res.mode[:n].astype(np.int64), k, ABSENT)
-                  for res, n in zip(runs, keep, strict=True)]),
-        tuple(keep),
-    )  # fmt: skip
+        time=time,
+        nees=np.stack([_pad(res.nees[:n], k, np.nan) for res, n in both]),
+        nis=np.stack([_pad(res.nis[:n], k, np.nan) for res, n in both]),
+        nis_dof=np.stack([_pad(res.nis_dof[:n].astype(np.int64), k, 0) for res, n in both]),
+        mode=np.stack([_pad(res.mode[:n].astype(np.int64), k, ABSENT) for res, n in both]),
+        rows=tuple(keep),
+    )
 
 
 #: Per-axis NEES groups of :func:`axis_nees`: position, then velocity, east / north / up.

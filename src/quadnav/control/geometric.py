@@ -133,15 +133,15 @@ class GeometricParams:
         with np.errstate(divide="ignore"):
             limit = np.where(ki > 0, self.max_integral_accel_mps2 / np.where(ki > 0, ki, 1), np.inf)
         return GeometricConsts(
-            w * w,
-            2.0 * z * w,
-            ki,
-            limit,
-            wa * wa,
-            2.0 * za * wa,
-            math.radians(tilt_limit_deg),
-            float(min_thrust_g),
-            bool(freeze),
+            kx=w * w,
+            kv=2.0 * z * w,
+            ki=ki,
+            integral_limit=limit,
+            kr=wa * wa,
+            kw=2.0 * za * wa,
+            tilt_limit_rad=math.radians(tilt_limit_deg),
+            min_thrust_g=float(min_thrust_g),
+            freeze_integral_on_saturation=bool(freeze),
         )
 
 

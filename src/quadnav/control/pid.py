@@ -135,13 +135,13 @@ class ControlParams:
         with np.errstate(divide="ignore"):
             integral_limit = np.where(ki > 0, out_limit / np.where(ki > 0, ki, 1.0), np.inf)
         return ControlConsts(
-            kp,
-            ki,
-            kd,
-            integral_limit,
-            math.radians(self.tilt_limit_deg),
-            float(self.min_thrust_g),
-            bool(self.freeze_integral_on_saturation),
+            kp=kp,
+            ki=ki,
+            kd=kd,
+            integral_limit=integral_limit,
+            tilt_limit_rad=math.radians(self.tilt_limit_deg),
+            min_thrust_g=float(self.min_thrust_g),
+            freeze_integral_on_saturation=bool(self.freeze_integral_on_saturation),
         )
 
 

@@ -401,14 +401,14 @@ def start(scenario, x0: np.ndarray, rng: np.random.Generator | None) -> tuple:
     noise = fused_sensor_noise(scenario)
     use = f.noise(noise)
     c = ESKFConsts(
-        float(f.gravity_mps2),
-        float(use.accel_noise_density) ** 2,
-        float(use.gyro_noise_density) ** 2,
-        float(use.accel_bias_random_walk) ** 2,
-        float(use.gyro_bias_random_walk) ** 2,
-        float(f.position_gate_sigma),
-        float(f.velocity_gate_sigma),
-        float(f.position_reset_timeout_s),
+        gravity=float(f.gravity_mps2),
+        accel_psd=float(use.accel_noise_density) ** 2,
+        gyro_psd=float(use.gyro_noise_density) ** 2,
+        accel_bias_psd=float(use.accel_bias_random_walk) ** 2,
+        gyro_bias_psd=float(use.gyro_bias_random_walk) ** 2,
+        gate_pos=float(f.position_gate_sigma),
+        gate_vel=float(f.velocity_gate_sigma),
+        reset_timeout_s=float(f.position_reset_timeout_s),
     )
     xe = initial_fused_state(x0[0:3], x0[6:9], x0[3:6])
     if rng is not None:

@@ -376,7 +376,14 @@ class FusedSensorNoise(NamedTuple):
 
 #: Without an IMU part: the simulator's own 100 Hz strapdown accelerometer (0.05 m/s^2 per
 #: sample, :func:`noise_density`) and gyro (0.02 rad/s per sample), typical MEMS bias drifts.
-DEFAULT_FUSED_NOISE = FusedSensorNoise(0.005, 0.002, 1e-3, 1e-4, (0.1,) * 3, (0.01,) * 3)
+DEFAULT_FUSED_NOISE = FusedSensorNoise(
+    accel_noise_density=0.005,
+    gyro_noise_density=0.002,
+    accel_bias_random_walk=1e-3,
+    gyro_bias_random_walk=1e-4,
+    initial_accel_bias_std_mps2=(0.1,) * 3,
+    initial_gyro_bias_std_radps=(0.01,) * 3,
+)
 
 
 def imu_sensor_noise(imu, gyro_turn_on_calibrated: bool = False) -> FusedSensorNoise:
@@ -398,12 +405,12 @@ def imu_sensor_noise(imu, gyro_turn_on_calibrated: bool = False) -> FusedSensorN
     g_on = 0.0 if gyro_turn_on_calibrated else np.asarray(imu.gyro_turn_on_std_radps)
     g0 = np.sqrt(g_on**2 + imu.gyro_bias_std_radps**2) * np.ones(3)
     return FusedSensorNoise(
-        float(imu.accel_noise_density_mps2_rthz),
-        float(imu.gyro_noise_density_radps_rthz),
-        a_rw,
-        g_rw,
-        tuple(float(v) for v in a0),
-        tuple(float(v) for v in g0),
+        accel_noise_density=float(imu.accel_noise_density_mps2_rthz),
+        gyro_noise_density=float(imu.gyro_noise_density_radps_rthz),
+        accel_bias_random_walk=a_rw,
+        gyro_bias_random_walk=g_rw,
+        initial_accel_bias_std_mps2=tuple(float(v) for v in a0),
+        initial_gyro_bias_std_radps=tuple(float(v) for v in g0),
     )
 
 
@@ -619,24 +626,24 @@ class FusionParams:
         mask = np.zeros(n, dtype=np.bool_)
         mask[I_YAW] = True
         return FusionConsts(
-            n,
-            float(lam),
-            wm,
-            wc,
-            float(self.gravity_mps2),
-            float(use.accel_noise_density) ** 2,
-            float(use.gyro_noise_density) ** 2,
-            float(use.accel_bias_random_walk) ** 2,
-            float(use.gyro_bias_random_walk) ** 2,
-            float(self.position_gate_sigma),
-            float(self.velocity_gate_sigma),
-            float(self.dead_reckoning_timeout_s),
-            float(self.position_reset_timeout_s),
-            mask,
-            aid,
-            CONSISTENCY_ACTIONS.index(self.gnss_consistency),
-            int(self.consistency_window),
-            chi2_thresholds(self.consistency_false_alarm),
+            n=n,
+            lam=float(lam),
+            wm=wm,
+            wc=wc,
+            gravity_mps2=float(self.gravity_mps2),
+            accel_psd=float(use.accel_noise_density) ** 2,
+            gyro_psd=float(use.gyro_noise_density) ** 2,
+            accel_bias_psd=float(use.accel_bias_random_walk) ** 2,
+            gyro_bias_psd=float(use.gyro_bias_random_walk) ** 2,
+            gate_pos=float(self.position_gate_sigma),
+            gate_vel=float(self.velocity_gate_sigma),
+            timeout_s=float(self.dead_reckoning_timeout_s),
+            reset_timeout_s=float(self.position_reset_timeout_s),
+            angle_mask=mask,
+            aid_psd=aid,
+            cons_action=CONSISTENCY_ACTIONS.index(self.gnss_consistency),
+            cons_window=int(self.consistency_window),
+            chi2_thr=chi2_thresholds(self.consistency_false_alarm),
         )
 
 
@@ -700,34 +707,34 @@ def make_fusion_workspace(n: int = N_FUSED) -> FusionWorkspace:
     m = 6
     npts = 2 * n + 1
     return FusionWorkspace(
-        np.zeros((n, n)),
-        np.zeros((npts, n)),
-        np.zeros((npts, n)),
-        np.zeros(n),
-        np.zeros(n),
-        np.zeros((npts, m)),
-        np.zeros((npts, m)),
-        np.zeros(m),
-        np.zeros((m, m)),
-        np.zeros(m),
-        np.zeros(m),
-        np.zeros((m, m)),
-        np.zeros((m, m)),
-        np.zeros(m, dtype=np.bool_),
-        np.zeros(m, dtype=np.bool_),
-        np.zeros((n, n)),
-        np.zeros((n, n)),
-        np.zeros((m, n)),
-        np.zeros((n, n)),
-        np.zeros((m, n)),
-        np.zeros((m, n)),
-        np.zeros(m),
-        np.zeros((npts, 9)),
-        np.zeros(n),
-        np.zeros((m, n)),
-        np.zeros((m, n), dtype=np.int64),
-        np.zeros(m, dtype=np.int64),
-        np.zeros(GNSS_PAR_SIZE),
+        L=np.zeros((n, n)),
+        chi=np.zeros((npts, n)),
+        dev=np.zeros((npts, n)),
+        row=np.zeros(n),
+        qdiag=np.zeros(n),
+        zchi=np.zeros((npts, m)),
+        zdev=np.zeros((npts, m)),
+        z=np.zeros(m),
+        R=np.zeros((m, m)),
+        zpred=np.zeros(m),
+        innov=np.zeros(m),
+        S=np.zeros((m, m)),
+        Ls=np.zeros((m, m)),
+        keep=np.zeros(m, dtype=np.bool_),
+        zmask=np.zeros(m, dtype=np.bool_),
+        F=np.zeros((n, n)),
+        FP=np.zeros((n, n)),
+        Kt=np.zeros((m, n)),
+        M=np.zeros((n, n)),
+        HP=np.zeros((m, n)),
+        Et=np.zeros((m, n)),
+        y=np.zeros(m),
+        rot=np.zeros((npts, 9)),
+        d=np.zeros(n),
+        H=np.zeros((m, n)),
+        hnz=np.zeros((m, n), dtype=np.int64),
+        hcount=np.zeros(m, dtype=np.int64),
+        par=np.zeros(GNSS_PAR_SIZE),
     )
 
 
@@ -2068,7 +2075,14 @@ def replay(
         out_valid,
     )
     return FusionReplay(
-        dt * np.arange(1, n + 1), out_x, out_P, out_status, out_valid, mon, params, kind_name
+        time_s=dt * np.arange(1, n + 1),
+        x=out_x,
+        P=out_P,
+        status=out_status,
+        position_valid=out_valid,
+        monitor=mon,
+        params=params,
+        kind=kind_name,
     )
 
 

@@ -165,7 +165,13 @@ PROCESS_NOISE_VEL_UP = 1e-4
 
 #: The default scenario's sensors: the paper GPS (0.3 m horizontal, 0.5 m vertical), gyro
 #: (0.01 rad) and strapdown accelerometer (0.05 m/s^2 per 100 Hz sample, 0.02 m/s^2 bias).
-DEFAULT_SENSOR_NOISE = SensorNoise((0.3, 0.3, 0.5), (0.01,) * 3, (0.005,) * 3, (0.02,) * 3, 0.0)
+DEFAULT_SENSOR_NOISE = SensorNoise(
+    gps_position_std_m=(0.3, 0.3, 0.5),
+    attitude_std_rad=(0.01,) * 3,
+    accel_noise_density=(0.005,) * 3,
+    accel_bias_std_mps2=(0.02,) * 3,
+    accel_bias_random_walk=0.0,
+)
 
 
 def unscented_weights(n: int, alpha: float, beta: float, kappa: float):
@@ -377,13 +383,13 @@ class EstimatorParams:
             return (float(mine),) * 3 if triple else float(mine)
 
         return SensorNoise(
-            pick("gps_position_std_m", True),
-            pick("attitude_std_rad", True),
-            pick("accel_noise_density", True),
-            pick("accel_bias_std_mps2", True),
-            sensor.accel_bias_random_walk,
-            sensor.attitude_bias_accel_mps2,
-            sensor.oracle_attitude_noise_rad,
+            gps_position_std_m=pick("gps_position_std_m", True),
+            attitude_std_rad=pick("attitude_std_rad", True),
+            accel_noise_density=pick("accel_noise_density", True),
+            accel_bias_std_mps2=pick("accel_bias_std_mps2", True),
+            accel_bias_random_walk=sensor.accel_bias_random_walk,
+            attitude_bias_accel_mps2=sensor.attitude_bias_accel_mps2,
+            oracle_attitude_noise_rad=sensor.oracle_attitude_noise_rad,
         )
 
     def consts(self, sensor: SensorNoise = DEFAULT_SENSOR_NOISE) -> np.record:
@@ -416,25 +422,25 @@ class EstimatorParams:
             [na2 * dt * dt / 3.0, q[3:6], na2, q[9:12], np.full(3, use.accel_bias_random_walk**2)]
         )
         consts = UKFConsts(
-            n,
-            float(lam),
-            wm,
-            wc,
-            q,
-            np.diag(np.asarray(use.gps_position_std_m, dtype=float) ** 2),
-            np.diag(np.full(3, self.dead_reckoning_position_std_m**2)),
-            np.asarray(use.attitude_std_rad, dtype=float) ** 2,
-            int(self.substeps),
-            self.integrator == "midpoint",
-            mask,
-            self.accelerometer_update == "inertial",
-            float(lam_a),
-            wm_a,
-            wc_a,
-            q_aug,
-            np.asarray(use.accel_bias_std_mps2, dtype=float) ** 2,
-            oracle_vertical_scale(use.oracle_attitude_noise_rad),
-            float(tilt_var),
+            n=n,
+            lam=float(lam),
+            wm=wm,
+            wc=wc,
+            q_diag=q,
+            r_pos_gps=np.diag(np.asarray(use.gps_position_std_m, dtype=float) ** 2),
+            r_pos_dr=np.diag(np.full(3, self.dead_reckoning_position_std_m**2)),
+            r_att=np.asarray(use.attitude_std_rad, dtype=float) ** 2,
+            substeps=int(self.substeps),
+            midpoint=self.integrator == "midpoint",
+            angle_mask=mask,
+            inertial=self.accelerometer_update == "inertial",
+            lam_aug=float(lam_a),
+            wm_aug=wm_a,
+            wc_aug=wc_a,
+            q_aug=q_aug,
+            accel_bias_var=np.asarray(use.accel_bias_std_mps2, dtype=float) ** 2,
+            oracle_vertical_scale=oracle_vertical_scale(use.oracle_attitude_noise_rad),
+            tilt_bias_accel_var=float(tilt_var),
         )
         return as_record(consts)
 
@@ -687,19 +693,19 @@ def make_workspace(n: int = N_STATE, m_max: int = 6) -> np.record:
     npts = 2 * n + 1
     na = n + 3
     ws = UKFWorkspace(
-        np.zeros((n, n)),
-        np.zeros((npts, n)),
-        np.zeros((npts, n)),
-        np.zeros((npts, m_max)),
-        np.zeros((npts, m_max)),
-        np.zeros((m_max, m_max)),
-        np.zeros((m_max, m_max)),
-        np.zeros(n),
-        np.zeros((5, n)),
-        np.zeros((na, na)),
-        np.zeros((2 * na + 1, na)),
-        np.zeros((2 * na + 1, na)),
-        np.zeros((2 * na + 1, n)),
+        L=np.zeros((n, n)),
+        chi=np.zeros((npts, n)),
+        dev=np.zeros((npts, n)),
+        zchi=np.zeros((npts, m_max)),
+        zdev=np.zeros((npts, m_max)),
+        S=np.zeros((m_max, m_max)),
+        Ls=np.zeros((m_max, m_max)),
+        tmp=np.zeros(n),
+        rk4=np.zeros((5, n)),
+        L_aug=np.zeros((na, na)),
+        chi_aug=np.zeros((2 * na + 1, na)),
+        dev_aug=np.zeros((2 * na + 1, na)),
+        ends=np.zeros((2 * na + 1, n)),
     )
     return as_record(ws)
 

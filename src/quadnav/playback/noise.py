@@ -84,12 +84,12 @@ class NoiseFigures:
     def fused(self) -> FusedSensorNoise:
         """The figures as the fused filters take them."""
         return FusedSensorNoise(
-            float(self.accel_noise_density),
-            float(self.gyro_noise_density),
-            float(self.accel_bias_random_walk),
-            float(self.gyro_bias_random_walk),
-            (float(self.initial_accel_bias_std_mps2),) * 3,
-            (float(self.initial_gyro_bias_std_radps),) * 3,
+            accel_noise_density=float(self.accel_noise_density),
+            gyro_noise_density=float(self.gyro_noise_density),
+            accel_bias_random_walk=float(self.accel_bias_random_walk),
+            gyro_bias_random_walk=float(self.gyro_bias_random_walk),
+            initial_accel_bias_std_mps2=(float(self.initial_accel_bias_std_mps2),) * 3,
+            initial_gyro_bias_std_radps=(float(self.initial_gyro_bias_std_radps),) * 3,
         )
 
     def summary(self) -> dict:

@@ -281,18 +281,18 @@ def basic_noise(gps: GPSParams, gyro: GyroParams, acc: AccelerometerParams,
                 gps_key, gyro_key, acc_key) -> BasicNoise:  # fmt: skip
     """The :class:`BasicNoise` of a run."""
     return BasicNoise(
-        np.asarray(gps_key, dtype=np.uint64),
-        np.array(
+        gps_key=np.asarray(gps_key, dtype=np.uint64),
+        gps_std=np.array(
             [gps.horizontal_noise_m, gps.horizontal_noise_m, gps.vertical_noise_m]
             + [gps.velocity_noise_mps] * 3
-        ),  # fmt: skip
-        int(gps.satellites_nominal),
-        int(gps.satellites_jitter),
-        int(gps.denied_max_satellites),
-        np.asarray(gyro_key, dtype=np.uint64),
-        np.array([gyro.attitude_noise_rad] * 3 + [gyro.rate_noise_radps] * 3),
-        np.asarray(acc_key, dtype=np.uint64),
-        float(acc.attitude_noise_rad if acc.model == "paper" else acc.noise_mps2),
+        ),
+        satellites_nominal=int(gps.satellites_nominal),
+        satellites_jitter=int(gps.satellites_jitter),
+        denied_max_satellites=int(gps.denied_max_satellites),
+        gyro_key=np.asarray(gyro_key, dtype=np.uint64),
+        gyro_std=np.array([gyro.attitude_noise_rad] * 3 + [gyro.rate_noise_radps] * 3),
+        acc_key=np.asarray(acc_key, dtype=np.uint64),
+        acc_scale=float(acc.attitude_noise_rad if acc.model == "paper" else acc.noise_mps2),
     )
 
 

@@ -1476,24 +1476,26 @@ class GNSSParams:
 
     def consts(self) -> GNSSConsts:
         return GNSSConsts(
-            math.radians(self.elevation_mask_deg),
-            int(self.min_satellites),
-            float(self.near_wall_distance_m),
-            float(self.uere_m),
-            float(self.range_rate_noise_mps),
-            float(self.multipath_sigma_m),
-            WEIGHTINGS.index(self.weighting),
-            bool(self.nlos),
-            -1.0 if self.nlos_reflection_loss_db is None else float(self.nlos_reflection_loss_db),
-            bool(self.raim_fde),
-            raim_thresholds(
+            elevation_mask_rad=math.radians(self.elevation_mask_deg),
+            min_satellites=int(self.min_satellites),
+            near_wall_distance_m=float(self.near_wall_distance_m),
+            uere_m=float(self.uere_m),
+            range_rate_noise_mps=float(self.range_rate_noise_mps),
+            multipath_sigma_m=float(self.multipath_sigma_m),
+            weighting=WEIGHTINGS.index(self.weighting),
+            nlos=bool(self.nlos),
+            nlos_reflection_loss_db=-1.0
+            if self.nlos_reflection_loss_db is None
+            else float(self.nlos_reflection_loss_db),
+            raim_fde=bool(self.raim_fde),
+            raim_chi2=raim_thresholds(
                 self.raim_false_alarm, sum(c.n_sats for c in self.constellation_objects())
             ),
-            int(self.raim_max_exclusions),
-            facade_permittivity(self.facade_material),
-            float(self.antenna_axial_ratio_db[0]),
-            float(self.antenna_axial_ratio_db[1]),
-            -1.0 if self.cn0_mask_db is None else float(self.cn0_mask_db),
+            raim_max_exclusions=int(self.raim_max_exclusions),
+            facade_eps=facade_permittivity(self.facade_material),
+            antenna_ar_zenith_db=float(self.antenna_axial_ratio_db[0]),
+            antenna_ar_horizon_db=float(self.antenna_axial_ratio_db[1]),
+            cn0_mask_db=-1.0 if self.cn0_mask_db is None else float(self.cn0_mask_db),
         )
 
 
@@ -1599,11 +1601,20 @@ def gnss_noise_consts(params: GNSSParams, rate_hz: float, key: np.ndarray) -> GN
     mp, mq = gm(params.multipath_sigma_m, params.multipath_correlation_time_s)
     cp, cq = gm(params.cn0_sigma_db, params.cn0_correlation_time_s)
     return GNSSNoiseConsts(
-        np.asarray(key, dtype=np.uint64), float(params.uere_m),
-        params.uere_correlation_time_s > 0.0, up, uq, float(params.range_rate_noise_mps),
-        float(params.multipath_sigma_m), mp, mq, params.cn0_sigma_db > 0.0,
-        float(params.cn0_sigma_db), cp, cq,
-    )  # fmt: skip
+        key=np.asarray(key, dtype=np.uint64),
+        uere_m=float(params.uere_m),
+        uere_correlated=params.uere_correlation_time_s > 0.0,
+        uere_phi=up,
+        uere_q=uq,
+        rate_noise_mps=float(params.range_rate_noise_mps),
+        multipath_m=float(params.multipath_sigma_m),
+        multipath_phi=mp,
+        multipath_q=mq,
+        cn0_on=params.cn0_sigma_db > 0.0,
+        cn0_db=float(params.cn0_sigma_db),
+        cn0_phi=cp,
+        cn0_q=cq,
+    )
 
 
 @jit_inline

@@ -180,17 +180,17 @@ class IMUSpec:
         na = a.noise_density_ug_rthz * 1e-6 * G0
         ng = g.noise_density_mdps_rthz * 1e-3 * DEG
         return IMUConsts(
-            float(self.rate_hz),
-            na,
-            na * sq,
-            bias_std_from_instability(a.bias_instability_ug * 1e-6 * G0),
-            float(a.bias_correlation_time_s),
-            np.array(a.turn_on_bias_mg, dtype=float) * 1e-3 * G0,
-            ng,
-            ng * sq,
-            bias_std_from_instability(g.bias_instability_dph * DEG / 3600.0),
-            float(g.bias_correlation_time_s),
-            np.array(g.turn_on_bias_dps, dtype=float) * DEG,
+            rate_hz=float(self.rate_hz),
+            accel_noise_density_mps2_rthz=na,
+            accel_white_std_mps2=na * sq,
+            accel_bias_std_mps2=bias_std_from_instability(a.bias_instability_ug * 1e-6 * G0),
+            accel_bias_correlation_time_s=float(a.bias_correlation_time_s),
+            accel_turn_on_std_mps2=np.array(a.turn_on_bias_mg, dtype=float) * 1e-3 * G0,
+            gyro_noise_density_radps_rthz=ng,
+            gyro_white_std_radps=ng * sq,
+            gyro_bias_std_radps=bias_std_from_instability(g.bias_instability_dph * DEG / 3600.0),
+            gyro_bias_correlation_time_s=float(g.bias_correlation_time_s),
+            gyro_turn_on_std_radps=np.array(g.turn_on_bias_dps, dtype=float) * DEG,
         )
 
 
@@ -475,17 +475,19 @@ def imu_noise(
     pa, qa = gauss_markov_coefficients(c.accel_bias_std_mps2, c.accel_bias_correlation_time_s, rate)
     pg, qg = gauss_markov_coefficients(c.gyro_bias_std_radps, c.gyro_bias_correlation_time_s, rate)
     return IMUNoise(
-        np.asarray(key, dtype=np.uint64),
-        np.array([c.accel_bias_std_mps2, c.gyro_bias_std_radps], dtype=float),
-        np.array([pa, pg]),
-        np.array([qa, qg]),
-        np.array([c.accel_noise_density_mps2_rthz * sq, c.gyro_noise_density_radps_rthz * sq]),
-        np.concatenate([z_on_a * c.accel_turn_on_std_mps2, z_on_g * c.gyro_turn_on_std_radps]),
-        bool(gyro_turn_on_calibrated),
-        float(period_s),
-        float(step_window[0]),
-        float(step_window[1]),
-        np.zeros(6) if step is None else np.asarray(step, dtype=float),
+        key=np.asarray(key, dtype=np.uint64),
+        sigma=np.array([c.accel_bias_std_mps2, c.gyro_bias_std_radps], dtype=float),
+        phi=np.array([pa, pg]),
+        q=np.array([qa, qg]),
+        k_white=np.array(
+            [c.accel_noise_density_mps2_rthz * sq, c.gyro_noise_density_radps_rthz * sq]
+        ),
+        on=np.concatenate([z_on_a * c.accel_turn_on_std_mps2, z_on_g * c.gyro_turn_on_std_radps]),
+        remove_gyro_on=bool(gyro_turn_on_calibrated),
+        period_s=float(period_s),
+        step_from=float(step_window[0]),
+        step_to=float(step_window[1]),
+        step=np.zeros(6) if step is None else np.asarray(step, dtype=float),
     )
 
 

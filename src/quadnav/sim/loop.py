@@ -497,7 +497,12 @@ def estimator_arguments(pr: PreparedRun, ws: UKFWorkspace, fws: FusionWorkspace)
             fws = make_fusion_workspace(n_fused)
         return pr.fc, fws
     consts, x, P = pr.own
-    work = OwnEstimatorWork(x.copy(), P.copy(), np.zeros(IMU_WIDTH), np.zeros(GNSS_WIDTH))
+    work = OwnEstimatorWork(
+        x=x.copy(),
+        P=P.copy(),
+        imu=np.zeros(IMU_WIDTH),
+        gnss=np.zeros(GNSS_WIDTH),
+    )
     return consts, work
 
 
@@ -566,52 +571,50 @@ def _run_consts(s: Scenario, n_ticks: int, dt: float, div: dict, lean: bool) -> 
     geometry = s.gps.model == "geometry"
     ahrs = attitude_source(s) == "ahrs"
     return RunConsts(
-        n_ticks,
-        dt,
-        div["control"],
-        div["gps"],
-        div["gyro"],
-        div["accelerometer"],
-        div["estimator"],
-        div["log"],
-        div["imu"],
-        div["fusion"],
-        s.modes.min_satellites,
-        s.modes.hysteresis,
-        s.modes.has_fallback,
-        s.estimator.enabled,
-        s.gps.denied_output == "hold",
-        math.radians(s.trajectory.yaw_deg),
-        s.safety.crash_speed_mps,
-        s.safety.max_distance_m,
-        math.radians(s.safety.max_tilt_deg),
-        (
-            ESTIMATION_STRATEGIES.index(s.estimator.strategy)
-            if not s.own_estimator
-            else STRATEGY_OWN
-        ),
-        imu_read(s),  # an IMU part nothing reads is not sampled
-        geometry,
-        geometry and s.estimator.gps_position_std_m is None,
-        motor_lag_factor(dt, s.motors.time_constant_s),
-        s.modes.failsafe == "descend",
-        s.modes.failsafe_descent_mps,
-        s.gps.horizontal_noise_m**2,
-        s.gps.vertical_noise_m**2,
-        s.gps.velocity_noise_mps**2,
-        gnss_correlation_extra(s),
-        s.gnss.accuracy_scale if geometry else 1.0,
-        s.fusion.gnss_covariance == "accuracy",
-        ACCEL_SOURCES.index(accelerometer_mode_source(s)),
-        s.estimator.fuse_sources,
-        ahrs,
-        s.estimator.ahrs_kp,
-        s.estimator.ahrs_ki,
-        AHRS_HOLD_EPOCHS / s.gps.rate_hz,
-        AHRS_GAP_EPOCHS / s.gps.rate_hz,
-        s.vehicle.gravity_mps2,
-        bool(lean),
-        s.failsafe.consts(s.fused, s.trajectory.start_xy_m),
+        n_ticks=n_ticks,
+        dt=dt,
+        ctrl_div=div["control"],
+        gps_div=div["gps"],
+        gyro_div=div["gyro"],
+        acc_div=div["accelerometer"],
+        est_div=div["estimator"],
+        log_div=div["log"],
+        imu_div=div["imu"],
+        fus_div=div["fusion"],
+        min_satellites=s.modes.min_satellites,
+        hysteresis=s.modes.hysteresis,
+        has_fallback=s.modes.has_fallback,
+        ukf_enabled=s.estimator.enabled,
+        denied_hold=s.gps.denied_output == "hold",
+        yaw_ref=math.radians(s.trajectory.yaw_deg),
+        crash_speed=s.safety.crash_speed_mps,
+        max_distance=s.safety.max_distance_m,
+        max_tilt=math.radians(s.safety.max_tilt_deg),
+        strategy=ESTIMATION_STRATEGIES.index(s.estimator.strategy)
+        if not s.own_estimator
+        else STRATEGY_OWN,
+        imu_enabled=imu_read(s),  # an IMU part nothing reads is not sampled
+        gnss_geometry=geometry,
+        gps_cov_from_epoch=geometry and s.estimator.gps_position_std_m is None,
+        motor_alpha=motor_lag_factor(dt, s.motors.time_constant_s),
+        failsafe_descend=s.modes.failsafe == "descend",
+        failsafe_descent_mps=s.modes.failsafe_descent_mps,
+        gps_h_var=s.gps.horizontal_noise_m**2,
+        gps_v_var=s.gps.vertical_noise_m**2,
+        gps_vel_var=s.gps.velocity_noise_mps**2,
+        gnss_corr_extra=gnss_correlation_extra(s),
+        gnss_accuracy_scale=s.gnss.accuracy_scale if geometry else 1.0,
+        gnss_from_accuracy=s.fusion.gnss_covariance == "accuracy",
+        accel_source=ACCEL_SOURCES.index(accelerometer_mode_source(s)),
+        paper_sources=s.estimator.fuse_sources,
+        attitude_ahrs=ahrs,
+        ahrs_kp=s.estimator.ahrs_kp,
+        ahrs_ki=s.estimator.ahrs_ki,
+        ahrs_hold=AHRS_HOLD_EPOCHS / s.gps.rate_hz,
+        ahrs_gap=AHRS_GAP_EPOCHS / s.gps.rate_hz,
+        ahrs_g=s.vehicle.gravity_mps2,
+        lean_log=bool(lean),
+        failsafe=s.failsafe.consts(s.fused, s.trajectory.start_xy_m),
     )
 
 
@@ -672,20 +675,20 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     x0[0], x0[1] = s.trajectory.start_xy_m
     x0[5] = math.radians(s.trajectory.yaw_deg)
     inputs = RunInputs(
-        knot_t,
-        knot_p,
-        denied,
-        basic,
-        imu_noise,
-        gnss_nc,
-        np.zeros((4, sky_az.shape[1])),
-        wind,
-        sky_az,
-        sky_el,
-        obstacles,
-        x0,
-        s.estimator.initial_covariance(),
-        _with_aid_states(
+        knot_t=knot_t,
+        knot_p=knot_p,
+        gps_denied=denied,
+        basic_noise=basic,
+        imu_noise=imu_noise,
+        gnss_noise=gnss_nc,
+        gnss_rows=np.zeros((4, sky_az.shape[1])),
+        wind=wind,
+        sky_az=sky_az,
+        sky_el=sky_el,
+        obstacles=obstacles,
+        x0=x0,
+        P0=s.estimator.initial_covariance(),
+        xf0=_with_aid_states(
             s.fusion.initial_estimate(
                 initial_fused_state(x0[0:3], x0[6:9], x0[3:6]),
                 fused_noise,
@@ -693,29 +696,31 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
             ),
             aid_std0.shape[0],
         ),
-        _with_aid_covariance(s.fusion.initial_covariance(fused_noise), aid_std0),
-        fault_consts(s),
-        gnss_drop_epochs(s, n_gps, gps_period, key["gnss_threats"]),
-        srcs.bank,
+        Pf0=_with_aid_covariance(s.fusion.initial_covariance(fused_noise), aid_std0),
+        faults=fault_consts(s),
+        gnss_drop=gnss_drop_epochs(s, n_gps, gps_period, key["gnss_threats"]),
+        sources=srcs.bank,
     )
     estimator = get_estimator(s.estimator.strategy)
     return PreparedRun(
-        kernel_key(rc, estimator.key, compile_key(s.control.law)),
-        own_estimator_start(s, estimator, x0, run_generator(key["alignment"]))
+        key=kernel_key(rc, estimator.key, compile_key(s.control.law)),
+        own=own_estimator_start(s, estimator, x0, run_generator(key["alignment"]))
         if estimator.interfaced
         else None,
-        rc,
-        s.vehicle.consts(),
-        s.motors.consts(),
-        s.control.consts(),
-        s.estimator.consts(paper_ukf_sensor_noise(s)),
-        AccelConsts(s.accelerometer.model_code, accel_bias(s.accelerometer, key["accelerometer"])),
-        s.gnss.consts(),
-        s.fusion.consts(fused_noise, aid_psd),
-        still_air(s.drag),
-        still_air(s.drag),
-        inputs,
-        n_ticks // div["log"] + 2,
+        rc=rc,
+        vp=s.vehicle.consts(),
+        mc=s.motors.consts(),
+        cc=s.control.consts(),
+        uc=s.estimator.consts(paper_ukf_sensor_noise(s)),
+        ac=AccelConsts(
+            s.accelerometer.model_code, accel_bias(s.accelerometer, key["accelerometer"])
+        ),
+        gc=s.gnss.consts(),
+        fc=s.fusion.consts(fused_noise, aid_psd),
+        air=still_air(s.drag),
+        air_model=still_air(s.drag),
+        inputs=inputs,
+        n_log=n_ticks // div["log"] + 2,
     )
 
 
@@ -724,7 +729,19 @@ def _imu_noise(s: Scenario, key: np.ndarray, period_s: float) -> IMUNoise:
     the loop's variant without an IMU never draws it), with ``faults.imu_bias``'s step."""
     if not s.imu.enabled:
         z2, z6 = np.zeros(2), np.zeros(6)
-        return IMUNoise(key, z2, z2, z2, z2, z6, False, period_s, math.inf, math.inf, z6)
+        return IMUNoise(
+            key=key,
+            sigma=z2,
+            phi=z2,
+            q=z2,
+            k_white=z2,
+            on=z6,
+            remove_gyro_on=False,
+            period_s=period_s,
+            step_from=math.inf,
+            step_to=math.inf,
+            step=z6,
+        )
     window, step = imu_bias_step(s)
     return imu_noise(s.imu.spec(), key, s.imu.rate_hz, period_s, s.imu.gyro_turn_on_calibrated,
                      window, step)  # fmt: skip

@@ -297,30 +297,30 @@ def make_buffers(n_log: int, n_events: int = EVENT_CAPACITY, lean: bool = False)
     """
     n_all = 0 if lean else n_log
     return LogBuffers(
-        np.zeros(n_log),
-        np.zeros((n_log, N_STATE)),
-        np.zeros((n_log, N_STATE)),
-        np.full((n_all, N_STATE), np.nan),
-        np.zeros((n_log, 4)),
-        np.zeros((n_all, 3)),
-        np.zeros(n_log, dtype=np.int8),
-        np.zeros(n_log, dtype=np.int16),
-        np.full(n_all, np.nan),
-        np.full(n_all, np.nan),  # eph
-        np.full(n_all, np.nan),  # epv
-        np.zeros((n_all, 4)),
-        np.zeros((n_all, 4)),
-        np.full(n_log, np.nan),
-        np.zeros(n_log, dtype=np.int8),
-        np.full((n_log, 3), np.nan),
-        np.full((n_all, MAX_AID), np.nan),
-        np.full((n_all, MAX_AID), np.nan),
-        np.full(n_all, np.nan),
-        np.zeros(n_all, dtype=np.int8),
-        np.zeros(n_events, dtype=np.int16),
-        np.zeros(n_events),
-        np.zeros(n_events),
-        np.zeros(EVENT_KINDS, dtype=np.int64),
+        time=np.zeros(n_log),
+        state=np.zeros((n_log, N_STATE)),
+        nav=np.zeros((n_log, N_STATE)),
+        cov_diag=np.full((n_all, N_STATE), np.nan),
+        ref=np.zeros((n_log, 4)),
+        att_des=np.zeros((n_all, 3)),
+        mode=np.zeros(n_log, dtype=np.int8),
+        sats=np.zeros(n_log, dtype=np.int16),
+        hdop=np.full(n_all, np.nan),
+        eph=np.full(n_all, np.nan),
+        epv=np.full(n_all, np.nan),
+        omega=np.zeros((n_all, 4)),
+        u=np.zeros((n_all, 4)),
+        nis=np.full(n_log, np.nan),
+        nis_dof=np.zeros(n_log, dtype=np.int8),
+        nees=np.full((n_log, 3), np.nan),
+        aid_x=np.full((n_all, MAX_AID), np.nan),
+        aid_var=np.full((n_all, MAX_AID), np.nan),
+        cn0=np.full(n_all, np.nan),
+        fix_type=np.zeros(n_all, dtype=np.int8),
+        ev_kind=np.zeros(n_events, dtype=np.int16),
+        ev_time=np.zeros(n_events),
+        ev_value=np.zeros(n_events),
+        ev_counts=np.zeros(EVENT_KINDS, dtype=np.int64),
     )
 
 
@@ -559,9 +559,19 @@ def make_states(rc: RunConsts, inp: RunInputs, buf: LogBuffers) -> RunStates:
     ctl[0]["fs_prob_s"] = rc.failsafe.prob_s
     buf.ev_counts[:] = 0  # the buffers may be reused from run to run (a campaign's)
     ev = EventLog(
-        buf.ev_kind, buf.ev_time, buf.ev_value, np.zeros(3, dtype=np.int64), buf.ev_counts
+        kind=buf.ev_kind,
+        time=buf.ev_time,
+        value=buf.ev_value,
+        count=np.zeros(3, dtype=np.int64),
+        per_kind=buf.ev_counts,
     )
-    return RunStates(veh, sen, nav, ctl, ev)
+    return RunStates(
+        vehicle=veh,
+        sensors=sen,
+        nav=nav,
+        ctrl=ctl,
+        events=ev,
+    )
 
 
 # --------------------------------------------------------------------------------------------

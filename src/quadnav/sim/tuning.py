@@ -120,13 +120,13 @@ def paper_ukf_sensor_noise(s: Scenario) -> SensorNoise:
     else:
         att = (max(s.gyro.attitude_noise_rad, 1e-9),) * 3
     return SensorNoise(
-        (gps.horizontal_noise_m, gps.horizontal_noise_m, gps.vertical_noise_m),
-        tuple(float(a) for a in att),
-        tuple(float(d) for d in density),
-        bias,
-        walk,
-        tilt_accel,
-        oracle_sigma,
+        gps_position_std_m=(gps.horizontal_noise_m, gps.horizontal_noise_m, gps.vertical_noise_m),
+        attitude_std_rad=tuple(float(a) for a in att),
+        accel_noise_density=tuple(float(d) for d in density),
+        accel_bias_std_mps2=bias,
+        accel_bias_random_walk=walk,
+        attitude_bias_accel_mps2=tilt_accel,
+        oracle_attitude_noise_rad=oracle_sigma,
     )
 
 

@@ -83,15 +83,15 @@ class VehicleParams:
 
     def consts(self) -> VehicleConsts:
         return VehicleConsts(
-            float(self.mass_kg),
-            float(self.gravity_mps2),
-            float(self.inertia_xx_kgm2),
-            float(self.inertia_yy_kgm2),
-            float(self.inertia_zz_kgm2),
-            float(self.thrust_coeff_N_s2),
-            float(self.drag_coeff_Nm_s2),
-            float(self.arm_length_m),
-            float(self.rotor_inertia_kgm2),
+            mass_kg=float(self.mass_kg),
+            gravity_mps2=float(self.gravity_mps2),
+            ixx=float(self.inertia_xx_kgm2),
+            iyy=float(self.inertia_yy_kgm2),
+            izz=float(self.inertia_zz_kgm2),
+            thrust_coeff=float(self.thrust_coeff_N_s2),
+            drag_coeff=float(self.drag_coeff_Nm_s2),
+            arm_length_m=float(self.arm_length_m),
+            rotor_inertia=float(self.rotor_inertia_kgm2),
         )
 
 
@@ -139,7 +139,18 @@ class AeroConsts(NamedTuple):
 def still_air(drag=None) -> AeroConsts:
     """No wind, and the given :class:`quadnav.wind.DragParams` (or no drag)."""
     if drag is None:
-        return AeroConsts(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+        return AeroConsts(
+            wind_x=0.0,
+            wind_y=0.0,
+            wind_z=0.0,
+            lin_x=0.0,
+            lin_y=0.0,
+            lin_z=0.0,
+            quad_x=0.0,
+            quad_y=0.0,
+            quad_z=0.0,
+            active=False,
+        )
     lin = [float(v) for v in drag.linear_N_per_mps]
     quad = [float(v) for v in drag.quadratic_N_per_mps2]
     return AeroConsts(0.0, 0.0, 0.0, *lin, *quad, any(lin) or any(quad))

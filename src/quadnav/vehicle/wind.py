@@ -97,7 +97,14 @@ def dryden_low_altitude(altitude_m: float, wind_speed_20ft_mps: float) -> Dryden
     sigma_w = 0.1 * wind_speed_20ft_mps
     sigma_uv = sigma_w / den**0.4
     l_uv = h_ft / den**1.2 * FT
-    return DrydenScales(sigma_uv, sigma_uv, sigma_w, l_uv, l_uv, altitude_m)
+    return DrydenScales(
+        sigma_u_mps=sigma_uv,
+        sigma_v_mps=sigma_uv,
+        sigma_w_mps=sigma_w,
+        length_u_m=l_uv,
+        length_v_m=l_uv,
+        length_w_m=altitude_m,
+    )
 
 
 def dryden_psd(omega_radps, sigma_mps: float, length_m: float, airspeed_mps: float, axis: str):

@@ -153,24 +153,30 @@ def plan_sources(scenario, n_ticks: int, keys: dict, n_core: int) -> SourcePlan:
         std0.extend(s.state_std0)
         psd.extend(s.state_psd)
     bank = SourceBank(
-        np.array([c for c, _ in setups], dtype=np.int64),
-        np.array([s.dim for _, s in setups], dtype=np.int64),
-        np.array([s.div for _, s in setups], dtype=np.int64),
-        aid0,
-        np.array([s.gate_sigma for _, s in setups], dtype=float),
-        par,
-        row0,
-        noise,
-        np.zeros(S, dtype=np.int64),
-        np.zeros((S, MAX_DIM)),
-        np.zeros((S, MAX_DIM, MAX_DIM)),
-        np.zeros(S, dtype=np.bool_),
-        np.zeros((S, SMON_SIZE)),
-        np.array([len(s.state_names) for _, s in setups], dtype=np.int64),
-        np.array([s.state_psd[0] if len(s.state_psd) else 0.0 for _, s in setups], dtype=float),
+        code=np.array([c for c, _ in setups], dtype=np.int64),
+        dim=np.array([s.dim for _, s in setups], dtype=np.int64),
+        div=np.array([s.div for _, s in setups], dtype=np.int64),
+        aid0=aid0,
+        gate=np.array([s.gate_sigma for _, s in setups], dtype=float),
+        par=par,
+        row0=row0,
+        noise=noise,
+        nxt=np.zeros(S, dtype=np.int64),
+        z=np.zeros((S, MAX_DIM)),
+        R=np.zeros((S, MAX_DIM, MAX_DIM)),
+        fresh=np.zeros(S, dtype=np.bool_),
+        mon=np.zeros((S, SMON_SIZE)),
+        n_aid=np.array([len(s.state_names) for _, s in setups], dtype=np.int64),
+        aid_psd=np.array(
+            [s.state_psd[0] if len(s.state_psd) else 0.0 for _, s in setups], dtype=float
+        ),
     )
     return SourcePlan(
-        bank, tuple(names), tuple(snames), np.array(std0, dtype=float), np.array(psd, dtype=float)
+        bank=bank,
+        names=tuple(names),
+        state_names=tuple(snames),
+        state_std0=np.array(std0, dtype=float),
+        state_psd=np.array(psd, dtype=float),
     )
 
 
@@ -178,21 +184,21 @@ def empty_bank() -> SourceBank:
     """A bank without sources (runs without aids; the paper's strategy)."""
     S = 0
     return SourceBank(
-        np.zeros(S, dtype=np.int64),
-        np.zeros(S, dtype=np.int64),
-        np.zeros(S, dtype=np.int64),
-        np.zeros(S, dtype=np.int64),
-        np.zeros(S),
-        np.zeros((S, PAR_WIDTH)),
-        np.zeros(S, dtype=np.int64),
-        np.zeros((0, NOISE_WIDTH)),
-        np.zeros(S, dtype=np.int64),
-        np.zeros((S, MAX_DIM)),
-        np.zeros((S, MAX_DIM, MAX_DIM)),
-        np.zeros(S, dtype=np.bool_),
-        np.zeros((S, SMON_SIZE)),
-        np.zeros(S, dtype=np.int64),
-        np.zeros(S),
+        code=np.zeros(S, dtype=np.int64),
+        dim=np.zeros(S, dtype=np.int64),
+        div=np.zeros(S, dtype=np.int64),
+        aid0=np.zeros(S, dtype=np.int64),
+        gate=np.zeros(S),
+        par=np.zeros((S, PAR_WIDTH)),
+        row0=np.zeros(S, dtype=np.int64),
+        noise=np.zeros((0, NOISE_WIDTH)),
+        nxt=np.zeros(S, dtype=np.int64),
+        z=np.zeros((S, MAX_DIM)),
+        R=np.zeros((S, MAX_DIM, MAX_DIM)),
+        fresh=np.zeros(S, dtype=np.bool_),
+        mon=np.zeros((S, SMON_SIZE)),
+        n_aid=np.zeros(S, dtype=np.int64),
+        aid_psd=np.zeros(S),
     )
 
 
