@@ -1,6 +1,7 @@
 """A registered estimator replayed on a log (quadnav.replay with a user's strategy): through
-the estimators' interface, checked against the built-in fused EKF written to that interface
-(the same numbers to the bit), on a real ArduCopter flight, in a denial sweep and from the
+the estimators' interface, checked against the fused EKF behind that interface
+(quadnav.navigation.fused.interface_step, registered as a user's: the same numbers to the bit
+as the built-in replay), on a real ArduCopter flight, in a denial sweep and from the
 command line."""
 
 from __future__ import annotations
@@ -19,11 +20,8 @@ from test_replay import AP_LOG, TRUE_GNSS, TRUE_NOISE, circle_log
 
 from quadnav.navigation.fused import (
     FUSED_EKF,
-    I_ATT,
-    I_POS,
-    I_VEL,
-    fused_predict,
-    fused_update,
+    InterfaceConsts,
+    interface_step,
     make_fusion_workspace,
     make_monitor,
 )
@@ -58,45 +56,25 @@ EXAMPLE = ROOT / "examples" / "complementary_filter.py"
 DOC = ROOT / "docs" / "extending.md"
 
 
-@njit
-def _ekf_step(t, dt, imu, gnss, c, x, P, nav, cov):
-    """quadnav's fused EKF written to the estimators' interface: predict over the call's
-    ``dt`` when it brings IMU samples, then fuse the fix it brings (velocity when given)."""
-    fc, ws, mon = c
-    if imu[I_SAMPLES] > 0 and dt > 0.0:
-        f = imu[I_FORCE : I_FORCE + 3].copy()
-        w = imu[I_RATE : I_RATE + 3].copy()
-        fused_predict(FUSED_EKF, x, P, mon, f, w, dt, fc, ws)
-    if gnss[G_NEW] > 0.5:
-        pos = gnss[G_POS : G_POS + 3].copy()
-        pcov = gnss[G_POS_COV : G_POS_COV + 9].copy().reshape((3, 3))
-        vel = gnss[G_VEL : G_VEL + 3].copy()
-        vcov = gnss[G_VEL_COV : G_VEL_COV + 9].copy().reshape((3, 3))
-        use_vel = not np.isnan(vel[0])
-        if not use_vel:
-            vel[:] = 0.0
-            vcov = np.eye(3)
-        fused_update(FUSED_EKF, x, P, mon, pos, pcov, True, vel, vcov, use_vel, fc, ws)
-    cov[:, :] = 0.0
-    for a in range(3):
-        nav[a] = x[I_POS + a]
-        nav[3 + a] = x[I_ATT + a]
-        nav[6 + a] = x[I_VEL + a]
-        nav[9 + a] = 0.0
-        for b in range(3):
-            cov[a, b] = P[I_POS + a, I_POS + b]
-            cov[3 + a, 3 + b] = P[I_ATT + a, I_ATT + b]
-            cov[6 + a, 6 + b] = P[I_VEL + a, I_VEL + b]
-
-
 def _register_ekf(pr):
-    """``my-ekf``: the interface's EKF, started exactly as the built-in one is on ``pr``."""
+    """``my-ekf``: the fused EKF behind the estimators' interface
+    (:func:`quadnav.navigation.fused.interface_step`), started exactly as the built-in replay
+    starts it on ``pr``."""
 
     def start(scenario, x0):
         x, P, fc = fused_start(pr)
-        return (fc, make_fusion_workspace(), make_monitor()), x, P
+        c = InterfaceConsts(
+            kind=FUSED_EKF,
+            fc=fc,
+            ws=make_fusion_workspace(),
+            mon=make_monitor(),
+            status=np.zeros(1, dtype=np.int64),
+            vec=np.zeros((4, 3)),
+            mat=np.zeros((2, 3, 3)),
+        )
+        return c, x, P
 
-    register_estimator("my-ekf", _ekf_step, start, "the fused EKF through the interface")
+    register_estimator("my-ekf", interface_step, start, "the fused EKF through the interface")
 
 
 def _same_track(a, b):

@@ -17,17 +17,7 @@ import numba
 import numpy as np
 
 from .._jit import jit
-from ..navigation.fused import (
-    FILTER_KINDS,
-    FUSED_EKF,
-    FUSED_UKF,
-    as_covariance,
-    fused_predict,
-    fused_update,
-    initial_fused_state,
-    make_fusion_workspace,
-    make_monitor,
-)
+from ..navigation.fused import FILTER_KINDS, initial_fused_state, interface_start, interface_step
 from ..navigation.paper_ukf import STRATEGIES, make_workspace, nav_ukf_predict, nav_ukf_update
 from ..navigation.registry import (
     G_NEW,
@@ -89,11 +79,11 @@ def _paper_loop(x, P, u, dt, pos, att, pos_every, vp, aero, uc, ws):
 
 
 @jit
-def _fused_loop(kind, x, P, mon, f, w, dt, gp, pv, gv, vv, pos_every, fc, ws):
-    for k in range(f.shape[0]):
-        fused_predict(kind, x, P, mon, f[k], w[k], dt, fc, ws)
-        if (k + 1) % pos_every == 0:
-            fused_update(kind, x, P, mon, gp[k], pv[k], True, gv[k], vv[k], True, fc, ws)
+def _fused_loop(dt, imu, gnss, consts, x, P, nav, cov):
+    """The fused filters' periods through the estimators' interface (cached: the step is
+    this package's, a global here, not an argument)."""
+    for k in range(imu.shape[0]):
+        interface_step((k + 1) * dt, dt, imu[k], gnss[k], consts, x, P, nav, cov)
 
 
 def estimator_step_cost_us(
@@ -103,9 +93,11 @@ def estimator_step_cost_us(
 
     A compiled loop of ``n_steps`` periods at a noisy hover, with a GNSS fix every GPS period
     (and, for the paper's UKF, an attitude update every period, as in flight); the best of
-    ``repeats`` timings (the least disturbed by other work), after one warm-up run. A
-    registered estimator (:mod:`quadnav.navigation.registry`) is called through its
-    interface, with the same inputs in its layout.
+    ``repeats`` timings (the least disturbed by other work), after one warm-up run. The
+    fused filters (:func:`quadnav.navigation.fused.interface_step`) and a registered estimator
+    (:mod:`quadnav.navigation.registry`) are called through the estimators' interface, with
+    the same inputs; the paper's UKF, which the interface does not fit (it predicts on the
+    commanded inputs and corrects with an attitude sensor), through its own predict and update.
     """
     check_choice("strategy", strategy, estimator_names())
     rng = np.random.default_rng(seed)
@@ -144,39 +136,11 @@ def _paper_run(scenario: Scenario, n_steps: int, rng):
     return run
 
 
-def _fused_run(scenario: Scenario, strategy: str, n_steps: int, rng):
-    fp, g = scenario.fusion, scenario.vehicle.gravity_mps2
-    pos = _HOVER + rng.normal(0.0, 0.3, (n_steps, 3))
-    dt = 1.0 / fp.rate_hz
-    every = max(1, round(fp.rate_hz / scenario.gps.rate_hz))
-    kind = FUSED_EKF if strategy == "fused-ekf" else FUSED_UKF
-    f = np.array([0.0, 0.0, g]) + rng.normal(0.0, 0.05, (n_steps, 3))
-    w = rng.normal(0.0, 0.02, (n_steps, 3))
-    pv = as_covariance(np.tile([0.09, 0.09, 0.25], (n_steps, 1)), n_steps)
-    gv = rng.normal(0.0, 0.1, (n_steps, 3))
-    vv = as_covariance(np.full((n_steps, 3), 0.01), n_steps)
-    noise = fused_sensor_noise(scenario)
-    fc, ws = fp.consts(noise), make_fusion_workspace()
-    x0 = initial_fused_state(_HOVER, np.zeros(3), np.zeros(3))
-
-    def run():
-        P0 = fp.initial_covariance(noise)
-        _fused_loop(kind, x0.copy(), P0, make_monitor(), f, w, dt, pos, pv, gv, vv, every, fc, ws)
-
-    return run
-
-
-def _own_run(scenario: Scenario, strategy: str, n_steps: int, rng):
-    """A registered estimator's periods at the same hover, its inputs in the interface's
-    layout (:mod:`quadnav.navigation.registry`)."""
-    from ..sim.loop import own_estimator_start
-
+def _interface_inputs(scenario: Scenario, n_steps: int, rng) -> tuple:
+    """The hover's periods in the interface's layout (:mod:`quadnav.navigation.registry`):
+    the IMU's mean samples and a GNSS fix every GPS period; ``dt``, ``imu``, ``gnss``."""
     fp, g = scenario.fusion, scenario.vehicle.gravity_mps2
     every = max(1, round(fp.rate_hz / scenario.gps.rate_hz))
-    est = get_estimator(strategy)
-    x0 = np.zeros(12)
-    x0[0:3] = _HOVER
-    consts, x, P = own_estimator_start(scenario, est, x0)
     imu = np.zeros((n_steps, IMU_WIDTH))
     imu[:, I_FORCE : I_FORCE + 3] = np.array([0.0, 0.0, g]) + rng.normal(0.0, 0.05, (n_steps, 3))
     imu[:, I_RATE : I_RATE + 3] = rng.normal(0.0, 0.02, (n_steps, 3))
@@ -188,8 +152,35 @@ def _own_run(scenario: Scenario, strategy: str, n_steps: int, rng):
     gnss[:, G_POS_COV : G_POS_COV + 9] = np.diag([0.09, 0.09, 0.25]).ravel()
     gnss[:, G_VEL_COV : G_VEL_COV + 9] = np.diag([0.01, 0.01, 0.01]).ravel()
     gnss[:, G_SATS] = 12
+    return 1.0 / fp.rate_hz, imu, gnss
+
+
+def _fused_run(scenario: Scenario, strategy: str, n_steps: int, rng):
+    """A fused filter's periods at the hover, through the interface
+    (:func:`quadnav.navigation.fused.interface_step`)."""
+    fp, noise = scenario.fusion, fused_sensor_noise(scenario)
+    x0 = initial_fused_state(_HOVER, np.zeros(3), np.zeros(3))
+    dt, imu, gnss = _interface_inputs(scenario, n_steps, rng)
     nav, cov = np.zeros(12), np.zeros((12, 12))
-    dt = 1.0 / fp.rate_hz
+
+    def run():
+        c, x, P = interface_start(fp, strategy, x0, fp.initial_covariance(noise), noise)
+        _fused_loop(dt, imu, gnss, c, x, P, nav, cov)
+
+    return run
+
+
+def _own_run(scenario: Scenario, strategy: str, n_steps: int, rng):
+    """A registered estimator's periods at the same hover, its inputs in the interface's
+    layout (:mod:`quadnav.navigation.registry`)."""
+    from ..sim.loop import own_estimator_start
+
+    est = get_estimator(strategy)
+    x0 = np.zeros(12)
+    x0[0:3] = _HOVER
+    consts, x, P = own_estimator_start(scenario, est, x0)
+    dt, imu, gnss = _interface_inputs(scenario, n_steps, rng)
+    nav, cov = np.zeros(12), np.zeros((12, 12))
 
     def run():
         _own_loop(est.step, dt, imu, gnss, consts, x.copy(), P.copy(), nav, cov)

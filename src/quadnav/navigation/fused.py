@@ -140,6 +140,7 @@ from .paper_ukf import (
     unscented_moments,
     unscented_weights,
 )
+from .registry import G_NEW, G_POS, G_POS_COV, G_VEL, G_VEL_COV, I_FORCE, I_RATE, I_SAMPLES
 from .rotations import (
     _app,
     _app_t,
@@ -1885,6 +1886,90 @@ def fused_nav_variance(P: np.ndarray, dt: float, fc: FusionConsts, out: np.ndarr
         out[3 + j] = P[I_ATT + j, I_ATT + j]
         out[6 + j] = P[I_VEL + j, I_VEL + j]
         out[9 + j] = P[I_BG + j, I_BG + j] + fc.gyro_psd / dt
+
+
+# --------------------------------------------------------------------------------------------
+# The estimators' interface (quadnav.navigation.registry)
+# --------------------------------------------------------------------------------------------
+
+
+class InterfaceConsts(NamedTuple):
+    """A fused filter behind the estimators' interface (:func:`interface_step`): its kind
+    (FUSED_UKF, FUSED_EKF), constants, workspace, monitor (:data:`MON_SIZE`,) and the status
+    bits of its last call (1,), which a caller may read after each one."""
+
+    kind: int
+    fc: FusionConsts
+    ws: FusionWorkspace
+    mon: np.ndarray
+    status: np.ndarray
+    vec: np.ndarray  # (4, 3) scratch: specific force, rate, fix position, fix velocity
+    mat: np.ndarray  # (2, 3, 3) scratch: the fix's position and velocity covariances
+
+
+def interface_start(
+    params: FusionParams, kind: str, x0: np.ndarray, P0: np.ndarray,
+    sensor: FusedSensorNoise = DEFAULT_FUSED_NOISE,
+) -> tuple[InterfaceConsts, np.ndarray, np.ndarray]:  # fmt: skip
+    """``(consts, x, P)`` of a fused filter of ``kind`` (``"fused-ukf"``, ``"fused-ekf"``)
+    started at ``x0`` (15,) with covariance ``P0`` (15, 15) (:meth:`FusionParams.initial_estimate`,
+    :meth:`FusionParams.initial_covariance`), for :func:`interface_step`."""
+    _, code = _resolve_kind(kind)
+    c = InterfaceConsts(
+        kind=code,
+        fc=params.consts(sensor),
+        ws=make_fusion_workspace(),
+        mon=make_monitor(),
+        status=np.zeros(1, dtype=np.int64),
+        vec=np.zeros((4, 3)),
+        mat=np.zeros((2, 3, 3)),
+    )
+    return c, np.array(x0, dtype=float), np.array(P0, dtype=float)
+
+
+@jit
+def interface_step(t, dt, imu, gnss, c, x, P, nav, cov) -> None:
+    """One period of a fused filter through the estimators' interface
+    (:mod:`quadnav.navigation.registry`): a prediction over ``dt`` on the period's mean IMU
+    sample when it brings one, then the fix it brings (its velocity when it has one, a fix
+    without velocity, NaN there, fused on position alone), and the estimate and covariance
+    in the common layout (:func:`fused_nav_state`; the rates' variance as
+    :func:`fused_nav_variance`'s, the full 3 x 3 blocks of position, attitude and velocity).
+
+    The same filter as the loop's fused stage and :func:`replay`, without what those do around
+    it (the measurement sources, the consistency tests' events, the failsafe's validity flag):
+    ``compare`` times the fused filters through it and the tests replay logs with it."""
+    st = OK
+    # The inputs copied into the record's scratch arrays: contiguous, and nothing allocated.
+    f, w, pos, vel = c.vec[0], c.vec[1], c.vec[2], c.vec[3]
+    pcov, vcov = c.mat[0], c.mat[1]
+    samples = imu[I_SAMPLES] > 0 and dt > 0.0
+    for a in range(3):
+        f[a] = imu[I_FORCE + a]
+        w[a] = imu[I_RATE + a] if samples else 0.0
+    if samples:
+        st |= fused_predict(c.kind, x, P, c.mon, f, w, dt, c.fc, c.ws)
+    if gnss[G_NEW] > 0.5:
+        use_vel = not np.isnan(gnss[G_VEL])
+        for a in range(3):
+            pos[a] = gnss[G_POS + a]
+            vel[a] = gnss[G_VEL + a] if use_vel else 0.0
+            for b in range(3):
+                pcov[a, b] = gnss[G_POS_COV + 3 * a + b]
+                vcov[a, b] = gnss[G_VEL_COV + 3 * a + b] if use_vel else (1.0 if a == b else 0.0)
+        st |= fused_update(c.kind, x, P, c.mon, pos, pcov, True, vel, vcov, use_vel, c.fc, c.ws)
+    c.status[0] = st
+    fused_nav_state(x, w, nav)
+    cov[:, :] = 0.0
+    for a in range(3):
+        for b in range(3):
+            cov[a, b] = P[I_POS + a, I_POS + b]
+            cov[3 + a, 3 + b] = P[I_ATT + a, I_ATT + b]
+            cov[6 + a, 6 + b] = P[I_VEL + a, I_VEL + b]
+            cov[a, 3 + b] = cov[3 + b, a] = P[I_POS + a, I_ATT + b]
+            cov[a, 6 + b] = cov[6 + b, a] = P[I_POS + a, I_VEL + b]
+            cov[3 + a, 6 + b] = cov[6 + b, 3 + a] = P[I_ATT + a, I_VEL + b]
+        cov[9 + a, 9 + a] = P[I_BG + a, I_BG + a] + (c.fc.gyro_psd / dt if dt > 0.0 else 0.0)
 
 
 # --------------------------------------------------------------------------------------------
