@@ -239,3 +239,33 @@ def test_ctrl_c_stops_a_campaign_at_once(when, tmp_path):
         assert not out.exists()  # no batch was written: nothing left
     else:
         assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+
+
+@pytest.mark.parametrize("timeseries", ["csv", "parquet"])
+def test_a_run_stopped_before_its_first_tick_has_metrics_and_saves_what_loads_back(
+    monkeypatch, tmp_path, timeseries
+):
+    """A Ctrl-C that reaches a run as it starts (a queued run of `reproduce`: a run that
+    starts after the interrupt is stopped at once) leaves no logged row. Its metrics are
+    NaN where undefined, not an IndexError that turned the interrupt into a traceback; it
+    saves without a figure, and what it saves loads back."""
+    import quadnav
+    from quadnav.analysis.saved import load_run
+    from quadnav.sim import loop
+
+    fresh = loop.make_clock
+
+    def stopped():
+        clock = fresh()
+        clock[loop.CLOCK_STOP] = 1
+        return clock
+
+    monkeypatch.setattr(loop, "make_clock", stopped)
+    res = quadnav.simulate(quadnav.load_scenario("fig7-gps", {"physics.duration_s": 5.0}), 0)
+    assert res.end_reason == "interrupted" and res.time.size == 0
+    m = res.metrics()
+    assert math.isnan(m["final_distance_to_start_m"]) and m["flight_time_s"] == 0.0
+    written = {p.name for p in res.save(tmp_path, timeseries=timeseries)}
+    assert "flight.png" not in written and "metrics.json" in written
+    back = load_run(tmp_path)
+    assert back.end_reason == "interrupted" and back.time.size == 0

@@ -211,7 +211,9 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
         "covariance_repairs": res.count("covariance_repaired"),
         "source_rejections": sum(res.count(k) for k in SOURCE_REJECTION_EVENTS),
         "motor_saturation_fraction": res.saturation_fraction,
-        "final_distance_to_start_m": float(np.linalg.norm(pos[-1, :2] - knot_p[0, :2])),
+        "final_distance_to_start_m": (
+            float(np.linalg.norm(pos[-1, :2] - knot_p[0, :2])) if t.size else math.nan
+        ),
         "events_dropped": res.events_dropped,
         **consistency,
         **extra,

@@ -18,6 +18,7 @@ ScenarioError` naming the file and what was expected.
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
@@ -115,7 +116,13 @@ def _read_csv(p: Path) -> dict[str, np.ndarray]:
     try:
         with open(p, encoding="utf-8") as fh:
             names = fh.readline().strip().split(",")
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+            rest = fh.read()
+        # A header alone is a run that logged no row (stopped before its first tick).
+        data = (
+            np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2)
+            if rest.strip()
+            else np.empty((0, len(names)))
+        )
     except (ValueError, UnicodeDecodeError) as err:
         raise ScenarioError("", f"time series {str(p)!r} is not a quadnav CSV: {err}") from None
     if "time_s" not in names or data.shape[1] != len(names):

@@ -114,7 +114,9 @@ def gnss_band_intervals(res: SimulationResult) -> dict[str, list[tuple[float, fl
     """``{"threat": [...], "flagged": [...]}`` [s]: the windows of the scenario's GNSS threats
     (one that lasts ``duration_s = 0`` runs to the end of the log) and the filter's alarms,
     from each ``gnss_inconsistent`` event to the next ``gnss_consistent`` (or the end); ``{}``
-    for a run with neither."""
+    for a run with neither, or without a logged row (stopped before its first tick)."""
+    if res.time.size == 0:
+        return {}
     t_end = float(res.time[-1])
     faults = res.scenario.faults
     threat = []

@@ -386,7 +386,8 @@ class SimulationResult:
     def save(self, out_dir: str | Path, plots: bool = True, timeseries: str = "csv") -> list[Path]:
         """Write ``metrics.json`` (strict JSON), the time series (``timeseries`` one of
         :data:`TIMESERIES_FORMATS`: ``timeseries.csv``, ``timeseries.parquet`` or none),
-        ``scenario.toml`` (resolved, with the seed of this run) and plots."""
+        ``scenario.toml`` (resolved, with the seed of this run) and plots (none for a run that
+        logged no row: one stopped before its first tick)."""
         from ..validation import check_choice
 
         check_choice("timeseries", timeseries, TIMESERIES_FORMATS)
@@ -405,7 +406,8 @@ class SimulationResult:
         p = out / "scenario.toml"
         p.write_text(self.resolved_scenario().to_toml(), encoding="utf-8")
         written.append(p)
-        if plots:
+        # A run stopped before its first tick (Ctrl-C as it started) has no row to draw.
+        if plots and self.time.size:
             from ..analysis.plots import plot_run
 
             fig = plot_run(self)
