@@ -148,15 +148,10 @@ def bench_paper(pos_every: int, use_att: bool, data: dict, repeats: int) -> floa
     return best_of(run, repeats) / n * 1e6
 
 
-@jit
-def _interface_steps(step, dt, imu, gnss, consts, x, P, nav, cov):
-    for k in range(imu.shape[0]):
-        step((k + 1) * dt, dt, imu[k], gnss[k], consts, x, P, nav, cov)
-
-
 def bench_interfaced(name: str, every: int, data: dict, repeats: int) -> float:
     """The same for an estimator on the estimators' interface (the built-in ESKF), its inputs
     in the interface's layout (quadnav.navigation.registry), its start the urban scenario's."""
+    from quadnav.analysis.compare import _own_loop
     from quadnav.navigation import registry as r
     from quadnav.sim.loop import own_estimator_start
 
@@ -181,7 +176,7 @@ def bench_interfaced(name: str, every: int, data: dict, repeats: int) -> float:
     dt = 1.0 / sc.fusion.rate_hz
 
     def run():
-        _interface_steps(est.step, dt, imu, gnss, consts, x.copy(), P.copy(), nav, cov)
+        _own_loop(est.step, dt, imu, gnss, consts, x.copy(), P.copy(), nav, cov)
 
     run()
     return best_of(run, repeats) / n * 1e6

@@ -18,13 +18,7 @@ import pytest
 from numba import njit
 from test_replay import AP_LOG, TRUE_GNSS, TRUE_NOISE, circle_log
 
-from quadnav.navigation.fused import (
-    FUSED_EKF,
-    InterfaceConsts,
-    interface_step,
-    make_fusion_workspace,
-    make_monitor,
-)
+from quadnav.navigation.fused import interface_start, interface_step
 from quadnav.navigation.registry import (
     G_NEW,
     G_POS,
@@ -63,16 +57,7 @@ def _register_ekf(pr):
 
     def start(scenario, x0):
         x, P, fc = fused_start(pr)
-        c = InterfaceConsts(
-            kind=FUSED_EKF,
-            fc=fc,
-            ws=make_fusion_workspace(),
-            mon=make_monitor(),
-            status=np.zeros(1, dtype=np.int64),
-            vec=np.zeros((4, 3)),
-            mat=np.zeros((2, 3, 3)),
-        )
-        return c, x, P
+        return interface_start(fc, "fused-ekf", x, P)
 
     register_estimator("my-ekf", interface_step, start, "the fused EKF through the interface")
 

@@ -159,12 +159,13 @@ def _fused_run(scenario: Scenario, strategy: str, n_steps: int, rng):
     """A fused filter's periods at the hover, through the interface
     (:func:`quadnav.navigation.fused.interface_step`)."""
     fp, noise = scenario.fusion, fused_sensor_noise(scenario)
+    fc, P0 = fp.consts(noise), fp.initial_covariance(noise)
     x0 = initial_fused_state(_HOVER, np.zeros(3), np.zeros(3))
     dt, imu, gnss = _interface_inputs(scenario, n_steps, rng)
     nav, cov = np.zeros(12), np.zeros((12, 12))
 
     def run():
-        c, x, P = interface_start(fp, strategy, x0, fp.initial_covariance(noise), noise)
+        c, x, P = interface_start(fc, strategy, x0, P0)  # a fresh monitor each time
         _fused_loop(dt, imu, gnss, c, x, P, nav, cov)
 
     return run

@@ -18,7 +18,6 @@ ScenarioError` naming the file and what was expected.
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
@@ -116,13 +115,14 @@ def _read_csv(p: Path) -> dict[str, np.ndarray]:
     try:
         with open(p, encoding="utf-8") as fh:
             names = fh.readline().strip().split(",")
-            rest = fh.read()
-        # A header alone is a run that logged no row (stopped before its first tick).
-        data = (
-            np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2)
-            if rest.strip()
-            else np.empty((0, len(names)))
-        )
+            start = fh.tell()
+            # A header alone is a run that logged no row (stopped before its first tick).
+            line = fh.readline()
+            while line and not line.strip():
+                line = fh.readline()
+            empty = not line
+            fh.seek(start)
+            data = np.empty((0, len(names))) if empty else np.loadtxt(fh, delimiter=",", ndmin=2)
     except (ValueError, UnicodeDecodeError) as err:
         raise ScenarioError("", f"time series {str(p)!r} is not a quadnav CSV: {err}") from None
     if "time_s" not in names or data.shape[1] != len(names):

@@ -60,6 +60,7 @@ import numpy as np
 
 from .._jit import jit
 from .fused import I_ATT, I_BA, I_BG, I_POS, I_VEL, _reset_group
+from .paper_ukf import symmetrize
 from .registry import (
     G_NEW,
     G_POS,
@@ -71,7 +72,7 @@ from .registry import (
     I_SAMPLES,
     register_builtin_estimator,
 )
-from .rotations import _euler_jac_inv, _mul, _rot_angles, _rot_euler, _rot_exp
+from .rotations import _euler_jac_inv, _mul, _rot_angles, _rot_euler, _rot_exp, _row
 
 NAME = "eskf"
 #: The nominal state: position, velocity, rotation (row-major), accelerometer and gyro bias,
@@ -128,8 +129,7 @@ class ESKFConsts(NamedTuple):
 @jit
 def _predict(dt: float, imu: np.ndarray, c: ESKFConsts, x: np.ndarray, P: np.ndarray) -> None:
     """The nominal state and the error covariance over one period of mean IMU sample ``imu``."""
-    R = (x[X_R], x[X_R + 1], x[X_R + 2], x[X_R + 3], x[X_R + 4], x[X_R + 5], x[X_R + 6],
-         x[X_R + 7], x[X_R + 8])  # fmt: skip
+    R = _row(x[X_R : X_R + 9])
     f = np.empty(3)
     w = np.empty(3)
     for j in range(3):
@@ -170,7 +170,8 @@ def _predict(dt: float, imu: np.ndarray, c: ESKFConsts, x: np.ndarray, P: np.nda
         Pn[E_TH + j, E_TH + j] += c.gyro_psd * dt
         Pn[E_BA + j, E_BA + j] += c.accel_bias_psd * dt
         Pn[E_BG + j, E_BG + j] += c.gyro_bias_psd * dt
-    _symmetric_into(Pn, P)
+    P[:, :] = Pn
+    symmetrize(P)
 
 
 @jit
@@ -237,14 +238,6 @@ def _inv3(S: np.ndarray) -> np.ndarray:
 
 
 @jit
-def _symmetric_into(A: np.ndarray, P: np.ndarray) -> None:
-    n = P.shape[0]
-    for i in range(n):
-        for j in range(n):
-            P[i, j] = 0.5 * (A[i, j] + A[j, i])
-
-
-@jit
 def _correct(x: np.ndarray, P: np.ndarray, e0: int, z: np.ndarray, V: np.ndarray,
              gate: float) -> bool:  # fmt: skip
     """Fuse a direct measurement of the three error states from ``e0`` (``dp`` or ``dv``,
@@ -280,7 +273,8 @@ def _correct(x: np.ndarray, P: np.ndarray, e0: int, z: np.ndarray, V: np.ndarray
     G[E_TH, E_TH + 1], G[E_TH, E_TH + 2] = hz, -hy
     G[E_TH + 1, E_TH], G[E_TH + 1, E_TH + 2] = -hz, hx
     G[E_TH + 2, E_TH], G[E_TH + 2, E_TH + 1] = hy, -hx
-    _symmetric_into(_sandwich(G, Pn), P)
+    P[:, :] = _sandwich(G, Pn)
+    symmetrize(P)
     return True
 
 
@@ -292,8 +286,7 @@ def _inject(x: np.ndarray, d: np.ndarray) -> None:
         x[X_V + j] += d[E_V + j]
         x[X_BA + j] += d[E_BA + j]
         x[X_BG + j] += d[E_BG + j]
-    R = (x[X_R], x[X_R + 1], x[X_R + 2], x[X_R + 3], x[X_R + 4], x[X_R + 5], x[X_R + 6],
-         x[X_R + 7], x[X_R + 8])  # fmt: skip
+    R = _row(x[X_R : X_R + 9])
     Rn = _mul(R, _rot_exp(d[E_TH], d[E_TH + 1], d[E_TH + 2]))
     for j in range(9):
         x[X_R + j] = Rn[j]
@@ -309,6 +302,15 @@ def _finite(a: np.ndarray, i0: int, n: int) -> bool:
 
 
 @jit
+def _take(gnss: np.ndarray, i: int, i_cov: int, z: np.ndarray, V: np.ndarray) -> None:
+    """A fix's value (3,) from slot ``i`` and its row-major covariance from ``i_cov``."""
+    for a in range(3):
+        z[a] = gnss[i + a]
+        for b in range(3):
+            V[a, b] = gnss[i_cov + 3 * a + b]
+
+
+@jit
 def _fuse_gnss(gnss: np.ndarray, c: ESKFConsts, x: np.ndarray, P: np.ndarray) -> None:
     """The fix's position, then its velocity (when it has one), gated; a reset to the fix
     after ``reset_timeout_s`` without an accepted position."""
@@ -316,27 +318,18 @@ def _fuse_gnss(gnss: np.ndarray, c: ESKFConsts, x: np.ndarray, P: np.ndarray) ->
     V = np.empty((3, 3))
     has_vel = _finite(gnss, G_VEL, 3) and _finite(gnss, G_VEL_COV, 9)
     if _finite(gnss, G_POS, 3) and _finite(gnss, G_POS_COV, 9):
-        for a in range(3):
-            z[a] = gnss[G_POS + a]
-            for b in range(3):
-                V[a, b] = gnss[G_POS_COV + 3 * a + b]
+        _take(gnss, G_POS, G_POS_COV, z, V)
         if _correct(x, P, E_P, z, V, c.gate_pos):
             x[X_T_POS] = 0.0
         elif x[X_T_POS] > c.reset_timeout_s:
             _reset_group(x, P, E_P, z, V)
             x[X_T_POS] = 0.0
             if has_vel:
-                for a in range(3):
-                    z[a] = gnss[G_VEL + a]
-                    for b in range(3):
-                        V[a, b] = gnss[G_VEL_COV + 3 * a + b]
+                _take(gnss, G_VEL, G_VEL_COV, z, V)
                 _reset_group(x, P, E_V, z, V)
             return
     if has_vel:
-        for a in range(3):
-            z[a] = gnss[G_VEL + a]
-            for b in range(3):
-                V[a, b] = gnss[G_VEL_COV + 3 * a + b]
+        _take(gnss, G_VEL, G_VEL_COV, z, V)
         _correct(x, P, E_V, z, V, c.gate_vel)
 
 
@@ -344,8 +337,7 @@ def _fuse_gnss(gnss: np.ndarray, c: ESKFConsts, x: np.ndarray, P: np.ndarray) ->
 def _report(dt: float, imu: np.ndarray, c: ESKFConsts, x: np.ndarray, P: np.ndarray,
             nav: np.ndarray, cov: np.ndarray) -> None:  # fmt: skip
     """The estimate and its covariance in the common 12-state layout (module docstring)."""
-    R = (x[X_R], x[X_R + 1], x[X_R + 2], x[X_R + 3], x[X_R + 4], x[X_R + 5], x[X_R + 6],
-         x[X_R + 7], x[X_R + 8])  # fmt: skip
+    R = _row(x[X_R : X_R + 9])
     phi, theta, psi = _rot_angles(R)
     wx = imu[I_RATE] - x[X_BG] if imu[I_SAMPLES] > 0 else 0.0
     wy = imu[I_RATE + 1] - x[X_BG + 1] if imu[I_SAMPLES] > 0 else 0.0
@@ -373,7 +365,8 @@ def _report(dt: float, imu: np.ndarray, c: ESKFConsts, x: np.ndarray, P: np.ndar
     rate_noise = c.gyro_psd / dt if dt > 0.0 else 0.0
     for j in range(3):
         C[9 + j, 9 + j] += rate_noise
-    _symmetric_into(C, cov)
+    cov[:, :] = C
+    symmetrize(cov)
 
 
 @jit
@@ -399,16 +392,16 @@ def start(scenario, x0: np.ndarray, rng: np.random.Generator | None) -> tuple:
 
     f = scenario.fusion
     noise = fused_sensor_noise(scenario)
-    use = f.noise(noise)
+    fc = f.consts(noise)  # the fused filters' figures, each density squared into a PSD once
     c = ESKFConsts(
-        gravity=float(f.gravity_mps2),
-        accel_psd=float(use.accel_noise_density) ** 2,
-        gyro_psd=float(use.gyro_noise_density) ** 2,
-        accel_bias_psd=float(use.accel_bias_random_walk) ** 2,
-        gyro_bias_psd=float(use.gyro_bias_random_walk) ** 2,
-        gate_pos=float(f.position_gate_sigma),
-        gate_vel=float(f.velocity_gate_sigma),
-        reset_timeout_s=float(f.position_reset_timeout_s),
+        gravity=fc.gravity_mps2,
+        accel_psd=fc.accel_psd,
+        gyro_psd=fc.gyro_psd,
+        accel_bias_psd=fc.accel_bias_psd,
+        gyro_bias_psd=fc.gyro_bias_psd,
+        gate_pos=fc.gate_pos,
+        gate_vel=fc.gate_vel,
+        reset_timeout_s=fc.reset_timeout_s,
     )
     xe = initial_fused_state(x0[0:3], x0[6:9], x0[3:6])
     if rng is not None:

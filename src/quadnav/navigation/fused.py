@@ -1908,16 +1908,16 @@ class InterfaceConsts(NamedTuple):
 
 
 def interface_start(
-    params: FusionParams, kind: str, x0: np.ndarray, P0: np.ndarray,
-    sensor: FusedSensorNoise = DEFAULT_FUSED_NOISE,
-) -> tuple[InterfaceConsts, np.ndarray, np.ndarray]:  # fmt: skip
-    """``(consts, x, P)`` of a fused filter of ``kind`` (``"fused-ukf"``, ``"fused-ekf"``)
-    started at ``x0`` (15,) with covariance ``P0`` (15, 15) (:meth:`FusionParams.initial_estimate`,
+    fc: FusionConsts, kind: str, x0: np.ndarray, P0: np.ndarray
+) -> tuple[InterfaceConsts, np.ndarray, np.ndarray]:
+    """``(consts, x, P)`` of a fused filter of ``kind`` (``"fused-ukf"``, ``"fused-ekf"``) with
+    the constants ``fc`` (:meth:`FusionParams.consts`), started at ``x0`` (15,) with covariance
+    ``P0`` (15, 15) (:meth:`FusionParams.initial_estimate`,
     :meth:`FusionParams.initial_covariance`), for :func:`interface_step`."""
     _, code = _resolve_kind(kind)
     c = InterfaceConsts(
         kind=code,
-        fc=params.consts(sensor),
+        fc=fc,
         ws=make_fusion_workspace(),
         mon=make_monitor(),
         status=np.zeros(1, dtype=np.int64),

@@ -68,6 +68,11 @@ G_NEW, G_POS, G_VEL, G_POS_COV, G_VEL_COV, G_SATS = 0, 1, 4, 7, 16, 25
 GNSS_WIDTH = 26
 
 
+#: What a user's estimator reads of ``[fusion]`` (it has its own tuning): its rate, and the
+#: correlation time the GNSS covariance it is handed is inflated for.
+USER_READS = ("fusion.rate_hz", "fusion.gnss_error_correlation_s")
+
+
 class Estimator(NamedTuple):
     """A registered estimator: its name, compile key (module docstring), compiled ``step``
     and ``start`` (``None`` for the paper's and the fused filters, which the loop calls in
@@ -80,7 +85,7 @@ class Estimator(NamedTuple):
     start: Callable | None
     summary: str
     builtin: bool
-    reads: tuple = ("fusion.rate_hz", "fusion.gnss_error_correlation_s")
+    reads: tuple = USER_READS
 
     @property
     def interfaced(self) -> bool:

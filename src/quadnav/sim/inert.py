@@ -30,6 +30,7 @@ from typing import Any
 
 from ..navigation.eskf import NAME as ESKF
 from ..navigation.eskf import READS as ESKF_READS
+from ..navigation.registry import USER_READS
 from .faults import FAULT_KINDS
 from .scenarios import Scenario
 from .tuning import accelerometer_mode_source, attitude_source
@@ -238,7 +239,7 @@ RULES: tuple[InertRule, ...] = (
         ("fusion.*", "modes.failsafe", "modes.failsafe_descent_mps"),
         _own,
         "a registered estimator (its own tuning; [fusion] gives it its rate only)",
-        keep=("fusion.rate_hz", "fusion.gnss_error_correlation_s"),
+        keep=USER_READS,
     ),
     InertRule(
         ("fusion.gnss_error_correlation_s",),

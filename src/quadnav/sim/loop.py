@@ -177,9 +177,8 @@ class LoopState(NamedTuple):
     estimator: tuple  # the estimator's work arrays (estimator_arguments)
     events: EventLog
     log: LogBuffers
-    clock: (
-        np.ndarray
-    )  # (5,) int64: CLOCK_PROGRESS, CLOCK_STOP, CLOCK_TICK, CLOCK_LOGGED, CLOCK_DONE
+    # (5,) int64: CLOCK_PROGRESS, CLOCK_STOP, CLOCK_TICK, CLOCK_LOGGED, CLOCK_DONE
+    clock: np.ndarray
 
 
 class KernelKey(NamedTuple):
