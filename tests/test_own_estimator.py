@@ -100,7 +100,7 @@ def test_a_start_that_gives_the_wrong_shapes_is_one_error(clean_estimators):
         quadnav.simulate(_urban())
 
 
-@pytest.mark.slow  # compiles a loop without the cache (a registered estimator's): ~30 s
+@pytest.mark.slow  # the paused loop (cached) and a driver for the estimator (in this process)
 def test_it_is_given_the_imu_and_gnss_as_the_interface_says(clean_estimators):
     """The recorder sees the period's mean IMU sample and the receiver's fixes: specific force
     near +g along body z at rest, the samples of one period (none at t = 0), a new fix once

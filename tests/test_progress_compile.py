@@ -160,3 +160,19 @@ def test_campaign_warm_up_says_how_far_it_is():
     assert got == ["info"] * 2
     assert said, "nothing said while a worker was not ready"
     assert said[0].startswith("... 1/2 workers ready after ") and "compiles" in said[0]
+
+
+def test_a_function_compiled_without_the_cache_is_not_said_to_be_cached():
+    """A registered estimator's driver is compiled in each process that flies it (its
+    constants are the user's type): the notice does not promise a cache it will not use."""
+
+    def driver():
+        pass
+
+    for cache, when in ((False, "in this process"), (True, "once on this machine, then cached")):
+        out = io.StringIO()
+        notice = CompileNotice(out, delay_s=0.0)
+        notice.on_start(SimpleNamespace(data={"dispatcher": njit(cache=cache)(driver)}))
+        notice.poll()
+        notice.on_end(None)
+        assert out.getvalue().splitlines()[0] == f"quadnav: compiling driver ({when}) ..."

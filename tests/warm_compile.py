@@ -12,7 +12,8 @@ families, so that each family's filter (the paper UKF; the fused filters, whose 
 every size of the fused state shares) compiles in one process only. Group ``paper``: the
 paper scenarios' loop, with a strapdown IMU, with GNSS geometry and an IMU
 (``urban-delivery``), the paper UKF fusing a barometer, the paper loop with a failsafe and
-with the geometric controller, and the estimator-cost loop of ``quadnav compare``. Group
+with the geometric controller, the estimator-cost loop of ``quadnav compare``, and the loop
+that pauses for an estimator registered from outside the package (one for all of them). Group
 ``fused``: the fused strategies' loop, with GNSS geometry (also with the geometric
 controller), the fused filters' replay, the fused loop with a failsafe, with a barometer and
 with a magnetometer (a source adds states: a loop of its own), and the fused estimator-cost
@@ -28,6 +29,7 @@ import sys
 import time
 
 import numpy as np
+from numba import njit
 
 import quadnav
 
@@ -56,8 +58,20 @@ def fly(label: str, name: str, overrides: dict) -> None:
     ready(label, quadnav.simulate, quadnav.load_scenario(name, overrides))
 
 
+@njit
+def _hold(t, dt, imu, gnss, consts, x, P, nav, cov):
+    """An estimator that holds its start (the paused loop's types are the same for all)."""
+    nav[:] = x
+    cov[:, :] = P
+
+
+def _hold_start(scenario, x0):
+    return (), x0.copy(), np.eye(12)
+
+
 def paper() -> None:
     from quadnav.analysis.compare import estimator_step_cost_us
+    from quadnav.navigation.registry import register_estimator
 
     fly("fig7-gps (paper)", "fig7-gps", SHORT)
     # the IMU part read: accelerometer mode on it, the AHRS (with the oracle accelerometer
@@ -85,6 +99,12 @@ def paper() -> None:
         "paper-switching",
         n_steps=10,
         repeats=1,
+    )
+    register_estimator("warm-hold", _hold, _hold_start)
+    fly(
+        "urban-delivery (paused for a registered estimator)",
+        "urban-delivery",
+        {**SHORT, "estimator.strategy": "warm-hold"},
     )
 
 

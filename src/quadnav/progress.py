@@ -18,6 +18,7 @@ from contextlib import contextmanager
 
 import numpy as np
 from numba.core import event as numba_event
+from numba.core.caching import NullCache
 
 #: What a compiled function is called in the compile lines, by the ``id`` of its Python
 #: function (:func:`label_compiles`); others by their name.
@@ -40,6 +41,13 @@ COMPILE_DELAY_S = 2.0
 COMPILE_EVERY_S = 15.0
 
 
+def _caches(dispatcher) -> bool:
+    """Whether ``dispatcher`` keeps what it compiles on disk (``cache=True``): a function
+    compiled for a type of a user's (their estimator's driver, a replay of it) is compiled
+    in each process that needs it, and the notice says so instead of "then cached"."""
+    return not isinstance(getattr(dispatcher, "_cache", None), NullCache)
+
+
 class CompileNotice(numba_event.Listener):
     """Says on a stream when Numba compiles for longer than :data:`COMPILE_DELAY_S`.
 
@@ -60,6 +68,7 @@ class CompileNotice(numba_event.Listener):
         self.delay_s, self.every_s = delay_s, every_s
         self.stack: list[str] = []  # the functions being compiled, outermost first
         self.count = 0  # functions compiled in the current outermost compile
+        self.cached = True  # whether the outermost function is cached on disk once compiled
         self.started = 0.0  # when it started (perf_counter)
         self._said = -1.0  # when it was last said (perf_counter); < 0: not yet
         self._lock = threading.Lock()
@@ -83,6 +92,7 @@ class CompileNotice(numba_event.Listener):
         with self._lock:
             if not self.stack:
                 self.count, self.started, self._said = 0, time.perf_counter(), -1.0
+                self.cached = _caches(dispatcher)
             self.stack.append(name)
             self.count += 1
 
@@ -112,7 +122,8 @@ class CompileNotice(numba_event.Listener):
             if not self.stack or now - self.started < self.delay_s:
                 return
             if self._said < 0:
-                self._write(f"compiling {self.stack[0]} (once on this machine, then cached) ...")
+                when = "once on this machine, then cached" if self.cached else "in this process"
+                self._write(f"compiling {self.stack[0]} ({when}) ...")
                 self._said = now
             elif now - self._said >= self.every_s:
                 self._write(

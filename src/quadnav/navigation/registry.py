@@ -44,9 +44,13 @@ alignment error, a registered one decides itself.
 
 The loop is compiled per estimator family (its *compile key* is part of
 :class:`quadnav.sim.loop.KernelKey`): ``paper`` for the paper's, ``fused`` for both fused
-filters (which share their code), a registered estimator's name with a hash of its code.
-:func:`register_estimator` (``quadnav.register_estimator``) registers at run time,
-:mod:`quadnav.plugins` in every process.
+filters (which share their code), a built-in on the interface's name (``eskf``), and a
+registered estimator's name with a hash of its code. A registered estimator's loop is one
+loop for all of them (``interface``, cached on disk) that pauses at every estimator period,
+and a driver compiled for that estimator alone calls its ``step`` there: the first flight
+with a new estimator compiles the driver, not the loop. :func:`register_estimator`
+(``quadnav.register_estimator``) registers at run time, :mod:`quadnav.plugins` in every
+process.
 """
 
 from __future__ import annotations
@@ -99,6 +103,10 @@ ESTIMATORS: dict[str, Estimator] = {}
 _BY_KEY: dict[str, Estimator] = {}
 #: The compile keys of the built-in families.
 PAPER_FAMILY, FUSED_FAMILY = "paper", "fused"
+#: The compile key of the one loop every estimator registered from outside the package flies
+#: in: it pauses at each estimator period, and a small driver compiled per estimator calls the
+#: step (:func:`quadnav.sim.loop.interface_driver`), so the loop itself is cached on disk.
+INTERFACE_FAMILY = "interface"
 
 for _name, _family, _summary in (
     ("paper-switching", PAPER_FAMILY, "the paper's GPS/accelerometer switching and UKF"),
@@ -201,7 +209,7 @@ def get_estimator(name: str) -> Estimator:
 def is_builtin_estimator_key(key: str) -> bool:
     """True if ``key`` is a built-in estimator's (its loop is cached on disk and can be
     compiled in a helper process)."""
-    if key in (PAPER_FAMILY, FUSED_FAMILY):
+    if key in (PAPER_FAMILY, FUSED_FAMILY, INTERFACE_FAMILY):
         return True
     _load_builtins()
     e = _BY_KEY.get(key)

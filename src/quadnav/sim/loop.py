@@ -12,11 +12,12 @@ Order within each physics tick ``k`` (time ``t = k / physics.rate_hz``), written
    the satellite count (``select_mode_paper``); each accelerometer sample advances dead
    reckoning (``accelerometer_sample``). The fused filters choose their mode themselves;
 3. **estimate** -- on an estimator tick the paper's UKF (``estimate_paper``), a fused filter
-   (``estimate_fused``) or a registered estimator (``estimate_own``,
-   :mod:`quadnav.navigation.registry`) predicts and corrects (GNSS, then the sources' fresh
-   samples, whose gate rejections become events: ``source_events``), and the NEES of its
-   estimate is taken against the truth; without the paper's UKF the navigation state is the
-   raw measurements (``estimate_raw``);
+   (``estimate_fused``) or an estimator on the estimators' interface (``estimate_own``,
+   :mod:`quadnav.navigation.registry`; one registered from outside the package is called
+   where the loop pauses for it, :func:`interface_driver`) predicts and corrects (GNSS,
+   then the sources' fresh samples, whose gate rejections become events:
+   ``source_events``), and the NEES of its estimate is taken against the truth; without the
+   paper's UKF the navigation state is the raw measurements (``estimate_raw``);
 4. **control** -- on a control tick the controller (``control.law``: the paper's PI-D by
    default) computes U1..U4 from the navigation state and the mixer turns them into motor
    commands (``control_step``);
@@ -57,7 +58,9 @@ from ..navigation.registry import (
     FUSED_FAMILY,
     GNSS_WIDTH,
     IMU_WIDTH,
+    INTERFACE_FAMILY,
     PAPER_FAMILY,
+    estimator_step,
     get_estimator,
     is_builtin_estimator_key,
 )
@@ -68,7 +71,7 @@ from ..sensors.basic import AccelConsts, accel_bias, basic_noise
 from ..sensors.gnss import GNSSConsts, gnss_noise_consts, gnss_sky
 from ..sensors.imu import IMUNoise, imu_noise
 from ..validation import ScenarioError, check_seed
-from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air
+from ..vehicle.dynamics import AeroConsts, VehicleConsts, still_air, with_wind
 from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
 from ..vehicle.wind import WIND_STILL, air_at, wind_consts
@@ -87,6 +90,7 @@ from .stages import (
     C_LOG,
     EV_INTERRUPTED,
     STRATEGY_OWN,
+    EstimatorIO,
     EventLog,
     LogBuffers,
     OwnEstimatorWork,
@@ -94,6 +98,7 @@ from .stages import (
     RunInputs,
     accelerometer_sample,
     actuate,
+    after_own_estimate,
     control_step,
     due,
     end_run,
@@ -106,6 +111,7 @@ from .stages import (
     log_row,
     make_buffers,
     make_states,
+    pause_for_estimate,
     select_mode_paper,
     sense_gnss,
     sense_gyro,
@@ -177,7 +183,8 @@ class LoopState(NamedTuple):
     estimator: tuple  # the estimator's work arrays (estimator_arguments)
     events: EventLog
     log: LogBuffers
-    # (5,) int64: CLOCK_PROGRESS, CLOCK_STOP, CLOCK_TICK, CLOCK_LOGGED, CLOCK_DONE
+    # (6,) int64: CLOCK_PROGRESS, CLOCK_STOP, CLOCK_TICK, CLOCK_LOGGED, CLOCK_DONE,
+    # CLOCK_PAUSED
     clock: np.ndarray
 
 
@@ -218,39 +225,31 @@ def kernel_key(rc: RunConsts, estimator: str, controller: str) -> KernelKey:
     )
 
 
-def _family(estimator: str) -> tuple[bool, bool, bool]:
-    """Whether the estimator's compile key is the paper's, the fused filters', or another
-    (a registered estimator's)."""
+def _family(estimator: str) -> tuple[bool, bool, bool, bool]:
+    """Whether the estimator's compile key is the paper's, the fused filters', another
+    called in the loop (a built-in on the interface: ``eskf``), or the loop that pauses for
+    an estimator registered from outside the package (:func:`interface_driver`)."""
     paper, fused = estimator == PAPER_FAMILY, estimator == FUSED_FAMILY
-    return paper, fused, not (paper or fused)
+    paused = estimator == INTERFACE_FAMILY
+    return paper, fused, not (paper or fused or paused), paused
 
 
 def _make_kernel(
     ESTIMATOR: str, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
     CONTROLLER: str, decorate=jit_nogil,
 ):  # fmt: skip
-    """The loop body, compiled for the stages a scenario uses (:class:`KernelKey`, whose
-    fields are these closure constants: only what can run is compiled; a closure constant
-    that is not a plain value would keep the loop out of the cache). ``decorate``: see
-    :func:`type_stages`."""
-    PAPER, FUSED, OWN = _family(ESTIMATOR)  # as the branches below read it
+    """The loop body for the stages a scenario uses (the fields of :class:`KernelKey`, closure
+    constants: plain values, or the loop is not cached). ``decorate``: :func:`type_stages`."""
+    PAPER, FUSED, OWN, PAUSES = _family(ESTIMATOR)  # as the branches below read it
 
     @decorate
     def run_kernel(c: LoopConsts, inp: RunInputs, s: LoopState, n_steps: int) -> int:
         """Fly up to ``n_steps`` ticks from tick ``s.clock[CLOCK_TICK]``; returns the ticks run.
-
-        ``c``: what the run never changes, a record per block (:class:`LoopConsts`); ``inp``:
-        the run's inputs drawn or built before it (:class:`~quadnav.sim.stages.RunInputs`);
-        ``s``: what the loop changes (:class:`LoopState`). :func:`simulate` runs the whole
-        flight in one call; the Gymnasium environment (:mod:`quadnav.gym`) runs it a step at a
-        time, the state carrying over between calls. ``s.clock`` (:func:`make_clock`) also
-        holds the rows logged (``CLOCK_LOGGED``), 1 in ``CLOCK_DONE`` once the run is over, at
-        its duration or at the event that ended it (``ev.count[2]``, 0 for none), and the tick
-        reached every 4096 ticks (``CLOCK_PROGRESS``); a non-zero ``CLOCK_STOP`` (set from
-        another thread, e.g. on Ctrl-C) stops the run there with an ``interrupted`` event.
-        """
-        # Each block's record taken out of its tuple once, before the ticks (a read of a
-        # tuple's member inside the tick loop would count a reference at every tick).
+        ``c``: what the run never changes, a record per block; ``inp``: the run's inputs drawn
+        or built before it; ``s``: what the loop changes, its ``clock`` shared with the caller
+        (:func:`make_clock`, which says what each slot holds)."""
+        # Each block's record, and below the run's input arrays, taken out of their tuples once,
+        # before the ticks: a read of a member in the tick loop counts a reference every tick.
         rc, vp, mc, cc, ec = c.run, c.vehicle, c.motors, c.controller, c.estimator
         ac, gc, air0, air_model = c.accelerometer, c.gnss, c.airframe, c.air_model
         ew, ev, buf, clock = s.estimator, s.events, s.log, s.clock
@@ -258,8 +257,6 @@ def _make_kernel(
         if clock[CLOCK_DONE] != 0:
             return 0
         fl = inp.faults
-        # The run's input arrays, taken out of their tuple once: read inside the tick loop,
-        # each would be reference-counted at every read (two atomic operations a tick).
         wind, obstacles, x0, imu_noise = inp.wind, inp.obstacles, inp.x0, inp.imu_noise
         wind_kind, wind_key, wind_c, wind_filter = wind.kind, wind.key, wind.c, veh.wind_filter
         still = wind_kind == WIND_STILL  # the airframe's own drag each tick, nothing drawn
@@ -271,45 +268,59 @@ def _make_kernel(
         n_log = clock[CLOCK_LOGGED]
         k0 = clock[CLOCK_TICK]
         src_due = k0  # the first tick asks the sources when they are due
+        # A loop paused for an estimator's step resumes in that tick, after the estimate's inputs.
+        resume = PAUSES and clock[CLOCK_PAUSED] != 0
         k = k0
         for k in range(k0, min(k0 + n_steps, rc.n_ticks + 1)):
             t = k * rc.dt
-            if k & 4095 == 0:
-                clock[CLOCK_PROGRESS] = k
-                if clock[CLOCK_STOP] != 0:
-                    end_run(ev, EV_INTERRUPTED, t, 0.0)
-                    break
-            air = air0 if still else air_at(air0, wind_kind, wind_key, wind_c, k, wind_filter)
-            # 1. sense
-            if IMU and due(ctl, C_IMU, k, rc.imu_div):
-                sense_imu(k, t, rc, vp, air, imu_noise, fl, veh, sen)
-            new_epoch = due(ctl, C_GPS, k, rc.gps_div)
-            if new_epoch:
-                sense_gnss(k, t, rc, gc, inp, veh, sen, GEOMETRY)
-            if due(ctl, C_GYRO, k, rc.gyro_div):
-                sense_gyro(k, t, rc, basic_noise, fl, veh, sen)
-            if (FUSED or PAPER_SOURCES) and k >= src_due:
-                src_due = sense_sources(k, srcs, veh.x, obstacles)  # navigation.sources
-            # 2. select mode
-            if PAPER and new_epoch:
-                select_mode_paper(t, rc, sen, nav, ev)
-            if PAPER and due(ctl, C_ACC, k, rc.acc_div):
-                accelerometer_sample(
-                    k, rc, vp, air, ac, ec.inertial, basic_noise, veh, sen, nav
-                )  # fmt: skip
-            # 3. estimate
-            if FUSED:
-                if due(ctl, C_FUS, k, rc.fus_div):
-                    estimate_fused(t, rc, ec, ew, srcs, veh, sen, nav, ev, fl)
-            elif OWN:
-                if due(ctl, C_FUS, k, rc.fus_div):
-                    estimate_own(t, rc, ESTIMATOR, ec, ew, veh, sen, nav, ev)
-            elif not rc.ukf_enabled:
-                estimate_raw(sen, nav)
-            elif due(ctl, C_EST, k, rc.est_div):
-                estimate_paper(
-                    t, rc, vp, air_model, ec, ew, fl, paper_srcs, veh, sen, nav, ev, PAPER_SOURCES
-                )  # fmt: skip
+            if PAUSES and resume:
+                resume = False
+                clock[CLOCK_PAUSED] = 0
+                air = air0 if still else with_wind(air0, ew.wind[0], ew.wind[1], ew.wind[2])
+                after_own_estimate(t, veh, sen, nav, ev)
+            else:
+                if k & 4095 == 0:
+                    clock[CLOCK_PROGRESS] = k
+                    if clock[CLOCK_STOP] != 0:
+                        end_run(ev, EV_INTERRUPTED, t, 0.0)
+                        break
+                air = air0 if still else air_at(air0, wind_kind, wind_key, wind_c, k, wind_filter)
+                # 1. sense
+                if IMU and due(ctl, C_IMU, k, rc.imu_div):
+                    sense_imu(k, t, rc, vp, air, imu_noise, fl, veh, sen)
+                new_epoch = due(ctl, C_GPS, k, rc.gps_div)
+                if new_epoch:
+                    sense_gnss(k, t, rc, gc, inp, veh, sen, GEOMETRY)
+                if due(ctl, C_GYRO, k, rc.gyro_div):
+                    sense_gyro(k, t, rc, basic_noise, fl, veh, sen)
+                if (FUSED or PAPER_SOURCES) and k >= src_due:
+                    src_due = sense_sources(k, srcs, veh.x, obstacles)  # navigation.sources
+                # 2. select mode
+                if PAPER and new_epoch:
+                    select_mode_paper(t, rc, sen, nav, ev)
+                if PAPER and due(ctl, C_ACC, k, rc.acc_div):
+                    accelerometer_sample(
+                        k, rc, vp, air, ac, ec.inertial, basic_noise, veh, sen, nav
+                    )  # fmt: skip
+                # 3. estimate
+                if FUSED:
+                    if due(ctl, C_FUS, k, rc.fus_div):
+                        estimate_fused(t, rc, ec, ew, srcs, veh, sen, nav, ev, fl)
+                elif OWN:
+                    if due(ctl, C_FUS, k, rc.fus_div):
+                        estimate_own(t, rc, ESTIMATOR, ec, ew, veh, sen, nav, ev)
+                elif PAUSES:
+                    if due(ctl, C_FUS, k, rc.fus_div):  # the step is the driver's (its docstring)
+                        pause_for_estimate(t, rc, air, sen, ew)
+                        clock[CLOCK_PAUSED] = 1
+                        break
+                elif not rc.ukf_enabled:
+                    estimate_raw(sen, nav)
+                elif due(ctl, C_EST, k, rc.est_div):
+                    estimate_paper(
+                        t, rc, vp, air_model, ec, ew, fl, paper_srcs, veh, sen, nav, ev,
+                        PAPER_SOURCES,
+                    )  # fmt: skip
             # 4. control, 5. actuate
             if due(ctl, C_CTRL, k, rc.ctrl_div) and ev.count[2] == 0:
                 control_step(
@@ -337,7 +348,7 @@ def _make_kernel(
             clock[CLOCK_DONE] = 1
         elif clock[CLOCK_DONE] != 0:
             clock[CLOCK_PROGRESS] = rc.n_ticks
-        ran = k - k0 + 1 if n_steps > 0 else 0
+        ran = k - k0 + (1 if n_steps > 0 and clock[CLOCK_PAUSED] == 0 else 0)  # paused: not yet
         clock[CLOCK_TICK] = k0 + ran
         clock[CLOCK_LOGGED] = n_log
         return ran
@@ -385,7 +396,7 @@ def estimator_typing(
     calls it (the same arguments from the same expressions), to be typed only
     (:mod:`quadnav.sim.compiling`): typing it compiles the estimator's callees with the loop's
     argument types."""
-    _, FUSED, OWN = _family(ESTIMATOR)
+    _, FUSED, OWN, PAUSES = _family(ESTIMATOR)
 
     @typing_only
     def estimate_only(c, inp, s, n_steps) -> None:
@@ -398,7 +409,7 @@ def estimator_typing(
             estimate_fused(t, rc, ec, ew, inp.sources, veh, sen, nav, ev, fl)
         elif OWN:
             estimate_own(t, rc, ESTIMATOR, ec, ew, veh, sen, nav, ev)
-        else:
+        elif not PAUSES:  # the interface's loop calls no estimator: its driver does
             paper_srcs = inp.sources if PAPER_SOURCES else None
             estimate_paper(
                 t, rc, vp, air_model, ec, ew, fl, paper_srcs, veh, sen, nav, ev, PAPER_SOURCES
@@ -409,14 +420,18 @@ def estimator_typing(
 
 _KERNELS: dict = {}
 
-#: Slots of the ``clock`` the loop shares with its caller (int64): the tick reached, for the
-#: progress line; a stop request; the next tick to run; the rows logged; 1 once the run is over.
-CLOCK_PROGRESS, CLOCK_STOP, CLOCK_TICK, CLOCK_LOGGED, CLOCK_DONE = range(5)
+#: Slots of the ``clock`` the loop shares with its caller (int64): the tick reached, every 4096
+#: ticks, for the progress line; a stop request (non-zero, set from another thread, e.g. on
+#: Ctrl-C: the run stops there with an ``interrupted`` event); the next tick to run; the rows
+#: logged; 1 once the run is over (at its duration or at the event that ended it); 1 while the
+#: loop is paused for an estimator's step (:func:`interface_driver`). :func:`simulate` runs a
+#: whole flight in one call, the Gymnasium environment a step at a time.
+CLOCK_PROGRESS, CLOCK_STOP, CLOCK_TICK, CLOCK_LOGGED, CLOCK_DONE, CLOCK_PAUSED = range(6)
 
 
 def make_clock() -> np.ndarray:
     """A fresh ``clock`` for :func:`run_kernel <kernel_for>`: tick 0, nothing logged."""
-    return np.zeros(5, dtype=np.int64)
+    return np.zeros(6, dtype=np.int64)
 
 
 def builtin_key(key: KernelKey) -> bool:
@@ -425,10 +440,22 @@ def builtin_key(key: KernelKey) -> bool:
     return is_builtin_key(key.controller) and is_builtin_estimator_key(key.estimator)
 
 
+def paused_key(key: KernelKey) -> KernelKey | None:
+    """The variant of the loop that pauses for the estimator of ``key``, if it is one
+    registered from outside the package (:func:`interface_driver`), else ``None``."""
+    if is_builtin_estimator_key(key.estimator):
+        return None
+    return key._replace(estimator=INTERFACE_FAMILY)
+
+
 def kernel_for(key: KernelKey):
-    """The compiled loop for a run's :func:`kernel_key` (built once per process)."""
+    """The compiled loop for a run's :func:`kernel_key` (built once per process): for an
+    estimator registered from outside the package, its driver (:func:`interface_driver`)."""
     if key not in _KERNELS:
-        if builtin_key(key):
+        paused = paused_key(key)
+        if paused is not None:
+            _KERNELS[key] = interface_driver(kernel_for(paused), key.estimator)
+        elif builtin_key(key):
             _KERNELS[key] = _make_kernel(*key)
         else:
             _KERNELS[key] = _uncached_kernel(key)
@@ -436,12 +463,43 @@ def kernel_for(key: KernelKey):
     return _KERNELS[key]
 
 
+def interface_driver(loop, ESTIMATOR: str):
+    """The loop of an estimator registered from outside the package: ``loop``, the variant
+    that pauses at each of its periods (compile key ``interface``, cached on disk, the same
+    for every such estimator), and between its pauses the estimator's ``step`` (compile key
+    ``ESTIMATOR``, :mod:`quadnav.navigation.registry`), called as the loop would call it.
+
+    Only this driver is compiled for the estimator, in each process, without the cache (its
+    constants are a type of the user's): seconds, not the loop's half minute. Same flight as
+    the loop calling the step itself, to the bit; a pause costs a call of the loop (its
+    records unpacked again), about a microsecond a period. The arguments are the loop's,
+    with the estimator's own record (:class:`OwnEstimator`) before the ticks to run."""
+
+    def drive(c: LoopConsts, inp: RunInputs, s: LoopState, own, n_steps: int) -> int:
+        rc, io, clock = c.run, s.estimator, s.clock
+        nav = s.navigation[0]
+        ran = 0
+        while True:
+            ran += loop(c, inp, s, n_steps - ran)
+            if clock[CLOCK_PAUSED] == 0:
+                return ran
+            # Sliced: the record's fields as plain arrays, what the interface promises.
+            estimator_step(
+                ESTIMATOR, clock[CLOCK_TICK] * rc.dt, rc.fus_div * rc.dt, io.imu, io.gnss,
+                own.consts, own.x, own.P, nav.nav[:], nav.P[:],
+            )  # fmt: skip
+
+    return numba.njit(cache=False, error_model="numpy", nogil=True, no_cfunc_wrapper=True)(drive)
+
+
 def describe_key(key: KernelKey) -> str:
     """A loop variant in words, for the compile lines: "the loop for the paper UKF, IMU
     part, GNSS from geometry"."""
-    paper, fused, _ = _family(key.estimator)
+    paper, fused, _, paused = _family(key.estimator)
     if paper or fused:
         what = ["the paper UKF" if paper else "the fused filters"]
+    elif paused:
+        what = ["estimators registered from outside the package"]
     else:
         what = [f"estimator {key.estimator.split('@')[0]!r}"]
     switches = (
@@ -482,11 +540,22 @@ def _uncached_kernel(key: KernelKey):
     return numba.njit(cache=False, error_model="numpy", nogil=True, no_cfunc_wrapper=True)(fn)
 
 
+class OwnEstimator(NamedTuple):
+    """An estimator's own constants, state and covariance (what its ``start`` returned), for
+    the driver that calls it between the loop's pauses (:func:`interface_driver`)."""
+
+    consts: tuple
+    x: np.ndarray
+    P: np.ndarray
+
+
 def estimator_arguments(pr: PreparedRun, ws: UKFWorkspace, fws: FusionWorkspace) -> tuple:
     """The estimator's constants and work arrays the run's loop takes (``ec``, ``ew``): the
     paper UKF's, a fused filter's (``fws``, or fresh ones of the size of a state with aid
-    states), or a registered estimator's own (fresh state and covariance from its
-    ``start``). Only the family's own: the fused workspace alone is 31 arrays, each a few
+    states), or an estimator on the interface's own (fresh state and covariance from its
+    ``start``; for one registered from outside the package, nothing and the arrays it shares
+    with the loop when the loop pauses for it, its own in the driver's :class:`OwnEstimator`
+    instead). Only the family's own: the fused workspace alone is 31 arrays, each a few
     hundred instructions of the compiled entry point to unpack."""
     if pr.key.estimator == PAPER_FAMILY:
         return pr.uc, ws
@@ -495,14 +564,11 @@ def estimator_arguments(pr: PreparedRun, ws: UKFWorkspace, fws: FusionWorkspace)
         if fws.d.shape[0] != n_fused:  # aid states: work arrays of their size
             fws = make_fusion_workspace(n_fused)
         return pr.fc, fws
+    imu, gnss = np.zeros(IMU_WIDTH), np.zeros(GNSS_WIDTH)
+    if paused_key(pr.key) is not None:
+        return (), EstimatorIO(imu=imu, gnss=gnss, wind=np.zeros(3))
     consts, x, P = pr.own
-    work = OwnEstimatorWork(
-        x=x.copy(),
-        P=P.copy(),
-        imu=np.zeros(IMU_WIDTH),
-        gnss=np.zeros(GNSS_WIDTH),
-    )
-    return consts, work
+    return consts, OwnEstimatorWork(x=x.copy(), P=P.copy(), imu=imu, gnss=gnss)
 
 
 class PreparedRun(NamedTuple):
@@ -822,16 +888,27 @@ def kernel_call(
         log=buf,
         clock=clock,
     )
-    return kernel_for(pr.key), (consts, pr.inputs, state, pr.rc.n_ticks + 1), st
+    n_steps = pr.rc.n_ticks + 1
+    if paused_key(pr.key) is None:
+        return kernel_for(pr.key), (consts, pr.inputs, state, n_steps), st
+    consts0, x, P = pr.own
+    own = OwnEstimator(consts=consts0, x=x.copy(), P=P.copy())
+    return kernel_for(pr.key), (consts, pr.inputs, state, own, n_steps), st
 
 
 def ready_kernel_call(
     pr: PreparedRun, buf: LogBuffers, ws: UKFWorkspace, fws: FusionWorkspace, clock: np.ndarray
 ) -> tuple:
     """:func:`kernel_call`, the loop made ready for those arguments: compiled already, loaded
-    from the cache, or compiled now (a first run: on two cores, :func:`compile_kernel`)."""
+    from the cache, or compiled now (a first run: on two cores, :func:`compile_kernel`). For
+    an estimator registered from outside the package, the loop that pauses for it first (a
+    built-in variant: cached, on two cores), then its driver."""
     run_kernel, args, st = kernel_call(pr, buf, ws, fws, clock)
     layout = tuple(a.dtype for a in (st.vehicle, st.sensors, st.nav, st.ctrl))
+    paused = paused_key(pr.key)
+    if paused is not None:
+        loop_args = (*args[:3], args[-1])
+        compile_kernel(kernel_for(paused), paused, loop_args, layout, builtin_key(paused))
     # A component registered from outside the package is unknown to a helper process.
     compile_kernel(run_kernel, pr.key, args, layout, builtin_key(pr.key))
     return run_kernel, args, st

@@ -1514,6 +1514,33 @@ def estimate_own(
         key, t, rc.fus_div * rc.dt, work.imu, work.gnss, consts, work.x, work.P, nav.nav[:],
         nav.P[:],
     )  # fmt: skip
+    after_own_estimate(t, veh, sen, nav, ev)
+
+
+class EstimatorIO(NamedTuple):
+    """What the loop shares with a registered estimator's step when the loop pauses for it
+    (:func:`quadnav.sim.loop.interface_driver`): the period's IMU and GNSS inputs, and the
+    wind of the tick it paused in [m/s, world] (a tick's wind is drawn once, so the tick
+    resumes in the air it started in)."""
+
+    imu: np.ndarray
+    gnss: np.ndarray
+    wind: np.ndarray
+
+
+@jit_stage
+def pause_for_estimate(t: float, rc: RunConsts, air, sen, io: EstimatorIO) -> None:
+    """3. estimate, first half, with an estimator the loop pauses for: its inputs
+    (:func:`own_estimator_inputs`) and the tick's wind, kept for the second half."""
+    own_estimator_inputs(t, rc, sen, io.imu, io.gnss)
+    io.wind[0], io.wind[1], io.wind[2] = air.wind_x, air.wind_y, air.wind_z
+
+
+@jit_stage
+def after_own_estimate(t: float, veh, sen, nav, ev: EventLog) -> None:
+    """What the loop does after a registered estimator's step (:func:`estimate_own`): the
+    mode (GPS while the receiver has a fix, else accelerometer), a non-finite estimate ends
+    the run, the NEES of what it claims against the truth."""
     new = MODE_GPS if sen.gps_fix else MODE_ACCEL
     if new != nav.mode:
         nav.mode = new
