@@ -121,6 +121,7 @@ def _kernels():
     page layout compiles nothing)."""
     from quadnav._jit import jit
     from quadnav.sim.stages import sense_gnss, sense_imu, step_true_dynamics
+    from quadnav.sim.threats import NO_THREAT, CustomThreat
     from quadnav.vehicle.dynamics import with_wind
     from quadnav.vehicle.wind import WIND_FILTER_SLOTS, WIND_STILL, blow
 
@@ -151,22 +152,24 @@ def _kernels():
     @jit
     def gnss_simple(rc, gc, inp, vehicle, sensors, states, log_div, n):
         veh, sen = vehicle[0], sensors[0]
+        tc = CustomThreat(np.inf, np.inf, ())  # no registered threat
         for e in range(n):
             k = e * rc.gps_div
             r = min(k // log_div, states.shape[0] - 1)
             for j in range(12):
                 veh.x[j] = states[r, j]
-            sense_gnss(k, k * rc.dt, rc, gc, inp, veh, sen, False)
+            sense_gnss(k, k * rc.dt, rc, gc, inp, veh, sen, False, tc, NO_THREAT)
 
     @jit
     def gnss_geometry(rc, gc, inp, vehicle, sensors, states, log_div, n):
         veh, sen = vehicle[0], sensors[0]
+        tc = CustomThreat(np.inf, np.inf, ())  # no registered threat
         for e in range(n):
             k = e * rc.gps_div
             r = min(k // log_div, states.shape[0] - 1)
             for j in range(12):
                 veh.x[j] = states[r, j]
-            sense_gnss(k, k * rc.dt, rc, gc, inp, veh, sen, True)
+            sense_gnss(k, k * rc.dt, rc, gc, inp, veh, sen, True, tc, NO_THREAT)
 
     @jit
     def imu_samples(rc, vp, air0, inp, wind, vehicle, sensors, states, inputs, log_div, n):

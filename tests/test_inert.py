@@ -18,6 +18,7 @@ from quadnav.sim.faults import FAULT_KINDS
 from quadnav.sim.inert import RULES, _fields, given_fields, inert_settings, inert_warnings
 from quadnav.sim.loop import simulate
 from quadnav.sim.scenarios import builtin_scenarios, load_scenario
+from quadnav.sim.threats import register_threat
 
 PAPER = "fig9-multimode"  # paper switching, simple receiver, no IMU part, PI-D
 FUSED = "outage-barometer"  # fused EKF on an ICM-42688-P with a barometer, simple receiver
@@ -89,6 +90,15 @@ CASES = [
 ]  # fmt: skip
 
 
+@njit
+def _probe(t, epoch, consts, x_true, gnss):
+    pass
+
+
+# faults.gnss_custom names a registered threat: one for its case below
+register_threat("inert-probe", _probe, lambda scenario, rng: ())
+
+
 def _fault_case(kind: str):
     """A fault's first parameter after its start and duration (or its duration): unused while
     the fault is off."""
@@ -97,7 +107,7 @@ def _fault_case(kind: str):
     name = next((k for k in table if k not in ("start_s", "duration_s")), "duration_s")
     value = table[name]
     if isinstance(value, str):
-        value = {"axis": "y", "kind": "nan"}[name]
+        value = {"axis": "y", "kind": "nan", "threat": "inert-probe"}[name]
     elif isinstance(value, list):
         value = [v + 1.0 for v in value]
     elif isinstance(value, bool):  # pragma: no cover - no fault has one first

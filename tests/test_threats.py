@@ -19,6 +19,7 @@ from quadnav.sim import stages
 from quadnav.sim.faults import gnss_drop_epochs
 from quadnav.sim.loop import make_buffers, prepare
 from quadnav.sim.scenarios import load_scenario
+from quadnav.sim.threats import NO_THREAT
 
 #: The fused EKF on the paper's airframe (a fused filter needs an IMU part).
 FUSED_EKF = {"estimator.strategy": "fused-ekf", "imu.preset": "icm42688p"}
@@ -44,8 +45,9 @@ class Receiver:
         k = e * self.div
         rc = self.pr.rc
         stages.sense_gnss(
-            k, k * rc.dt, rc, self.pr.gc, self.pr.inputs, self.veh[0], self.sen[0], rc.gnss_geometry
-        )
+            k, k * rc.dt, rc, self.pr.gc, self.pr.inputs, self.veh[0], self.sen[0],
+            rc.gnss_geometry, self.pr.tc, NO_THREAT,
+        )  # fmt: skip
         s = self.sen[0]
         return {
             "pos": s["gps_pos"].copy(),

@@ -21,6 +21,7 @@ from .sim.loop import simulate
 from .sim.many import simulate_many
 from .sim.results import Event, SimulationResult
 from .sim.scenarios import Scenario, builtin_scenarios, load_scenario
+from .sim.threats import register_threat
 from .validation import ScenarioError
 
 __version__ = "0.1.0"
@@ -38,6 +39,7 @@ __all__ = [
     "read_timeseries",
     "register_controller",
     "register_estimator",
+    "register_threat",
     "replay",
     "simulate",
     "simulate_many",

@@ -1,18 +1,18 @@
 """Components registered from outside the package, in every process.
 
-:func:`quadnav.register_controller` and :func:`quadnav.register_estimator` make a component
-known to the process that calls them. Another process (a campaign's workers, a first
-compile's helper, a command started from a shell) knows it only if it registers it too, which
-two mechanisms arrange:
+:func:`quadnav.register_controller`, :func:`quadnav.register_estimator` and
+:func:`quadnav.register_threat` make a component known to the process that calls them.
+Another process (a campaign's workers, a first compile's helper, a command started from a
+shell) knows it only if it registers it too, which two mechanisms arrange:
 
 * ``QUADNAV_PLUGINS``: module names or ``.py`` paths, comma-separated, imported the first time
   a component is looked up (each registers what it defines). The worker processes inherit the
   variable. One that cannot be imported is a :class:`~quadnav.validation.ScenarioError`
   naming it (the command line's one line, exit status 2).
-* an entry point of an installed package in the group ``quadnav.controllers`` or
-  ``quadnav.estimators`` (:data:`ENTRY_POINT_GROUPS`): a function called with no arguments
-  that registers. One that fails is a warning: an installed package's broken plug-in must not
-  stop quadnav.
+* an entry point of an installed package in the group ``quadnav.controllers``,
+  ``quadnav.estimators`` or ``quadnav.threats`` (:data:`ENTRY_POINT_GROUPS`): a function
+  called with no arguments that registers. One that fails is a warning: an installed
+  package's broken plug-in must not stop quadnav.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from .validation import ScenarioError
 #: The environment variable naming modules (or ``.py`` files) that register components.
 PLUGINS_VARIABLE = "QUADNAV_PLUGINS"
 #: The entry-point groups whose members register components in every process.
-ENTRY_POINT_GROUPS = ("quadnav.controllers", "quadnav.estimators")
+ENTRY_POINT_GROUPS = ("quadnav.controllers", "quadnav.estimators", "quadnav.threats")
 _loaded = False
 #: A registered component's name: lower-case letters, digits, ``-`` and ``_``, at most 32.
 NAME = re.compile(r"[a-z][a-z0-9_-]{0,31}")

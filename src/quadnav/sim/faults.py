@@ -39,15 +39,17 @@ F_GNSS_SPOOFING = 7
 F_GNSS_INTERMITTENT = 8
 F_GNSS_LATENCY = 9
 F_GNSS_2D = 10
+F_GNSS_CUSTOM = 11
 FAULT_KINDS = (
     "gnss_freeze", "gnss_jump", "imu_saturation", "gyro_stuck", "motor", "covariance",
     "gnss_jamming", "gnss_spoofing", "gnss_intermittent", "gnss_latency", "gnss_2d",
+    "gnss_custom",
 )  # fmt: skip
 N_PARAMS = 4
 #: The GNSS threats of issue 9 (``docs/threats.md``), beside ``gnss_freeze`` and ``gnss_jump``.
 GNSS_THREATS = (
     "gnss_freeze", "gnss_jump", "gnss_jamming", "gnss_spoofing", "gnss_intermittent",
-    "gnss_latency", "gnss_2d",
+    "gnss_latency", "gnss_2d", "gnss_custom",
 )  # fmt: skip
 #: Most GNSS epochs ``faults.gnss_latency`` can hold back (the receiver's output ring buffer).
 LATENCY_SLOTS = 64
@@ -250,6 +252,28 @@ class GNSS2D:
 
 
 @dataclass(frozen=True)
+class GNSSCustom:
+    """A GNSS threat registered from outside the package (:mod:`quadnav.sim.threats`,
+    ``docs/extending.md``): ``threat`` its registered name, acting on the receiver's output at
+    every epoch from ``start_s`` for ``duration_s`` (0: until the end of the run), after the
+    built-in threats."""
+
+    threat: str = ""
+    start_s: float | None = None
+    duration_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_start(self.start_s)
+        check_range("duration_s", self.duration_s, 0.0, 1.0e6)
+        if not isinstance(self.threat, str):
+            raise ScenarioError(
+                "threat", f"must be a registered threat's name, got {self.threat!r}"
+            )
+        if self.start_s is not None and not self.threat:
+            raise ScenarioError("threat", "name the registered threat to fly (start_s is set)")
+
+
+@dataclass(frozen=True)
 class IMUBias:
     """A bias step of the IMU part: from ``start_s`` for ``duration_s`` its accelerometer reads
     ``accel_mps2`` [m/s^2] and its gyroscope ``gyro_dps`` [deg/s] more on each body axis (x
@@ -387,6 +411,8 @@ class FaultParams:
         The estimator's covariance corrupted once (negative definite or NaN).
     gnss_jamming, gnss_spoofing, gnss_intermittent, gnss_latency, gnss_2d
         The GNSS threats of ``docs/threats.md``.
+    gnss_custom : GNSSCustom
+        A GNSS threat of one's own (``docs/extending.md``, "Add a threat").
     """
 
     gnss_freeze: GNSSFreeze = field(default_factory=GNSSFreeze)
@@ -402,6 +428,7 @@ class FaultParams:
     gnss_intermittent: GNSSIntermittent = field(default_factory=GNSSIntermittent)
     gnss_latency: GNSSLatency = field(default_factory=GNSSLatency)
     gnss_2d: GNSS2D = field(default_factory=GNSS2D)
+    gnss_custom: GNSSCustom = field(default_factory=GNSSCustom)
 
     def threats(self) -> tuple[str, ...]:
         """Names of the GNSS threats (:data:`GNSS_THREATS`) that are switched on."""
@@ -434,6 +461,17 @@ def check_faults(s) -> None:
             raise ScenarioError(
                 f"faults.{name}.start_s",
                 f"{start:g} s is not before the end of the run (physics.duration_s = {duration:g})",
+            )
+    if "gnss_custom" in active:
+        from .threats import threat_names
+
+        names = threat_names()
+        if f.gnss_custom.threat not in names:
+            known = ", ".join(repr(n) for n in names) or "none registered"
+            raise ScenarioError(
+                "faults.gnss_custom.threat",
+                f"{f.gnss_custom.threat!r} is not a registered threat ({known}; "
+                "quadnav.register_threat or QUADNAV_PLUGINS, docs/extending.md)",
             )
     needs_imu = ("imu_bias", "imu_saturation")
     for name in needs_imu:

@@ -117,6 +117,7 @@ from .stages import (
     sense_gyro,
     sense_imu,
 )
+from .threats import NO_THREAT, CustomThreat, get_threat, is_builtin_threat_key
 from .tuning import (
     ACCEL_SOURCES,
     accelerometer_mode_source,
@@ -141,6 +142,7 @@ LATER_STREAM_FIRST = 64
 STREAM_INDEX.update({name: SOURCE_STREAM_FIRST + j for j, name in enumerate(source_streams())})
 assert len(STREAM_INDEX) <= LATER_STREAM_FIRST, "more sources than stream indices reserved"
 STREAM_INDEX["gnss_threats"] = LATER_STREAM_FIRST  # faults.gnss_intermittent's random drops
+STREAM_INDEX["threat"] = LATER_STREAM_FIRST + 1  # a registered threat's (its start's rng)
 STREAMS = tuple(STREAM_INDEX)
 
 __all__ = [
@@ -169,6 +171,7 @@ class LoopConsts(NamedTuple):
     gnss: GNSSConsts  # the geometry receiver (quadnav.sensors.gnss)
     airframe: AeroConsts  # the airframe's drag; the wind is drawn from inputs.wind each tick
     air_model: AeroConsts  # the paper UKF's model of the air
+    threat: CustomThreat  # a registered GNSS threat's window and constants (quadnav.sim.threats)
 
 
 class LoopState(NamedTuple):
@@ -209,19 +212,22 @@ class KernelKey(NamedTuple):
     paper_sources: bool  # the paper UKF fuses the measurement sources (estimator.fuse_sources)
     failsafe: bool  # an autopilot failsafe is emulated ([failsafe] kind, quadnav.sim.failsafe)
     controller: str  # control.law's compile key (quadnav.control.registry.compile_key)
+    threat: str = NO_THREAT  # a registered GNSS threat's compile key (quadnav.sim.threats)
 
 
-def kernel_key(rc: RunConsts, estimator: str, controller: str) -> KernelKey:
-    """The variant of the loop a run needs (``estimator``, ``controller``: the compile keys of
-    its ``estimator.strategy`` and ``control.law``, :mod:`quadnav.navigation.registry`,
-    :func:`quadnav.control.registry.compile_key`)."""
+def kernel_key(rc: RunConsts, estimator: str, controller: str, threat: str) -> KernelKey:
+    """The variant of the loop a run needs (``estimator``, ``controller``, ``threat``: the
+    compile keys of its ``estimator.strategy``, ``control.law`` and registered threat,
+    :mod:`quadnav.navigation.registry`, :func:`quadnav.control.registry.compile_key`,
+    :mod:`quadnav.sim.threats`)."""
     return KernelKey(
-        str(estimator),
-        bool(rc.imu_enabled),
-        bool(rc.gnss_geometry),
-        estimator == PAPER_FAMILY and bool(rc.paper_sources),
-        rc.failsafe.kind != 0,
-        str(controller),
+        estimator=str(estimator),
+        imu=bool(rc.imu_enabled),
+        geometry=bool(rc.gnss_geometry),
+        paper_sources=estimator == PAPER_FAMILY and bool(rc.paper_sources),
+        failsafe=rc.failsafe.kind != 0,
+        controller=str(controller),
+        threat=str(threat),
     )
 
 
@@ -236,7 +242,7 @@ def _family(estimator: str) -> tuple[bool, bool, bool, bool]:
 
 def _make_kernel(
     ESTIMATOR: str, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
-    CONTROLLER: str, decorate=jit_nogil,
+    CONTROLLER: str, THREAT: str = NO_THREAT, decorate=jit_nogil,
 ):  # fmt: skip
     """The loop body for the stages a scenario uses (the fields of :class:`KernelKey`, closure
     constants: plain values, or the loop is not cached). ``decorate``: :func:`type_stages`."""
@@ -290,7 +296,7 @@ def _make_kernel(
                     sense_imu(k, t, rc, vp, air, imu_noise, fl, veh, sen)
                 new_epoch = due(ctl, C_GPS, k, rc.gps_div)
                 if new_epoch:
-                    sense_gnss(k, t, rc, gc, inp, veh, sen, GEOMETRY)
+                    sense_gnss(k, t, rc, gc, inp, veh, sen, GEOMETRY, c.threat, THREAT)
                 if due(ctl, C_GYRO, k, rc.gyro_div):
                     sense_gyro(k, t, rc, basic_noise, fl, veh, sen)
                 if (FUSED or PAPER_SOURCES) and k >= src_due:
@@ -390,7 +396,7 @@ def type_stages(key: tuple, sig: tuple) -> None:
 
 def estimator_typing(
     ESTIMATOR: str, IMU: bool, GEOMETRY: bool, PAPER_SOURCES: bool, FAILSAFE: bool,
-    CONTROLLER: str,
+    CONTROLLER: str, THREAT: str = NO_THREAT,
 ):  # fmt: skip
     """The loop's estimate stage of a built-in estimator's variant alone, called as the loop
     calls it (the same arguments from the same expressions), to be typed only
@@ -437,7 +443,11 @@ def make_clock() -> np.ndarray:
 def builtin_key(key: KernelKey) -> bool:
     """True if every component of the variant is built in: its loop is cached on disk and a
     first compile may use a helper process (:mod:`quadnav.sim.compiling`)."""
-    return is_builtin_key(key.controller) and is_builtin_estimator_key(key.estimator)
+    return (
+        is_builtin_key(key.controller)
+        and is_builtin_estimator_key(key.estimator)
+        and is_builtin_threat_key(key.threat)
+    )
 
 
 def paused_key(key: KernelKey) -> KernelKey | None:
@@ -511,6 +521,8 @@ def describe_key(key: KernelKey) -> str:
     what += [text for on, text in switches if on]
     if key.controller != "pid":
         what.append(f"controller {key.controller.split('@')[0]!r}")
+    if key.threat != NO_THREAT:
+        what.append(f"threat {key.threat.split('@')[0]!r}")
     return "the loop for " + ", ".join(what)
 
 
@@ -532,6 +544,10 @@ def _uncached_kernel(key: KernelKey):
     names = dict(plain.__globals__)
     if not is_builtin_key(key.controller):
         names["control_step"] = _uncached(control_step)
+    if not is_builtin_threat_key(key.threat):
+        # the receiver's stage calls the threat through custom_threat, an overload compiled
+        # into it: an uncached copy of that stage alone holds the user's types
+        names["sense_gnss"] = _uncached(sense_gnss)
     if not is_builtin_estimator_key(key.estimator):
         names["estimate_own"] = _uncached(estimate_own)
     fn = types.FunctionType(
@@ -586,6 +602,7 @@ class PreparedRun(NamedTuple):
     fc: FusionConsts
     air: AeroConsts
     air_model: AeroConsts
+    tc: CustomThreat  # a registered GNSS threat's window and constants (custom_threat_start)
     inputs: RunInputs
     n_log: int
 
@@ -767,8 +784,9 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         sources=srcs.bank,
     )
     estimator = get_estimator(s.estimator.strategy)
+    tc, threat_key = custom_threat_start(s, run_generator(key["threat"]))
     return PreparedRun(
-        key=kernel_key(rc, estimator.key, compile_key(s.control.law)),
+        key=kernel_key(rc, estimator.key, compile_key(s.control.law), threat_key),
         own=own_estimator_start(s, estimator, x0, run_generator(key["alignment"]))
         if estimator.interfaced
         else None,
@@ -784,9 +802,32 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
         fc=s.fusion.consts(fused_noise, aid_psd),
         air=still_air(s.drag),
         air_model=still_air(s.drag),
+        tc=tc,
         inputs=inputs,
         n_log=n_ticks // div["log"] + 2,
     )
+
+
+def custom_threat_start(s: Scenario, rng: np.random.Generator) -> tuple[CustomThreat, str]:
+    """The run's registered GNSS threat (``[faults.gnss_custom]``, :mod:`quadnav.sim.threats`):
+    its window, the constants its ``start(scenario, rng)`` returns, and its compile key; a
+    run without one gets an empty record and :data:`NO_THREAT`. A ``start`` that fails or
+    returns what compiled code cannot take is a one-line :class:`ScenarioError`."""
+    f = s.faults.gnss_custom
+    if f.start_s is None:
+        return CustomThreat(start_s=math.inf, end_s=math.inf, consts=()), NO_THREAT
+    threat = get_threat(f.threat)
+    try:
+        consts = threat.start(s, rng)
+        numba.typeof(consts)
+    except ScenarioError:
+        raise
+    except Exception as exc:  # noqa: BLE001 -- the user's start, whatever it raises
+        raise ScenarioError(
+            "faults.gnss_custom.threat", f"{f.threat!r}: its start failed: {exc}"
+        ) from None
+    end = f.start_s + f.duration_s if f.duration_s > 0 else math.inf
+    return CustomThreat(start_s=float(f.start_s), end_s=end, consts=consts), threat.key
 
 
 def _imu_noise(s: Scenario, key: np.ndarray, period_s: float) -> IMUNoise:
@@ -877,6 +918,7 @@ def kernel_call(
         gnss=pr.gc,
         airframe=pr.air,
         air_model=pr.air_model,
+        threat=pr.tc,
     )
     state = LoopState(
         vehicle=st.vehicle,

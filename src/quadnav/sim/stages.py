@@ -82,6 +82,7 @@ from ..navigation.registry import (
     G_SATS,
     G_VEL,
     G_VEL_COV,
+    GNSS_WIDTH,
     I_FORCE,
     I_RATE,
     I_SAMPLES,
@@ -127,6 +128,7 @@ from .failsafe import STATE_FIELDS as FAILSAFE_FIELDS
 from .failsafe import FailsafeConsts, failsafe_step
 from .faults import LATENCY_SLOTS, FaultConsts
 from .results import EVENT_CODES, EVENT_KINDS, SOURCE_EVENT_BASE
+from .threats import NO_THREAT, CustomThreat, threat_step
 
 #: Where the fused state's position, velocity and attitude groups start (NEES_GROUPS order).
 FUSED_NEES_INDEX = (I_POS, I_VEL, I_ATT)
@@ -999,14 +1001,17 @@ def gnss_threats(e: int, t: float, fl: FaultConsts, sen) -> None:
 
 @jit
 def sense_gnss(
-    k: int, t: float, rc: RunConsts, gc: GNSSConsts, inp: RunInputs, veh, sen, geometry: bool
+    k: int, t: float, rc: RunConsts, gc: GNSSConsts, inp: RunInputs, veh, sen, geometry: bool,
+    tc: CustomThreat, threat: str,
 ) -> None:  # fmt: skip
     """GPS epoch: the receiver's fix from the geometry model or the paper's simple one
     (``geometry``, a constant of the loop's variant: the other model is not compiled).
     Faults: ``faults.gnss_freeze`` repeats the last output whole (each epoch marked new);
     ``faults.gnss_jump`` moves the reported position by its offset [m, world]; then the
-    threats of :func:`gnss_threats`. The epoch's noise is drawn first, frozen or not (the
-    geometry receiver's errors are correlated from epoch to epoch)."""
+    threats of :func:`gnss_threats`, then a registered threat's (``threat``, its compile key,
+    a constant of the loop's variant: :mod:`quadnav.sim.threats`; ``tc`` its window and
+    constants). The epoch's noise is drawn first, frozen or not (the geometry receiver's
+    errors are correlated from epoch to epoch)."""
     e = k // rc.gps_div
     sen.gps_sats = gps_epoch_draw(e, inp.basic_noise, inp.gps_denied[e], sen.gps_noise)
     if geometry:
@@ -1021,9 +1026,66 @@ def sense_gnss(
         sen.gps_pos[1] += fl.jump_y
         sen.gps_pos[2] += fl.jump_z
     gnss_threats(k // rc.gps_div, t, fl, sen)
+    custom_threat(e, t, tc, veh, sen, literally(threat))
     report_accuracy(rc, sen)
     if rc.attitude_ahrs:
         ahrs_gnss(t, rc, rc.ahrs_g, sen)
+
+
+def custom_threat(e, t, tc, veh, sen, threat) -> None:
+    """A registered threat (:mod:`quadnav.sim.threats`) on epoch ``e``'s output, inside its
+    window: the output handed to it in the interface's layout (:func:`threat_input`), what it
+    writes taken back (:func:`threat_output`). ``threat`` must be a compile-time constant: a
+    run without one compiles nothing here."""
+    raise NotImplementedError("custom_threat is called from compiled code only")
+
+
+@overload(custom_threat, prefer_literal=True)
+def _custom_threat(e, t, tc, veh, sen, threat):
+    if not isinstance(threat, types.StringLiteral):
+        raise TypeError("custom_threat: threat must be a compile-time constant")
+    if threat.literal_value == NO_THREAT:
+        return lambda e, t, tc, veh, sen, threat: None
+
+    def act(e, t, tc, veh, sen, threat):
+        if tc.start_s <= t < tc.end_s:
+            gnss = np.empty(GNSS_WIDTH)
+            threat_input(sen, gnss)
+            threat_step(threat, t, e, tc.consts, veh.x, gnss)
+            threat_output(gnss, sen)
+
+    return act
+
+
+@jit_stage
+def threat_input(sen, gnss: np.ndarray) -> None:
+    """The receiver's output in the threats' (and estimators') layout: ``G_NEW`` 1.0 with a
+    fix, position, velocity, their reported covariances (row-major), satellites used."""
+    gnss[G_NEW] = 1.0 if sen.gps_fix else 0.0
+    for a in range(3):
+        gnss[G_POS + a] = sen.gps_pos[a]
+        gnss[G_VEL + a] = sen.gps_vel[a]
+        for b in range(3):
+            gnss[G_POS_COV + 3 * a + b] = sen.gps_cov[a, b]
+            gnss[G_VEL_COV + 3 * a + b] = sen.gps_vel_cov[a, b]
+    gnss[G_SATS] = sen.sats
+
+
+@jit_stage
+def threat_output(gnss: np.ndarray, sen) -> None:
+    """What a threat wrote, as the receiver's output (:func:`threat_input`'s layout): the fix
+    lost or made (a fix made is 3-D), position, velocity, covariances and satellite count."""
+    fix = gnss[G_NEW] != 0.0
+    if fix != sen.gps_fix:
+        sen.fix_type = 3 if fix else 0
+    sen.gps_fix = fix
+    for a in range(3):
+        sen.gps_pos[a] = gnss[G_POS + a]
+        sen.gps_vel[a] = gnss[G_VEL + a]
+        for b in range(3):
+            sen.gps_cov[a, b] = gnss[G_POS_COV + 3 * a + b]
+            sen.gps_vel_cov[a, b] = gnss[G_VEL_COV + 3 * a + b]
+    sen.sats = int(gnss[G_SATS])
 
 
 @jit_stage
