@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..navigation.registry import BUILTIN_NAMES
 from ..validation import ScenarioError
 from .options import (
     DeprecatedAlias,
@@ -583,7 +584,8 @@ def _strategies_option(p: argparse.ArgumentParser, default: str) -> None:
         nargs="+",
         default=None,
         metavar="STRATEGY",
-        help=f"any of {', '.join(STRATEGY_NAMES)}, separated by spaces or commas "
+        help=f"any of {', '.join(BUILTIN_NAMES)} or an estimator "
+        "registered from outside the package (QUADNAV_PLUGINS), separated by spaces or commas "
         f"(default: {default})",
     )
 

@@ -118,6 +118,8 @@ for _name, _family, _summary in (
 #: The built-in estimators flown through the interface: each a module of this package with a
 #: ``register()`` (one line here per estimator), imported when the registry is first read.
 _INTERFACED_BUILTINS = ("eskf",)
+#: Every built-in estimator's name, without importing the interfaced ones.
+BUILTIN_NAMES = (*ESTIMATORS, *_INTERFACED_BUILTINS)
 
 
 def register_builtin_estimator(name: str, step, start, summary: str, reads: tuple) -> None:
