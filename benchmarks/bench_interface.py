@@ -10,12 +10,18 @@ Then, in fresh processes on the warm cache (``--compile``): the first flight of 
 complementary filter (``examples/complementary_filter.py``), split into what was compiled (the
 driver and the example's own functions) and the flight.
 
-    python benchmarks/bench_interface.py [--repeat 9] [--compile]
+A measurement source registered from outside the package (``--source``: docs/extending.md's
+rangefinder, run from the page) is called through C callbacks: its registration, and its
+``h`` and ``jacobian`` per sample against the built-in barometer's, in a compiled loop through
+the same dispatchers the filters call.
+
+    python benchmarks/bench_interface.py [--repeat 9] [--compile] [--source]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import subprocess
 import sys
 import time
@@ -83,14 +89,65 @@ def first_flight(repeat: int) -> None:
     )
 
 
+@functools.cache
+def _h_and_jacobian_loop():
+    from quadnav._jit import jit
+    from quadnav.navigation.sources import source_h, source_jacobian
+
+    @jit
+    def calls(code, par, a0, x, rot, out, H, n):
+        total = 0.0
+        for i in range(n):
+            x[2] = 10.0 + i * 1e-9
+            source_h(code, par, a0, x, rot, out)
+            source_jacobian(code, par, a0, x, rot, H)
+            total += out[0]
+        return total
+
+    return calls
+
+
+def source_cost(repeat: int) -> None:
+    import re
+
+    import numpy as np
+
+    import quadnav
+    from quadnav.navigation.fused import N_FUSED
+    from quadnav.navigation.sources import REGISTRY, plan_sources
+    from quadnav.navigation.sources.outside import stream_index
+    from quadnav.noise import stream_key
+
+    page = (ROOT / "docs" / "extending.md").read_text(encoding="utf-8")
+    block = re.findall(r"```python\n(.*?)```", page.split("## Add a sensor\n", 1)[1], re.S)[0]
+    t0 = time.perf_counter()
+    exec(block, {})  # noqa: S102 -- the page's own example
+    print(f"registering the docs' rangefinder (C callbacks): {time.perf_counter() - t0:.2f} s")
+    sc = quadnav.load_scenario("outage-barometer", {"fusion.sources": ["rangefinder"]})
+    keys = {name: stream_key(0, i) for i, name in enumerate(REGISTRY)}
+    keys["rangefinder"] = stream_key(0, stream_index("rangefinder"))
+    bank = plan_sources(sc, 1000, keys, N_FUSED).bank
+    calls, n = _h_and_jacobian_loop(), 200_000
+    x = np.zeros(int(bank.aid0.max()) + 2)
+    rot, out, H = np.eye(3).ravel(), np.zeros(6), np.zeros((6, x.shape[0]))
+    for s, label in enumerate(("barometer (built in)", "rangefinder (registered)")):
+        args = (bank.code[s], bank.par[s], bank.aid0[s], x, rot, out, H)
+        calls(*args, 10)
+        best = _best(lambda args=args: calls(*args, n), repeat)
+        print(f"  {label:26s} h + jacobian {best / n * 1e9:6.0f} ns a sample")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=9)
     ap.add_argument("--compile", action="store_true", help="also time a first flight (slow)")
+    ap.add_argument("--source", action="store_true", help="also time a registered source")
     args = ap.parse_args()
     pause_cost(args.repeat)
     if args.compile:
         first_flight(3)
+    if args.source:
+        source_cost(args.repeat)
 
 
 if __name__ == "__main__":

@@ -3,14 +3,9 @@ scenario, the receiver's output handed over and taken back without loss, what it
 what the receiver reports, and docs/extending.md's "Add a threat" runs as written (from Python
 and as a plug-in of the command line)."""
 
-import os
-import re
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from extending_helpers import DOC, check_plugin_validates, python_blocks
 from numba import njit
 
 import quadnav
@@ -19,14 +14,11 @@ from quadnav.sim import threats
 from quadnav.sim.threats import register_threat
 from quadnav.validation import ScenarioError
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
 ARRAYS = ("time", "state", "estimate", "covariance_diag", "satellites", "fix_type", "eph", "mode")
 
 
 def _doc_blocks() -> list[str]:
-    text = DOC.read_text(encoding="utf-8")
-    body = text.split("## Add a threat\n", 1)[1].split("\n## ", 1)[0]
-    return re.findall(r"```python\n(.*?)```", body, flags=re.S)
+    return python_blocks("Add a threat")
 
 
 @pytest.fixture
@@ -157,18 +149,8 @@ def test_the_docs_threat_runs_as_written(clean_threats, capsys):
 def test_the_docs_threat_is_a_plugin_of_the_command_line(tmp_path):
     """The first block saved as a file is a plug-in: ``quadnav validate`` takes a scenario
     flying it; without the plug-in the name is one line and exit status 2."""
-    plugin = tmp_path / "my_threats.py"
-    plugin.write_text(_doc_blocks()[0], encoding="utf-8")
-    args = [
-        sys.executable, "-m", "quadnav", "validate", "urban-delivery",
-        "--set", "faults.gnss_custom.threat=ionospheric-storm",
+    settings = [
+        "urban-delivery", "--set", "faults.gnss_custom.threat=ionospheric-storm",
         "--set", "faults.gnss_custom.start_s=10",
     ]  # fmt: skip
-    env = dict(os.environ, QUADNAV_PLUGINS=str(plugin))
-    ok = subprocess.run(args, capture_output=True, text=True, env=env, timeout=180)
-    assert ok.returncode == 0, ok.stderr
-    env.pop("QUADNAV_PLUGINS")
-    bad = subprocess.run(args, capture_output=True, text=True, env=env, timeout=180)
-    assert bad.returncode == 2
-    lines = bad.stderr.strip().splitlines()
-    assert len(lines) == 1 and "ionospheric-storm" in lines[0] and "not a registered" in lines[0]
+    check_plugin_validates(tmp_path, _doc_blocks()[0], settings, "ionospheric-storm")

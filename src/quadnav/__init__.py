@@ -16,6 +16,7 @@ from .analysis.saved import load_run, read_timeseries
 from .control.registry import register_controller
 from .logs import read_log
 from .navigation.registry import register_estimator
+from .navigation.sources.outside import register_source
 from .playback import replay
 from .sim.loop import simulate
 from .sim.many import simulate_many
@@ -39,6 +40,7 @@ __all__ = [
     "read_timeseries",
     "register_controller",
     "register_estimator",
+    "register_source",
     "register_threat",
     "replay",
     "simulate",

@@ -487,6 +487,10 @@ class FusionParams:
         :func:`correlated_inflation` so that fusing every fix as if independent gains no
         more information than the correlated fixes hold. ``None`` (default): the receiver
         model's ``gnss.multipath_correlation_time_s``; 0: fuse it as white noise.
+    sources : tuple of str
+        Measurement sources registered from outside the package
+        (``quadnav.register_source``, ``docs/extending.md``) that the run flies, by name;
+        each one's ``setup`` sets its rate, gate and noise. Empty by default.
     initial_error : {"drawn", "none"}
         Where the filter starts. ``"drawn"`` (the default): at the true position, velocity and
         attitude plus an error drawn from the initial covariance (the run's ``alignment``
@@ -523,8 +527,15 @@ class FusionParams:
     consistency_false_alarm: float = 1e-5
     gnss_covariance: str = "receiver"
     gnss_error_correlation_s: float | None = None
+    sources: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        if any(not isinstance(n, str) for n in self.sources):
+            raise ScenarioError(
+                "sources", f"must be registered sources' names, got {self.sources!r}"
+            )
+        if len(set(self.sources)) != len(self.sources):
+            raise ScenarioError("sources", f"each source once, got {list(self.sources)}")
         check_choice("initial_error", self.initial_error, INITIAL_ERRORS)
         check_choice("gnss_consistency", self.gnss_consistency, CONSISTENCY_ACTIONS)
         check_int_range("consistency_window", self.consistency_window, 1, MAX_WINDOW)

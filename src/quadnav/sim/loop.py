@@ -65,6 +65,7 @@ from ..navigation.registry import (
     is_builtin_estimator_key,
 )
 from ..navigation.sources import plan_sources, sense_sources, source_streams
+from ..navigation.sources.outside import stream_index as source_stream_index
 from ..noise import run_generator, stream_key
 from ..progress import RunProgress, StopOnInterrupt, label_compiles
 from ..sensors.basic import AccelConsts, accel_bias, basic_noise
@@ -726,6 +727,8 @@ def prepare(scenario: Scenario, seed: int, lean: bool = False) -> PreparedRun:
     rc = _run_consts(s, n_ticks, dt, div, lean)
     geometry = rc.gnss_geometry
     key = {name: stream_key(seed, i) for name, i in STREAM_INDEX.items()}
+    # a registered source's stream is keyed by its name (navigation.sources.outside)
+    key.update({name: stream_key(seed, source_stream_index(name)) for name in s.fusion.sources})
     n_gps = n_ticks // div["gps"] + 1
     gps_period = div["gps"] * dt
     t_gps = np.arange(n_gps) * gps_period

@@ -480,10 +480,33 @@ def _check_own_estimator_sources(s: Scenario) -> None:
         raise ScenarioError("estimator.fuse_sources", "is for the paper's UKF; leave it false")
 
 
+def _check_outside_sources(s: Scenario) -> None:
+    """``fusion.sources`` names registered sources, for a fused strategy."""
+    from ..navigation.sources.outside import outside_names
+
+    names = outside_names()
+    for name in s.fusion.sources:
+        if name not in names:
+            known = ", ".join(repr(n) for n in names) or "none registered"
+            raise ScenarioError(
+                "fusion.sources",
+                f"{name!r} is not a registered source ({known}; quadnav.register_source or "
+                "QUADNAV_PLUGINS, docs/extending.md)",
+            )
+    if not s.fused:
+        raise ScenarioError(
+            "fusion.sources",
+            f"fused by 'fused-ekf' and 'fused-ukf' only; {s.estimator.strategy!r} does not "
+            "fuse measurement sources",
+        )
+
+
 def _check_sources(s: Scenario) -> None:
     """Who fuses the measurement sources: the fused strategies always, the paper's UKF only
     with ``estimator.fuse_sources`` (which then needs a source and the UKF)."""
     e = s.estimator
+    if s.fusion.sources:
+        _check_outside_sources(s)
     if s.fused:
         if e.fuse_sources:
             raise ScenarioError(

@@ -40,6 +40,12 @@ the ticks a source is due and the fused filters call
 bank share (:class:`SourceSetup`, :class:`SourceBank`, the monitor's layout) is in
 :mod:`.base`, which the source modules import.
 
+A source written the same way outside the package is registered with
+``quadnav.register_source(module)`` (:mod:`.outside`) and flown where ``fusion.sources``
+names it: its code is :data:`.outside.FIRST_CODE` or above, and each dispatcher's last branch
+calls it through the C callbacks whose addresses its constants row carries, so nothing here
+is compiled again for it.
+
 GNSS (:mod:`.gnss`) is described the same way on the filter side (``h``, ``jacobian``) and
 fused through the same measurement-update path
 (:func:`quadnav.navigation.fused.predict_measurement`, :func:`~quadnav.navigation.fused.fuse_rows`),
@@ -56,6 +62,7 @@ import numpy as np
 from ..._jit import jit
 from . import barometer, beacons, magnetometer, map_aid, ranging
 from . import gnss as _gnss
+from . import outside as _outside
 from .base import (
     MAX_DIM,
     NEVER,
@@ -123,7 +130,8 @@ class SourcePlan(NamedTuple):
 def plan_sources(scenario, n_ticks: int, keys: dict, n_core: int) -> SourcePlan:
     """Ask every registered source whether the scenario flies it; build the bank.
 
-    ``keys`` maps each name of :data:`REGISTRY` to its stream's key ((2,) uint64); ``n_core``
+    ``keys`` maps each name of :data:`REGISTRY`, and of the registered sources the scenario
+    names (``fusion.sources``, :mod:`.outside`), to its stream's key ((2,) uint64); ``n_core``
     is the size of the fused core state (15): the aid states follow it in bank order.
     """
     setups = []
@@ -133,6 +141,12 @@ def plan_sources(scenario, n_ticks: int, keys: dict, n_core: int) -> SourcePlan:
             continue
         for one in s if isinstance(s, list) else (s,):
             setups.append((code, one))
+    for name in scenario.fusion.sources:  # registered from outside (.outside)
+        src = _outside.get_source(name)
+        s = src.module.setup(scenario, n_ticks, keys[name])
+        for one in [] if s is None else s if isinstance(s, list) else (s,):
+            row = _outside.constants_row(src, np.asarray(one.par, dtype=float))
+            setups.append((src.code, one._replace(par=row)))
     S = len(setups)
     rows = sum(s.noise.shape[0] for _, s in setups)
     par = np.zeros((S, PAR_WIDTH))
@@ -219,7 +233,7 @@ def _compiled(name: str, text: str, doc: str):
     """The function ``name`` defined by the generated source ``text``, compiled and cached like
     any stage. It is compiled under this file's name (Numba's cache finds a function by its
     file, which the text depends on) and keeps its text as ``__source__``."""
-    namespace = {"__name__": __name__, "_gnss": _gnss}
+    namespace = {"__name__": __name__, "_gnss": _gnss, "_outside": _outside}
     namespace.update({f"_source{code}": mod for code, mod in enumerate(SOURCES)})
     exec(compile(text, __file__, "exec"), namespace)  # noqa: S102 -- our own generated text
     fn = namespace[name]
@@ -247,28 +261,36 @@ _FIXERS = [code for code, mod in enumerate(SOURCES) if getattr(mod, "FIXES_POSIT
 #: ``code`` (module docstring); False for a code without a source.
 source_measure = _compiled(
     "source_measure",
-    _ladder("source_measure", "measure", _MEASURE, "False", False),
+    _ladder(
+        "source_measure", "measure", _MEASURE, f"_outside.outside_measure(code, {_MEASURE})", False
+    ),
     "The sensor side of source ``code`` (module docstring).",
 )
 #: ``source_h(code, par, a0, x, rot, out)``: the filter side of source ``code`` (GNSS
 #: included): its predicted measurement of the state ``x``.
 source_h = _compiled(
     "source_h",
-    _ladder("source_h", "h", _FILTER, "None", True),
+    _ladder("source_h", "h", _FILTER, f"_outside.outside_h(code, {_FILTER})", True),
     "The filter side of source ``code``: its predicted measurement of the state ``x``.",
 )
 #: ``source_jacobian(code, par, a0, x, rot, H)``: ``d h / d (error)`` of source ``code`` into
 #: a zeroed ``H`` (DIM, n).
 source_jacobian = _compiled(
     "source_jacobian",
-    _ladder("source_jacobian", "jacobian", _FILTER.replace("out", "H"), "None", True),
+    _ladder(
+        "source_jacobian",
+        "jacobian",
+        _FILTER.replace("out", "H"),
+        f"_outside.outside_jacobian(code, {_FILTER.replace('out', 'H')})",
+        True,
+    ),  # fmt: skip
     "``d h / d (error)`` of source ``code`` into a zeroed ``H`` (DIM, n).",
 )
 #: ``source_fixes_position(code) -> bool``.
 source_fixes_position = _compiled(
     "source_fixes_position",
     "def source_fixes_position(code):\n    return "
-    + (" or ".join(f"code == {c}" for c in _FIXERS) or "False")
+    + " or ".join([*(f"code == {c}" for c in _FIXERS), "_outside.fixes_position(code)"])
     + "\n",
     "Whether an accepted sample of source ``code`` counts as a position fix for the fused "
     "filters' dead-reckoning clock: the sources whose module says ``FIXES_POSITION = True`` "
