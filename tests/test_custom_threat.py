@@ -125,6 +125,22 @@ def test_what_a_threat_writes_is_what_the_receiver_reports(clean_threats):
     assert np.all(np.diff(var) >= 0.0) and var[-1] > 1.3 * var[0]
 
 
+@pytest.mark.slow  # compiles the loop for the threat, without the cache
+def test_a_plain_python_threat_flies_the_flight_of_its_compiled_twin(clean_threats):
+    """The prototyping path: the same function, not compiled, called through objmode at
+    every epoch of its window, writes the same receiver output."""
+    register_threat("blackout", _blackout, _blackout_start)
+    register_threat("blackout-python", _blackout.py_func, _blackout_start)
+    window = {"faults.gnss_custom.start_s": 4.0, "faults.gnss_custom.duration_s": 2.0}
+    runs = [
+        quadnav.simulate(_urban(**{"faults.gnss_custom.threat": name, **window}), seed=2)
+        for name in ("blackout", "blackout-python")
+    ]
+    for name in ARRAYS:
+        assert np.array_equal(getattr(runs[0], name), getattr(runs[1], name), equal_nan=True)
+    assert np.any(runs[1].fix_type == 0)
+
+
 @pytest.mark.slow
 def test_the_docs_threat_runs_as_written(clean_threats, capsys):
     """The "Add a threat" example: the storm's fix wanders while its covariance does not, so

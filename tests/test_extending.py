@@ -2,27 +2,22 @@
 outside the package is checked at the door."""
 
 import os
-import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from extending_helpers import DOC, python_blocks
 from numba import njit
 
 import quadnav
 from quadnav.control import registry
 from quadnav.control.registry import CONTROLLERS, register_controller
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
-
 
 def _python_blocks(section: str) -> str:
     """The ``python`` code blocks of one ``##`` section of docs/extending.md, joined."""
-    text = DOC.read_text(encoding="utf-8")
-    body = text.split(f"## {section}\n", 1)[1].split("\n## ", 1)[0]
-    return "\n".join(re.findall(r"```python\n(.*?)```", body, flags=re.S))
+    return "\n".join(python_blocks(section))
 
 
 @pytest.fixture

@@ -4,13 +4,13 @@ example run as written."""
 
 import math
 import os
-import re
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from extending_helpers import DOC, python_blocks
 from numba import njit
 
 import quadnav
@@ -31,7 +31,6 @@ from quadnav.validation import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "complementary_filter.py"
-DOC = ROOT / "docs" / "extending.md"
 
 
 @njit
@@ -153,12 +152,6 @@ def _recorded_flight(sc, seed):
     return pr.own[0], SimulationResult.from_buffers(sc, seed, buf, *out)
 
 
-def _doc_blocks(section: str) -> list[str]:
-    text = DOC.read_text(encoding="utf-8")
-    body = text.split(f"## {section}\n", 1)[1].split("\n## ", 1)[0]
-    return re.findall(r"```python\n(.*?)```", body, flags=re.S)
-
-
 @pytest.mark.slow
 def test_the_docs_estimator_flies_from_python(clean_estimators, capsys, monkeypatch):
     """docs/extending.md's "Add an estimator", run as the page gives it (from the repository's
@@ -167,7 +160,7 @@ def test_the_docs_estimator_flies_from_python(clean_estimators, capsys, monkeypa
     prototype flies the same flight to rounding."""
     monkeypatch.chdir(ROOT)
     ns: dict = {}
-    exec(compile("\n".join(_doc_blocks("Add an estimator")), str(DOC), "exec"), ns)  # noqa: S102
+    exec(compile("\n".join(python_blocks("Add an estimator")), str(DOC), "exec"), ns)  # noqa: S102
     res, res_py = ns["res"], ns["res_py"]
     assert res.end_reason == "completed"
     m = res.metrics()

@@ -60,6 +60,22 @@ def check_registration(what: str, name, fn, role: str, old) -> bool:
     return compiled
 
 
+def through_objmode(fn):
+    """A compiled function that calls the Python function ``fn`` in object mode (with the
+    GIL) with whatever it is called with, its arguments boxed: arrays as NumPy views of the
+    caller's own memory, records as their ``NamedTuple``. The prototyping path of every
+    registered component (a controller's ``update``, an estimator's ``step``, a threat's
+    ``corrupt``): what ``fn`` writes into the arrays is what the loop reads."""
+    import numba
+
+    @numba.njit(cache=False)
+    def call(*args):
+        with numba.objmode():
+            fn(*args)
+
+    return call
+
+
 def _import(spec: str) -> None:
     if spec.endswith(".py"):
         name = "quadnav_plugin_" + hashlib.sha1(spec.encode()).hexdigest()[:8]

@@ -119,20 +119,8 @@ def register_controller(name: str, update, consts, summary: str = "") -> None:
         del CONTROLLERS[name]
         _BY_KEY.pop(old.key, None)
     key = f"{name}@{plugins.code_hash(update)}"
-    _register(name, update if compiled else _through_objmode(update), build, summary, key=key)
-
-
-def _through_objmode(fn):
-    """A compiled controller that calls the Python function ``fn`` in object mode (with the
-    GIL), its arguments boxed: the arrays as NumPy views of the loop's own memory."""
-    import numba
-
-    @numba.njit(cache=False)
-    def update(ref, ref_vel, nav, memory, dt, saturated, consts, vp, u_cmd, att_des):
-        with numba.objmode():
-            fn(ref, ref_vel, nav, memory, dt, saturated, consts, vp, u_cmd, att_des)
-
-    return update
+    fn = update if compiled else plugins.through_objmode(update)
+    _register(name, fn, build, summary, key=key)
 
 
 def controller_names() -> tuple[str, ...]:

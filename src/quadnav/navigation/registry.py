@@ -175,22 +175,10 @@ def register_estimator(name: str, step, start, summary: str = "") -> None:
         del ESTIMATORS[name]
         _BY_KEY.pop(old.key, None)
     key = f"{name}@{plugins.code_hash(step)}"
-    e = Estimator(name, key, step if compiled else _through_objmode(step), start, summary, False)
+    fn = step if compiled else plugins.through_objmode(step)
+    e = Estimator(name, key, fn, start, summary, False)
     ESTIMATORS[name] = e
     _BY_KEY[key] = e
-
-
-def _through_objmode(fn):
-    """A compiled step that calls the Python function ``fn`` in object mode (with the GIL),
-    its arguments boxed: the arrays as NumPy views of the loop's own memory."""
-    import numba
-
-    @numba.njit(cache=False)
-    def step(t, dt, imu, gnss, consts, x, P, nav, cov):
-        with numba.objmode():
-            fn(t, dt, imu, gnss, consts, x, P, nav, cov)
-
-    return step
 
 
 def estimator_names() -> tuple[str, ...]:

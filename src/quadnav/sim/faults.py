@@ -440,7 +440,7 @@ class FaultParams:
         return tuple(n for n in names if getattr(self, n).start_s is not None)
 
 
-def _window(fault) -> tuple[float, float]:
+def fault_window(fault) -> tuple[float, float]:
     """``(start, end)`` [s] of a fault (``(inf, inf)`` when off)."""
     if fault.start_s is None:
         return math.inf, math.inf
@@ -456,7 +456,7 @@ def check_faults(s) -> None:
     duration = s.physics.duration_s
     active = f.active()  # once: every scenario of a campaign grid passes here
     for name in active:
-        start, _ = _window(getattr(f, name))
+        start, _ = fault_window(getattr(f, name))
         if start >= duration:
             raise ScenarioError(
                 f"faults.{name}.start_s",
@@ -526,7 +526,7 @@ def fault_arrays(s) -> tuple[np.ndarray, np.ndarray]:
     window = np.full((len(FAULT_KINDS), 2), np.inf)
     param = np.zeros((len(FAULT_KINDS), N_PARAMS))
     for row, name in enumerate(FAULT_KINDS):
-        window[row] = _window(getattr(f, name))
+        window[row] = fault_window(getattr(f, name))
     param[F_GNSS_JUMP, 0:3] = f.gnss_jump.offset_m
     param[F_IMU_SATURATION, 0:2] = imu_ranges(s)
     param[F_GYRO_STUCK, 0] = AXES.index(f.gyro_stuck.axis)
@@ -600,16 +600,16 @@ def _threat_consts(s) -> tuple:
     d = np.asarray(sp.direction, dtype=float)
     d = d / np.linalg.norm(d)
     return (
-        jam.start_s is not None, *_window(jam), *map(float, jam.position_m),
+        jam.start_s is not None, *fault_window(jam), *map(float, jam.position_m),
         float(jam.eirp_dbw), float(jam.antenna_gain_dbi), float(jam.spectral_separation),
         float(jam.tracking_threshold_dbhz), float(jam.cn0_horizon_dbhz),
         float(jam.cn0_zenith_dbhz), float(jam.correlator_spacing_chips),
-        *_window(sp), float(sp.rate_mps), *map(float, d),
+        *fault_window(sp), float(sp.rate_mps), *map(float, d),
         float(sp.max_offset_m) if sp.max_offset_m > 0 else math.inf,
         float(sp.rate_mps / sp.accel_mps2) if sp.accel_mps2 > 0 else 0.0,
-        *_window(lat),
+        *fault_window(lat),
         int(round(lat.latency_s * s.gps.rate_hz)) if lat.start_s is not None else 0,
-        two.start_s is not None, *_window(two), float(two.vertical_std_m) ** 2,
+        two.start_s is not None, *fault_window(two), float(two.vertical_std_m) ** 2,
     )  # fmt: skip
 
 
@@ -638,7 +638,7 @@ def gnss_drop_epochs(s, n_epochs: int, period_s: float, key: np.ndarray) -> np.n
         return drop
     u = uniform_rows(key, n_epochs, 1)[:, 0]
     t = np.arange(n_epochs) * period_s
-    start, end = _window(f)
+    start, end = fault_window(f)
     inside = (t >= start) & (t < end)
     # A small tolerance keeps an epoch that falls on a period boundary in its own period.
     phase = np.mod(t - start + 1e-9, f.period_s)
@@ -665,7 +665,7 @@ def imu_bias_step(s) -> tuple[tuple[float, float], np.ndarray]:
     if f.start_s is not None:
         step[0:3] = np.asarray(f.accel_mps2, dtype=float)
         step[3:6] = np.asarray(f.gyro_dps, dtype=float) * DEG
-    return _window(f), step
+    return fault_window(f), step
 
 
 def gust_rows(s, physics_dt_s: float) -> tuple[slice, np.ndarray] | None:
@@ -675,7 +675,7 @@ def gust_rows(s, physics_dt_s: float) -> tuple[slice, np.ndarray] | None:
     if f.wind_gust.start_s is None:
         return None
     n = int(round(s.physics.duration_s / physics_dt_s)) + 1
-    rows = _rows(*_window(f.wind_gust), physics_dt_s, n)
+    rows = _rows(*fault_window(f.wind_gust), physics_dt_s, n)
     return rows, np.asarray(f.wind_gust.velocity_mps, dtype=float)
 
 

@@ -77,7 +77,7 @@ from ..vehicle.mixer import MotorConsts
 from ..vehicle.motors import motor_lag_factor
 from ..vehicle.wind import WIND_STILL, air_at, wind_consts
 from .compiling import compile_kernel, type_only, typing_only
-from .faults import fault_consts, gnss_drop_epochs, gust_rows, imu_bias_step
+from .faults import fault_consts, fault_window, gnss_drop_epochs, gust_rows, imu_bias_step
 from .results import SimulationResult
 from .scenarios import RATED_SECTIONS, Scenario, load_scenario
 from .stages import (
@@ -483,7 +483,8 @@ def interface_driver(loop, ESTIMATOR: str):
     Only this driver is compiled for the estimator, in each process, without the cache (its
     constants are a type of the user's): seconds, not the loop's half minute. Same flight as
     the loop calling the step itself, to the bit; a pause costs a call of the loop (its
-    records unpacked again), about a microsecond a period. The arguments are the loop's,
+    records unpacked again), 1.7 us a period (``benchmarks/bench_interface.py``). The
+    arguments are the loop's,
     with the estimator's own record (:class:`OwnEstimator`) before the ticks to run."""
 
     def drive(c: LoopConsts, inp: RunInputs, s: LoopState, own, n_steps: int) -> int:
@@ -817,8 +818,9 @@ def custom_threat_start(s: Scenario, rng: np.random.Generator) -> tuple[CustomTh
     run without one gets an empty record and :data:`NO_THREAT`. A ``start`` that fails or
     returns what compiled code cannot take is a one-line :class:`ScenarioError`."""
     f = s.faults.gnss_custom
+    start, end = fault_window(f)
     if f.start_s is None:
-        return CustomThreat(start_s=math.inf, end_s=math.inf, consts=()), NO_THREAT
+        return CustomThreat(start_s=start, end_s=end, consts=()), NO_THREAT
     threat = get_threat(f.threat)
     try:
         consts = threat.start(s, rng)
@@ -829,8 +831,7 @@ def custom_threat_start(s: Scenario, rng: np.random.Generator) -> tuple[CustomTh
         raise ScenarioError(
             "faults.gnss_custom.threat", f"{f.threat!r}: its start failed: {exc}"
         ) from None
-    end = f.start_s + f.duration_s if f.duration_s > 0 else math.inf
-    return CustomThreat(start_s=float(f.start_s), end_s=end, consts=consts), threat.key
+    return CustomThreat(start_s=start, end_s=end, consts=consts), threat.key
 
 
 def _imu_noise(s: Scenario, key: np.ndarray, period_s: float) -> IMUNoise:

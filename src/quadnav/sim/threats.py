@@ -105,22 +105,10 @@ def register_threat(name: str, corrupt, start, summary: str = "") -> None:
         del THREATS[name]
         _BY_KEY.pop(old.key, None)
     key = f"{name}@{plugins.code_hash(corrupt)}"
-    fn = corrupt if compiled else _through_objmode(corrupt)
+    fn = corrupt if compiled else plugins.through_objmode(corrupt)
     t = Threat(name, key, fn, start, summary)
     THREATS[name] = t
     _BY_KEY[key] = t
-
-
-def _through_objmode(fn):
-    """A compiled ``corrupt`` that calls the Python function ``fn`` in object mode."""
-    import numba
-
-    @numba.njit(cache=False)
-    def corrupt(t, epoch, consts, x_true, gnss):
-        with numba.objmode():
-            fn(t, epoch, consts, x_true, gnss)
-
-    return corrupt
 
 
 def threat_names() -> tuple[str, ...]:
@@ -142,7 +130,8 @@ def is_builtin_threat_key(key: str) -> bool:
 
 def threat_step(key, t, epoch, consts, x_true, gnss):
     """Call the registered threat of compile key ``key`` (a compile-time constant: the
-    loop's variant; :data:`NO_THREAT` compiles to nothing)."""
+    loop's variant; a run without a threat never calls it, its receiver stage compiles no
+    call: :func:`quadnav.sim.stages.custom_threat`)."""
     raise NotImplementedError("threat_step is called from compiled code only")
 
 
@@ -150,8 +139,6 @@ def threat_step(key, t, epoch, consts, x_true, gnss):
 def _threat_step(key, t, epoch, consts, x_true, gnss):
     if not isinstance(key, types.StringLiteral):
         raise TypeError("threat_step: key must be a compile-time constant")
-    if key.literal_value == NO_THREAT:
-        return lambda key, t, epoch, consts, x_true, gnss: None
     corrupt = _BY_KEY[key.literal_value].corrupt
 
     def call(key, t, epoch, consts, x_true, gnss):
